@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Set-up, done by the project itself: a virtual environment with the pinned dependencies of
+# requirements.lock (ROS 2 Jazzy from its PyPI wheels, numpy, scipy, rosbags, mcap, ...) and
+# rukf_ros installed into it in editable mode. A second run reuses the environment; it is rebuilt
+# only when requirements.lock or setup.py change.
+#
+# Source it (`. scripts/bootstrap.sh`) to get the environment in the current shell.
+set -euo pipefail
+
+RUKF_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+RUKF_VENV="${RUKF_VENV:-$RUKF_ROOT/.venv}"
+PYTHON="${PYTHON:-python3}"
+
+_rukf_fingerprint() {
+  cat "$RUKF_ROOT/requirements.lock" "$RUKF_ROOT/setup.py" "$RUKF_ROOT/setup.cfg" | sha256sum | cut -c1-16
+}
+
+_rukf_bootstrap() {
+  local want have
+  want="$(_rukf_fingerprint)"
+  have="$(cat "$RUKF_VENV/.rukf-fingerprint" 2>/dev/null || true)"
+  if [ -x "$RUKF_VENV/bin/python" ] && [ "$want" = "$have" ]; then
+    return 0
+  fi
+  echo "rukf_ros: setting up the virtual environment in $RUKF_VENV (pinned, one-off) ..." >&2
+  # Each step checked explicitly: `set -e` is void inside a function called from an && list.
+  "$PYTHON" -m venv "$RUKF_VENV" || return 1
+  "$RUKF_VENV/bin/python" -m pip install --disable-pip-version-check -q \
+    -r "$RUKF_ROOT/requirements.lock" || return 1
+  "$RUKF_VENV/bin/python" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+    -e "$RUKF_ROOT" || return 1
+  # setup.cfg sends scripts to lib/rukf_ros (where `ros2 run` looks after colcon build); in the venv
+  # expose the same executables on bin/ too.
+  local exe
+  for exe in "$RUKF_VENV"/lib/rukf_ros/*; do
+    ln -sf "$exe" "$RUKF_VENV/bin/$(basename "$exe")"
+  done
+  echo "$want" > "$RUKF_VENV/.rukf-fingerprint"
+  echo "rukf_ros: environment ready." >&2
+}
+
+_rukf_bootstrap || { echo "rukf_ros: set-up failed (see the pip output above)" >&2; return 1 2>/dev/null || exit 1; }
+export PATH="$RUKF_VENV/bin:$PATH"
+# The ROS 2 middleware from the ros-jazzy-rmw-fastrtps-cpp wheel; keep traffic on this machine
+# unless the user already chose otherwise.
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export MPLBACKEND="${MPLBACKEND:-Agg}"

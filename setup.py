@@ -1,0 +1,42 @@
+"""ament_python build script for rukf_ros.
+
+``colcon build`` installs the console scripts into ``lib/rukf_ros`` (see setup.cfg) so that
+``ros2 run rukf_ros <node>`` finds them; ``pip install`` puts the same scripts into ``bin/``.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'rukf_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='rukf_ros maintainers',
+    maintainer_email='maintainers@rukf-ros.dev',
+    description='Receding-horizon unscented Kalman filter for discontinuous dynamics, on ROS 2',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            # ROS nodes: `ros2 run rukf_ros <name>`
+            'motor_sim = rukf_ros.nodes.motor_sim:main',
+            'rukf_estimator = rukf_ros.nodes.rukf_estimator:main',
+            'controller = rukf_ros.nodes.controller:main',
+            'recorder = rukf_ros.nodes.recorder:main',
+            # Tools
+            'rukf-closed-loop = rukf_ros.launch.closed_loop:main',
+            'rukf-experiment = rukf_ros.experiment.cli:main',
+            'rukf-chattering = rukf_ros.experiment.chattering:main',
+            'rukf-bag = rukf_ros.bag.cli:main',
+        ],
+    },
+)
