@@ -1,0 +1,21 @@
+"""Unscented estimation: sigma points, the unscented transform, the UKF and the receding-horizon UKF.
+
+Pure numpy/scipy (no ROS). Models are callables vectorised over columns: ``fx(X (n, m), u) -> (n, m)``,
+``hx(X (n, m)) -> (p, m)``.
+"""
+from .gaussian import FilterResult, GaussianEstimate, WindowEstimate
+from .rukf import RecedingHorizonUKF
+from .sigma_points import MerweScaledSigmaPoints
+from .ukf import UnscentedKalmanFilter
+from .unscented import cross_covariance, unscented_transform
+
+__all__ = [
+    'FilterResult',
+    'GaussianEstimate',
+    'MerweScaledSigmaPoints',
+    'RecedingHorizonUKF',
+    'UnscentedKalmanFilter',
+    'WindowEstimate',
+    'cross_covariance',
+    'unscented_transform',
+]

@@ -1,0 +1,166 @@
+"""What the UKF and the RUKF share: model and noise arguments, input checks, state, batch filtering.
+
+Model (DESIGN.md section 2): ``x[k] = fx(x[k-1], u) + v``, ``v ~ N(0, Q + dQ)``; ``y[k] = hx(x[k]) + w``,
+``w ~ N(0, R)``, with ``fx(X (n, m), u) -> (n, m)`` and ``hx(X (n, m)) -> (p, m)`` vectorised over the
+columns (sigma points). ``step(y, u, Q)`` consumes the measurement ``y`` of sample k; ``u`` (and ``Q``)
+belong to the transition from sample k-1 to sample k, so the first step predicts from ``(x0, P0)``.
+"""
+import math
+
+import numpy as np
+
+from . import validation
+from .gaussian import FilterResult, GaussianEstimate
+from .linalg import cholesky_lower, repair_covariance
+from .sigma_points import MerweScaledSigmaPoints
+
+
+class UnscentedFilterBase:
+    """Common state and checks; subclasses implement ``step``."""
+
+    def __init__(self, *, fx, hx, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None):
+        if not callable(fx):
+            raise ValueError(f'fx must be callable fx(X (n, m), u) -> (n, m), got {type(fx).__name__}')
+        if not callable(hx):
+            raise ValueError(f'hx must be callable hx(X (n, m)) -> (p, m), got {type(hx).__name__}')
+        self._fx, self._hx = fx, hx
+        x0 = validation.finite_vector('x0', x0)
+        n = x0.shape[0]
+        p = 1 if np.ndim(R) == 0 else np.shape(R)[0]  # p is read from R; a scalar R means p = 1
+        if p < 1:
+            raise ValueError(f'R must be a (p, p) matrix with p >= 1, got shape {np.shape(R)}')
+        self.n, self.p = n, p
+        self._x0 = x0
+        self._P0 = validation.covariance('P0', P0, n, definite=True)
+        self._R = validation.covariance('R', R, p, definite=True)
+        self._Q = validation.covariance('Q', Q, n, definite=False)
+        self._dQ = (np.zeros((n, n)) if dQ is None else validation.covariance('dQ', dQ, n, definite=False))
+        self._Q_total = self._Q + self._dQ
+        alpha = validation.finite_real('alpha', alpha, 0.0, strict=True)
+        beta = validation.finite_real('beta', beta)
+        kappa = validation.finite_real('kappa', kappa)
+        if n + kappa <= 0:
+            raise ValueError(f'kappa must be > -n = {-n}, got {kappa!r}')
+        self.alpha, self.beta, self.kappa = alpha, beta, kappa
+        # Optional declared shape of a numeric u (u is otherwise opaque and only checked for finiteness).
+        self._u_shape = None if u_shape is None else tuple(int(d) for d in np.atleast_1d(u_shape))
+        self._points = MerweScaledSigmaPoints(n, alpha, beta, kappa)
+        # Typical variance: keeps the eigenvalue floor of a repair meaningful even for a zero matrix.
+        self._reference_variance = float(np.mean(np.diagonal(self._P0)))
+        self.repair_count = 0
+        self._set_state(self._x0, self._P0)
+
+    # ---- state ---------------------------------------------------------------------------------------
+    @property
+    def mean(self) -> np.ndarray:
+        """Current filtered mean (n,) (read-only)."""
+        return self._mean
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Current filtered covariance (n, n) (read-only)."""
+        return self._cov
+
+    @property
+    def estimate(self) -> GaussianEstimate:
+        """Current filtered estimate."""
+        return GaussianEstimate(self._mean, self._cov)
+
+    def reset(self, x0=None, P0=None) -> None:
+        """Restart from ``(x0, P0)`` (default: the constructor's); forgets all measurements.
+
+        ``repair_count`` is cumulative over the filter's life and is not reset.
+        """
+        mean = self._x0 if x0 is None else validation.finite_vector('x0', x0, self.n)
+        cov = self._P0 if P0 is None else validation.covariance('P0', P0, self.n, definite=True)
+        self._set_state(mean, cov)
+
+    def _set_state(self, mean, cov) -> None:
+        self._commit(np.array(mean, dtype=float), np.array(cov, dtype=float), math.nan, np.full(self.p, math.nan))
+
+    def _commit(self, mean, cov, nis, innovation) -> None:
+        mean.flags.writeable = False
+        cov.flags.writeable = False
+        self._mean, self._cov = mean, cov
+        self.last_nis = nis
+        self.last_innovation = innovation
+
+    # ---- checks used on every step -------------------------------------------------------------------
+    def _measurement(self, y) -> np.ndarray:
+        if type(y) is np.ndarray and y.shape == (self.p,) and y.dtype == np.float64:
+            if not np.isfinite(y).all():
+                raise ValueError('y contains NaN or Inf')
+            return y
+        return validation.finite_vector('y', y, self.p)
+
+    def _check_input(self, u) -> None:
+        if u is None and self._u_shape is None:
+            return
+        if type(u) is float and self._u_shape is None:
+            if not math.isfinite(u):
+                raise ValueError('u contains NaN or Inf')
+            return
+        validation.finite_input('u', u, self._u_shape)
+
+    def _process_cov(self, Q) -> np.ndarray:
+        if Q is None:
+            return self._Q_total
+        return validation.step_covariance('Q', Q, self.n) + self._dQ
+
+    def _factor(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower Cholesky factor of ``cov``; repairs (and counts) a matrix that is not positive definite.
+
+        Returns ``(cov_used, factor)``: ``cov_used`` is ``cov`` itself unless it had to be repaired.
+        """
+        factor, ok = cholesky_lower(cov)
+        if ok:
+            return cov, factor
+        self.repair_count += 1
+        return repair_covariance(cov, self._reference_variance)
+
+    def _propagate(self, points: np.ndarray, u) -> np.ndarray:
+        images = self._fx(points, u)
+        if not isinstance(images, np.ndarray) or images.shape != points.shape:
+            raise ValueError(f'fx must return an array of shape {points.shape}, got {np.shape(images)}')
+        if not np.isfinite(images).all():
+            raise ValueError('fx returned NaN or Inf')
+        return images
+
+    def _observe(self, points: np.ndarray) -> np.ndarray:
+        images = self._hx(points)
+        want = (self.p, points.shape[1])
+        if not isinstance(images, np.ndarray) or images.shape != want:
+            raise ValueError(f'hx must return an array of shape {want}, got {np.shape(images)}')
+        if not np.isfinite(images).all():
+            raise ValueError('hx returned NaN or Inf')
+        return images
+
+    # ---- batch ---------------------------------------------------------------------------------------
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def filter(self, ys, us=None, Qs=None) -> FilterResult:
+        """Filter a whole sequence: ``ys`` (T, p), ``us`` a sequence of T inputs (or None), ``Qs`` (T, n, n).
+
+        Continues from the current state (call ``reset()`` first for a fresh run). Returns the filtered
+        means (T, n) and covariances (T, n, n).
+        """
+        ys = np.asarray(ys, dtype=float)
+        if ys.ndim == 1 and self.p == 1:
+            ys = ys[:, None]
+        if ys.ndim != 2 or ys.shape[1] != self.p:
+            raise ValueError(f'ys must have shape (T, {self.p}), got {ys.shape}')
+        T = ys.shape[0]
+        if us is not None and len(us) != T:
+            raise ValueError(f'us must have length T = {T}, got {len(us)}')
+        if Qs is not None:
+            Qs = np.asarray(Qs, dtype=float)
+            if Qs.shape != (T, self.n, self.n):
+                raise ValueError(f'Qs must have shape ({T}, {self.n}, {self.n}), got {Qs.shape}')
+        means = np.empty((T, self.n))
+        covs = np.empty((T, self.n, self.n))
+        for k in range(T):
+            estimate = self.step(ys[k], None if us is None else us[k], None if Qs is None else Qs[k])
+            means[k] = estimate.mean
+            covs[k] = estimate.cov
+        return FilterResult(means, covs)

@@ -1,0 +1,59 @@
+"""The unscented Kalman filter (additive noise, scaled sigma points, paper eq. (17)).
+
+Each step predicts through ``fx`` and then redraws sigma points of the prediction for ``hx``, so the
+process noise ``Q`` enters the innovation covariance; this is the UKF the RUKF reduces to for h = 1.
+"""
+import numpy as np
+
+from .filter_base import UnscentedFilterBase
+from .gaussian import GaussianEstimate
+from .linalg import solve_lower
+
+
+class UnscentedKalmanFilter(UnscentedFilterBase):
+    """UKF for ``x[k] = fx(x[k-1], u) + v``, ``y[k] = hx(x[k]) + w`` (see ``filter_base``).
+
+    Keywords: ``fx``, ``hx``, ``Q`` (n, n), ``R`` (p, p), ``x0`` (n,), ``P0`` (n, n); optional ``alpha``,
+    ``beta``, ``kappa`` (sigma-point scaling), ``dQ`` (extra process covariance added to every Q),
+    ``u_shape`` (declared shape of a numeric ``u``, checked on every step).
+    """
+
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
+        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
+
+        Returns the filtered estimate; also sets ``last_innovation`` (p,) and ``last_nis``.
+        Raises ``ValueError`` (state unchanged) on bad input or non-finite model output.
+        """
+        y = self._measurement(y)
+        self._check_input(u)
+        process_cov = self._process_cov(Q)
+        points = self._points
+        wm, wc = points.wm, points.wc
+
+        # Time update.
+        _, factor = self._factor(self._cov)
+        chi = points.from_factor(self._mean, factor)
+        images = self._propagate(chi, u)
+        mean_pred = images @ wm
+        dev = images - mean_pred[:, None]
+        cov_pred = (dev * wc) @ dev.T + process_cov
+        cov_pred = 0.5 * (cov_pred + cov_pred.T)
+
+        # Measurement update on sigma points redrawn from the prediction.
+        cov_pred, factor = self._factor(cov_pred)
+        chi = points.from_factor(mean_pred, factor)
+        obs = self._observe(chi)
+        y_pred = obs @ wm
+        dev_y_weighted = (obs - y_pred[:, None]) * wc
+        cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
+        cov_xy = (chi - mean_pred[:, None]) @ dev_y_weighted.T
+        cov_yy, factor_yy = self._factor(0.5 * (cov_yy + cov_yy.T))
+        innovation = y - y_pred
+        white_innovation = solve_lower(factor_yy, innovation)          # (p,)
+        gain_root = solve_lower(factor_yy, np.ascontiguousarray(cov_xy.T))  # (p, n): K = gain_root^T L^-1
+        mean = mean_pred + gain_root.T @ white_innovation
+        cov = cov_pred - gain_root.T @ gain_root
+        cov = 0.5 * (cov + cov.T)
+        self._commit(mean, cov, float(white_innovation @ white_innovation), innovation)
+        return GaussianEstimate(self._mean, self._cov)

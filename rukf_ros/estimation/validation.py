@@ -1,0 +1,112 @@
+"""Argument checks shared by the filters. Every failure is a ``ValueError`` that names the argument."""
+import math
+import numbers
+
+import numpy as np
+
+# Relative tolerance of the symmetry check of covariance arguments.
+SYMMETRY_RTOL = 1e-9
+
+
+def finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite float vector (size,); a scalar is accepted when size == 1."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a numeric vector, got {type(value).__name__}') from None
+    if array.ndim == 0 and size in (None, 1):
+        array = array.reshape(1)
+    if array.ndim != 1 or (size is not None and array.shape[0] != size) or array.shape[0] == 0:
+        want = f'({size},)' if size is not None else '(d,) with d >= 1'
+        raise ValueError(f'{name} must have shape {want}, got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} contains NaN or Inf')
+    return array
+
+
+def covariance(name: str, value, size: int, definite: bool = True) -> np.ndarray:
+    """``value`` as a symmetric (size, size) float matrix, positive definite (or semi-definite).
+
+    Symmetric within ``SYMMETRY_RTOL`` relative to its largest entry; returned symmetrised.
+    """
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a numeric matrix, got {type(value).__name__}') from None
+    if array.ndim == 0 and size == 1:
+        array = array.reshape(1, 1)
+    if array.shape != (size, size):
+        raise ValueError(f'{name} must have shape ({size}, {size}), got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} contains NaN or Inf')
+    scale = float(np.abs(array).max(initial=0.0))
+    if np.abs(array - array.T).max(initial=0.0) > SYMMETRY_RTOL * max(scale, 1e-300):
+        raise ValueError(f'{name} is not symmetric')
+    array = 0.5 * (array + array.T)
+    eigenvalues = np.linalg.eigvalsh(array)
+    if definite and eigenvalues[0] <= 0.0:
+        raise ValueError(f'{name} is not positive definite (smallest eigenvalue {eigenvalues[0]:.3g})')
+    if not definite and eigenvalues[0] < -SYMMETRY_RTOL * max(scale, 1e-300):
+        raise ValueError(f'{name} is not positive semi-definite (smallest eigenvalue {eigenvalues[0]:.3g})')
+    return array
+
+
+def step_covariance(name: str, value, size: int) -> np.ndarray:
+    """Cheap hot-path check of a per-step covariance: shape, finite, symmetric, non-negative diagonal.
+
+    (No eigenvalue test per step: a slightly indefinite matrix is repaired by the filter and counted.)
+    """
+    array = np.asarray(value, dtype=float)
+    if array.shape != (size, size):
+        raise ValueError(f'{name} must have shape ({size}, {size}), got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} contains NaN or Inf')
+    scale = float(np.abs(array).max())
+    if np.abs(array - array.T).max() > SYMMETRY_RTOL * max(scale, 1e-300):
+        raise ValueError(f'{name} is not symmetric')
+    if (np.diagonal(array) < 0.0).any():
+        raise ValueError(f'{name} is not positive semi-definite (negative diagonal entry)')
+    return array
+
+
+def finite_input(name: str, value, shape: tuple | None = None) -> None:
+    """Check an opaque control input: if it is numeric it must be finite (and of ``shape`` if given).
+
+    ``None`` and non-numeric objects pass (the filter forwards ``u`` to ``fx`` as given).
+    """
+    if value is None:
+        if shape is not None:
+            raise ValueError(f'{name} is required (shape {shape})')
+        return
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ValueError(f'{name} contains NaN or Inf')
+        if shape is not None and shape != ():
+            raise ValueError(f'{name} must have shape {shape}, got ()')
+        return
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        if shape is not None:
+            raise ValueError(f'{name} must be numeric with shape {shape}') from None
+        return  # opaque, non-numeric input: the model's business
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} contains NaN or Inf')
+    if shape is not None and array.shape != tuple(shape):
+        raise ValueError(f'{name} must have shape {tuple(shape)}, got {array.shape}')
+
+
+def finite_real(name: str, value, minimum: float | None = None, strict: bool = False) -> float:
+    """``value`` as a finite float, optionally ``> minimum`` (strict) or ``>= minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f'{name} must be a finite number, got {value!r}')
+    if minimum is not None and (value <= minimum if strict else value < minimum):
+        raise ValueError(f'{name} must be {">" if strict else ">="} {minimum}, got {value!r}')
+    return float(value)
+
+
+def positive_int(name: str, value, minimum: int = 1) -> int:
+    """``value`` as an int >= minimum."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f'{name} must be an integer >= {minimum}, got {value!r}')
+    return int(value)
