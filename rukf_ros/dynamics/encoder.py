@@ -1,0 +1,37 @@
+"""Incremental encoder: the angle quantised to whole counts."""
+import math
+
+import numpy as np
+
+__all__ = ['Encoder']
+
+
+class Encoder:
+    """Quantises an angle to ``counts_per_rev`` counts per revolution.
+
+    The reading is the nearest count (round half to even) times the resolution, so the quantisation
+    error is uniform on ``[-resolution/2, resolution/2]`` with variance ``resolution^2 / 12``
+    (``noise_variance``) and no bias -- the measurement noise an estimator should assume.
+    """
+
+    def __init__(self, counts_per_rev=4096):
+        if isinstance(counts_per_rev, bool) or int(counts_per_rev) != counts_per_rev or counts_per_rev < 1:
+            raise ValueError(f'counts_per_rev must be a positive integer, got {counts_per_rev!r}')
+        self.counts_per_rev = int(counts_per_rev)
+        self.resolution = 2.0 * math.pi / self.counts_per_rev
+        self.noise_variance = self.resolution ** 2 / 12.0
+
+    def counts(self, theta):
+        """Integer count(s) for angle(s) theta (rad); scalar -> int, array -> int64 array."""
+        theta_arr = np.asarray(theta, dtype=float)
+        if not np.all(np.isfinite(theta_arr)):
+            raise ValueError(f'theta must be finite, got {theta!r}')
+        counts = np.rint(theta_arr / self.resolution).astype(np.int64)
+        return int(counts) if counts.ndim == 0 else counts
+
+    def measure(self, theta):
+        """Quantised angle (rad): scalar -> float, array -> array of the same shape."""
+        return self.counts(theta) * self.resolution
+
+    def __repr__(self):
+        return f'Encoder(counts_per_rev={self.counts_per_rev})'

@@ -1,0 +1,184 @@
+"""DC motor with Stribeck friction, ``J dw/dt = u - F_f(w)``, ``dtheta/dt = w``, as a Filippov system.
+
+With state ``x = [theta, omega]`` the one discontinuity surface is ``sigma = omega`` (gradient
+``[0, 1]``); the base field is the ``omega < 0`` side (sign(omega) = -1) and the jump across the surface
+is ``Delta = [0, -2 s(omega) / J]`` with ``s(omega) = alpha0 + alpha1 exp(-(omega/omega_s)^2)``.
+Eq. (11) gives ``mu = (u + s - alpha2 omega) / (2 s)``, which at omega = 0 is inside [0, 1] exactly when
+``|u| <= alpha0 + alpha1`` -- the stick condition -- and the band of eq. (6) is
+``eps = dt (|u| + |alpha0 + alpha1|) / J``.
+
+``MotorPlant.advance`` integrates this with explicit Euler on internal substeps (zero-order hold on the
+torque) through a scalar fast path in plain floats; ``motor_filippov_system`` builds the same model on
+the general ``FilippovSystem`` and the tests prove the two equal to rounding.
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .filippov import DiscontinuitySurface, FilippovSystem
+from .friction import StribeckFriction
+
+__all__ = ['MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max']
+
+
+@dataclass(frozen=True)
+class MotorParameters:
+    """Inertia J (kg m^2), friction alpha = (alpha0, alpha1, alpha2), Stribeck velocity omega_s (rad/s)."""
+
+    J: float = 0.01
+    alpha: tuple = (0.3, 0.2, 0.02)
+    omega_s: float = 2.4
+
+    def __post_init__(self):
+        J = float(self.J)
+        if not (math.isfinite(J) and J > 0.0):
+            raise ValueError(f'J must be a finite positive inertia, got {self.J!r}')
+        alpha = tuple(float(a) for a in np.asarray(self.alpha, dtype=float).reshape(-1))
+        if len(alpha) != 3 or not all(math.isfinite(a) and a >= 0.0 for a in alpha):
+            raise ValueError(f'alpha must be three finite non-negative friction parameters, got {self.alpha!r}')
+        object.__setattr__(self, 'J', J)
+        object.__setattr__(self, 'alpha', alpha)
+        StribeckFriction(*alpha, omega_s=self.omega_s)          # validates omega_s
+        object.__setattr__(self, 'omega_s', float(self.omega_s))
+
+    @property
+    def friction(self):
+        return StribeckFriction(*self.alpha, omega_s=self.omega_s)
+
+    @property
+    def static_friction(self):
+        return self.alpha[0] + self.alpha[1]
+
+
+def motor_eps_max(params, dt, torque_bound):
+    """Eq. (6) for the motor: ``dt (|u|max + alpha0 + alpha1) / J`` (rad/s) for torques ``|u| <= torque_bound``."""
+    return float(dt) * (abs(float(torque_bound)) + params.static_friction) / params.J
+
+
+def motor_filippov_system(params=MotorParameters(), dt=1e-4, **options):
+    """The motor ``[theta, omega]`` on the general FilippovSystem; u = torque (scalar or (m,)).
+
+    ``options`` go to FilippovSystem (eps, attraction_gain, on_singular).
+    """
+    J = params.J
+    a0, a1, a2 = params.alpha
+    inv_ws = 1.0 / params.omega_s
+
+    def stribeck(omega):
+        return a0 + a1 * np.exp(-np.square(omega * inv_ws))
+
+    def f_orig(X, t, u):                                         # the omega < 0 side: sign(omega) = -1
+        omega = X[1]
+        return np.stack([omega, (u + stribeck(omega) - a2 * omega) / J])
+
+    def jump(X, t, u):
+        return np.stack([np.zeros(X.shape[1]), -2.0 * stribeck(X[1]) / J])
+
+    surface = DiscontinuitySurface(
+        sigma=lambda X: X[1].copy(),
+        gradient=lambda X: np.stack([np.zeros(X.shape[1]), np.ones(X.shape[1])]),
+        jump=jump, name='omega = 0')
+    return FilippovSystem(f_orig, [surface], dt, **options)
+
+
+class MotorPlant:
+    """The simulated motor: state ``[theta, omega]``, torque held constant over each ``advance``.
+
+    ``advance(torque, dt)`` takes ``ceil(dt / substep)`` equal Euler substeps of the Filippov field
+    (band of eq. (6) from the held torque, deadbeat attraction C = 1/h), so a stuck motor has
+    ``omega`` exactly at rounding level and its angle does not drift.
+    """
+
+    def __init__(self, params=MotorParameters(), substep=1e-4):
+        if not isinstance(params, MotorParameters):
+            raise ValueError(f'params must be MotorParameters, got {type(params).__name__}')
+        substep = float(substep)
+        if not (math.isfinite(substep) and substep > 0.0):
+            raise ValueError(f'substep must be a finite positive time step, got {substep!r}')
+        self.params = params
+        self.substep = substep
+        self.reset()
+
+    def reset(self, theta=0.0, omega=0.0):
+        theta, omega = float(theta), float(omega)
+        if not (math.isfinite(theta) and math.isfinite(omega)):
+            raise ValueError(f'reset state must be finite, got theta={theta!r}, omega={omega!r}')
+        self._theta = theta
+        self._omega = omega
+        self._torque = 0.0
+        self._last_h = self.substep
+        self.time = 0.0
+
+    @property
+    def state(self):
+        """(2,) array ``[theta, omega]`` (a copy)."""
+        return np.array([self._theta, self._omega])
+
+    @property
+    def theta(self):
+        return self._theta
+
+    @property
+    def omega(self):
+        return self._omega
+
+    def _mu(self, omega, torque, s, eps):
+        """Filippov weight of the omega > 0 side and whether the motor is sliding (stuck)."""
+        if abs(omega) < eps and s != 0.0:
+            mu = (torque + s - self.params.alpha[2] * omega) / (2.0 * s)
+            if 0.0 <= mu <= 1.0:
+                return mu, True
+            return (1.0 if mu > 0.0 else 0.0), False
+        return (1.0 if omega > 0.0 else 0.0 if omega < 0.0 else 0.5), False
+
+    def advance(self, torque, dt):
+        """Integrate over dt (s) with the torque (N m) held; returns the new state (2,)."""
+        torque, dt = float(torque), float(dt)
+        if not math.isfinite(torque):
+            raise ValueError(f'torque must be finite, got {torque!r}')
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ValueError(f'dt must be finite and >= 0, got {dt!r}')
+        self._torque = torque
+        if dt == 0.0:
+            return self.state
+        steps = max(1, math.ceil(dt / self.substep - 1e-9))
+        h = dt / steps
+        self._last_h = h
+        J = self.params.J
+        a0, a1, a2 = self.params.alpha
+        inv_ws = 1.0 / self.params.omega_s
+        eps = h * (abs(torque) + abs(a0 + a1)) / J
+        exp = math.exp
+        theta, omega = self._theta, self._omega
+        for _ in range(steps):
+            r = omega * inv_ws
+            s = a0 + a1 * exp(-(r * r))
+            num = torque + s - a2 * omega
+            if abs(omega) < eps and s != 0.0:
+                mu = num / (2.0 * s)
+                if 0.0 <= mu <= 1.0:                             # stuck: averaged field + attraction
+                    acc = (num - 2.0 * s * mu) / J - omega / h
+                else:                                            # breaks away / passes through
+                    acc = (num - (2.0 * s if mu > 0.0 else 0.0)) / J
+            else:                                                # slipping: eq. (29) on its side
+                acc = (num - (2.0 * s if omega > 0.0 else 0.0 if omega < 0.0 else s)) / J
+            theta += h * omega
+            omega += h * acc
+        self._theta, self._omega = theta, omega
+        self.time += dt
+        return self.state
+
+    def friction_torque(self, torque=None):
+        """Friction torque (N m) the Filippov field applies now under ``torque`` (default: the last held).
+
+        Eq. (29) while slipping; while stuck the torque that holds the motor (``u - alpha2 omega``,
+        i.e. ``u``) -- not eq. (29)'s zero at omega = 0.
+        """
+        torque = self._torque if torque is None else float(torque)
+        a0, a1, a2 = self.params.alpha
+        omega = self._omega
+        s = a0 + a1 * math.exp(-(omega / self.params.omega_s) ** 2)
+        eps = self._last_h * (abs(torque) + abs(a0 + a1)) / self.params.J
+        mu, _ = self._mu(omega, torque, s, eps)
+        return s * (2.0 * mu - 1.0) + a2 * omega

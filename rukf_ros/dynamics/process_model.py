@@ -1,0 +1,212 @@
+"""The estimator's process model F(X, u): one Euler step of the motor's Filippov field.
+
+Layouts (``layout=``):
+- ``'theta_omega_alpha'``: x = [theta, omega, alpha0, alpha1, alpha2], measurement the angle;
+- ``'omega_alpha'`` (the paper's): x = [omega, alpha0, alpha1, alpha2], measurement omega.
+The friction parameters are random walks (constant in F; their drift is in ``process_noise``). The
+model's Stribeck velocity ``omega_s`` is a parameter: 2.4 is the unbiased basis, 0.01 the biased one.
+
+The field per column j is the motor's (see ``motor.py``) with that column's own alpha, so the surface
+``sigma = omega`` has jump ``-2 s_j(omega) / J``, ``s_j = alpha0_j + alpha1_j exp(-(omega/omega_s)^2)``, the
+closed-form eq. (11) weight ``mu_j = (u + s_j - alpha2_j omega) / (2 s_j)`` and the local eq. (6) band
+``eps_j = h (|u| + |alpha0_j + alpha1_j|) / J`` for the substep h. ``__call__`` evaluates this with a few
+numpy operations on whole rows; ``filippov_system(dt)`` builds the same model on the general
+``FilippovSystem`` and the tests prove the two equal to rounding.
+
+Sigma points with negative or zero friction parameters: the field stays finite. With ``s_j < 0`` the
+jump points away from the surface (physically meaningless "negative friction"); the formulas are still
+finite and the same rules apply. With ``s_j == 0`` exactly the jump vanishes, eq. (11) is singular and
+the column takes the eq. (8) sign rule -- the same documented fallback as the general system, which for a
+zero jump gives the continuous field ``(u - alpha2 omega) / J``. Non-finite states raise ValueError.
+"""
+import math
+
+import numpy as np
+
+from .filippov import DiscontinuitySurface, FilippovSystem
+
+__all__ = ['MotorProcessModel']
+
+_LAYOUTS = {
+    'theta_omega_alpha': ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2'),
+    'omega_alpha': ('omega', 'alpha0', 'alpha1', 'alpha2'),
+}
+
+
+def _positive(name, value):
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f'{name} must be finite and positive, got {value!r}')
+    return value
+
+
+def _non_negative(name, value, size):
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (size,)).copy()
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0.0)):
+        raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+    return arr
+
+
+class MotorProcessModel:
+    """F(X (n,m), u) -> (n,m) for the motor with friction parameters in the state.
+
+    J (kg m^2), omega_s (rad/s, the model's Stribeck velocity), dt nominal step (s), max_substep (s):
+    a step longer than this is split into ``ceil(dt / max_substep)`` equal Euler substeps.
+    Spectral densities of the continuous process noise (``process_noise``): q_theta (rad^2/s) white
+    noise on dtheta/dt, q_omega (rad^2/s^3) white noise on domega/dt, q_alpha (3,) or scalar
+    (N^2 m^2/s) random-walk rates of alpha0..alpha2.
+    """
+
+    def __init__(self, J=0.01, omega_s=2.4, dt=1e-3, max_substep=1e-3, layout='theta_omega_alpha', *,
+                 q_theta=1e-8, q_omega=1e-2, q_alpha=(1e-4, 1e-4, 1e-6)):
+        if layout not in _LAYOUTS:
+            raise ValueError(f'layout must be one of {sorted(_LAYOUTS)}, got {layout!r}')
+        self.J = _positive('J', J)
+        self.omega_s = _positive('omega_s', omega_s)
+        self.dt = _positive('dt', dt)
+        self.max_substep = _positive('max_substep', max_substep)
+        self.layout = layout
+        self.state_names = _LAYOUTS[layout]
+        self.n = len(self.state_names)
+        self.q_theta = float(_non_negative('q_theta', q_theta, 1)[0])
+        self.q_omega = float(_non_negative('q_omega', q_omega, 1)[0])
+        self.q_alpha = _non_negative('q_alpha', q_alpha, 3)
+        self._has_theta = layout == 'theta_omega_alpha'
+        self._iw = 1 if self._has_theta else 0                   # row of omega; alpha follows it
+        self._inv_ws = 1.0 / self.omega_s
+        self.p = 1
+        self.measurement_names = ('theta',) if self._has_theta else ('omega',)
+
+    # -- input handling ----------------------------------------------------------------------------
+    def _split_input(self, u):
+        if isinstance(u, tuple):
+            if len(u) != 2:
+                raise ValueError(f'u must be torque or (torque, dt), got a tuple of length {len(u)}')
+            torque, dt = u
+            dt = float(dt)
+            if not (math.isfinite(dt) and dt >= 0.0):
+                raise ValueError(f'dt in u=(torque, dt) must be finite and >= 0, got {dt!r}')
+        else:
+            torque, dt = u, self.dt
+        if torque is None:
+            raise ValueError('u must carry a torque (N m), got None')
+        if isinstance(torque, (float, int)):
+            torque = float(torque)
+            if not math.isfinite(torque):
+                raise ValueError(f'torque must be finite, got {torque!r}')
+            abs_torque = abs(torque)
+        else:
+            torque = np.asarray(torque, dtype=float)
+            if torque.ndim > 1 or not np.all(np.isfinite(torque)):
+                raise ValueError(f'torque must be a finite scalar or (m,) array, got shape {torque.shape}')
+            abs_torque = np.abs(torque)
+        return torque, abs_torque, dt
+
+    def _check_state(self, X):
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[0] != self.n:
+            raise ValueError(f'X must have shape ({self.n}, m) for layout {self.layout!r}, got {X.shape}')
+        if not np.isfinite(X).all():
+            raise ValueError('X contains NaN/Inf')
+        return X
+
+    # -- F -----------------------------------------------------------------------------------------
+    def __call__(self, X, u):
+        """One step of length dt (nominal, or the dt in ``u = (torque, dt)``): X (n,m) -> (n,m)."""
+        X = self._check_state(X)
+        torque, abs_torque, dt = self._split_input(u)
+        out = X.copy()
+        if dt == 0.0:
+            return out
+        steps = max(1, math.ceil(dt / self.max_substep - 1e-9))
+        h = dt / steps
+        iw = self._iw
+        a0, a1, a2 = X[iw + 1], X[iw + 2], X[iw + 3]
+        J = self.J
+        eps = (abs_torque + np.abs(a0 + a1)) * (h / J)           # local eq. (6), per column
+        theta = X[0] if self._has_theta else None
+        omega = X[iw]
+        for _ in range(steps):
+            s = a0 + a1 * np.exp(-np.square(omega * self._inv_ws))
+            num = torque - a2 * omega + s                       # J (f_orig)_omega
+            two_s = 2.0 * s                                     # -J Delta_omega
+            # 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside), written
+            # without the division so that s == 0 (singular, Delta = 0) needs no special case.
+            lo = np.minimum(two_s, 0.0)
+            hi = np.maximum(two_s, 0.0)
+            in_band = np.minimum(np.maximum(num, lo), hi)
+            band = np.abs(omega) < eps
+            jump_part = np.where(band, in_band, s * (np.sign(omega) + 1.0))   # -J Delta mu
+            sliding = band & (in_band == num) & (s != 0.0)
+            if theta is not None:
+                theta = theta + h * omega
+            # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
+            # omega to the surface in this step.
+            omega = np.where(sliding, 0.0, omega) + (num - jump_part) * (h / J)
+        if theta is not None:
+            out[0] = theta
+        out[iw] = omega
+        return out
+
+    def measure(self, X):
+        """H(X (n,m)) -> (1,m): the angle (theta layout) or omega (the paper's layout)."""
+        X = np.asarray(X, dtype=float)
+        return X[0:1].copy()
+
+    def process_noise(self, dt=None):
+        """(n,n) Q for a step of dt (default the nominal): the integrated continuous white noise.
+
+        theta/omega block for white noise q_omega on domega/dt plus q_theta on dtheta/dt:
+        ``[[q_theta dt + q_omega dt^3/3, q_omega dt^2/2], [q_omega dt^2/2, q_omega dt]]``; alpha: q_alpha dt.
+        """
+        dt = self.dt if dt is None else float(dt)
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ValueError(f'dt must be finite and >= 0, got {dt!r}')
+        Q = np.zeros((self.n, self.n))
+        iw = self._iw
+        if self._has_theta:
+            Q[0, 0] = self.q_theta * dt + self.q_omega * dt ** 3 / 3.0
+            Q[0, 1] = Q[1, 0] = self.q_omega * dt ** 2 / 2.0
+        Q[iw, iw] = self.q_omega * dt
+        Q[iw + 1:, iw + 1:] = np.diag(self.q_alpha * dt)
+        return Q
+
+    def friction(self, X):
+        """Eq. (29) at each column with its own alpha: X (n,m) -> (m,) (N m)."""
+        X = np.asarray(X, dtype=float)
+        iw = self._iw
+        omega = X[iw]
+        sign = np.sign(omega)
+        return (X[iw + 1] + X[iw + 2] * np.exp(-np.square(omega * self._inv_ws))) * sign + X[iw + 3] * omega
+
+    # -- the same model on the general machinery (for tests and as a reference) -------------------
+    def filippov_system(self, dt=None, **options):
+        """The model's field on FilippovSystem for the Euler step dt (default: the substep of the nominal
+        step); ``F(X, torque)`` with one substep equals ``X + dt * system.field(X, 0, torque)``."""
+        if dt is None:
+            dt = self.dt / max(1, math.ceil(self.dt / self.max_substep - 1e-9))
+        iw, J, inv_ws, has_theta = self._iw, self.J, self._inv_ws, self._has_theta
+
+        def stribeck(X):
+            return X[iw + 1] + X[iw + 2] * np.exp(-np.square(X[iw] * inv_ws))
+
+        def f_orig(X, t, u):                                     # omega < 0 side
+            f = np.zeros_like(X)
+            if has_theta:
+                f[0] = X[iw]
+            f[iw] = (u - X[iw + 3] * X[iw] + stribeck(X)) / J
+            return f
+
+        def jump(X, t, u):
+            d = np.zeros_like(X)
+            d[iw] = -2.0 * stribeck(X) / J
+            return d
+
+        def gradient(X):
+            g = np.zeros_like(X)
+            g[iw] = 1.0
+            return g
+
+        surface = DiscontinuitySurface(sigma=lambda X: X[iw].copy(), gradient=gradient, jump=jump,
+                                       name='omega = 0')
+        return FilippovSystem(f_orig, [surface], dt, **options)
