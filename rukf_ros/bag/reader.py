@@ -1,0 +1,126 @@
+"""Read a rosbag2 MCAP bag written by the recorder (or by rosbag2 itself).
+
+:class:`BagReader` validates ``metadata.yaml`` the way Jazzy does, checks that every listed file exists
+and that its channels agree with the metadata, and streams messages in file order (the recorder's
+receive order) through :class:`~rukf_ros.bag.mcap_scan.McapScanner`. :meth:`BagReader.joint_states`
+turns JointState topics into numpy arrays with the fast codec, the path ``replay`` and ``plot`` use.
+Every problem is a :class:`BagError` naming the file.
+"""
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import joint_state_cdr
+from . import metadata as md
+from .errors import BagError
+from .mcap_scan import McapScanner
+from .types import JOINT_STATE
+
+
+@dataclass
+class JointStateSeries:
+    """One JointState topic as arrays. Shapes: ``stamp``/``log_time`` (T,) in seconds; ``position``,
+    ``velocity``, ``effort`` (T, k) with k the widest message (shorter rows padded with NaN); ``name``
+    the joint names of the first message; ``stamp_ns``/``log_time_ns`` the exact int64 times."""
+    topic: str
+    name: Tuple[str, ...]
+    stamp: np.ndarray
+    log_time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    stamp_ns: np.ndarray
+    log_time_ns: np.ndarray
+
+    def __len__(self):
+        return len(self.stamp)
+
+    def column(self, field: str, joint: str) -> np.ndarray:
+        """Values of ``field`` ('position'|'velocity'|'effort') for the joint named ``joint``."""
+        if joint not in self.name:
+            raise KeyError(f'{self.topic} has no joint {joint!r} (names: {", ".join(self.name)})')
+        return getattr(self, field)[:, self.name.index(joint)]
+
+
+class BagReader:
+    """Open a bag directory (the one holding ``metadata.yaml``)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.metadata = md.load(self.path)
+        self.metadata_path = self.path / md.METADATA_FILE
+        if self.metadata.storage_identifier != 'mcap':
+            raise BagError(self.metadata_path,
+                           f'storage {self.metadata.storage_identifier!r} is not supported (only mcap)')
+        if not self.metadata.files:
+            raise BagError(self.metadata_path, 'lists no storage files')
+        for f in self.metadata.files:
+            if not (self.path / f.path).is_file():
+                raise BagError(self.path / f.path, 'listed in metadata.yaml but missing')
+
+    @property
+    def topics(self) -> List[md.TopicRecord]:
+        return self.metadata.topics
+
+    @property
+    def files(self) -> List[Path]:
+        return [self.path / f.path for f in self.metadata.files]
+
+    def require(self, topic: str, msgtype: str = JOINT_STATE) -> md.TopicRecord:
+        """The topic's record; a :class:`BagError` if it is absent or of another type."""
+        record = self.metadata.topic(topic)
+        if record is None:
+            have = ', '.join(t.name for t in self.topics) or 'none'
+            raise BagError(self.path, f'no topic {topic} (topics: {have})')
+        if record.type != msgtype:
+            raise BagError(self.path, f'topic {topic} has type {record.type}, expected {msgtype}')
+        return record
+
+    def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, int, memoryview]]:
+        """Yield ``(topic, log_time_ns, data)`` in file order; ``data`` is valid until the next item."""
+        wanted = None if topics is None else set(topics)
+        types = {t.name: t.type for t in self.topics}
+        for path in self.files:
+            scanner = McapScanner(path, strict=True)
+            checked = set()
+            for channel, log_time, _, data in scanner.messages():
+                if channel.id not in checked:
+                    self._check_channel(path, scanner, channel, types)
+                    checked.add(channel.id)
+                if wanted is None or channel.topic in wanted:
+                    yield channel.topic, log_time, data
+
+    def _check_channel(self, path, scanner, channel, types):
+        if channel.topic not in types:
+            raise BagError(path, f'holds topic {channel.topic} that metadata.yaml does not list '
+                                 f'(run `rukf-bag recover`)')
+        schema = scanner.state.schemas.get(channel.schema_id)
+        stored = schema.name if schema else '<no schema>'
+        if stored != types[channel.topic]:
+            raise BagError(path, f'topic {channel.topic} has type {stored} in the file but '
+                                 f'{types[channel.topic]} in metadata.yaml')
+
+    def joint_states(self, topics: Sequence[str]) -> Dict[str, JointStateSeries]:
+        """Read the given JointState topics in one pass. A message that does not decode is a
+        :class:`BagError` (a corrupted bag), not silently dropped."""
+        for topic in topics:
+            self.require(topic, JOINT_STATE)
+        raw = {t: [] for t in topics}
+        logs = {t: [] for t in topics}
+        for topic, log_time, data in self.messages(topics):
+            raw[topic].append(bytes(data))
+            logs[topic].append(log_time)
+        out = {}
+        for topic in topics:
+            try:
+                batch = joint_state_cdr.decode_batch(raw[topic])
+            except ValueError as exc:
+                raise BagError(self.path, f'a {topic} message does not decode as JointState: {exc}') from None
+            log_ns = np.array(logs[topic], dtype=np.int64)
+            out[topic] = JointStateSeries(topic=topic, name=batch.name, stamp=batch.stamp_ns * 1e-9,
+                                          log_time=log_ns * 1e-9, position=batch.position,
+                                          velocity=batch.velocity, effort=batch.effort,
+                                          stamp_ns=batch.stamp_ns, log_time_ns=log_ns)
+        return out

@@ -1,0 +1,206 @@
+"""Write a rosbag2 bag: a directory with ``metadata.yaml`` (version 9) and one or more ``.mcap`` files.
+
+Layout and records follow rosbag2 Jazzy's MCAP storage: profile ``ros2``; one schema per type
+(encoding ``ros2msg``, name ``pkg/msg/Type``, the concatenated definition); one channel per topic
+(encoding ``cdr``, metadata ``offered_qos_profiles`` as a YAML string and ``topic_type_hash``); each
+message with ``log_time`` = receive time and ``publish_time`` = send time; files
+``<bag name>_<i>.mcap``; at close a ``rosbag2`` metadata record and the summary section.
+
+Durability: messages go into small chunks that are closed, flushed and fsync'ed every
+``flush_interval`` seconds (and whenever a chunk is full), so a SIGKILL or power loss costs at most the
+chunk being filled. ``metadata.yaml`` is written when the bag opens (topics, zero counts), on every file
+split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
+"""
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import yaml
+from mcap.writer import CompressionType, Writer as McapWriter
+
+from . import metadata as md
+from .types import message_definition, type_hash as jazzy_type_hash
+
+COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
+
+
+@dataclass
+class _Topic:
+    record: md.TopicRecord
+    channel_id: int = 0     # in the current file
+    sequence: int = 0
+
+
+class BagWriter:
+    """Create a new bag directory and write serialized messages into it.
+
+    :param path: bag directory to create (must not exist, or be empty).
+    :param compression: MCAP chunk compression, ``'zstd'``, ``'lz4'`` or ``'none'``.
+    :param chunk_size: bytes of messages per chunk before it is closed.
+    :param flush_interval: seconds between forced chunk flushes (bounds the loss on a crash); 0 = only
+        when chunks fill up.
+    :param max_file_size: split to a new ``.mcap`` file past this many bytes (0 = never).
+    :param max_file_duration: split when a file spans this many seconds of log time (0 = never).
+    :param fsync: fsync the file on every flush (survives power loss, not only a killed process).
+    """
+
+    def __init__(self, path, *, compression: str = 'zstd', chunk_size: int = 256 * 1024,
+                 flush_interval: float = 0.5, max_file_size: int = 0, max_file_duration: float = 0.0,
+                 fsync: bool = True, custom_data: Optional[Dict[str, str]] = None, clock=time.monotonic):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}')
+        for name, value in (('chunk_size', chunk_size), ('flush_interval', flush_interval),
+                            ('max_file_size', max_file_size), ('max_file_duration', max_file_duration)):
+            if value < 0:
+                raise ValueError(f'{name} must be >= 0, got {value!r}')
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise ValueError(f'{self.path} exists already and is not an empty directory')
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._compression = COMPRESSIONS[compression]
+        self._chunk_size = int(chunk_size)
+        self._flush_interval = float(flush_interval)
+        self._max_file_size = int(max_file_size)
+        self._max_file_duration_ns = int(max_file_duration * 1e9)
+        self._fsync = fsync
+        self._clock = clock
+        self._topics: List[_Topic] = []
+        self._by_name: Dict[str, int] = {}
+        self.metadata = md.BagMetadata(custom_data=dict(custom_data or {}))
+        self._stream = None
+        self._mcap: Optional[McapWriter] = None
+        self._file: Optional[md.FileRecord] = None
+        self._schema_ids: Dict[str, int] = {}
+        self._last_flush = clock()
+        self._closed = False
+        self._open_file()
+
+    # -- topics and messages --------------------------------------------------------------------------
+
+    def add_topic(self, name: str, msgtype: str, offered_qos_profiles: Sequence[dict] = (),
+                  type_hash: Optional[str] = None) -> int:
+        """Register a topic; returns the id to pass to :meth:`write`. ``type_hash`` defaults to the Jazzy
+        RIHS01 hash of ``msgtype`` (pass the one the publisher advertised when it is known)."""
+        self._check_open()
+        if name in self._by_name:
+            raise ValueError(f'topic {name!r} is registered already')
+        record = md.TopicRecord(name=name, type=msgtype,
+                                type_description_hash=type_hash or jazzy_type_hash(msgtype),
+                                offered_qos_profiles=[dict(q) for q in offered_qos_profiles])
+        topic = _Topic(record)
+        self._topics.append(topic)
+        self._by_name[name] = len(self._topics) - 1
+        self.metadata.topics.append(record)
+        self._register(topic)
+        md.write(self.path, self.metadata)
+        return len(self._topics) - 1
+
+    def topic_id(self, name: str) -> int:
+        return self._by_name[name]
+
+    def write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int] = None):
+        """Append one serialized message (``log_time_ns`` = receive time)."""
+        self._check_open()
+        topic = self._topics[topic_id]
+        log_time_ns = int(log_time_ns)
+        if (self._max_file_duration_ns and self._file.message_count
+                and log_time_ns - self._file.starting_time >= self._max_file_duration_ns):
+            self._split()
+        topic.sequence += 1
+        self._mcap.add_message(channel_id=topic.channel_id, log_time=log_time_ns, data=data,
+                               publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
+                               sequence=topic.sequence & 0xFFFFFFFF)
+        topic.record.message_count += 1
+        f = self._file
+        if f.message_count == 0:
+            f.starting_time, f.duration = log_time_ns, 0
+        else:
+            end = max(f.starting_time + f.duration, log_time_ns)
+            f.starting_time = min(f.starting_time, log_time_ns)
+            f.duration = end - f.starting_time
+        f.message_count += 1
+        if self._max_file_size and self._stream.tell() >= self._max_file_size:
+            self._split()
+        else:
+            self.flush_if_due()
+
+    def flush_if_due(self):
+        """Flush if ``flush_interval`` has passed since the last flush (call it from a timer too)."""
+        if self._flush_interval and not self._closed and self._clock() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def flush(self):
+        """Close the open chunk and push it to disk."""
+        self._check_open()
+        self._mcap.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._last_flush = self._clock()
+
+    def close(self):
+        """Finish the current file (summary section, footer) and write the final metadata.yaml."""
+        if self._closed:
+            return
+        self.metadata.custom_data.pop('rukf_ros.state', None)
+        self._finish_file()
+        self._closed = True
+        md.write(self.path, self.metadata)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def message_counts(self) -> Dict[str, int]:
+        return {t.record.name: t.record.message_count for t in self._topics}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- files ----------------------------------------------------------------------------------------
+
+    def _check_open(self):
+        if self._closed:
+            raise ValueError(f'bag {self.path} is closed')
+
+    def _open_file(self):
+        name = f'{self.path.name}_{len(self.metadata.files)}.mcap'
+        self._stream = open(self.path / name, 'xb')
+        self._mcap = McapWriter(self._stream, chunk_size=self._chunk_size, compression=self._compression)
+        self._mcap.start(profile='ros2', library=LIBRARY)
+        self._file = md.FileRecord(path=name)
+        self.metadata.files.append(self._file)
+        self.metadata.custom_data['rukf_ros.state'] = 'recording'
+        self._schema_ids = {}
+        for topic in self._topics:
+            self._register(topic)
+        md.write(self.path, self.metadata)
+        self._last_flush = self._clock()
+
+    def _register(self, topic: _Topic):
+        rec = topic.record
+        if rec.type not in self._schema_ids:
+            self._schema_ids[rec.type] = self._mcap.register_schema(
+                name=rec.type, encoding='ros2msg', data=message_definition(rec.type).encode())
+        qos_text = yaml.safe_dump(rec.offered_qos_profiles, sort_keys=False) if rec.offered_qos_profiles else ''
+        topic.channel_id = self._mcap.register_channel(
+            topic=rec.name, message_encoding=rec.serialization_format, schema_id=self._schema_ids[rec.type],
+            metadata={'offered_qos_profiles': qos_text, 'topic_type_hash': rec.type_description_hash})
+
+    def _finish_file(self):
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
+            self.metadata.to_yaml()['rosbag2_bagfile_information'], sort_keys=False)})
+        self._mcap.finish()
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+        self._stream.close()
+
+    def _split(self):
+        self._finish_file()
+        self._open_file()
