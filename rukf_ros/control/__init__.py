@@ -1,0 +1,1 @@
+"""Reference trajectory and the PD + friction-compensation law (numpy only, no rclpy)."""

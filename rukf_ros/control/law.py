@@ -1,0 +1,117 @@
+"""Controller law of the paper's Fig. 2: PD on the estimated state plus adaptive friction compensation.
+
+    u = J alpha_r + kp (theta_r - theta_hat) + kd (omega_r - omega_hat) + F_f(omega_c; alpha_hat, omega_s)
+    u_applied = clip(u, -torque_limit, +torque_limit)
+
+``F_f`` is the Stribeck model of eq. (29) with the *estimator's* Stribeck velocity (2.4 unbiased, 0.01
+biased) and the estimated parameters; ``omega_c`` is the estimated velocity (the paper's choice) or the
+reference velocity (smooth, no sign chattering from a noisy estimate near zero). The offline experiment
+and the ROS controller node both call :class:`FrictionCompensatingPD`, so the law lives only here.
+"""
+from dataclasses import dataclass, fields
+from typing import NamedTuple
+
+import numpy as np
+
+from rukf_ros.dynamics.friction import friction_torque
+
+COMPENSATION_VELOCITIES = ('estimate', 'reference')
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """PD gains, saturation and compensation switches.
+
+    Defaults: a closed-loop natural frequency of about 60 rad/s, damping ~1 on ``J = 0.01 kg m^2``
+    (``kp = J wn^2``, ``kd = 2 zeta J wn``), and a 5 N m limit (about 4x the peak torque the paper's
+    reference needs). See docs/paper_report/report.md for how they were chosen.
+    """
+
+    kp: float = 36.0          # N m / rad
+    kd: float = 1.2           # N m s / rad
+    torque_limit: float = 5.0  # N m, symmetric saturation
+    compensation: bool = True
+    compensation_velocity: str = 'estimate'
+    feedforward: bool = True   # add J * alpha_r
+
+    def __post_init__(self):
+        for name in ('kp', 'kd', 'torque_limit'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f'{name} must be a number, got {value!r}')
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        if self.torque_limit <= 0:
+            raise ValueError(f'torque_limit must be > 0, got {self.torque_limit!r}')
+        if self.compensation_velocity not in COMPENSATION_VELOCITIES:
+            raise ValueError(f'compensation_velocity must be one of {COMPENSATION_VELOCITIES}, '
+                             f'got {self.compensation_velocity!r}')
+        for name in ('compensation', 'feedforward'):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f'{name} must be a bool, got {getattr(self, name)!r}')
+
+    @classmethod
+    def field_names(cls):
+        return tuple(f.name for f in fields(cls))
+
+
+class ControlOutput(NamedTuple):
+    """One control step (N m). ``torque`` is what is applied (after saturation);
+    ``feedback`` the PD part, ``compensation`` the friction estimate added, ``feedforward`` ``J alpha_r``,
+    ``saturated`` whether the limit was hit."""
+
+    torque: float
+    feedback: float
+    compensation: float
+    feedforward: float
+    saturated: bool
+
+
+class FrictionCompensatingPD:
+    """``u = J alpha_r + PD(reference - estimate) + F_f(omega_c; alpha_hat)``, saturated.
+
+    Args:
+        gains: :class:`ControllerGains`.
+        J: moment of inertia used for the feed-forward (kg m^2).
+        omega_s: Stribeck velocity of the compensation model (rad/s), normally the estimator's.
+    """
+
+    def __init__(self, gains: ControllerGains, J: float, omega_s: float):
+        if not isinstance(gains, ControllerGains):
+            raise ValueError(f'gains must be a ControllerGains, got {type(gains).__name__}')
+        if not (np.isfinite(J) and J > 0):
+            raise ValueError(f'J must be finite and > 0, got {J!r}')
+        if not (np.isfinite(omega_s) and omega_s > 0):
+            raise ValueError(f'omega_s must be finite and > 0, got {omega_s!r}')
+        self.gains = gains
+        self.J = float(J)
+        self.omega_s = float(omega_s)
+
+    def torque(self, theta_r, omega_r, alpha_r, theta_hat, omega_hat, alpha_hat) -> ControlOutput:
+        """Control torque for one sample.
+
+        Args:
+            theta_r, omega_r, alpha_r: reference angle (rad), velocity (rad/s), acceleration (rad/s^2).
+            theta_hat, omega_hat: estimated angle and velocity.
+            alpha_hat: estimated friction parameters ``[alpha0, alpha1, alpha2]``, shape (3,).
+        Raises:
+            ValueError: if any input is not finite or ``alpha_hat`` is not of shape (3,).
+        """
+        alpha_hat = np.asarray(alpha_hat, dtype=float)
+        if alpha_hat.shape != (3,):
+            raise ValueError(f'alpha_hat must have shape (3,), got {alpha_hat.shape}')
+        scalars = (theta_r, omega_r, alpha_r, theta_hat, omega_hat)
+        if not (np.all(np.isfinite(scalars)) and np.all(np.isfinite(alpha_hat))):
+            raise ValueError('controller inputs must be finite (reference, estimate and alpha_hat)')
+        g = self.gains
+        feedback = g.kp * (theta_r - theta_hat) + g.kd * (omega_r - omega_hat)
+        feedforward = self.J * alpha_r if g.feedforward else 0.0
+        if g.compensation:
+            omega_c = omega_hat if g.compensation_velocity == 'estimate' else omega_r
+            compensation = float(friction_torque(np.array([float(omega_c)]), alpha_hat, self.omega_s)[0])
+        else:
+            compensation = 0.0
+        demanded = feedforward + feedback + compensation
+        applied = min(max(demanded, -g.torque_limit), g.torque_limit)
+        return ControlOutput(float(applied), float(feedback), compensation, float(feedforward),
+                             applied != demanded)

@@ -1,0 +1,249 @@
+"""``rukf-experiment``: the paper's Section 4 closed loop, offline (no ROS).
+
+    rukf-experiment run   [--estimator rukf|ukf] [--horizon 4] [--omega-s 2.4] [--duration 400]
+                          [--seed 0] [--output runs] [--no-compensation] [--decimate 1]
+    rukf-experiment paper [--seeds 5] [--duration 400] [--horizon 4] [--jobs 2]
+                          [--output runs/paper] [--report-dir docs/paper_report]
+    rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report]
+
+``run`` simulates one configuration and writes ``<output>/<label>.npz`` (the trace, 1-D columns: load
+with ``dict(np.load(path))`` or ``pandas.DataFrame(dict(np.load(path)))``) and ``<label>.json`` (settings
+and summary). ``paper`` runs UKF and RUKF, unbiased (``omega_s = 2.4``) and biased (``0.01``), over the
+given seeds in parallel, and writes the markdown report with its figures. ``report`` rebuilds the report
+from the runs a previous ``paper`` saved. Bad options exit with status 2 and a one-line message.
+"""
+import os
+
+# The filters' matrices are at most ~20x20: BLAS threads buy nothing there and contend with the
+# parallel runs of `paper` (2 workers on a 2-core machine). Must precede the first numpy import.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from rukf_ros.experiment.friction_estimator import ESTIMATORS  # noqa: E402
+
+UNBIASED_OMEGA_S = 2.4
+BIASED_OMEGA_S = 0.01
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse, but errors are one line (``prog: error: message``) with exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
+    return value
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
+    return value
+
+
+def _non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {text!r}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(prog='rukf-experiment', description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_OneLineParser,
+                                metavar='{run,paper,report}')
+
+    run = sub.add_parser('run', help='one closed-loop run')
+    run.add_argument('--estimator', choices=ESTIMATORS, default='rukf', help='filter (default rukf)')
+    run.add_argument('--horizon', type=_positive_int, default=4, help='RUKF window length h (default 4)')
+    run.add_argument('--omega-s', type=_positive_float, default=UNBIASED_OMEGA_S,
+                     help=f"estimator's Stribeck velocity: {UNBIASED_OMEGA_S} unbiased, "
+                          f'{BIASED_OMEGA_S} biased (default {UNBIASED_OMEGA_S})')
+    run.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
+    run.add_argument('--seed', type=_non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
+    run.add_argument('--output', type=Path, default=Path('runs'), help='output folder (default runs/)')
+    run.add_argument('--no-compensation', action='store_true', help='PD only, no friction compensation')
+    run.add_argument('--decimate', type=_positive_int, default=1,
+                     help='keep every N-th sample in the saved trace (default 1: all)')
+    run.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+    paper = sub.add_parser('paper', help='UKF vs RUKF, unbiased and biased, over seeds; writes the report')
+    paper.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
+    paper.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
+    paper.add_argument('--horizon', type=_positive_int, default=4, help='RUKF window length (default 4)')
+    paper.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
+    paper.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
+    paper.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
+                       help='report folder (default docs/paper_report)')
+    paper.add_argument('--decimate', type=_positive_int, default=10,
+                       help='keep every N-th sample in saved traces (default 10: 100 Hz)')
+    paper.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+    report = sub.add_parser('report', help='rebuild the report from saved paper runs')
+    report.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
+    report.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
+                        help='report folder (default docs/paper_report)')
+    return parser
+
+
+def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
+                compensation=True):
+    """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else)."""
+    from rukf_ros.control.law import ControllerGains
+    from rukf_ros.experiment.closed_loop import ClosedLoopConfig
+    from rukf_ros.experiment.friction_estimator import FrictionEstimatorConfig
+    base = ClosedLoopConfig()
+    return base.replace(duration=duration, seed=seed,
+                        estimator=FrictionEstimatorConfig(estimator=estimator, horizon=horizon, omega_s=omega_s),
+                        gains=ControllerGains(compensation=compensation))
+
+
+def simulate_and_save(config, output: Path, decimate: int, progress=None) -> dict:
+    """Run one configuration, save its trace (decimated) and JSON, return the JSON record."""
+    from rukf_ros.experiment.closed_loop import run_closed_loop
+    from rukf_ros.experiment.metrics import summarize
+    trace = run_closed_loop(config, progress=progress)
+    summary = summarize(trace, config.true_alpha, initial_alpha=config.estimator.initial_alpha,
+                        envelope_hz=config.reference.envelope_hz)
+    saved = trace.decimated(decimate)
+    saved.meta['summary'] = summary
+    saved.meta['decimate'] = decimate
+    path = saved.save(Path(output) / trace.meta['label'])
+    record = {k: v for k, v in saved.meta.items() if k != 'columns'}
+    record['trace'] = str(path)
+    return record
+
+
+def _print_summary(record: dict, out=sys.stdout):
+    s = record['summary']
+    print(f"{record['label']}: rms tracking {s['rms_tracking']:.3e} rad "
+          f"(low velocity {s['rms_tracking_low_velocity']:.3e}), "
+          f"alpha rms error {', '.join(f'{x:.3e}' for x in s['alpha_rms_error'])}, "
+          f"friction rms error {s['friction_rms_error']:.3e} N m, "
+          f"wall {record['wall_time']:.1f} s ({record['real_time_factor']:.1f}x real time)", file=out)
+    print(f"  trace: {record['trace']}  (+ .json)", file=out)
+
+
+def _cmd_run(args) -> int:
+    config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
+                         compensation=not args.no_compensation)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+        bar = tqdm(total=config.steps, unit='sample', unit_scale=True, desc='closed loop', file=sys.stderr)
+    try:
+        record = simulate_and_save(config, args.output, args.decimate, progress=bar.update if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    _print_summary(record)
+    return 0
+
+
+def paper_configs(seeds: int, duration: float, horizon: int):
+    """The report's grid: (UKF, RUKF h) x (unbiased, biased) x seeds 0..seeds-1."""
+    configs = []
+    for omega_s in (UNBIASED_OMEGA_S, BIASED_OMEGA_S):
+        for estimator in ('ukf', 'rukf'):
+            for seed in range(seeds):
+                configs.append(make_config(estimator, horizon, omega_s, duration, seed))
+    return configs
+
+
+_progress_queue = None
+
+
+def _worker_init(queue):
+    global _progress_queue
+    _progress_queue = queue
+
+
+def _paper_worker(job):
+    config, output, decimate = job
+    queue = _progress_queue
+    return simulate_and_save(config, output, decimate,
+                             progress=(lambda n: queue.put(n)) if queue is not None else None)
+
+
+def _cmd_paper(args) -> int:
+    from rukf_ros.experiment.report import write_report
+    configs = paper_configs(args.seeds, args.duration, args.horizon)
+    jobs = [(c, args.output, args.decimate) for c in configs]
+    total = sum(c.steps for c in configs)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total, unit='sample', unit_scale=True, desc=f'{len(configs)} runs', file=sys.stderr)
+    ctx = multiprocessing.get_context('spawn')   # no forked numpy/BLAS state
+    queue = ctx.Queue()
+    started = time.perf_counter()
+    with ctx.Pool(args.jobs, initializer=_worker_init, initargs=(queue,)) as pool:
+        result = pool.map_async(_paper_worker, jobs, chunksize=1)
+        while not result.ready():
+            result.wait(0.5)
+            while not queue.empty():
+                n = queue.get()
+                if bar is not None:
+                    bar.update(n)
+        records = result.get()
+    if bar is not None:
+        bar.close()
+    elapsed = time.perf_counter() - started
+    for record in records:
+        _print_summary(record)
+    args.output.mkdir(parents=True, exist_ok=True)
+    (args.output / 'paper_runs.json').write_text(json.dumps(
+        {'records': records, 'elapsed': elapsed, 'jobs': args.jobs}, indent=2) + '\n')
+    path = write_report(records, args.report_dir, elapsed=elapsed, jobs=args.jobs)
+    print(f'report: {path}')
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from rukf_ros.experiment.report import write_report
+    index = args.output / 'paper_runs.json'
+    if not index.exists():
+        print(f'rukf-experiment: error: no {index}; run `rukf-experiment paper` first', file=sys.stderr)
+        return 2
+    data = json.loads(index.read_text())
+    path = write_report(data['records'], args.report_dir, elapsed=data.get('elapsed'), jobs=data.get('jobs'))
+    print(f'report: {path}')
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report}[args.command](args)
+    except ValueError as exc:   # a configuration the dataclasses rejected
+        print(f'rukf-experiment: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('rukf-experiment: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,275 @@
+"""Online friction estimator: the ONE place where filter, process model and noise settings meet.
+
+State ``x = [theta, omega, alpha0, alpha1, alpha2]`` (rad, rad/s, N m, N m, N m s/rad), measured by the
+encoder angle. Each :meth:`FrictionEstimator.step` takes one encoder sample and the torque applied since
+the previous sample (zero-order hold), predicts over the stamp difference (the process model sub-steps
+long gaps), with the process noise ``Q(dt)`` of that interval, and updates with the angle.
+
+The offline closed loop (``closed_loop.py``), the ROS estimator node and ``rukf-bag replay`` all build
+their estimator from a :class:`FrictionEstimatorConfig`; its defaults are the settings used in the paper
+report (docs/paper_report/report.md), the same for UKF and RUKF.
+"""
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Optional, Tuple
+
+import numpy as np
+
+from rukf_ros.dynamics.friction import friction_torque
+from rukf_ros.dynamics.process_model import MotorProcessModel
+from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+
+ESTIMATORS = ('ukf', 'rukf')
+STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+@dataclass(frozen=True)
+class FrictionEstimatorConfig:
+    """Estimator settings (SI units). Validated on construction; bad values raise ``ValueError`` naming
+    the field.
+
+    Noise model: the angle, velocity and each friction parameter receive white noise of the given
+    spectral densities, so ``Q(dt)`` grows with the sample interval (the process model's
+    ``process_noise(dt)``). ``measurement_variance`` defaults to the encoder quantisation variance
+    ``(2 pi / counts_per_rev)^2 / 12``.
+    """
+
+    estimator: str = 'rukf'
+    horizon: int = 4
+    J: float = 0.01
+    omega_s: float = 2.4
+    dt: float = 1e-3                         # nominal sample time, used for the first sample
+    max_substep: float = 1e-3                # process-model integration step for long intervals
+    counts_per_rev: int = 4096
+    measurement_variance: Optional[float] = None
+    angle_noise_density: float = 1e-8        # rad^2 / s
+    velocity_noise_density: float = 1e-2     # rad^2 / s^3 (white noise on d omega / dt)
+    alpha_noise_density: Tuple[float, float, float] = (1e-4, 1e-4, 1e-6)  # (N m)^2/s, ..., (N m s)^2/s
+    initial_theta: float = 0.0
+    initial_omega: float = 0.0
+    initial_alpha: Tuple[float, float, float] = (0.15, 0.1, 0.01)   # half the true [0.3, 0.2, 0.02]
+    initial_std: Tuple[float, float, float, float, float] = (0.01, 0.1, 0.3, 0.2, 0.02)
+    sigma_alpha: float = 1.0                 # unscented parameters (Merwe scaled set)
+    sigma_beta: float = 2.0
+    sigma_kappa: float = 0.0
+
+    def __post_init__(self):
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f'estimator must be one of {ESTIMATORS}, got {self.estimator!r}')
+        if not isinstance(self.horizon, (int, np.integer)) or isinstance(self.horizon, bool) or self.horizon < 1:
+            raise ValueError(f'horizon must be an integer >= 1, got {self.horizon!r}')
+        if not isinstance(self.counts_per_rev, (int, np.integer)) or self.counts_per_rev < 1:
+            raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
+        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha')
+        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta')
+        finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
+        for name in positive + non_negative + finite:
+            value = getattr(self, name)
+            if not _is_number(value) or not math.isfinite(value):
+                raise ValueError(f'{name} must be a finite number, got {value!r}')
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f'{name} must be > 0, got {getattr(self, name)!r}')
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
+        if self.measurement_variance is not None:
+            v = self.measurement_variance
+            if not _is_number(v) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f'measurement_variance must be a finite number > 0 (or None), got {v!r}')
+        for name, size, lower in (('alpha_noise_density', 3, 0.0), ('initial_alpha', 3, None),
+                                  ('initial_std', 5, 0.0)):
+            value = getattr(self, name)
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f'{name} must be {size} numbers, got {value!r}') from None
+            if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f'{name} must be {size} finite numbers, got {value!r}')
+            if lower is not None and np.any(arr < lower):
+                raise ValueError(f'{name} must be >= {lower}, got {value!r}')
+            if name == 'initial_std' and np.any(arr <= 0):
+                raise ValueError(f'initial_std must be > 0, got {value!r}')
+            object.__setattr__(self, name, tuple(float(x) for x in arr))
+
+    @property
+    def resolution(self) -> float:
+        """Encoder resolution (rad per count)."""
+        return 2.0 * math.pi / self.counts_per_rev
+
+    @property
+    def R(self) -> float:
+        """Measurement noise variance (rad^2)."""
+        if self.measurement_variance is not None:
+            return float(self.measurement_variance)
+        return self.resolution ** 2 / 12.0
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping, **overrides) -> 'FrictionEstimatorConfig':
+        """Build from a plain dict (e.g. ROS parameters). Unknown keys raise ``ValueError`` naming them;
+        lists become tuples; values are validated as in the constructor."""
+        if not isinstance(mapping, Mapping):
+            raise ValueError(f'expected a mapping of estimator settings, got {type(mapping).__name__}')
+        merged = dict(mapping)
+        merged.update(overrides)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(str(k) for k in merged if k not in known)
+        if unknown:
+            raise ValueError(f'unknown estimator setting(s): {", ".join(unknown)} '
+                             f'(known: {", ".join(sorted(known))})')
+        clean = {k: (tuple(v) if isinstance(v, (list, np.ndarray)) else v) for k, v in merged.items()}
+        if isinstance(clean.get('estimator'), str):
+            clean['estimator'] = clean['estimator'].lower()
+        return cls(**clean)
+
+    def to_mapping(self) -> dict:
+        """Plain dict of the settings (tuples as lists), the inverse of :meth:`from_mapping`."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+    def replace(self, **changes) -> 'FrictionEstimatorConfig':
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class FrictionEstimate:
+    """Filtered estimate answering the encoder sample stamped ``stamp``.
+
+    ``friction_torque`` is ``F_f(omega_hat; alpha_hat)`` with the estimator's Stribeck velocity (what the
+    controller compensates); ``friction_std`` its spread under the posterior of ``[omega, alpha]``
+    (see :func:`friction_torque_std`). ``alpha``/``alpha_std`` have shape (3,).
+    """
+
+    stamp: float
+    theta: float
+    omega: float
+    friction_torque: float
+    alpha: np.ndarray
+    theta_std: float
+    omega_std: float
+    friction_std: float
+    alpha_std: np.ndarray
+    nis: float
+    repair_count: int
+
+
+class FrictionEstimator:
+    """UKF or RUKF on the motor-with-friction process model, fed encoder angle and applied torque.
+
+    Usage::
+
+        est = FrictionEstimator(FrictionEstimatorConfig(estimator='rukf', horizon=4))
+        e = est.step(t, encoder_angle, torque_applied_since_previous_sample)
+    """
+
+    def __init__(self, config: Optional[FrictionEstimatorConfig] = None):
+        self.config = config if config is not None else FrictionEstimatorConfig()
+        if not isinstance(self.config, FrictionEstimatorConfig):
+            raise ValueError(f'config must be a FrictionEstimatorConfig, got {type(self.config).__name__}')
+        c = self.config
+        self.process_model = MotorProcessModel(
+            J=c.J, omega_s=c.omega_s, dt=c.dt, max_substep=c.max_substep, layout='theta_omega_alpha',
+            **_noise_kwargs(c))
+        self._R = np.array([[c.R]])
+        self._x0 = np.array([c.initial_theta, c.initial_omega, *c.initial_alpha])
+        self._P0 = np.diag(np.square(c.initial_std))
+        self._Q_nominal = self.process_model.process_noise(c.dt)
+        common = dict(fx=self.process_model, hx=self.process_model.measure, Q=self._Q_nominal, R=self._R,
+                      x0=self._x0, P0=self._P0, alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
+        if c.estimator == 'rukf':
+            self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
+        else:
+            self.filter = UnscentedKalmanFilter(**common)
+        self._last_stamp = None
+        self._last_dt = c.dt
+        self._last_Q = self._Q_nominal
+        self.steps = 0
+
+    def reset(self) -> None:
+        """Back to the configured initial estimate; the next sample is treated as the first."""
+        self.filter.reset(x0=self._x0, P0=self._P0)
+        self._last_stamp = None
+        self.steps = 0
+
+    @property
+    def last_stamp(self) -> Optional[float]:
+        return self._last_stamp
+
+    def _process_noise(self, dt: float) -> np.ndarray:
+        if dt != self._last_dt:   # constant-rate streams compute Q once
+            self._last_dt = dt
+            self._last_Q = self.process_model.process_noise(dt)
+        return self._last_Q
+
+    def step(self, stamp: float, angle: float, torque: float) -> FrictionEstimate:
+        """Predict from the previous stamp to ``stamp`` under ``torque`` and update with ``angle``.
+
+        Args:
+            stamp: sample time (s). The first sample is predicted over the nominal ``dt`` from the
+                initial estimate; later ones over ``stamp - previous stamp``.
+            angle: encoder angle (rad).
+            torque: torque applied since the previous sample (N m, zero-order hold).
+        Raises:
+            ValueError: non-finite input, or ``stamp`` not after the previous one (nothing is changed).
+        """
+        stamp, angle, torque = _finite('stamp', stamp), _finite('angle', angle), _finite('torque', torque)
+        if self._last_stamp is None:
+            dt = self.config.dt
+        else:
+            dt = stamp - self._last_stamp
+            if not dt > 0.0:
+                raise ValueError(f'stamp {stamp!r} is not after the previous stamp {self._last_stamp!r}')
+        est = self.filter.step(np.array([angle]), u=(torque, dt), Q=self._process_noise(dt))
+        self._last_stamp = stamp
+        self.steps += 1
+        return self._package(stamp, est.mean, est.cov)
+
+    def _package(self, stamp, mean, cov) -> FrictionEstimate:
+        std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        omega, alpha = float(mean[1]), mean[2:5]
+        point = float(friction_torque(np.array([omega]), alpha, self.config.omega_s)[0])
+        return FrictionEstimate(
+            stamp=float(stamp), theta=float(mean[0]), omega=omega, friction_torque=point,
+            alpha=np.array(alpha, dtype=float), theta_std=float(std[0]), omega_std=float(std[1]),
+            friction_std=friction_torque_std(mean, cov, self.config.omega_s), alpha_std=std[2:5].copy(),
+            nis=float(self.filter.last_nis), repair_count=int(self.filter.repair_count))
+
+
+def friction_torque_std(mean: np.ndarray, cov: np.ndarray, omega_s: float) -> float:
+    """Std of ``F_f(omega; alpha)`` under ``N(mean, cov)`` of ``[theta, omega, alpha0..2]`` (5,), (5, 5).
+
+    Away from ``omega = 0``: first order, ``g^T P g`` with ``g = dF/d[omega, alpha]``. Near zero the
+    dominant term is the chance ``p = Phi(-|omega| / sigma_omega)`` that the sign is wrong, a jump of
+    ``2 (alpha0 + alpha1)``: its variance ``p (1 - p) (2 (alpha0 + alpha1))^2`` is added. Closed form
+    because it runs at every sample (a sigma-point set here costs more than the rest of the packaging).
+    """
+    omega, a0, a1, a2 = (float(v) for v in mean[1:5])
+    var_omega = max(float(cov[1, 1]), 0.0)
+    sign = 1.0 if omega > 0 else (-1.0 if omega < 0 else 0.0)
+    bump = math.exp(-(omega / omega_s) ** 2)
+    grad = np.array([sign * a1 * bump * (-2.0 * omega / omega_s ** 2) + a2, sign, sign * bump, omega])
+    var = float(grad @ cov[1:5, 1:5] @ grad)
+    if var_omega > 0.0:
+        p_wrong = 0.5 * math.erfc(abs(omega) / math.sqrt(2.0 * var_omega))
+        var += p_wrong * (1.0 - p_wrong) * (2.0 * (a0 + a1)) ** 2
+    return math.sqrt(max(var, 0.0))
+
+
+def _finite(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
+    if not math.isfinite(value):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    return value
+
+
+def _noise_kwargs(config: FrictionEstimatorConfig) -> dict:
+    """Spectral densities in the process model's keyword names."""
+    return dict(q_theta=config.angle_noise_density, q_omega=config.velocity_noise_density,
+                q_alpha=config.alpha_noise_density)

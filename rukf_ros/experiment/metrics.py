@@ -1,0 +1,95 @@
+"""Summary figures of one closed-loop trace (the columns of the paper report's table).
+
+Definitions (all RMS over samples):
+- tracking error ``theta_ref - theta`` (true angle) over the whole run, and over the *low-velocity
+  stretches* where the reference envelope ``|sin(2 pi f_e t)| < LOW_VELOCITY_ENVELOPE`` (about +-3 s around
+  t = 0, 50, 100, ... s for the paper's reference);
+- ``alpha_rms_error``: ``hat alpha_i - alpha_i`` after ``burn_in`` seconds (meaningful when the
+  estimator's basis is unbiased);
+- ``alpha_std_last_period``: standard deviation of ``hat alpha_i`` over the last envelope half-period
+  (50 s): how steady the estimate is;
+- ``friction_rms_error``: estimated minus true friction torque after ``burn_in``;
+- ``alpha_period_repeatability``: RMS of ``hat alpha_i(t) - hat alpha_i(t - 50 s)`` over the last period,
+  divided by the estimate's std over that period (<< 1: the pattern repeats every 50 s);
+- ``alpha_settling_time``: first time after which ``hat alpha_i`` stays within ``SETTLING_BAND`` (relative,
+  with an absolute floor) of its mean over the last 100 s.
+"""
+import numpy as np
+
+from rukf_ros.experiment.traces import Trace
+
+LOW_VELOCITY_ENVELOPE = 0.2
+SETTLING_BAND = 0.1
+SETTLING_FLOOR = (0.01, 0.01, 0.001)   # N m, N m, N m s/rad
+
+
+def rms(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else float('nan')
+
+
+def low_velocity_mask(t, envelope_hz: float, threshold: float = LOW_VELOCITY_ENVELOPE) -> np.ndarray:
+    return np.abs(np.sin(2.0 * np.pi * envelope_hz * np.asarray(t))) < threshold
+
+
+def settling_time(t, x, final_window: float, band_rel: float, band_floor: float) -> float:
+    """First time after which ``x`` stays within the band around its mean over the last ``final_window``
+    seconds; ``nan`` if the run is too short to tell, ``t[0]`` if it never leaves the band."""
+    t, x = np.asarray(t), np.asarray(x)
+    tail = t >= t[-1] - final_window
+    if t[-1] - t[0] < 2 * final_window:
+        return float('nan')
+    final = float(np.mean(x[tail]))
+    band = max(band_rel * abs(final), band_floor)
+    outside = np.nonzero(np.abs(x - final) > band)[0]
+    if outside.size == 0:
+        return float(t[0])
+    last = outside[-1]
+    return float(t[min(last + 1, len(t) - 1)])
+
+
+def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float = 0.01,
+              burn_in: float = 50.0) -> dict:
+    """Metrics of one run (plain floats / lists, JSON-ready). See the module docstring.
+
+    ``initial_alpha`` is the estimator's starting guess (default: the first estimate in the trace).
+    """
+    t = trace['t']
+    true_alpha = np.asarray(true_alpha, dtype=float)
+    alpha_hat = trace.alpha_hat
+    initial = alpha_hat[0] if initial_alpha is None else np.asarray(initial_alpha, dtype=float)
+    error = trace['theta_ref'] - trace['theta']
+    low = low_velocity_mask(t, envelope_hz)
+    after = t >= min(burn_in, t[-1] * 0.5)
+    period = 0.5 / envelope_hz
+    last_period = t > t[-1] - period
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+
+    repeat = [float('nan')] * 3
+    if t[-1] - t[0] >= 2 * period and dt > 0:
+        lag = int(round(period / dt))
+        idx = np.nonzero(last_period)[0]
+        idx = idx[idx >= lag]
+        for i in range(3):
+            diff = alpha_hat[idx, i] - alpha_hat[idx - lag, i]
+            spread = float(np.std(alpha_hat[idx, i]))
+            repeat[i] = rms(diff) / spread if spread > 0 else float('nan')
+
+    return {
+        'duration': float(t[-1] - t[0] + dt),
+        'rms_tracking': rms(error),
+        'rms_tracking_low_velocity': rms(error[low]),
+        'rms_tracking_high_velocity': rms(error[~low]),
+        'max_abs_tracking': float(np.max(np.abs(error))),
+        'alpha_rms_error': [rms(alpha_hat[after, i] - true_alpha[i]) for i in range(3)],
+        'alpha_std_last_period': [float(np.std(alpha_hat[last_period, i])) for i in range(3)],
+        'alpha_mean_last_period': [float(np.mean(alpha_hat[last_period, i])) for i in range(3)],
+        'alpha_initial_error': [float(abs(initial[i] - true_alpha[i])) for i in range(3)],
+        'alpha_final_error': [float(abs(np.mean(alpha_hat[t >= t[-1] - 1.0, i]) - true_alpha[i]))
+                              for i in range(3)],
+        'alpha_period_repeatability': repeat,
+        'alpha_settling_time': [settling_time(t, alpha_hat[:, i], 100.0, SETTLING_BAND, SETTLING_FLOOR[i])
+                                for i in range(3)],
+        'friction_rms_error': rms(trace['friction_hat'][after] - trace['friction_true'][after]),
+        'mean_nis': float(np.mean(trace['nis'])),
+    }
