@@ -96,7 +96,7 @@ class UnscentedFilterBase:
     def _check_input(self, u) -> None:
         if u is None and self._u_shape is None:
             return
-        if type(u) is float and self._u_shape is None:
+        if isinstance(u, float) and self._u_shape is None:  # the common case, kept cheap
             if not math.isfinite(u):
                 raise ValueError('u contains NaN or Inf')
             return

@@ -96,19 +96,19 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             cov, factor = self._factor(cov)
             if i > 0:
                 S[(i - 1) * n:i * n, (i - 1) * n:i * n] = cov  # the repaired block, if it was repaired
-            chi = points.from_factor(mean, factor)
-            images = self._propagate(chi, inputs[i])
+            spread = points.spread(factor)
+            images = self._propagate(mean[:, None] + spread, inputs[i])
             mean_next = images @ wm
-            dev_weighted = (images - mean_next[:, None]) * wc
-            cov_next = dev_weighted @ (images - mean_next[:, None]).T + process_covs[i]
+            dev = images - mean_next[:, None]
+            dev_weighted = dev * wc
             block = slice(i * n, (i + 1) * n)
             if i > 0:
-                # cov(x[i-1], x[i]) and the regression gain's transpose A^T = S[i-1,i-1]^{-1} C.
-                cross = (chi - mean[:, None]) @ dev_weighted.T
-                gain_t = cholesky_solve(factor, cross)
+                # C = cov(x[i-1], x[i]) from the sigma points; regression gain transposed A^T = S^-1 C.
+                gain_t = cholesky_solve(factor, spread @ dev_weighted.T)
                 S[:i * n, block] = S[:i * n, (i - 1) * n:i * n] @ gain_t
                 S[block, :i * n] = S[:i * n, block].T
-            S[block, block] = 0.5 * (cov_next + cov_next.T)
+            # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
+            S[block, block] = dev_weighted @ dev.T + process_covs[i]
             M[block] = mean_next
             mean, cov = mean_next, S[block, block]
 
@@ -116,21 +116,22 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         joint = self._joint_points[length - 1]
         m = joint.num_points
         S, factor = self._factor(S)
-        chi = joint.from_factor(M, factor)                                      # (nL, m)
+        spread = joint.spread(factor)                                          # (nL, m)
+        chi = M[:, None] + spread
         # One hx call for all blocks: (nL, m) -> (n, L m) -> hx -> (p, L m) -> (pL, m).
         stacked = chi.reshape(length, n, m).transpose(1, 0, 2).reshape(n, length * m)
         obs = self._observe(stacked).reshape(p, length, m).transpose(1, 0, 2).reshape(length * p, m)
         y_pred = obs @ joint.wm
-        dev_y_weighted = (obs - y_pred[:, None]) * joint.wc
-        cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._joint_R[:length * p, :length * p]
-        cov_xy = (chi - M[:, None]) @ dev_y_weighted.T
-        cov_yy, factor_yy = self._factor(0.5 * (cov_yy + cov_yy.T))
-        measurements = self._measurements.copy()
-        measurements[:-1] = measurements[1:]
+        dev_y = obs - y_pred[:, None]
+        dev_y_weighted = dev_y * joint.wc
+        cov_xy = spread @ dev_y_weighted.T                                     # (nL, pL)
+        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[:length * p, :length * p])
+        measurements = np.empty_like(self._measurements)
+        measurements[:-1] = self._measurements[1:]
         measurements[-1] = y
         innovation = measurements[h - length:].reshape(-1) - y_pred
-        white_innovation = solve_lower(factor_yy, innovation)                  # (pL,)
-        gain_root = solve_lower(factor_yy, np.ascontiguousarray(cov_xy.T))      # (pL, nL)
+        white_innovation = solve_lower(factor_yy, innovation)                  # L_yy^-1 e, (pL,)
+        gain_root = solve_lower(factor_yy, cov_xy.T)                           # L_yy^-1 P_yx, (pL, nL)
         window_mean = M + gain_root.T @ white_innovation
         window_cov = S - gain_root.T @ gain_root
         window_cov = 0.5 * (window_cov + window_cov.T)

@@ -10,6 +10,8 @@ import numpy as np
 
 from .linalg import cholesky_lower
 
+_PATTERN_MAX_DIM = 30
+
 
 class MerweScaledSigmaPoints:
     """Sigma-point set of dimension ``n``: ``.wm`` and ``.wc`` (2n+1,), ``.num_points`` = 2n+1."""
@@ -36,6 +38,11 @@ class MerweScaledSigmaPoints:
         self.wc[0] = self.lambda_ / c + (1.0 - self.alpha ** 2 + self.beta)
         self.wm.flags.writeable = False
         self.wc.flags.writeable = False
+        # spread = factor @ pattern is one BLAS call for small n; for large n the O(n^3) product loses
+        # to filling the columns directly (crossover measured near n = 30).
+        self._pattern = None
+        if self.n <= _PATTERN_MAX_DIM:
+            self._pattern = np.hstack([np.zeros((self.n, 1)), self.scale * np.eye(self.n), -self.scale * np.eye(self.n)])
 
     def sigma_points(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
         """Sigma points of ``N(mean (n,), cov (n, n))`` as columns, shape (n, 2n+1).
@@ -58,10 +65,11 @@ class MerweScaledSigmaPoints:
 
         The filters' hot path: no checks. Returns (n, 2n+1).
         """
-        n = self.n
-        spread = self.scale * factor
-        points = np.empty((n, self.num_points))
-        points[:, 0] = mean
-        points[:, 1:n + 1] = mean[:, None] + spread
-        points[:, n + 1:] = mean[:, None] - spread
-        return points
+        return mean[:, None] + self.spread(factor)
+
+    def spread(self, factor: np.ndarray) -> np.ndarray:
+        """Deviations of the sigma points from their mean, ``sqrt(n + lambda) [0, L, -L]``, shape (n, 2n+1)."""
+        if self._pattern is not None:
+            return factor @ self._pattern
+        scaled = self.scale * factor
+        return np.concatenate((np.zeros((self.n, 1)), scaled, -scaled), axis=1)

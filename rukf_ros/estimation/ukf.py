@@ -33,27 +33,25 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
 
         # Time update.
         _, factor = self._factor(self._cov)
-        chi = points.from_factor(self._mean, factor)
-        images = self._propagate(chi, u)
+        images = self._propagate(self._mean[:, None] + points.spread(factor), u)
         mean_pred = images @ wm
         dev = images - mean_pred[:, None]
-        cov_pred = (dev * wc) @ dev.T + process_cov
-        cov_pred = 0.5 * (cov_pred + cov_pred.T)
+        cov_pred = (dev * wc) @ dev.T + process_cov  # LAPACK reads one triangle: no symmetrising here
 
         # Measurement update on sigma points redrawn from the prediction.
         cov_pred, factor = self._factor(cov_pred)
-        chi = points.from_factor(mean_pred, factor)
-        obs = self._observe(chi)
+        spread = points.spread(factor)
+        obs = self._observe(mean_pred[:, None] + spread)
         y_pred = obs @ wm
-        dev_y_weighted = (obs - y_pred[:, None]) * wc
-        cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
-        cov_xy = (chi - mean_pred[:, None]) @ dev_y_weighted.T
-        cov_yy, factor_yy = self._factor(0.5 * (cov_yy + cov_yy.T))
+        dev_y = obs - y_pred[:, None]
+        dev_y_weighted = dev_y * wc
+        cov_xy = spread @ dev_y_weighted.T                                # (n, p)
+        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._R)
         innovation = y - y_pred
-        white_innovation = solve_lower(factor_yy, innovation)          # (p,)
-        gain_root = solve_lower(factor_yy, np.ascontiguousarray(cov_xy.T))  # (p, n): K = gain_root^T L^-1
+        white_innovation = solve_lower(factor_yy, innovation)            # L_yy^-1 e, (p,)
+        gain_root = solve_lower(factor_yy, cov_xy.T)                      # L_yy^-1 P_yx, (p, n)
         mean = mean_pred + gain_root.T @ white_innovation
-        cov = cov_pred - gain_root.T @ gain_root
+        cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
         cov = 0.5 * (cov + cov.T)
         self._commit(mean, cov, float(white_innovation @ white_innovation), innovation)
         return GaussianEstimate(self._mean, self._cov)
