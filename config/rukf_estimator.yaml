@@ -1,0 +1,28 @@
+# rukf_estimator: UKF/RUKF on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
+# Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
+# levels, publish_window, time_jump_threshold, max_gap, diagnostics_period.
+rukf_estimator:
+  ros__parameters:
+    joint_name: motor_joint
+    estimator: rukf              # rukf | ukf
+    horizon: 4
+    J: 0.01
+    omega_s: 2.4                 # 2.4 unbiased basis, 0.01 biased
+    dt: 0.001
+    max_substep: 0.001
+    counts_per_rev: 4096
+    measurement_variance: 0.0    # 0 = encoder quantisation variance
+    angle_noise_density: 1.0e-8
+    velocity_noise_density: 0.01
+    alpha_noise_density: [1.0e-4, 1.0e-4, 1.0e-6]
+    initial_theta: 0.0
+    initial_omega: 0.0
+    initial_alpha: [0.15, 0.1, 0.01]
+    initial_std: [0.01, 0.1, 0.3, 0.2, 0.02]
+    sigma_alpha: 1.0
+    sigma_beta: 2.0
+    sigma_kappa: 0.0
+    publish_window: false
+    time_jump_threshold: 0.1     # s
+    max_gap: 30.0                # s
+    diagnostics_period: 1.0

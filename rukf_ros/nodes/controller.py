@@ -1,0 +1,277 @@
+"""controller: closes the loop with the core law on the estimate and publishes the torque command.
+
+On each ``/rukf/state_estimate`` it evaluates the reference
+(:class:`rukf_ros.control.reference.PaperReference`) at the estimate's time, calls
+:class:`rukf_ros.control.law.FrictionCompensatingPD` (PD + feed-forward + friction compensation with
+the latest ``/rukf/friction_parameters``, saturated at ``torque_limit``) and publishes
+
+* ``/motor/torque_command``: effort ``[u]``, stamped with the estimate's (= encoder sample's) stamp;
+* ``/controller/reference``: position theta_r, velocity omega_r, effort u, same stamp.
+
+The reference time is the estimate stamp minus the stamp of the first estimate (so a live graph
+with wall-clock stamps starts the trajectory at 0 too; on simulated time from 0 the two agree).
+
+Watchdog (on the node clock, i.e. simulated time under ``use_sim_time``): when the newest estimate
+is older than ``stale_timeout`` the controller drops the friction compensation and keeps commanding
+PD + feed-forward on the last estimate; past ``zero_torque_timeout`` it commands zero torque. The mode
+and how often it engaged are on ``/diagnostics``. Until the first friction estimate arrives the
+compensation uses alpha = 0 (none).
+"""
+import dataclasses
+import math
+import sys
+import time
+from typing import Dict, Optional
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
+from rukf_ros.control.reference import PaperReference
+from rukf_ros.nodes import diagnostics, topics
+from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.joint_state import BadMessage, joint_state, read_joint, read_stamp
+from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
+from rukf_ros.nodes.qos import DATA_QOS
+from rukf_ros.nodes.runtime import GraphNode, run_node
+
+NODE_NAME = 'controller'
+ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2')
+GAIN_PARAMETERS = ('kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity',
+                   'feedforward')
+
+MODE_NORMAL = 'normal'
+MODE_NO_COMPENSATION = 'no_compensation'
+MODE_ZERO_TORQUE = 'zero_torque'
+
+PARAMETERS = (
+    ParameterSpec('joint_name', 'motor_joint', 'joint name in the estimate and the command'),
+    ParameterSpec('kp', 36.0, 'proportional gain (N m/rad)', minimum=0.0, maximum=1e6,
+                  runtime=True),
+    ParameterSpec('kd', 1.2, 'derivative gain (N m s/rad)', minimum=0.0, maximum=1e6,
+                  runtime=True),
+    ParameterSpec('torque_limit', 5.0, 'symmetric torque saturation (N m)', positive=True,
+                  maximum=1e6, runtime=True),
+    ParameterSpec('compensation', True, 'add the estimated friction torque', runtime=True),
+    ParameterSpec('compensation_velocity', 'estimate', 'velocity at which friction is '
+                  'compensated', choices=COMPENSATION_VELOCITIES, runtime=True),
+    ParameterSpec('feedforward', True, 'add J * alpha_r', runtime=True),
+    ParameterSpec('J', 0.01, 'model moment of inertia for the feed-forward (kg m^2)',
+                  positive=True, maximum=1e3),
+    ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the compensation model (rad/s); use the '
+                  'estimator\'s', positive=True, maximum=1e3),
+    ParameterSpec('amplitude', 2.8, 'reference amplitude (rad)', minimum=-1e3, maximum=1e3),
+    ParameterSpec('envelope_hz', 0.01, 'reference envelope frequency (Hz)', minimum=0.0,
+                  maximum=1e3),
+    ParameterSpec('carrier_hz', 1.0, 'reference carrier frequency (Hz)', minimum=0.0, maximum=1e3),
+    ParameterSpec('stale_timeout', 0.05, 'estimate age (s) past which friction compensation '
+                  'stops', positive=True, maximum=3600.0, runtime=True),
+    ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',
+                  positive=True, maximum=3600.0, runtime=True),
+    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock)',
+                  positive=True, maximum=10.0),
+    ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
+                  'restarts the reference; a smaller step back is dropped', positive=True,
+                  maximum=1e6, runtime=True),
+    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
+                  maximum=60.0, runtime=True),
+)
+
+
+def _gains(values) -> ControllerGains:
+    return ControllerGains(**{name: values[name] for name in GAIN_PARAMETERS})
+
+
+def _cross_check(values) -> Optional[str]:
+    if values['zero_torque_timeout'] < values['stale_timeout']:
+        return "'zero_torque_timeout' must be >= 'stale_timeout'"
+    try:
+        _gains(values)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+class ControllerNode(GraphNode):
+    NODE_NAME = NODE_NAME
+
+    def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
+        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
+                         cli_args=cli_args)
+        self.params = declare_validated(self, PARAMETERS, cross_check=_cross_check,
+                                        apply=self._apply)
+        p = self.params
+        self.joint = p['joint_name']
+        self.reference = PaperReference(amplitude=p['amplitude'], envelope_hz=p['envelope_hz'],
+                                        carrier_hz=p['carrier_hz'])
+        self._build_laws()
+
+        # Friction parameters first: the estimator sends them just before the state estimate.
+        self.create_subscription(JointState, topics.FRICTION_PARAMETERS, self._on_friction,
+                                 DATA_QOS)
+        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS)
+        self.command_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, DATA_QOS)
+        self.reference_pub = self.create_publisher(JointState, topics.REFERENCE, DATA_QOS)
+        self.watchdog = self.create_timer(p['watchdog_period'], self._on_watchdog)
+        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
+                                                self._count_diagnostics)
+
+        self.alpha_hat = np.zeros(3)
+        self.alpha_stamp_ns: Optional[int] = None
+        self.last_estimate = None          # (stamp_ns, theta, omega)
+        self.origin_ns: Optional[int] = None
+        self.mode = MODE_NORMAL
+        self.mode_engaged = {MODE_NO_COMPENSATION: 0, MODE_ZERO_TORQUE: 0}
+        self.watchdog_commands = 0
+        self.saturated = 0
+        self.restarts = 0
+        self.last_torque = 0.0
+        self.wall_last_input: Optional[float] = None
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _build_laws(self) -> None:
+        gains = _gains(self.params)
+        self.law = FrictionCompensatingPD(gains, J=self.params['J'], omega_s=self.params['omega_s'])
+        self.law_without_compensation = FrictionCompensatingPD(
+            dataclasses.replace(gains, compensation=False), J=self.params['J'],
+            omega_s=self.params['omega_s'])
+
+    def _apply(self, changed: Dict[str, object]) -> None:
+        if any(name in changed for name in GAIN_PARAMETERS):
+            self._build_laws()
+        if 'diagnostics_period' in changed:
+            self.diagnostics.set_period(changed['diagnostics_period'])
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_friction(self, msg: JointState) -> None:
+        self.counters.received[topics.FRICTION_PARAMETERS] += 1
+        try:
+            stamp = read_stamp(msg)
+            alpha = [read_joint(msg, name, ('position',))[1] for name in ALPHA_NAMES]
+        except BadMessage as bad:
+            self.counters.drop(topics.FRICTION_PARAMETERS, bad.reason)
+            return
+        self.alpha_hat = np.array(alpha)
+        self.alpha_stamp_ns = stamp
+
+    def _on_estimate(self, msg: JointState) -> None:
+        self.counters.received[topics.STATE_ESTIMATE] += 1
+        self.wall_last_input = time.monotonic()
+        try:
+            stamp, theta, omega = read_joint(msg, self.joint, ('position', 'velocity'))
+        except BadMessage as bad:
+            self.counters.drop(topics.STATE_ESTIMATE, bad.reason)
+            return
+        if self.last_estimate is not None:
+            step_ns = stamp - self.last_estimate[0]
+            if step_ns == 0:
+                self.counters.drop(topics.STATE_ESTIMATE, 'duplicate_stamp')
+                return
+            if step_ns < 0:
+                if -step_ns * 1e-9 <= self.params['time_jump_threshold']:
+                    self.counters.drop(topics.STATE_ESTIMATE, 'out_of_order')
+                    return
+                self.origin_ns = None
+                self.restarts += 1
+                self.get_logger().warning(
+                    f'time jumped back by {-step_ns * 1e-9:.3f} s: reference restarted')
+        if self.origin_ns is None:
+            self.origin_ns = stamp
+        self.last_estimate = (stamp, theta, omega)
+        age = self._age(stamp)
+        self._command(stamp, stamp, theta, omega, self._mode_for(age))
+
+    def _age(self, stamp_ns: int) -> float:
+        return max(0.0, (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+
+    def _mode_for(self, age: float) -> str:
+        if age > self.params['zero_torque_timeout']:
+            return MODE_ZERO_TORQUE
+        if age > self.params['stale_timeout']:
+            return MODE_NO_COMPENSATION
+        return MODE_NORMAL
+
+    def _set_mode(self, mode: str) -> None:
+        if mode != self.mode:
+            if mode != MODE_NORMAL:
+                self.mode_engaged[mode] += 1
+            self.get_logger().warning(f'watchdog: {self.mode} -> {mode}')
+            self.mode = mode
+
+    def _command(self, stamp_ns: int, reference_ns: int, theta: float, omega: float,
+                 mode: str) -> None:
+        """Compute and publish the command for the estimate ``(theta, omega)``, stamped ``stamp_ns``."""
+        self._set_mode(mode)
+        t = (reference_ns - self.origin_ns) * 1e-9
+        ref = self.reference.evaluate(t)
+        theta_r, omega_r, alpha_r = float(ref.theta), float(ref.omega), float(ref.alpha)
+        if mode == MODE_ZERO_TORQUE:
+            torque = 0.0
+        else:
+            law = self.law if mode == MODE_NORMAL else self.law_without_compensation
+            output = law.torque(theta_r, omega_r, alpha_r, theta, omega, self.alpha_hat)
+            torque = output.torque
+            self.saturated += int(output.saturated)
+        if not math.isfinite(torque):   # cannot happen with finite inputs; never send it anyway
+            torque = 0.0
+        self.last_torque = torque
+        self.command_pub.publish(joint_state(stamp_ns, [self.joint], effort=[torque]))
+        self.counters.published[topics.TORQUE_COMMAND] += 1
+        self.reference_pub.publish(joint_state(stamp_ns, [self.joint], position=[theta_r],
+                                               velocity=[omega_r], effort=[torque]))
+        self.counters.published[topics.REFERENCE] += 1
+
+    def _on_watchdog(self) -> None:
+        if self.last_estimate is None:
+            return
+        stamp, theta, omega = self.last_estimate
+        mode = self._mode_for(self._age(stamp))
+        if mode == MODE_NORMAL:
+            self._set_mode(mode)
+            return
+        now = self.get_clock().now().nanoseconds
+        self.watchdog_commands += 1
+        self._command(now, now, theta, omega, mode)
+
+    # -- reporting ----------------------------------------------------------------------------
+    def _count_diagnostics(self) -> None:
+        self.counters.published[topics.DIAGNOSTICS] += 1
+
+    def _report(self):
+        now = time.monotonic()
+        since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf
+        age = self._age(self.last_estimate[0]) if self.last_estimate else math.inf
+        level, message = diagnostics.OK, 'tracking'
+        if self.last_estimate is None:
+            level, message = diagnostics.WARN, 'no estimate yet'
+        elif self.mode == MODE_NO_COMPENSATION:
+            level, message = diagnostics.WARN, 'estimates stale: friction compensation off'
+        elif self.mode == MODE_ZERO_TORQUE:
+            level, message = diagnostics.ERROR, 'estimates stale: zero torque'
+        values = {
+            'mode': self.mode,
+            'estimate_age': age,
+            'time_since_last_input': since,
+            'torque': self.last_torque,
+            'alpha_hat': ' '.join(f'{a:.6g}' for a in self.alpha_hat),
+            'no_compensation_engaged': self.mode_engaged[MODE_NO_COMPENSATION],
+            'zero_torque_engaged': self.mode_engaged[MODE_ZERO_TORQUE],
+            'watchdog_commands': self.watchdog_commands,
+            'saturated_commands': self.saturated,
+            'reference_restarts': self.restarts,
+            'dropped_total': self.counters.dropped_total(),
+        }
+        values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
+        return level, message, values
+
+    def stats(self) -> dict:
+        return self.counters.as_dict(self.get_name(), watchdog_commands=self.watchdog_commands,
+                                     mode_engaged=dict(self.mode_engaged))
+
+
+def main(args=None) -> int:
+    return run_node(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Reading and writing the ``sensor_msgs/JointState`` messages of the graph, with input checks.
+
+Readers raise :class:`BadMessage` with a short machine-readable reason (``empty``,
+``mismatched_arrays``, ``unknown_joint``, ``non_finite``, ``bad_stamp``); nodes drop the message and
+count the reason.
+"""
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import JointState
+
+
+class BadMessage(ValueError):
+    """A message that cannot be used; ``reason`` is the short name it is counted under."""
+
+    def __init__(self, reason: str, detail: str = ''):
+        super().__init__(f'{reason}: {detail}' if detail else reason)
+        self.reason = reason
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A header stamp as integer nanoseconds (exact: stamps are compared for equality)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> Time:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def read_stamp(msg: JointState) -> int:
+    stamp = msg.header.stamp
+    if stamp.nanosec >= 1_000_000_000 or stamp.sec < 0:
+        raise BadMessage('bad_stamp', f'{stamp.sec} s {stamp.nanosec} ns')
+    return stamp_ns(stamp)
+
+
+def read_joint(msg: JointState, joint: str, fields: Sequence[str]) -> tuple:
+    """``(stamp_ns, value per field)`` of ``joint`` in ``msg``; fields among position/velocity/effort.
+
+    The joint must be named; each requested array must hold one value per name, finite.
+    """
+    stamp = read_stamp(msg)
+    names = list(msg.name)
+    if not names:
+        raise BadMessage('empty', 'no joint names')
+    for field in ('position', 'velocity', 'effort'):
+        size = len(getattr(msg, field))
+        if size and size != len(names):
+            raise BadMessage('mismatched_arrays', f'{len(names)} names but {size} {field} values')
+    try:
+        index = names.index(joint)
+    except ValueError:
+        raise BadMessage('unknown_joint', f'{names} has no {joint!r}') from None
+    values = []
+    for field in fields:
+        array = getattr(msg, field)
+        if len(array) == 0:
+            raise BadMessage('empty', f'no {field}')
+        value = float(array[index])
+        if not math.isfinite(value):
+            raise BadMessage('non_finite', f'{field} = {value}')
+        values.append(value)
+    return (stamp, *values)
+
+
+def joint_state(stamp_ns_: int, names: Sequence[str], position: Sequence[float] = (),
+                velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns_)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def all_finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)

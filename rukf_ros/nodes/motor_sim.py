@@ -1,0 +1,308 @@
+"""motor_sim: the simulated DC motor with Stribeck friction, its encoder, and (optionally) the clock.
+
+Per sample ``k`` (stamp ``t_k = start + k / sample_rate``) it publishes ``/clock`` (if
+``publish_clock``), the quantised angle on ``/motor/encoder`` and the true state on
+``/motor/true_state`` (position theta, velocity omega, effort = true friction torque), then
+integrates the plant (Filippov, :class:`rukf_ros.dynamics.motor.MotorPlant`) to ``t_{k+1}`` under
+the latest torque command (zero-order hold) plus an optional seeded torque disturbance.
+
+Pacing, from ``real_time_factor``:
+
+* ``> 0``: sample ``k`` goes out at wall time ``k / (sample_rate * real_time_factor)``; whatever
+  command arrived by then is applied (a command for an older sample counts as late).
+* ``<= 0``: lock-step, as fast as the graph keeps up: after sample ``k`` it waits for the torque
+  command stamped ``t_k`` (at most ``command_timeout`` s of wall time; on timeout it holds the last
+  torque and counts a late command). No sample is ever skipped.
+
+Before the first sample it waits until the graph shows the subscribers/publishers listed in
+``wait_for_subscribers``/``wait_for_publishers`` (``"<topic>:<count>"``), so nothing is lost to
+discovery. With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
+command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
+"""
+import math
+import sys
+import threading
+import time
+from typing import Dict, List, Tuple
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from rukf_ros.dynamics.encoder import Encoder
+from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.nodes import diagnostics, topics
+from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.joint_state import BadMessage, joint_state, ns_to_time, read_joint
+from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
+from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
+from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
+
+NODE_NAME = 'motor_sim'
+
+PARAMETERS = (
+    ParameterSpec('joint_name', 'motor_joint', 'joint name in the JointState messages'),
+    ParameterSpec('sample_rate', 1000.0, 'encoder sample rate (Hz)', minimum=1.0, maximum=100000.0),
+    ParameterSpec('real_time_factor', 1.0, 'simulated seconds per wall second; <= 0: lock-step, '
+                  'as fast as the estimator and controller answer', minimum=-1.0, maximum=1000.0,
+                  runtime=True),
+    ParameterSpec('publish_clock', True, 'publish /clock and stamp with simulated time from '
+                  'start_time; false: stamp with this node\'s clock (a live graph)'),
+    ParameterSpec('start_time', 0.0, 'simulated time of the first sample (s)', minimum=0.0,
+                  maximum=1e9),
+    ParameterSpec('duration', 0.0, 'simulated seconds to run, then exit; 0 = until stopped',
+                  minimum=0.0, maximum=1e7),
+    ParameterSpec('command_timeout', 1.0, 'lock-step: wall seconds to wait for the torque command '
+                  'of a sample before holding the last one', positive=True, maximum=3600.0,
+                  runtime=True),
+    ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
+    ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
+                  'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
+    ParameterSpec('omega_s', 2.4, 'true Stribeck velocity (rad/s)', positive=True, maximum=1e3),
+    ParameterSpec('substep', 1e-4, 'plant integration step (s)', positive=True, maximum=1.0),
+    ParameterSpec('counts_per_rev', 4096, 'encoder counts per revolution', minimum=1,
+                  maximum=1 << 30),
+    ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
+    ParameterSpec('initial_omega', 0.0, 'initial velocity (rad/s)', minimum=-1e4, maximum=1e4),
+    ParameterSpec('disturbance_std', 0.0, 'std of a white torque disturbance held over each sample '
+                  '(N m)', minimum=0.0, maximum=100.0, runtime=True),
+    ParameterSpec('seed', 0, 'seed of the disturbance and of the encoder grid offset', minimum=0,
+                  maximum=2**31 - 1),
+    ParameterSpec('wait_for_subscribers', [], 'before the first sample, wait until each '
+                  '"<topic>:<count>" has at least count subscribers in the graph'),
+    ParameterSpec('wait_for_publishers', [], 'likewise for publishers ("<topic>:<count>")'),
+    ParameterSpec('startup_timeout', 30.0, 'wall seconds to wait for the graph before giving up '
+                  '(exit code 1)', positive=True, maximum=3600.0),
+    ParameterSpec('settle_time', 0.2, 'wall seconds to wait after the graph is complete, for the '
+                  'remaining endpoint matches', minimum=0.0, maximum=60.0),
+    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
+                  maximum=60.0, runtime=True),
+)
+
+
+def _graph_requirements(entries: List[str]) -> Tuple[List[Tuple[str, int]], str]:
+    """``["/topic:2", ...]`` -> ``[("/topic", 2), ...]``, or a reason."""
+    parsed = []
+    for entry in entries:
+        topic, sep, count = entry.rpartition(':')
+        if not sep or not topic.startswith('/') or not count.isdigit():
+            return [], f'"{entry}" is not "<absolute topic>:<count>"'
+        parsed.append((topic, int(count)))
+    return parsed, ''
+
+
+def _check_graph_entries(values) -> str:
+    for name in ('wait_for_subscribers', 'wait_for_publishers'):
+        _, reason = _graph_requirements(values[name])
+        if reason:
+            return f"'{name}': {reason}"
+    if values['substep'] > 1.0 / values['sample_rate']:
+        return "'substep' must not exceed the sample period 1/'sample_rate'"
+    return None
+
+
+class MotorSimNode(GraphNode):
+    NODE_NAME = NODE_NAME
+
+    def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
+        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
+                         cli_args=cli_args)
+        self.params = declare_validated(self, PARAMETERS, cross_check=_check_graph_entries,
+                                        apply=self._apply)
+        p = self.params
+        self.joint = p['joint_name']
+        self.period_ns = int(round(1e9 / p['sample_rate']))
+        self.dt = self.period_ns * 1e-9
+        self.truth = MotorParameters(J=p['J'], alpha=tuple(p['alpha']), omega_s=p['omega_s'])
+        self.plant = MotorPlant(self.truth, substep=p['substep'])
+        self.plant.reset(theta=p['initial_theta'], omega=p['initial_omega'])
+        self.encoder = Encoder(counts_per_rev=p['counts_per_rev'])
+        self.rng = np.random.default_rng(p['seed'])
+        # A random offset of the count grid, as in the offline experiment: quantisation errors differ
+        # between seeds instead of starting exactly on a count.
+        self.grid_offset = float(self.rng.uniform(0.0, self.encoder.resolution))
+
+        self.encoder_pub = self.create_publisher(JointState, topics.ENCODER, DATA_QOS)
+        self.true_pub = self.create_publisher(JointState, topics.TRUE_STATE, DATA_QOS)
+        self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+                          if p['publish_clock'] else None)
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS)
+        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
+                                                self._count_diagnostics)
+
+        self.torque = 0.0               # latest command, held between samples
+        self.torque_stamp_ns = None     # its stamp
+        self.sample = -1                # index of the last sample published
+        self.sample_stamp_ns = None
+        self.late_commands = 0
+        self.overruns = 0
+        self.pacing_changed = threading.Event()
+        self.wall_started = None
+        self.wall_last_sample = None
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _apply(self, changed: Dict[str, object]) -> None:
+        if 'real_time_factor' in changed:
+            self.pacing_changed.set()
+        if 'diagnostics_period' in changed:
+            self.diagnostics.set_period(changed['diagnostics_period'])
+
+    # -- messages -----------------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        self.counters.received[topics.TORQUE_COMMAND] += 1
+        try:
+            stamp, effort = read_joint(msg, self.joint, ('effort',))
+        except BadMessage as bad:
+            self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
+            return
+        self.torque, self.torque_stamp_ns = effort, stamp
+
+    def _publish_sample(self, k: int, stamp_ns: int) -> None:
+        theta, omega = (float(v) for v in self.plant.state)
+        angle = float(self.encoder.measure(theta + self.grid_offset)) - self.grid_offset
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=ns_to_time(stamp_ns)))
+            self.counters.published[topics.CLOCK] += 1
+        self.encoder_pub.publish(joint_state(stamp_ns, [self.joint], position=[angle]))
+        self.counters.published[topics.ENCODER] += 1
+        self.true_pub.publish(joint_state(stamp_ns, [self.joint], position=[theta],
+                                          velocity=[omega],
+                                          effort=[float(self.plant.friction_torque())]))
+        self.counters.published[topics.TRUE_STATE] += 1
+        self.sample, self.sample_stamp_ns = k, stamp_ns
+        self.wall_last_sample = time.monotonic()
+
+    # -- the loop -----------------------------------------------------------------------------
+    def _wait_for_graph(self, executor, stop) -> bool:
+        subs, _ = _graph_requirements(self.params['wait_for_subscribers'])
+        pubs, _ = _graph_requirements(self.params['wait_for_publishers'])
+        deadline = time.monotonic() + self.params['startup_timeout']
+
+        def missing():
+            return ([f'{t} has {self.count_subscribers(t)}/{n} subscribers'
+                     for t, n in subs if self.count_subscribers(t) < n] +
+                    [f'{t} has {self.count_publishers(t)}/{n} publishers'
+                     for t, n in pubs if self.count_publishers(t) < n])
+
+        while missing():
+            if stop.is_set():
+                return False
+            if time.monotonic() > deadline:
+                self.get_logger().error('graph incomplete after startup_timeout: '
+                                        + '; '.join(missing()))
+                self.exit_code = EXIT_FAILURE
+                return False
+            executor.spin_once(timeout_sec=0.02)
+        settle_end = time.monotonic() + self.params['settle_time']
+        while time.monotonic() < settle_end and not stop.is_set():
+            executor.spin_once(timeout_sec=max(0.0, settle_end - time.monotonic()))
+        return not stop.is_set()
+
+    def _last_sample_index(self):
+        duration = self.params['duration']
+        if duration <= 0:
+            return None
+        return max(0, int(round(duration / self.dt)) - 1)
+
+    def _wait_for_command(self, executor, stop, stamp_ns: int) -> None:
+        """Lock-step: spin until the command for ``stamp_ns`` is in (or the timeout)."""
+        deadline = time.monotonic() + self.params['command_timeout']
+        while self.torque_stamp_ns != stamp_ns and not stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            executor.spin_once(timeout_sec=min(remaining, 0.1))
+
+    def _spin_until(self, executor, stop, wall_time: float) -> None:
+        while not stop.is_set():
+            remaining = wall_time - time.monotonic()
+            if remaining <= 0 or self.pacing_changed.is_set():
+                return
+            executor.spin_once(timeout_sec=remaining)
+
+    def run(self, executor, stop) -> None:
+        if not self._wait_for_graph(executor, stop):
+            self.done = True
+            return
+        last = self._last_sample_index()
+        start_ns = (int(round(self.params['start_time'] * 1e9)) if self.clock_pub is not None
+                    else self.get_clock().now().nanoseconds)
+        self.wall_started = time.monotonic()
+        anchor_k, anchor_wall = 0, self.wall_started
+        k = 0
+        self._publish_sample(0, start_ns)
+        while not stop.is_set():
+            stamp_ns = start_ns + k * self.period_ns
+            rtf = self.params['real_time_factor']
+            lock_step = rtf <= 0
+            if lock_step or (last is not None and k == last):
+                # The last sample's command is awaited in any mode, so its count is complete.
+                self._wait_for_command(executor, stop, stamp_ns)
+            if last is not None and k >= last:
+                break
+            if not lock_step:
+                if self.pacing_changed.is_set():
+                    self.pacing_changed.clear()
+                    anchor_k, anchor_wall = k, time.monotonic()
+                due = anchor_wall + (k + 1 - anchor_k) * self.dt / rtf
+                if time.monotonic() > due:
+                    self.overruns += 1
+                self._spin_until(executor, stop, due)
+                if self.pacing_changed.is_set():
+                    continue
+            elif self.pacing_changed.is_set():
+                self.pacing_changed.clear()
+            if stop.is_set():
+                break
+            if self.torque_stamp_ns != stamp_ns:
+                self.late_commands += 1
+            disturbance = (float(self.rng.normal(0.0, self.params['disturbance_std']))
+                           if self.params['disturbance_std'] > 0 else 0.0)
+            self.plant.advance(self.torque + disturbance, self.dt)
+            k += 1
+            self._publish_sample(k, start_ns + k * self.period_ns)
+        self.done = True
+
+    # -- reporting ----------------------------------------------------------------------------
+    def _count_diagnostics(self) -> None:
+        self.counters.published[topics.DIAGNOSTICS] += 1
+
+    def _report(self):
+        samples = self.sample + 1
+        wall = (time.monotonic() - self.wall_started) if self.wall_started else 0.0
+        sim = samples * self.dt
+        level, message = diagnostics.OK, 'running'
+        if self.wall_started is None:
+            level, message = diagnostics.WARN, 'waiting for the graph'
+        elif self.late_commands:
+            level, message = diagnostics.WARN, f'{self.late_commands} late torque commands'
+        since = (time.monotonic() - self.wall_last_sample) if self.wall_last_sample else math.inf
+        return level, message, {
+            'samples': samples,
+            'sim_time': sim,
+            'sample_rate_achieved': samples / wall if wall > 0 else 0.0,
+            'real_time_factor_achieved': sim / wall if wall > 0 else 0.0,
+            'real_time_factor': self.params['real_time_factor'],
+            'late_commands': self.late_commands,
+            'overruns': self.overruns,
+            'torque': self.torque,
+            'commands_dropped': self.counters.dropped_total(),
+            'time_since_last_sample': since,
+        }
+
+    def stats(self) -> dict:
+        wall = (time.monotonic() - self.wall_started) if self.wall_started else 0.0
+        samples = self.sample + 1
+        return self.counters.as_dict(
+            self.get_name(), samples=samples, late_commands=self.late_commands,
+            overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
+            truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),
+                   'omega_s': self.params['omega_s']})
+
+
+def main(args=None) -> int:
+    return run_node(MotorSimNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,311 @@
+"""rukf_estimator: the UKF/RUKF friction estimator on the encoder and torque-command streams.
+
+For each encoder sample it calls :class:`rukf_ros.experiment.friction_estimator.FrictionEstimator`
+(the core; this node holds no estimation maths) with the angle and the torque commanded for the
+previous sample, and publishes, stamped with the encoder sample's stamp:
+
+* ``/rukf/friction_parameters``: names ``[alpha0, alpha1, alpha2, alpha0_std, alpha1_std,
+  alpha2_std]``, values in ``position``;
+* ``/rukf/state_estimate``: names ``[<joint>, <joint>_std]``; position theta/sigma_theta, velocity
+  omega/sigma_omega, effort friction torque/sigma;
+* optionally (``publish_window``, RUKF only) ``/rukf/smoothed_window``: the fixed-lag smoothed
+  window, oldest first, names ``<joint>@-<lag>`` (lag in samples), position theta, velocity omega.
+
+Input policy: malformed messages (NaN/Inf, empty or mismatched arrays, unknown joint) and duplicated
+or slightly reordered stamps are dropped and counted by reason on ``/diagnostics`` and in the stats
+line. A stamp more than ``time_jump_threshold`` before the previous one (bag restarted, simulation
+reset) resets the filter, logged and counted. A gap is bridged by prediction (the process model
+sub-steps it), up to ``max_gap``; longer gaps reset the filter.
+"""
+import math
+import sys
+import time
+from collections import OrderedDict, deque
+from typing import Dict, Optional
+
+from sensor_msgs.msg import JointState
+
+from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.nodes import diagnostics, topics
+from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.joint_state import BadMessage, all_finite, joint_state, read_joint
+from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
+from rukf_ros.nodes.qos import DATA_QOS
+from rukf_ros.nodes.runtime import GraphNode, run_node
+
+NODE_NAME = 'rukf_estimator'
+ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
+#: Torque commands remembered to pair each encoder sample with the command of the sample before it.
+TORQUE_HISTORY = 256
+
+#: Parameters that go into FrictionEstimatorConfig under the same name.
+CONFIG_PARAMETERS = (
+    ParameterSpec('estimator', 'rukf', 'filter', choices=('rukf', 'ukf')),
+    ParameterSpec('horizon', 4, 'RUKF horizon h (samples in the window)', minimum=1, maximum=200),
+    ParameterSpec('J', 0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3),
+    ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the estimator\'s friction basis (rad/s): '
+                  '2.4 unbiased, 0.01 biased', positive=True, maximum=1e3),
+    ParameterSpec('dt', 1e-3, 'nominal sample time, used for the first sample (s)', positive=True,
+                  maximum=1.0),
+    ParameterSpec('max_substep', 1e-3, 'process-model integration step over long intervals (s)',
+                  positive=True, maximum=1.0),
+    ParameterSpec('counts_per_rev', 4096, 'encoder counts per revolution (sets the default '
+                  'measurement variance)', minimum=1, maximum=1 << 30),
+    ParameterSpec('measurement_variance', 0.0, 'angle measurement variance (rad^2); 0 = the '
+                  'encoder quantisation variance', minimum=0.0, maximum=1e3, runtime=True),
+    ParameterSpec('angle_noise_density', 1e-8, 'process noise spectral density of the angle '
+                  '(rad^2/s)', minimum=0.0, maximum=1e6, runtime=True),
+    ParameterSpec('velocity_noise_density', 1e-2, 'process noise spectral density of the velocity '
+                  '((rad/s)^2/s)', minimum=0.0, maximum=1e6, runtime=True),
+    ParameterSpec('alpha_noise_density', [1e-4, 1e-4, 1e-6], 'process noise spectral densities '
+                  'of alpha0, alpha1, alpha2', minimum=0.0, maximum=1e6, length=3, runtime=True),
+    ParameterSpec('initial_theta', 0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6),
+    ParameterSpec('initial_omega', 0.0, 'initial velocity estimate (rad/s)', minimum=-1e4,
+                  maximum=1e4),
+    ParameterSpec('initial_alpha', [0.15, 0.1, 0.01], 'initial friction parameter estimate',
+                  minimum=-1e3, maximum=1e3, length=3),
+    ParameterSpec('initial_std', [0.01, 0.1, 0.3, 0.2, 0.02], 'initial std of [theta, omega, '
+                  'alpha0, alpha1, alpha2]', positive=True, maximum=1e6, length=5),
+    ParameterSpec('sigma_alpha', 1.0, 'sigma-point spread alpha (Merwe)', positive=True,
+                  maximum=10.0),
+    ParameterSpec('sigma_beta', 2.0, 'sigma-point beta (Merwe)', minimum=0.0, maximum=10.0),
+    ParameterSpec('sigma_kappa', 0.0, 'sigma-point kappa (Merwe)', minimum=-100.0, maximum=100.0),
+)
+NOISE_PARAMETERS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density',
+                    'alpha_noise_density')
+
+NODE_PARAMETERS = (
+    ParameterSpec('joint_name', 'motor_joint', 'joint name expected in the encoder/torque messages'),
+    ParameterSpec('publish_window', False, 'also publish the smoothed window (RUKF only)',
+                  runtime=True),
+    ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
+                  'resets the filter; a smaller step back is dropped as reordered', positive=True,
+                  maximum=1e6, runtime=True),
+    ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; longer resets',
+                  positive=True, maximum=1e6, runtime=True),
+    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
+                  maximum=60.0, runtime=True),
+)
+
+
+def estimator_config(values) -> FrictionEstimatorConfig:
+    """The core configuration from the node's parameter values (ValueError names the field)."""
+    mapping = {spec.name: values[spec.name] for spec in CONFIG_PARAMETERS}
+    if mapping['measurement_variance'] == 0.0:
+        mapping['measurement_variance'] = None
+    return FrictionEstimatorConfig.from_mapping(mapping)
+
+
+def _check_config(values) -> Optional[str]:
+    try:
+        estimator_config(values)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+class EstimatorNode(GraphNode):
+    NODE_NAME = NODE_NAME
+
+    def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
+        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
+                         cli_args=cli_args)
+        self.params = declare_validated(self, CONFIG_PARAMETERS + NODE_PARAMETERS,
+                                        cross_check=_check_config, apply=self._apply)
+        self.joint = self.params['joint_name']
+        self.config = estimator_config(self.params)
+        self.estimator = FrictionEstimator(self.config)
+
+        # Torque subscription first: when both are ready the executor takes the command before the
+        # next encoder sample, which is the order they were sent in.
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS)
+        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS)
+        self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
+        self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
+        self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
+        self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
+                                                self._count_diagnostics)
+
+        self.torques: "OrderedDict[int, float]" = OrderedDict()
+        self.latest_torque = 0.0
+        self.last_stamp_ns: Optional[int] = None
+        self.epoch_ns: Optional[int] = None   # core stamps are relative to it (float precision)
+        self.resets = 0
+        self.reconfigurations = 0
+        self.torque_unmatched = 0
+        self.estimates = 0
+        self.last_nis = math.nan
+        self.nis_window = deque(maxlen=1000)
+        self.wall_last_input: Optional[float] = None
+        self.rate_mark = (time.monotonic(), 0)
+        self.rate = 0.0
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _apply(self, changed: Dict[str, object]) -> None:
+        if 'diagnostics_period' in changed:
+            self.diagnostics.set_period(changed['diagnostics_period'])
+        noise = {k: v for k, v in changed.items() if k in NOISE_PARAMETERS}
+        if noise:
+            self._reconfigure_noise()
+
+    def _reconfigure_noise(self) -> None:
+        """New noise levels without a restart: the filter continues from its current estimate.
+
+        The core estimator fixes its noise at construction, so a new one is built with the new
+        levels, initialised at the current mean and marginal standard deviations.
+        """
+        config = estimator_config(self.params)
+        f = self.estimator.filter
+        if self.estimator.steps > 0:
+            std = [max(math.sqrt(max(float(f.cov[i, i]), 0.0)), 1e-12) for i in range(5)]
+            mean = [float(v) for v in f.mean]
+            config = config.replace(initial_theta=mean[0], initial_omega=mean[1],
+                                    initial_alpha=tuple(mean[2:5]), initial_std=tuple(std))
+        self.config = config
+        self.estimator = FrictionEstimator(config)
+        self.reconfigurations += 1
+        self.get_logger().info('noise levels changed; filter continues from its current estimate')
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_torque(self, msg: JointState) -> None:
+        self.counters.received[topics.TORQUE_COMMAND] += 1
+        try:
+            stamp, effort = read_joint(msg, self.joint, ('effort',))
+        except BadMessage as bad:
+            self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
+            return
+        self.torques[stamp] = effort
+        self.latest_torque = effort
+        while len(self.torques) > TORQUE_HISTORY:
+            self.torques.popitem(last=False)
+
+    def _reset(self, why: str) -> None:
+        self.estimator.reset()
+        self.last_stamp_ns = None
+        self.epoch_ns = None
+        self.resets += 1
+        self.get_logger().warning(f'filter reset: {why}')
+
+    def _on_encoder(self, msg: JointState) -> None:
+        self.counters.received[topics.ENCODER] += 1
+        self.wall_last_input = time.monotonic()
+        try:
+            stamp, angle = read_joint(msg, self.joint, ('position',))
+        except BadMessage as bad:
+            self.counters.drop(topics.ENCODER, bad.reason)
+            return
+        previous = self.last_stamp_ns
+        if previous is not None:
+            step_ns = stamp - previous
+            if step_ns == 0:
+                self.counters.drop(topics.ENCODER, 'duplicate_stamp')
+                return
+            if step_ns < 0:
+                if -step_ns * 1e-9 <= self.params['time_jump_threshold']:
+                    self.counters.drop(topics.ENCODER, 'out_of_order')
+                    return
+                self._reset(f'time jumped back by {-step_ns * 1e-9:.3f} s')
+                previous = None
+            elif step_ns * 1e-9 > self.params['max_gap']:
+                self._reset(f'gap of {step_ns * 1e-9:.3f} s exceeds max_gap')
+                previous = None
+        torque = self.latest_torque
+        if previous is not None:
+            matched = self.torques.get(previous)
+            if matched is None:
+                self.torque_unmatched += 1
+            else:
+                torque = matched
+        if self.epoch_ns is None:
+            self.epoch_ns = stamp
+        try:
+            estimate = self.estimator.step((stamp - self.epoch_ns) * 1e-9, angle, torque)
+        except ValueError:
+            self.counters.drop(topics.ENCODER, 'rejected_by_filter')
+            return
+        values = (estimate.theta, estimate.omega, estimate.friction_torque, estimate.theta_std,
+                  estimate.omega_std, estimate.friction_std, *estimate.alpha, *estimate.alpha_std)
+        if not all_finite(values):
+            # Never publish NaN: the filter diverged on this sample; start over.
+            self.counters.drop(topics.ENCODER, 'non_finite_estimate')
+            self._reset('non-finite estimate')
+            return
+        self.last_stamp_ns = stamp
+        self._publish(stamp, estimate)
+
+    # -- outputs ------------------------------------------------------------------------------
+    def _publish(self, stamp: int, e) -> None:
+        self.friction_pub.publish(joint_state(stamp, ALPHA_NAMES,
+                                              position=[*e.alpha, *e.alpha_std]))
+        self.counters.published[topics.FRICTION_PARAMETERS] += 1
+        self.estimate_pub.publish(joint_state(
+            stamp, [self.joint, f'{self.joint}_std'], position=[e.theta, e.theta_std],
+            velocity=[e.omega, e.omega_std], effort=[e.friction_torque, e.friction_std]))
+        self.counters.published[topics.STATE_ESTIMATE] += 1
+        self.estimates += 1
+        self.last_nis = e.nis
+        if math.isfinite(e.nis):
+            self.nis_window.append(e.nis)
+        if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
+            self._publish_window(stamp)
+
+    def _publish_window(self, stamp: int) -> None:
+        means = self.estimator.filter.window().means          # (L, n), oldest first
+        if not all_finite(means.ravel().tolist()):
+            return
+        lags = range(len(means) - 1, -1, -1)
+        self.window_pub.publish(joint_state(
+            stamp, [f'{self.joint}@-{lag}' for lag in lags],
+            position=means[:, 0].tolist(), velocity=means[:, 1].tolist()))
+        self.counters.published[topics.SMOOTHED_WINDOW] += 1
+
+    # -- reporting ----------------------------------------------------------------------------
+    def _count_diagnostics(self) -> None:
+        self.counters.published[topics.DIAGNOSTICS] += 1
+
+    def _report(self):
+        now = time.monotonic()
+        mark_time, mark_count = self.rate_mark
+        if now > mark_time:
+            self.rate = (self.estimates - mark_count) / (now - mark_time)
+        self.rate_mark = (now, self.estimates)
+        since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf
+        nis_mean = (sum(self.nis_window) / len(self.nis_window)) if self.nis_window else math.nan
+        self.nis_window.clear()
+        dropped = self.counters.dropped_total()
+        level, message = diagnostics.OK, f'{self.config.estimator} running'
+        if self.wall_last_input is None:
+            level, message = diagnostics.WARN, 'no encoder input yet'
+        elif since > 1.0:
+            level, message = diagnostics.WARN, f'no encoder input for {since:.1f} s'
+        elif dropped:
+            level, message = diagnostics.WARN, f'{dropped} input messages dropped'
+        values = {
+            'estimator': self.config.estimator,
+            'horizon': self.config.horizon if self.config.estimator == 'rukf' else 1,
+            'rate_hz': self.rate,
+            'estimates': self.estimates,
+            'nis': self.last_nis,
+            'nis_mean': nis_mean,
+            'covariance_repairs': int(self.estimator.filter.repair_count),
+            'resets': self.resets,
+            'reconfigurations': self.reconfigurations,
+            'torque_unmatched': self.torque_unmatched,
+            'time_since_last_input': since,
+            'dropped_total': dropped,
+        }
+        values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
+        return level, message, values
+
+    def stats(self) -> dict:
+        return self.counters.as_dict(self.get_name(), resets=self.resets,
+                                     torque_unmatched=self.torque_unmatched,
+                                     covariance_repairs=int(self.estimator.filter.repair_count))
+
+
+def main(args=None) -> int:
+    return run_node(EstimatorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

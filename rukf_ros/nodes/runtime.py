@@ -1,0 +1,98 @@
+"""What every rukf_ros node process shares: the node base class and the ``main`` around it.
+
+:func:`run_node` initialises rclpy on a context of its own, builds the node (an invalid parameter
+ends the process with exit code 2 and one line on stderr naming it), spins until SIGINT/SIGTERM (or
+until the node says it is done), then prints the node's ``RUKF_STATS`` line and shuts down cleanly
+with exit code 0. Signals are handled here rather than by rclpy's handler so that the node is
+still alive to report its statistics.
+"""
+import signal
+import sys
+import threading
+from typing import Callable, List, Optional, Sequence
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from rukf_ros.nodes.parameters import ParameterError
+from rukf_ros.nodes.stats import MessageCounters, format_stats_line
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_BAD_PARAMETER = 2
+
+#: How long a closing node waits for its subscribers to acknowledge what it published (s).
+FLUSH_TIMEOUT = 2.0
+
+#: Longest a spin waits before looking at the stop flag again (s): bounds the reaction to a signal.
+SPIN_PERIOD = 0.05
+
+
+class GraphNode(Node):
+    """Base of the rukf_ros nodes: message counters, the stats line, a stop flag, ``run``."""
+
+    def __init__(self, name: str, *, context=None, parameter_overrides=None, cli_args=None):
+        super().__init__(name, context=context, parameter_overrides=parameter_overrides,
+                         cli_args=cli_args)
+        self.counters = MessageCounters()
+        self.exit_code = EXIT_OK
+        self.done = False  # set by a node that has finished its job (motor_sim after `duration`)
+
+    def stats(self) -> dict:
+        """The ``RUKF_STATS`` payload; nodes add their own keys."""
+        return self.counters.as_dict(self.get_name())
+
+    def run(self, executor: Executor, stop: threading.Event) -> None:
+        """Process callbacks until ``stop`` is set or the node is done."""
+        while not stop.is_set() and not self.done and self.context.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD)
+
+
+def flush_publishers(node: Node, timeout: float) -> None:
+    """Wait (bounded) until reliable subscribers have acknowledged everything published, so that
+    the last samples are not lost when the process exits right after sending them."""
+    for publisher in list(node.publishers):
+        try:
+            publisher.wait_for_all_acked(Duration(seconds=timeout))
+        except Exception:  # a destroyed or invalid publisher has nothing left to flush
+            pass
+
+
+def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]] = None) -> int:
+    """Run one node process; returns its exit code."""
+    argv: List[str] = list(sys.argv if args is None else args)
+    context = rclpy.Context()
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def request_stop(signum, frame):
+        stop.set()
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    executor = None
+    try:
+        try:
+            node = node_class(context=context)
+        except ParameterError as exc:
+            print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}',
+                  file=sys.stderr, flush=True)
+            return EXIT_BAD_PARAMETER
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        node.run(executor, stop)
+        return node.exit_code
+    finally:
+        if node is not None:
+            flush_publishers(node, FLUSH_TIMEOUT)
+            print(format_stats_line(node.stats()), flush=True)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
