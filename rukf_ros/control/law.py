@@ -8,27 +8,38 @@ biased) and the estimated parameters; ``omega_c`` is the estimated velocity (the
 reference velocity (smooth, no sign chattering from a noisy estimate near zero). The offline experiment
 and the ROS controller node both call :class:`FrictionCompensatingPD`, so the law lives only here.
 """
+import math
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 
-from rukf_ros.dynamics.friction import friction_torque
-
 COMPENSATION_VELOCITIES = ('estimate', 'reference')
+
+
+def stribeck_torque(omega: float, alpha0: float, alpha1: float, alpha2: float, omega_s: float) -> float:
+    """Eq. (29) for one scalar velocity (N m): the per-sample fast path of
+    ``rukf_ros.dynamics.friction.friction_torque`` (a numpy call costs more than the formula here, and
+    this runs twice per 1 kHz sample); the tests check that the two agree."""
+    if omega == 0.0:
+        return 0.0
+    r = omega / omega_s
+    magnitude = alpha0 + alpha1 * math.exp(-r * r)
+    return (magnitude if omega > 0.0 else -magnitude) + alpha2 * omega
 
 
 @dataclass(frozen=True)
 class ControllerGains:
     """PD gains, saturation and compensation switches.
 
-    Defaults: a closed-loop natural frequency of about 60 rad/s, damping ~1 on ``J = 0.01 kg m^2``
-    (``kp = J wn^2``, ``kd = 2 zeta J wn``), and a 5 N m limit (about 4x the peak torque the paper's
-    reference needs). See docs/paper_report/report.md for how they were chosen.
+    Defaults: closed-loop natural frequency ``wn = 120 rad/s`` with damping ``zeta = 0.7`` on
+    ``J = 0.01 kg m^2`` (``kp = J wn^2``, ``kd = 2 zeta J wn``), and a 5 N m limit (about 2.5x the peak
+    torque the paper's reference needs). With these the tracking error stays below one encoder count
+    once the friction estimate has converged; see docs/paper_report/report.md for the gain survey.
     """
 
-    kp: float = 36.0          # N m / rad
-    kd: float = 1.2           # N m s / rad
+    kp: float = 144.0          # N m / rad
+    kd: float = 1.68           # N m s / rad
     torque_limit: float = 5.0  # N m, symmetric saturation
     compensation: bool = True
     compensation_velocity: str = 'estimate'
@@ -100,15 +111,16 @@ class FrictionCompensatingPD:
         alpha_hat = np.asarray(alpha_hat, dtype=float)
         if alpha_hat.shape != (3,):
             raise ValueError(f'alpha_hat must have shape (3,), got {alpha_hat.shape}')
-        scalars = (theta_r, omega_r, alpha_r, theta_hat, omega_hat)
-        if not (np.all(np.isfinite(scalars)) and np.all(np.isfinite(alpha_hat))):
+        values = (theta_r, omega_r, alpha_r, theta_hat, omega_hat, *alpha_hat.tolist())
+        if not all(math.isfinite(v) for v in values):
             raise ValueError('controller inputs must be finite (reference, estimate and alpha_hat)')
         g = self.gains
         feedback = g.kp * (theta_r - theta_hat) + g.kd * (omega_r - omega_hat)
         feedforward = self.J * alpha_r if g.feedforward else 0.0
         if g.compensation:
             omega_c = omega_hat if g.compensation_velocity == 'estimate' else omega_r
-            compensation = float(friction_torque(np.array([float(omega_c)]), alpha_hat, self.omega_s)[0])
+            compensation = stribeck_torque(float(omega_c), float(alpha_hat[0]), float(alpha_hat[1]),
+                                           float(alpha_hat[2]), self.omega_s)
         else:
             compensation = 0.0
         demanded = feedforward + feedback + compensation

@@ -16,7 +16,7 @@ from typing import Mapping, Optional, Tuple
 
 import numpy as np
 
-from rukf_ros.dynamics.friction import friction_torque
+from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
 
@@ -231,7 +231,7 @@ class FrictionEstimator:
     def _package(self, stamp, mean, cov) -> FrictionEstimate:
         std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         omega, alpha = float(mean[1]), mean[2:5]
-        point = float(friction_torque(np.array([omega]), alpha, self.config.omega_s)[0])
+        point = stribeck_torque(omega, float(alpha[0]), float(alpha[1]), float(alpha[2]), self.config.omega_s)
         return FrictionEstimate(
             stamp=float(stamp), theta=float(mean[0]), omega=omega, friction_torque=point,
             alpha=np.array(alpha, dtype=float), theta_std=float(std[0]), omega_std=float(std[1]),
