@@ -1,0 +1,173 @@
+"""FilippovSystem.field: vectorisation, the eq. (11)-(13) rules on a known case, and bad input."""
+import numpy as np
+import pytest
+
+from rukf_ros.dynamics import DiscontinuitySurface, FilippovSystem, motor_filippov_system
+
+
+def linear_surface(i, jump_column, name=None):
+    jump_column = np.asarray(jump_column, dtype=float)
+
+    def gradient(X):
+        g = np.zeros_like(X)
+        g[i] = 1.0
+        return g
+    return DiscontinuitySurface(sigma=lambda X: X[i].copy(), gradient=gradient,
+                                jump=lambda X, t, u: np.repeat(jump_column[:, None], X.shape[1], axis=1),
+                                name=name or f'x{i}')
+
+
+def coupled_planar(dt=1e-3, **options):
+    """Two coupled surfaces (x0 = 0, x1 = 0) with a time- and state-dependent base field."""
+    def f_orig(X, t, u):
+        return np.stack([0.7 + 1.2 * np.sin(t) + 0.1 * X[1], 1.4 + 1.1 * np.cos(1.3 * t) - 0.05 * X[0]])
+    return FilippovSystem(f_orig, [linear_surface(0, [-2.0, -0.8]), linear_surface(1, [0.6, -2.0])], dt,
+                          **options)
+
+
+def mixed_columns(rng, m, band):
+    """Columns on, near and far from both surfaces and their corner."""
+    X = rng.normal(0.0, 1.0, (2, m))
+    X[:, : m // 3] *= band                                       # inside the bands
+    X[0, m // 3: m // 2] = 0.0                                   # exactly on x0 = 0
+    X[1, m // 2: 2 * m // 3] *= band
+    return X
+
+
+@pytest.mark.parametrize('make', [coupled_planar, lambda: motor_filippov_system(dt=1e-3)])
+def test_vectorised_field_equals_column_by_column_bit_for_bit(make):
+    system = make()
+    rng = np.random.default_rng(7)
+    X = mixed_columns(rng, 60, band=1e-3)
+    slid = 0
+    for t, u in ((0.3, 0.2), (2.0, -0.7), (4.1, 0.45)):
+        ev = system.evaluate(X, t, u)
+        assert ev.active.any() and (~ev.active).any()
+        slid += ev.sliding.sum()
+        columns = np.column_stack([system.field(X[:, j], t, u) for j in range(X.shape[1])])
+        assert np.array_equal(ev.field, columns)
+    assert slid > 0
+
+
+def test_corner_mu_solves_the_joint_system_and_keeps_the_state_on_both_surfaces():
+    system = coupled_planar()
+    X = np.zeros((2, 1))
+    t = 0.0
+    ev = system.evaluate(X, t)
+    base = np.array([0.7, 1.4 + 1.1])
+    A = np.array([[-2.0, 0.6], [-0.8, -2.0]])                   # A_ij = grad_i . Delta_j
+    mu = np.linalg.solve(A, -base)                                # eq. (11) with the minus of eq. (9)
+    assert np.all((mu > 0) & (mu < 1))
+    np.testing.assert_allclose(ev.mu[:, 0], mu, rtol=1e-13)
+    assert ev.sliding.all()
+    np.testing.assert_allclose(ev.field[:, 0], 0.0, atol=1e-14)
+
+
+def test_surface_with_mu_outside_range_is_crossed_and_the_other_is_solved_again():
+    """At the corner x1 slides but x0 is crossed: mu_0 takes the sign rule, mu_1 is re-solved."""
+    def f_orig(X, t, u):
+        return np.stack([np.full(X.shape[1], 3.0), np.full(X.shape[1], 0.5)])
+    system = FilippovSystem(f_orig, [linear_surface(0, [-1.0, 0.4]), linear_surface(1, [0.3, -2.0])], 1e-3)
+    ev = system.evaluate(np.zeros((2, 1)))
+    assert ev.active.all()
+    assert ev.mu[0, 0] == 1.0 and not ev.sliding[0, 0]          # 3 - 1 > 0 on both sides: crossed upwards
+    f_tilde = np.array([3.0, 0.5]) + np.array([-1.0, 0.4])      # x0 > 0 side
+    assert ev.sliding[1, 0] and ev.mu[1, 0] == pytest.approx(f_tilde[1] / 2.0, rel=1e-14)
+    assert ev.field[1, 0] == pytest.approx(0.0, abs=1e-14)
+    assert ev.field[0, 0] == pytest.approx(3.0 - 1.0 + 0.3 * ev.mu[1, 0], rel=1e-14)
+
+
+def test_attraction_returns_a_linear_surface_in_one_euler_step():
+    system = motor_filippov_system(dt=1e-3)
+    X = np.array([[0.0], [1e-4]])                               # inside the band, stuck torque
+    ev = system.evaluate(X, 0.0, 0.2)
+    assert ev.sliding[0, 0]
+    assert (X + 1e-3 * ev.field)[1, 0] == pytest.approx(0.0, abs=1e-18)
+    half = motor_filippov_system(dt=1e-3, attraction_gain=0.5)
+    assert (X + 1e-3 * half.field(X, 0.0, 0.2))[1, 0] == pytest.approx(0.5e-4, rel=1e-12)
+
+
+def test_fixed_band_overrides_eq6():
+    system = motor_filippov_system(dt=1e-3, eps=[1e-6])
+    ev = system.evaluate(np.array([[0.0, 0.0], [5e-7, 5e-6]]), 0.0, 0.1)
+    assert ev.active[0].tolist() == [True, False]
+    np.testing.assert_array_equal(ev.eps, 1e-6)
+
+
+# -- bad input ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize('bad', [np.nan, np.inf, -np.inf])
+def test_non_finite_state_is_rejected(bad):
+    system = coupled_planar()
+    X = np.zeros((2, 3))
+    X[1, 2] = bad
+    with pytest.raises(ValueError, match=r'not finite.*column\(s\) \[2\]'):
+        system.field(X)
+
+
+def test_gradient_of_wrong_shape_is_rejected():
+    bad = DiscontinuitySurface(sigma=lambda X: X[0].copy(), gradient=lambda X: np.ones(X.shape[1]),
+                               jump=lambda X, t, u: np.zeros_like(X), name='flat')
+    system = FilippovSystem(lambda X, t, u: np.zeros_like(X), [bad], 1e-3)
+    with pytest.raises(ValueError, match='flat gradient returned shape'):
+        system.field(np.zeros((2, 4)))
+
+
+def test_non_finite_callable_output_and_vanishing_gradient_are_rejected():
+    nan_field = FilippovSystem(lambda X, t, u: np.full_like(X, np.nan), [linear_surface(0, [1.0, 0.0])], 1e-3)
+    with pytest.raises(ValueError, match='f_orig returned NaN'):
+        nan_field.field(np.zeros((2, 1)))
+    flat = DiscontinuitySurface(sigma=lambda X: X[0] * 0.0, gradient=lambda X: np.zeros_like(X),
+                                jump=lambda X, t, u: np.ones_like(X))
+    system = FilippovSystem(lambda X, t, u: np.zeros_like(X), [flat], 1e-3)
+    with pytest.raises(ValueError, match='gradient of surface 0 vanishes'):
+        system.field(np.zeros((2, 1)))
+
+
+def test_singular_eq11_falls_back_to_sign_rule_or_raises():
+    """A jump tangential to its surface (grad . Delta = 0): no sliding mode exists."""
+    def f_orig(X, t, u):
+        return np.stack([np.full(X.shape[1], 0.5), np.zeros(X.shape[1])])
+    tangential = linear_surface(0, [0.0, 1.0])
+    system = FilippovSystem(f_orig, [tangential], 1e-3)
+    X = np.array([[0.0, 1e-5, -1e-5], [0.0, 0.0, 0.0]])
+    ev = system.evaluate(X)
+    assert ev.active.all() and ev.singular.all() and not ev.sliding.any()
+    np.testing.assert_array_equal(ev.mu[0], [0.5, 1.0, 0.0])    # eq. (8) sign rule
+    assert np.all(np.isfinite(ev.field))
+    np.testing.assert_array_equal(ev.field[1], [0.5, 1.0, 0.0])
+    strict = FilippovSystem(f_orig, [tangential], 1e-3, on_singular='raise')
+    with pytest.raises(ValueError, match=r'singular at column\(s\) \[0, 1, 2\]'):
+        strict.field(X)
+
+
+def test_zero_jump_is_singular_and_gives_the_continuous_field():
+    def f_orig(X, t, u):
+        return np.stack([np.full(X.shape[1], -0.3), np.ones(X.shape[1])])
+    system = FilippovSystem(f_orig, [linear_surface(0, [0.0, 0.0])], 1e-3)
+    ev = system.evaluate(np.zeros((2, 1)))
+    np.testing.assert_array_equal(ev.field[:, 0], [-0.3, 1.0])
+    assert ev.singular[0]
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    (dict(dt=0.0), 'dt must be'), (dict(dt=np.nan), 'dt must be'),
+    (dict(eps=[1e-3, 1e-3]), 'eps must be 1'), (dict(eps=[-1.0]), 'eps must be 1'),
+    (dict(attraction_gain=1.5), 'attraction_gain'), (dict(on_singular='ignore'), 'on_singular'),
+])
+def test_bad_construction_arguments(kwargs, match):
+    args = dict(dt=1e-3)
+    args.update(kwargs)
+    dt = args.pop('dt')
+    with pytest.raises(ValueError, match=match):
+        FilippovSystem(lambda X, t, u: X, [linear_surface(0, [1.0])], dt, **args)
+    with pytest.raises(ValueError, match='at least one'):
+        FilippovSystem(lambda X, t, u: X, [], 1e-3)
+
+
+def test_integrator_rejects_a_step_other_than_the_systems():
+    from rukf_ros.dynamics import integrate_fixed_step
+    system = motor_filippov_system(dt=1e-3)
+    with pytest.raises(ValueError, match='differs from the step'):
+        integrate_fixed_step(system, [0.0, 0.0], 0.0, 2e-3, 10, u=0.1)
+    with pytest.raises(ValueError, match='x0 must be'):
+        integrate_fixed_step(system, [0.0, np.nan], 0.0, 1e-3, 10, u=0.1)
