@@ -34,10 +34,10 @@ def low_velocity_mask(t, envelope_hz: float, threshold: float = LOW_VELOCITY_ENV
 
 def settling_time(t, x, final_window: float, band_rel: float, band_floor: float) -> float:
     """First time after which ``x`` stays within the band around its mean over the last ``final_window``
-    seconds; ``nan`` if the run is too short to tell, ``t[0]`` if it never leaves the band."""
+    seconds; ``nan`` if the run is not longer than that window, ``t[0]`` if it never leaves the band."""
     t, x = np.asarray(t), np.asarray(x)
     tail = t >= t[-1] - final_window
-    if t[-1] - t[0] < 2 * final_window:
+    if t[-1] - t[0] <= final_window:
         return float('nan')
     final = float(np.mean(x[tail]))
     band = max(band_rel * abs(final), band_floor)
