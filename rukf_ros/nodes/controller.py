@@ -94,6 +94,7 @@ def _cross_check(values) -> Optional[str]:
 
 class ControllerNode(GraphNode):
     NODE_NAME = NODE_NAME
+    EVENTS_EXECUTOR = True
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,

@@ -103,6 +103,7 @@ def _check_graph_entries(values) -> str:
 
 class MotorSimNode(GraphNode):
     NODE_NAME = NODE_NAME
+    EVENTS_EXECUTOR = True
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,

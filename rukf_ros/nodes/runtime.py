@@ -6,6 +6,7 @@ until the node says it is done), then prints the node's ``RUKF_STATS`` line and 
 with exit code 0. Signals are handled here rather than by rclpy's handler so that the node is
 still alive to report its statistics.
 """
+import os
 import signal
 import sys
 import threading
@@ -17,6 +18,7 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from rukf_ros.estimation.blas_threads import limit_blas_threads
 from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.stats import MessageCounters, format_stats_line
 
@@ -33,6 +35,9 @@ SPIN_PERIOD = 0.05
 
 class GraphNode(Node):
     """Base of the rukf_ros nodes: message counters, the stats line, a stop flag, ``run``."""
+
+    #: Spin this node with rclpy's EventsExecutor (see :func:`make_executor`).
+    EVENTS_EXECUTOR = False
 
     def __init__(self, name: str, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides,
@@ -61,9 +66,25 @@ def flush_publishers(node: Node, timeout: float) -> None:
             pass
 
 
+def make_executor(context, events: bool = True) -> Executor:
+    """The executor a node process spins.
+
+    ``events``: rclpy's EventsExecutor (callbacks dispatched from C++, several times less overhead
+    per message at 1 kHz); it does not take every kind of entity (e.g. raw subscriptions), so a node
+    opts in with ``GraphNode.EVENTS_EXECUTOR``. ``RUKF_EXECUTOR=single_threaded`` forces rclpy's
+    SingleThreadedExecutor everywhere.
+    """
+    if not events or os.environ.get('RUKF_EXECUTOR') == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
 def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]] = None) -> int:
     """Run one node process; returns its exit code."""
     argv: List[str] = list(sys.argv if args is None else args)
+    # Small matrices at 1 kHz: BLAS worker threads only add wake-up latency (see blas_threads).
+    limit_blas_threads(1)
     context = rclpy.Context()
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -81,7 +102,7 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
             print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}',
                   file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
         executor.add_node(node)
         node.run(executor, stop)
         return node.exit_code

@@ -1,0 +1,124 @@
+"""Node processes for the closed-loop runner and the tests: start, watch, stop, collect stats.
+
+A node runs in the same interpreter as its starter (``python -c "from rukf_ros.nodes.<name> import
+main; ..."``), so the runner and the nodes always run the same code whether rukf_ros is installed
+into a venv or by colcon. Each process gets a session of its own: a Ctrl-C at the terminal reaches
+only the runner, which then stops the nodes in the right order.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Dict, List, Mapping, Optional, Sequence
+
+from rukf_ros.nodes.stats import parse_stats_line
+
+
+def ros_value(value) -> str:
+    """A parameter value in ``-p name:=value`` syntax (YAML)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(f'"{v}"' if isinstance(v, str) else ros_value(v) for v in value) + ']'
+    return str(value)
+
+
+def node_command(module: str, params: Mapping[str, object] = (), params_files: Sequence[str] = (),
+                 ros_args: Sequence[str] = ()) -> List[str]:
+    """argv starting ``rukf_ros.nodes.<module>:main`` with ROS arguments."""
+    code = f'import sys; from rukf_ros.nodes.{module} import main; sys.exit(main())'
+    argv = [sys.executable, '-c', code, '--ros-args']
+    for path in params_files:
+        argv += ['--params-file', str(path)]
+    for name, value in dict(params).items():
+        argv += ['-p', f'{name}:={ros_value(value)}']
+    argv += list(ros_args)
+    return argv
+
+
+class NodeProcess:
+    """One node process. stdout is read by a thread (the ``RUKF_STATS`` line is kept, the rest
+    goes to ``<log_dir>/<name>.out``); stderr goes to ``<log_dir>/<name>.log``."""
+
+    def __init__(self, name: str, argv: Sequence[str], log_dir: Path,
+                 env: Optional[Mapping[str, str]] = None):
+        self.name = name
+        self.argv = list(argv)
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.stats: Optional[dict] = None
+        self.lines: List[str] = []
+        self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
+        self.process = subprocess.Popen(
+            self.argv, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
+            text=True, bufsize=1, env=dict(env) if env is not None else None,
+            start_new_session=True)
+        self._reader = threading.Thread(target=self._read, name=f'{name}-stdout', daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        with open(self.log_dir / f'{self.name}.out', 'w', encoding='utf-8') as out:
+            for line in self.process.stdout:
+                stats = parse_stats_line(line)
+                if stats is not None:
+                    self.stats = stats
+                self.lines.append(line)
+                out.write(line)
+                out.flush()
+
+    @property
+    def returncode(self) -> Optional[int]:
+        return self.process.poll()
+
+    def running(self) -> bool:
+        return self.process.poll() is None
+
+    def signal(self, sig: int = signal.SIGINT) -> None:
+        if self.running():
+            self.process.send_signal(sig)
+
+    def wait(self, timeout: Optional[float] = None) -> Optional[int]:
+        try:
+            code = self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+        self._reader.join(timeout=5.0)
+        return code
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout``; returns the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            self.signal(sig)
+            code = self.wait(timeout)
+            if code is not None:
+                break
+        self._stderr.close()
+        return self.process.returncode
+
+    def stderr_text(self) -> str:
+        self._stderr.flush()
+        return (self.log_dir / f'{self.name}.log').read_text(encoding='utf-8', errors='replace')
+
+
+def child_environment(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
+    """The runner's environment for node processes: unbuffered output, one BLAS thread."""
+    env = dict(os.environ)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')
+    env.setdefault('OMP_NUM_THREADS', '1')
+    env.update(extra or {})
+    return env
+
+
+def wait_until(predicate, timeout: float, period: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period)
+    return bool(predicate())
