@@ -25,8 +25,9 @@ Euler on this field chatters around a sliding surface with amplitude up to eps_m
 4. Attraction ``- sum_{i in S \\ S'} C_i sigma_i grad(sigma_i)^T`` with ``C_i = gain / (dt |grad sigma_i|^2)``.
    Why this C: on a sliding surface the averaged part keeps sigma constant, so one explicit Euler step
    of length dt changes sigma by ``-gain * sigma`` (to first order in the step): gain = 1 (default)
-   puts a linear surface exactly back on sigma = 0 in one step (deadbeat), any gain in (0, 2) converges
-   without sign flips only for gain <= 1, which is why larger values are rejected. With several
+   puts a linear surface exactly back on sigma = 0 in one step (deadbeat); gains in (0, 1) approach it
+   monotonically; gains above 1 would overshoot to the other side (chattering again) and are rejected.
+   With several
    non-orthogonal active gradients the surfaces couple; use gain < 1 there if steps overshoot.
 
 Band widths eps_i: by default eq. (6) is evaluated *locally* for every column: x_s is the Newton
