@@ -27,8 +27,7 @@ Euler on this field chatters around a sliding surface with amplitude up to eps_m
    of length dt changes sigma by ``-gain * sigma`` (to first order in the step): gain = 1 (default)
    puts a linear surface exactly back on sigma = 0 in one step (deadbeat); gains in (0, 1) approach it
    monotonically; gains above 1 would overshoot to the other side (chattering again) and are rejected.
-   With several
-   non-orthogonal active gradients the surfaces couple; use gain < 1 there if steps overshoot.
+   With several non-orthogonal active gradients the surfaces couple; use gain < 1 there if steps overshoot.
 
 Band widths eps_i: by default eq. (6) is evaluated *locally* for every column: x_s is the Newton
 projection ``x - sigma_i grad_i / |grad_i|^2`` of the column onto surface i, the one-sided fields there
