@@ -180,6 +180,7 @@ class BagWriter:
         for topic in self._topics:
             self._register(topic)
         md.write(self.path, self.metadata)
+        self._stream.flush()
         self._last_flush = self._clock()
 
     def _register(self, topic: _Topic):

@@ -1,0 +1,132 @@
+"""``rukf-bag``: inspect, play, replay, plot and recover rosbag2 MCAP bags.
+
+    rukf-bag info BAG
+    rukf-bag play BAG [--rate R] [--loop] [--topics T ...] [--remap FROM:=TO ...] [--lock-step]
+    rukf-bag replay BAG [--output NEW_BAG] [--estimator rukf|ukf] [--horizon H]
+    rukf-bag plot BAG [--output DIR]
+    rukf-bag recover BAG
+
+Every failure is one line on stderr, ``rukf-bag <command>: <file>: <problem>``, and a non-zero exit
+status (2 for a bad bag or bad arguments); the input bag is never modified (except by ``recover``,
+whose job that is).
+"""
+import argparse
+import sys
+
+from .errors import BagError
+
+EXIT_BAD_INPUT = 2
+
+
+def _progress_bar(total=None, unit='msg', desc=''):
+    from tqdm import tqdm
+    return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, disable=None, leave=False,
+                unit_scale=True, dynamic_ncols=True)
+
+
+def _cmd_info(args):
+    from .info import summarize
+    with _progress_bar(desc='reading') as bar:
+        summary = summarize(args.bag, progress=lambda n: bar.update(n - bar.n))
+    print(summary.text())
+    return 1 if summary.problems else 0
+
+
+def _cmd_recover(args):
+    from .recover import recover
+    with _progress_bar(unit='file', desc='recovering') as bar:
+        report = recover(args.bag, progress=lambda done, total: (setattr(bar, 'total', total),
+                                                                 bar.update(done - bar.n)))
+    print(report.summary())
+    return 0
+
+
+def _cmd_replay(args):
+    from .replay import main_replay
+    return main_replay(args, _progress_bar)
+
+
+def _cmd_play(args):
+    from .play import main_play
+    return main_play(args, _progress_bar)
+
+
+def _cmd_plot(args):
+    from .plot import main_plot
+    return main_plot(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='rukf-bag', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    p = sub.add_parser('info', help='topics, types, counts, duration and rate per topic')
+    p.add_argument('bag', help='bag directory (holding metadata.yaml)')
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser('recover', help='rebuild metadata.yaml (and complete the .mcap files) after a crash')
+    p.add_argument('bag')
+    p.set_defaults(func=_cmd_recover)
+
+    p = sub.add_parser('replay', help='run the estimator offline over a bag, write a new bag, compare')
+    p.add_argument('bag')
+    p.add_argument('--output', '-o', help='new bag directory (default: <bag>_replay)')
+    p.add_argument('--estimator', choices=('rukf', 'ukf'), help='default: as recorded, else rukf')
+    p.add_argument('--horizon', type=int, help='RUKF horizon h (default: as recorded, else 4)')
+    p.add_argument('--omega-s', type=float, dest='omega_s', help="estimator's Stribeck velocity")
+    p.add_argument('--config', help='YAML file of FrictionEstimatorConfig settings')
+    p.add_argument('--encoder-topic', default='/motor/encoder')
+    p.add_argument('--torque-topic', default='/motor/torque_command')
+    p.add_argument('--estimate-topic', default='/rukf/state_estimate')
+    p.add_argument('--parameters-topic', default='/rukf/friction_parameters')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
+    p.set_defaults(func=_cmd_replay)
+
+    p = sub.add_parser('play', help="publish a bag's topics on their recorded timing")
+    p.add_argument('bag')
+    p.add_argument('--rate', '-r', type=float, default=1.0, help='playback speed factor (default 1)')
+    p.add_argument('--loop', '-l', action='store_true', help='start again at the end')
+    p.add_argument('--topics', nargs='+', help='only these topics (default: all but /clock)')
+    p.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='publish FROM as TO')
+    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.add_argument('--clock-topic', default='/clock')
+    p.add_argument('--start-delay', type=float, default=1.0,
+                   help='seconds to wait for subscribers before the first message')
+    p.add_argument('--lock-step', action='store_true',
+                   help='after each encoder sample wait for the live estimate stamped with it')
+    p.add_argument('--encoder-topic', default='/motor/encoder')
+    p.add_argument('--estimate-topic', default='/rukf/state_estimate')
+    p.add_argument('--lock-step-timeout', type=float, default=2.0)
+    p.add_argument('--record-estimates', metavar='BAG',
+                   help='also record the live estimates answered in lock-step into this new bag')
+    p.set_defaults(func=_cmd_play)
+
+    p = sub.add_parser('plot', help='PNG figures: tracking, estimated parameters vs truth, friction torque')
+    p.add_argument('bag')
+    p.add_argument('--output', '-o', help='directory for the PNGs (default: <bag>/plots)')
+    p.add_argument('--true-alpha', type=float, nargs=3, default=(0.3, 0.2, 0.02), metavar=('A0', 'A1', 'A2'),
+                   help='true friction parameters drawn as reference (default 0.3 0.2 0.02)')
+    p.set_defaults(func=_cmd_plot)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BagError as exc:
+        print(f'rukf-bag {args.command}: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (ValueError, OSError) as exc:
+        where = getattr(exc, 'filename', None) or args.bag
+        print(f'rukf-bag {args.command}: {where}: {" ".join(str(exc).split())}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f'rukf-bag {args.command}: {args.bag}: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""recorder: record topics of the running graph into a rosbag2 MCAP bag (metadata.yaml version 9).
+
+    recorder --ros-args -p output:=<bag dir> -p topics:="[/motor/encoder, /clock]"   # [] = default set
+
+Topics are subscribed as serialized CDR (``raw=True``, nothing is deserialised) once a publisher shows
+up in the graph (checked every ``discovery_period``). The subscription's QoS follows what the
+publishers offer, as rosbag2 does: RELIABLE only if every publisher is reliable (else BEST_EFFORT),
+TRANSIENT_LOCAL only if every publisher is; KEEP_LAST ``queue_depth``. The bag stores each
+publisher's offered profile and the RIHS01 type hash the publisher advertised. Each message is written
+with ``log_time`` = receive time on this node's clock (simulated time with ``use_sim_time``) and
+``publish_time`` = the sender's source timestamp.
+
+Durability (:class:`rukf_ros.bag.writer.BagWriter`): chunks are flushed and fsync'ed every
+``flush_interval`` s, so SIGKILL loses at most that much; SIGINT/SIGTERM drain what is queued, close
+the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the per-topic ``received`` counts.
+"""
+import importlib
+import time
+from datetime import datetime
+from typing import Dict, List, Optional
+
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from rukf_ros.bag import metadata as md
+from rukf_ros.bag.types import is_known
+from rukf_ros.bag.writer import COMPRESSIONS, BagWriter
+from rukf_ros.nodes import topics as graph_topics
+from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
+from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
+
+NODE_NAME = 'recorder'
+
+PARAMETERS = (
+    ParameterSpec('output', '', 'bag directory to create; empty: rukf_bag_<date>_<time> here'),
+    ParameterSpec('topics', [], 'topics to record; empty: everything the closed loop publishes '
+                  f'({", ".join(graph_topics.RECORDED)})'),
+    ParameterSpec('compression', 'zstd', 'MCAP chunk compression', choices=tuple(sorted(COMPRESSIONS))),
+    ParameterSpec('chunk_size', 262144, 'bytes of messages per MCAP chunk', minimum=1024,
+                  maximum=1 << 30),
+    ParameterSpec('flush_interval', 0.5, 'seconds between chunk flushes + fsync: the most a SIGKILL '
+                  'can lose', minimum=0.01, maximum=3600.0),
+    ParameterSpec('max_bag_size', 0, 'split into a new .mcap file past this many bytes; 0 = never',
+                  minimum=0, maximum=1 << 50),
+    ParameterSpec('max_bag_duration', 0.0, 'split when a file spans this many seconds; 0 = never',
+                  minimum=0.0, maximum=1e7),
+    ParameterSpec('queue_depth', 1000, 'KEEP_LAST depth of each subscription', minimum=1,
+                  maximum=100000),
+    ParameterSpec('discovery_period', 0.1, 'seconds between looks for publishers of missing topics',
+                  positive=True, maximum=60.0),
+    ParameterSpec('drain_time', 0.3, 'on shutdown, seconds to keep taking queued messages',
+                  minimum=0.0, maximum=60.0),
+)
+
+
+def _duration(value) -> dict:
+    sec, nsec = divmod(int(value.nanoseconds), 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def offered_profile(qos: QoSProfile) -> dict:
+    """An rclpy QoS profile (as reported for a publisher) as a rosbag2 version-9 map."""
+    return md.qos_profile(reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
+                          history=qos.history.name.lower(), depth=qos.depth,
+                          liveliness=qos.liveliness.name.lower(), deadline=_duration(qos.deadline),
+                          lifespan=_duration(qos.lifespan),
+                          liveliness_lease_duration=_duration(qos.liveliness_lease_duration),
+                          avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def request_for(offers: List[QoSProfile], depth: int) -> QoSProfile:
+    """The subscription QoS that matches every offer (rosbag2's adapt_request_to_offers)."""
+    reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+    latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def message_class(msgtype: str):
+    """``'pkg/msg/Name'`` -> the Python message class."""
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class Recorder(GraphNode):
+    NODE_NAME = NODE_NAME
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = declare_validated(self, PARAMETERS)
+        p = self.params
+        wanted = [t for t in p['topics'] if t] or list(graph_topics.RECORDED)
+        bad = [t for t in wanted if not t.startswith('/')]
+        if bad:
+            raise ParameterError(f"invalid parameter 'topics': {bad[0]!r} is not an absolute topic name")
+        self.wanted: List[str] = list(dict.fromkeys(wanted))
+        output = p['output'] or datetime.now().strftime('rukf_bag_%Y%m%d_%H%M%S')
+        try:
+            self.writer = BagWriter(output, compression=p['compression'], chunk_size=p['chunk_size'],
+                                    flush_interval=p['flush_interval'], max_file_size=p['max_bag_size'],
+                                    max_file_duration=p['max_bag_duration'],
+                                    custom_data={'recorded_by': 'rukf_ros recorder'})
+        except (ValueError, OSError) as exc:
+            raise ParameterError(f"invalid parameter 'output': {exc}") from None
+        self.output = str(self.writer.path)
+        self._recorded_subs: Dict[str, object] = {}
+        self._topic_ids: Dict[str, int] = {}
+        self._clock = self.get_clock()
+        self._discover()
+        # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
+        # One clock object per timer: with two timers on one Clock, rclpy 7.1 raised SystemError
+        # from spin_once.
+        self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
+                                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._flush_timer = self.create_timer(p['flush_interval'], self.writer.flush_if_due,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'recording {len(self.wanted)} topics into {self.output}')
+
+    def _discover(self):
+        for topic in self.wanted:
+            if topic in self._recorded_subs:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue
+            msgtype = publishers[0].topic_type
+            others = {p.topic_type for p in publishers} - {msgtype}
+            if others:
+                self.get_logger().warn(f'{topic}: publishers disagree on the type ({msgtype}, '
+                                       f'{", ".join(sorted(others))}); recording {msgtype}')
+            if not is_known(msgtype):
+                self.get_logger().error(f'{topic}: type {msgtype} is not a Jazzy type; not recorded')
+                self._recorded_subs[topic] = None
+                continue
+            same_type = [p for p in publishers if p.topic_type == msgtype]
+            advertised = same_type[0].topic_type_hash
+            digest = f'RIHS01_{advertised.value.hex()}' if advertised.version == 1 else None
+            offers = [p.qos_profile for p in same_type]
+            topic_id = self.writer.add_topic(topic, msgtype, [offered_profile(q) for q in offers],
+                                             type_hash=digest)
+            self._topic_ids[topic] = topic_id
+            self._recorded_subs[topic] = self.create_subscription(
+                message_class(msgtype), topic, self._callback(topic, topic_id),
+                request_for(offers, self.params['queue_depth']), raw=True)
+            self.get_logger().info(f'recording {topic} ({msgtype}, '
+                                   f'{request_for(offers, 1).reliability.name.lower()})')
+
+    def _callback(self, topic: str, topic_id: int):
+        received = self.counters.received
+        write = self.writer.write
+        now = self._clock.now
+
+        def on_message(data: bytes, info: dict):
+            write(topic_id, now().nanoseconds, data, info.get('source_timestamp'))
+            received[topic] += 1
+        return on_message
+
+    def run(self, executor, stop):
+        try:
+            super().run(executor, stop)
+            # Take what is still queued, then close: a clean stop loses nothing that arrived.
+            deadline = time.monotonic() + self.params['drain_time']
+            while time.monotonic() < deadline and self.context.ok():
+                executor.spin_once(timeout_sec=0.02)
+        except Exception as exc:  # keep the bag valid whatever happened
+            self.get_logger().error(f'recording failed: {exc}')
+            self.exit_code = EXIT_FAILURE
+        finally:
+            self.writer.close()
+
+    def stats(self) -> dict:
+        stats = super().stats()
+        stats['bag'] = self.output
+        stats['recorded'] = self.writer.message_counts()
+        stats['missing_topics'] = [t for t in self.wanted if t not in self._topic_ids]
+        return stats
+
+
+def main(args=None) -> int:
+    return run_node(Recorder, args)
+
+
+if __name__ == '__main__':
+    import sys
+    sys.exit(main())
