@@ -31,10 +31,11 @@ class UnscentedFilterBase:
             raise ValueError(f'R must be a (p, p) matrix with p >= 1, got shape {np.shape(R)}')
         self.n, self.p = n, p
         self._x0 = x0
-        self._P0 = validation.covariance('P0', P0, n, definite=True)
+        self._P0 = validation.covariance('P0', P0, n, definite=True, size_from=f'x0 (n = {n})')
         self._R = validation.covariance('R', R, p, definite=True)
-        self._Q = validation.covariance('Q', Q, n, definite=False)
-        self._dQ = (np.zeros((n, n)) if dQ is None else validation.covariance('dQ', dQ, n, definite=False))
+        self._Q = validation.covariance('Q', Q, n, definite=False, size_from=f'x0 (n = {n})')
+        self._dQ = (np.zeros((n, n)) if dQ is None
+                    else validation.covariance('dQ', dQ, n, definite=False, size_from=f'x0 (n = {n})'))
         self._Q_total = self._Q + self._dQ
         alpha = validation.finite_real('alpha', alpha, 0.0, strict=True)
         beta = validation.finite_real('beta', beta)

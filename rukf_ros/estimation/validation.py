@@ -24,10 +24,11 @@ def finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
     return array
 
 
-def covariance(name: str, value, size: int, definite: bool = True) -> np.ndarray:
+def covariance(name: str, value, size: int, definite: bool = True, size_from: str = '') -> np.ndarray:
     """``value`` as a symmetric (size, size) float matrix, positive definite (or semi-definite).
 
     Symmetric within ``SYMMETRY_RTOL`` relative to its largest entry; returned symmetrised.
+    ``size_from`` names the argument that fixed ``size`` (for the error message).
     """
     try:
         array = np.array(value, dtype=float)
@@ -36,7 +37,8 @@ def covariance(name: str, value, size: int, definite: bool = True) -> np.ndarray
     if array.ndim == 0 and size == 1:
         array = array.reshape(1, 1)
     if array.shape != (size, size):
-        raise ValueError(f'{name} must have shape ({size}, {size}), got {array.shape}')
+        origin = f' to match {size_from}' if size_from else ''
+        raise ValueError(f'{name} must have shape ({size}, {size}){origin}, got {array.shape}')
     if not np.isfinite(array).all():
         raise ValueError(f'{name} contains NaN or Inf')
     scale = float(np.abs(array).max(initial=0.0))

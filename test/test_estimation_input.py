@@ -1,0 +1,174 @@
+"""Bad input raises ValueError naming the argument; lost positive definiteness is repaired and counted."""
+import numpy as np
+import pytest
+
+from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+
+N, P = 3, 2
+A = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]])
+H = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def fx(X, u):
+    return A @ X + (0.0 if u is None else 0.1 * np.sum(u))
+
+
+def hx(X):
+    return H @ X
+
+
+GOOD = dict(fx=fx, hx=hx, Q=0.01 * np.eye(N), R=0.1 * np.eye(P), x0=np.zeros(N), P0=np.eye(N))
+FILTERS = [pytest.param(UnscentedKalmanFilter, {}, id='UKF'), pytest.param(RecedingHorizonUKF, {'horizon': 3}, id='RUKF')]
+NAN, INF = float('nan'), float('inf')
+NOT_SYMMETRIC = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+INDEFINITE = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+SINGULAR = np.diag([1.0, 1.0, 0.0])
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+@pytest.mark.parametrize('name,value', [
+    ('x0', np.array([0.0, NAN, 0.0])), ('x0', np.array([0.0, INF, 0.0])), ('x0', np.zeros(2)),
+    ('x0', np.zeros((3, 1))), ('x0', 'abc'), ('x0', np.zeros(0)),
+    ('P0', NOT_SYMMETRIC), ('P0', INDEFINITE), ('P0', SINGULAR), ('P0', np.eye(2)), ('P0', np.full((3, 3), NAN)),
+    ('Q', NOT_SYMMETRIC), ('Q', INDEFINITE), ('Q', np.eye(4)), ('Q', np.diag([1.0, INF, 1.0])),
+    ('R', np.array([[1.0, 0.2], [0.0, 1.0]])), ('R', np.array([[1.0, 2.0], [2.0, 1.0]])), ('R', np.zeros((2, 2))),
+    ('R', np.array([[NAN, 0.0], [0.0, 1.0]])),
+    ('dQ', INDEFINITE), ('dQ', np.eye(2)),
+    ('alpha', 0.0), ('alpha', -0.5), ('alpha', NAN), ('beta', INF), ('kappa', -3.0), ('kappa', NAN),
+    ('fx', None), ('hx', 'not callable'),
+])
+def test_bad_constructor_argument_is_named(cls, extra, name, value):
+    kwargs = {**GOOD, **extra, name: value}
+    with pytest.raises(ValueError, match=name):
+        cls(**kwargs)
+
+
+@pytest.mark.parametrize('horizon', [0, -1, 2.5, True, '4', None])
+def test_bad_horizon_is_named(horizon):
+    with pytest.raises(ValueError, match='horizon'):
+        RecedingHorizonUKF(**GOOD, horizon=horizon)
+
+
+def test_singular_process_noise_is_allowed():
+    """Q = 0 on some states (deterministic parameters) is a legitimate model: semi-definite is enough."""
+    filt = RecedingHorizonUKF(**{**GOOD, 'Q': SINGULAR}, horizon=2)
+    for _ in range(5):
+        filt.step(np.array([0.1, 0.2]))
+    assert np.isfinite(filt.mean).all()
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+@pytest.mark.parametrize('kwargs,name', [
+    (dict(y=np.array([NAN, 0.0])), 'y'), (dict(y=np.array([0.0, INF])), 'y'), (dict(y=np.zeros(3)), 'y'),
+    (dict(y=np.zeros((2, 1))), 'y'), (dict(y=0.0), 'y'), (dict(y=None), 'y'), (dict(y=[]), 'y'), (dict(y='ab'), 'y'),
+    (dict(y=np.zeros(2), u=NAN), 'u'), (dict(y=np.zeros(2), u=np.float64(INF)), 'u'),
+    (dict(y=np.zeros(2), u=np.array([1.0, NAN])), 'u'), (dict(y=np.zeros(2), u=(0.3, INF)), 'u'),
+    (dict(y=np.zeros(2), u=[[1.0], [NAN]]), 'u'),
+    (dict(y=np.zeros(2), Q=np.eye(2)), 'Q'), (dict(y=np.zeros(2), Q=np.diag([1.0, NAN, 1.0])), 'Q'),
+    (dict(y=np.zeros(2), Q=NOT_SYMMETRIC), 'Q'), (dict(y=np.zeros(2), Q=-np.eye(3)), 'Q'),
+])
+def test_bad_step_argument_is_named_and_leaves_the_state_alone(cls, extra, kwargs, name):
+    filt = cls(**GOOD, **extra)
+    filt.step(np.array([0.3, -0.1]), 0.5)
+    before = (filt.mean.copy(), filt.cov.copy(), filt.last_nis)
+    with pytest.raises(ValueError, match=rf'^{name}\b'):
+        filt.step(**kwargs)
+    np.testing.assert_array_equal(filt.mean, before[0])
+    np.testing.assert_array_equal(filt.cov, before[1])
+    assert filt.last_nis == before[2]
+    filt.step(np.array([0.3, -0.1]), 0.5)  # still usable
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_declared_input_shape_is_enforced(cls, extra):
+    filt = cls(**GOOD, **extra, u_shape=(2,))
+    filt.step(np.zeros(2), np.array([0.1, 0.2]))
+    for bad in (np.zeros(3), np.zeros((2, 1)), 0.5, None, 'torque'):
+        with pytest.raises(ValueError, match=r'^u\b'):
+            filt.step(np.zeros(2), bad)
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_opaque_non_numeric_input_is_forwarded(cls, extra):
+    seen = []
+
+    def fx_with_mode(X, u):
+        seen.append(u)
+        return A @ X
+    filt = cls(**{**GOOD, 'fx': fx_with_mode}, **extra)
+    filt.step(np.zeros(2), {'mode': 'coast'})
+    assert seen[-1] == {'mode': 'coast'}
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+@pytest.mark.parametrize('bad_model,name', [
+    (dict(fx=lambda X, u: X * NAN), 'fx'), (dict(fx=lambda X, u: X[:2]), 'fx'), (dict(fx=lambda X, u: X.tolist()), 'fx'),
+    (dict(hx=lambda X: np.full((2, X.shape[1]), INF)), 'hx'), (dict(hx=lambda X: X), 'hx'),
+])
+def test_bad_model_output_is_reported_not_propagated(cls, extra, bad_model, name):
+    filt = cls(**{**GOOD, **bad_model}, **extra)
+    with pytest.raises(ValueError, match=rf'^{name}\b'):
+        filt.step(np.zeros(2))
+    np.testing.assert_array_equal(filt.mean, GOOD['x0'])
+    np.testing.assert_array_equal(filt.cov, GOOD['P0'])
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_bad_reset_and_batch_arguments_are_named(cls, extra):
+    filt = cls(**GOOD, **extra)
+    with pytest.raises(ValueError, match='x0'):
+        filt.reset(x0=np.array([NAN, 0.0, 0.0]))
+    with pytest.raises(ValueError, match='P0'):
+        filt.reset(P0=INDEFINITE)
+    with pytest.raises(ValueError, match='ys'):
+        filt.filter(np.zeros((5, 3)))
+    with pytest.raises(ValueError, match='us'):
+        filt.filter(np.zeros((5, 2)), us=[0.0] * 4)
+    with pytest.raises(ValueError, match='Qs'):
+        filt.filter(np.zeros((5, 2)), Qs=np.zeros((4, 3, 3)))
+
+
+# ---- lost positive definiteness -----------------------------------------------------------------------
+
+def saturating_fx(X, u):
+    """A hard stop at |x| <= 1: sigma points beyond it all land on the stop, so their spread is zero."""
+    return np.clip(X, -1.0, 1.0)
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_collapsed_covariance_is_repaired_counted_and_never_nan(cls, extra):
+    """With Q = 0 and every sigma point saturated, the predicted covariance is exactly zero."""
+    rng = np.random.default_rng(0)
+    filt = cls(fx=saturating_fx, hx=hx, Q=np.zeros((N, N)), R=1e-6 * np.eye(P), x0=np.full(N, 5.0),
+               P0=0.01 * np.eye(N), **extra)
+    for _ in range(2000):
+        est = filt.step(np.array([1.0, 1.0]) + 1e-3 * rng.standard_normal(P))
+        assert np.isfinite(est.mean).all() and np.isfinite(est.cov).all()
+        assert np.isfinite(filt.last_nis)
+    assert filt.repair_count > 0
+    assert np.linalg.eigvalsh(filt.cov).min() >= -1e-12
+    np.testing.assert_allclose(filt.mean[[0, 2]], 1.0, atol=1e-2)
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_indefinite_per_step_noise_is_repaired_and_counted(cls, extra):
+    """A per-step Q passes the cheap hot-path check (symmetric, non-negative diagonal) but is indefinite."""
+    filt = cls(**GOOD, **extra)
+    rng = np.random.default_rng(1)
+    for k in range(500):
+        Q = INDEFINITE if k % 7 == 0 else GOOD['Q']  # eigenvalue -1 outweighs P
+        est = filt.step(rng.standard_normal(P), 0.1, Q=Q)
+        assert np.isfinite(est.mean).all() and np.isfinite(est.cov).all()
+    assert filt.repair_count > 0
+    counted = filt.repair_count
+    filt.reset()
+    assert filt.repair_count == counted  # cumulative over the filter's life
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_well_posed_runs_need_no_repair(cls, extra):
+    filt = cls(**GOOD, **extra)
+    rng = np.random.default_rng(2)
+    for _ in range(500):
+        filt.step(rng.standard_normal(P), 0.1)
+    assert filt.repair_count == 0
