@@ -172,7 +172,7 @@ class FilippovSystem:
     def _base(self, X, t, u):
         return self._checked(self.f_orig(X, t, u), X.shape, 'f_orig')
 
-    def _one_sided_eps(self, i, X, t, u, sig_i, grad_i):
+    def _one_sided_eps(self, i, X, t, u, sig_i, grad_i, dt):
         """Eq. (6) at the projection of each column onto surface i: (m,)."""
         norm2 = _rowdot(grad_i, grad_i)
         if np.any(norm2 <= 0.0):
@@ -189,8 +189,8 @@ class FilippovSystem:
             f_minus = f_minus + jump_k * ((np.sign(sigma_k) + 1.0) * 0.5)
         f_plus = f_minus + jump_i
         surface = self.surfaces[i]
-        minus = np.abs(self._checked(surface.sigma(Xs + self.dt * f_minus), (X.shape[1],), 'sigma'))
-        plus = np.abs(self._checked(surface.sigma(Xs + self.dt * f_plus), (X.shape[1],), 'sigma'))
+        minus = np.abs(self._checked(surface.sigma(Xs + dt * f_minus), (X.shape[1],), 'sigma'))
+        plus = np.abs(self._checked(surface.sigma(Xs + dt * f_plus), (X.shape[1],), 'sigma'))
         return np.maximum(minus, plus)
 
     # -- the averaged field ------------------------------------------------------------------------
@@ -204,7 +204,7 @@ class FilippovSystem:
         if self.eps is not None:
             eps = np.repeat(self.eps[:, None], m, axis=1)
         else:
-            eps = np.stack([self._one_sided_eps(i, X, t, u, sig[i], grad[i]) for i in range(N)])
+            eps = np.stack([self._one_sided_eps(i, X, t, u, sig[i], grad[i], self.dt) for i in range(N)])
         active = np.abs(sig) < eps
         mu = (np.sign(sig) + 1.0) * 0.5
         sliding = active.copy()
@@ -273,14 +273,13 @@ class FilippovSystem:
         near the surfaces. ``dt`` may differ from the system's step (eq. (6) is linear in dt only for
         linear sigma, so it is evaluated afresh).
         """
+        dt = float(dt)
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be a finite positive step, got {dt!r}')
         X, _ = self._columns(surface_points)
-        saved, self.dt = self.dt, float(dt)
-        try:
-            sig, grad, _ = self._surface_terms(X, t, u)
-            return np.array([self._one_sided_eps(i, X, t, u, sig[i], grad[i]).max()
-                             for i in range(self.num_surfaces)])
-        finally:
-            self.dt = saved
+        sig, grad, _ = self._surface_terms(X, t, u)
+        return np.array([self._one_sided_eps(i, X, t, u, sig[i], grad[i], dt).max()
+                         for i in range(self.num_surfaces)])
 
 
 def integrate_fixed_step(system, x0, t0, dt, steps, u=None):
