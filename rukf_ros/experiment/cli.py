@@ -26,6 +26,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
 from rukf_ros.experiment.friction_estimator import ESTIMATORS  # noqa: E402
 
 UNBIASED_OMEGA_S = 2.4
@@ -136,7 +137,8 @@ def simulate_and_save(config, output: Path, decimate: int, progress=None) -> dic
     return record
 
 
-def _print_summary(record: dict, out=sys.stdout):
+def _print_summary(record: dict, out=None):
+    out = sys.stdout if out is None else out
     s = record['summary']
     print(f"{record['label']}: rms tracking {s['rms_tracking']:.3e} rad "
           f"(low velocity {s['rms_tracking_low_velocity']:.3e}), "
@@ -178,6 +180,7 @@ _progress_queue = None
 def _worker_init(queue):
     global _progress_queue
     _progress_queue = queue
+    limit_blas_threads(1)
 
 
 def _paper_worker(job):
@@ -235,6 +238,7 @@ def _cmd_report(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    limit_blas_threads(1)
     try:
         return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report}[args.command](args)
     except ValueError as exc:   # a configuration the dataclasses rejected

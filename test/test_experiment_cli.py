@@ -1,0 +1,71 @@
+"""rukf-experiment: option checking (one-line errors, non-zero exit), a short run's files, and a tiny
+paper run end to end (report with table, claims and figures)."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rukf_ros.experiment.cli import main
+from rukf_ros.experiment.traces import COLUMNS
+
+
+@pytest.mark.parametrize('argv,needle', [
+    (['run', '--duration', '-1'], '--duration'),
+    (['run', '--duration', 'nan'], '--duration'),
+    (['run', '--estimator', 'ekf'], '--estimator'),
+    (['run', '--horizon', '0'], '--horizon'),
+    (['run', '--omega-s', '0'], '--omega-s'),
+    (['run', '--seed', '-3'], '--seed'),
+    (['paper', '--seeds', '0'], '--seeds'),
+    (['fly'], 'invalid choice'),
+    ([], 'required'),
+])
+def test_bad_options_exit_nonzero_with_one_line(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code != 0
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and needle in err, err
+
+
+def test_console_script_bad_option_subprocess():
+    proc = subprocess.run([sys.executable, '-m', 'rukf_ros.experiment.cli', 'run', '--horizon', '0'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count('\n') == 0 and 'horizon' in proc.stderr
+
+
+def test_run_writes_trace_and_summary(tmp_path, capsys):
+    assert main(['run', '--estimator', 'ukf', '--duration', '0.5', '--seed', '4', '--output', str(tmp_path),
+                 '--no-progress']) == 0
+    npz = tmp_path / 'ukf_ws2.4_seed4.npz'
+    columns = dict(np.load(npz))                      # the one-line load the docs promise
+    assert set(columns) == set(COLUMNS) and all(v.shape == (500,) for v in columns.values())
+    meta = json.loads((tmp_path / 'ukf_ws2.4_seed4.json').read_text())
+    assert meta['config']['seed'] == 4 and meta['config']['estimator']['estimator'] == 'ukf'
+    assert meta['summary']['rms_tracking'] == pytest.approx(
+        np.sqrt(np.mean((columns['theta_ref'] - columns['theta']) ** 2)))
+    assert 'ukf_ws2.4_seed4' in capsys.readouterr().out
+
+
+def test_tiny_paper_run_writes_report(tmp_path):
+    out, report = tmp_path / 'runs', tmp_path / 'report'
+    env = dict(os.environ, MPLBACKEND='Agg')
+    proc = subprocess.run([sys.executable, '-m', 'rukf_ros.experiment.cli', 'paper', '--seeds', '2',
+                           '--duration', '1', '--horizon', '2', '--jobs', '2', '--output', str(out),
+                           '--report-dir', str(report), '--no-progress'],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    text = (report / 'report.md').read_text()
+    for needle in ('UKF, unbiased', 'RUKF (h = 2), biased', '1. Unbiased basis', '3. Biased basis',
+                   'fig_main_tracking.png'):
+        assert needle in text
+    assert len(list(out.glob('*.npz'))) == 8
+    pngs = list(report.glob('*.png'))
+    assert len(pngs) >= 6 and all(p.stat().st_size > 1000 for p in pngs)
+    # `report` rebuilds from the saved runs.
+    assert main(['report', '--output', str(out), '--report-dir', str(tmp_path / 'again')]) == 0
+    assert (tmp_path / 'again' / 'report.md').exists()
