@@ -77,8 +77,7 @@ def decode(data: bytes) -> JointStateFields:
                 arrays.append(())
     except (struct.error, UnicodeDecodeError) as exc:
         raise ValueError(f'truncated or garbled JointState: {exc}') from None
-    if len(data) - off > 8:  # rclpy.serialize_message pads up to 8 bytes
-        raise ValueError(f'{len(data) - off} unexpected trailing bytes')
+    # Trailing bytes are ignored, as Fast CDR does: rclpy.serialize_message pads to an estimated size.
     return JointStateFields(sec * 1_000_000_000 + nsec, frame_id, tuple(names), *arrays)
 
 

@@ -1,0 +1,217 @@
+"""The bag format: JointState codec, type hashes, metadata.yaml v9, and interoperability of what
+BagWriter writes with two independent readers (rosbags; mcap + mcap-ros2-support)."""
+import math
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag2 import Reader as RosbagsReader
+
+from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.bag import metadata as md
+from rukf_ros.bag.reader import BagReader
+from rukf_ros.bag.synthetic import write_run
+from rukf_ros.bag.types import JOINT_STATE, deserialize, serialize, type_hash, typestore
+from rukf_ros.bag.writer import BagWriter
+
+CASES = [
+    dict(stamp_ns=0, name=['motor_joint'], position=[1.25]),
+    dict(stamp_ns=1_500_000_001, name=['motor_joint'], effort=[-0.4]),
+    dict(stamp_ns=7, name=['motor_joint', 'motor_joint_std'], position=[1.0, 2.0], velocity=[3.0, 4.0],
+         effort=[5.0, 6.0], frame_id='abc'),
+    dict(stamp_ns=123456789012, name=[], frame_id='odd_len'),
+    dict(stamp_ns=5, name=['a', 'bb', 'ccc'], position=[1.0, 2.0, 3.0], velocity=[], effort=[0.5, 0.25, 0.0]),
+]
+
+
+def _rosbags_joint_state(case):
+    store = typestore()
+    T = store.types
+    sec, nsec = divmod(case['stamp_ns'], 1_000_000_000)
+    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
+                                      frame_id=case.get('frame_id', ''))
+    return T[JOINT_STATE](header=header, name=list(case['name']),
+                          position=np.array(case.get('position', []), dtype=float),
+                          velocity=np.array(case.get('velocity', []), dtype=float),
+                          effort=np.array(case.get('effort', []), dtype=float))
+
+
+@pytest.mark.parametrize('case', CASES)
+def test_joint_state_encoding_equals_rosbags_serializer(case):
+    assert jsc.encode(**case) == serialize(_rosbags_joint_state(case), JOINT_STATE)
+
+
+@pytest.mark.parametrize('case', CASES)
+def test_joint_state_decoding_of_rclpy_bytes(case):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=case['name'], position=case.get('position', []),
+                     velocity=case.get('velocity', []), effort=case.get('effort', []))
+    msg.header.frame_id = case.get('frame_id', '')
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(case['stamp_ns'], 1_000_000_000)
+    fields = jsc.decode(serialize_message(msg))
+    assert fields.stamp_ns == case['stamp_ns']
+    assert fields.frame_id == case.get('frame_id', '')
+    assert fields.name == tuple(case['name'])
+    for key in ('position', 'velocity', 'effort'):
+        assert getattr(fields, key) == tuple(case.get(key, []))
+
+
+def test_batch_decoding_matches_single_decoding_on_both_paths():
+    uniform = [jsc.encode(k * 1000, ['j', 'j_std'], [k * 0.5, 1.0], [k * -0.25, 2.0]) for k in range(50)]
+    mixed = uniform[:10] + [jsc.encode(99, ['j'], [3.0], frame_id='x')] + uniform[10:20]
+    for messages in (uniform, mixed):
+        batch = jsc.decode_batch(messages)
+        singles = [jsc.decode(m) for m in messages]
+        assert batch.stamp_ns.tolist() == [s.stamp_ns for s in singles]
+        for key in ('position', 'velocity', 'effort'):
+            expected = [list(getattr(s, key)) for s in singles]
+            width = max(len(e) for e in expected)
+            padded = np.array([e + [math.nan] * (width - len(e)) for e in expected])
+            np.testing.assert_array_equal(getattr(batch, key), padded)
+
+
+@pytest.mark.parametrize('bad', [b'', b'\x00\x01\x00\x00', b'\x01\x00\x00\x00' + bytes(20),
+                                 jsc.encode(1, ['abc'], [1.0])[:-3]])
+def test_garbled_joint_state_raises_value_error(bad):
+    with pytest.raises(ValueError):
+        jsc.decode(bad)
+
+
+def test_type_hashes_equal_what_live_jazzy_endpoints_advertise():
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('hash_probe', context=context)
+        for cls, name in ((JointState, 'sensor_msgs/msg/JointState'), (Clock, 'rosgraph_msgs/msg/Clock'),
+                          (DiagnosticArray, 'diagnostic_msgs/msg/DiagnosticArray')):
+            topic = '/hash_probe_' + cls.__name__.lower()
+            node.create_publisher(cls, topic, 10)
+            (info,) = node.get_publishers_info_by_topic(topic)
+            assert info.topic_type == name
+            assert type_hash(name) == f'RIHS01_{info.topic_type_hash.value.hex()}'
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_written_metadata_passes_jazzy_v9_checks(tmp_path):
+    counts = write_run(tmp_path / 'bag', samples=50)
+    document = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    assert md.validate(document) == []
+    info = document['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['message_count'] == sum(counts.values())
+    for entry in info['topics_with_message_count']:
+        meta = entry['topic_metadata']
+        assert isinstance(meta['offered_qos_profiles'], list) and meta['offered_qos_profiles']
+        assert meta['type_description_hash'] == type_hash(meta['type'])
+        assert entry['message_count'] == counts[meta['name']]
+
+
+@pytest.mark.parametrize('breakage, words', [
+    (lambda i: i.pop('ros_distro'), "missing key 'ros_distro'"),
+    (lambda i: i.pop('files'), "missing key 'files'"),
+    (lambda i: i.__setitem__('version', 8), 'version is 8'),
+    (lambda i: i['topics_with_message_count'][0]['topic_metadata'].__setitem__(
+        'offered_qos_profiles', '- history: 1'), 'is not a list'),
+    (lambda i: i['topics_with_message_count'][0]['topic_metadata'].pop('type_description_hash'),
+     'type_description_hash is missing'),
+    (lambda i: i['topics_with_message_count'][0]['topic_metadata']['offered_qos_profiles'][0].__setitem__(
+        'reliability', 1), 'reliability is 1'),
+    (lambda i: i['topics_with_message_count'][0]['topic_metadata']['offered_qos_profiles'][0].pop(
+        'deadline'), "lacks 'deadline'"),
+    (lambda i: i.__setitem__('message_count', -3), 'message_count is not an unsigned integer'),
+])
+def test_validation_rejects_what_jazzy_would_reject(tmp_path, breakage, words):
+    write_run(tmp_path / 'bag', samples=5)
+    document = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    breakage(document['rosbag2_bagfile_information'])
+    problems = md.validate(document)
+    assert any(words in p for p in problems), problems
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_rosbags_reads_every_message_back(tmp_path, compression):
+    counts = write_run(tmp_path / 'bag', samples=300, compression=compression, chunk_size=4096)
+    with RosbagsReader(tmp_path / 'bag') as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == counts
+        for c in reader.connections:
+            assert c.digest == type_hash(c.msgtype)
+            assert c.ext.offered_qos_profiles[0].reliability.name == 'RELIABLE'
+        seen = {}
+        for connection, timestamp, data in reader.messages():
+            message = deserialize(data, connection.msgtype)
+            seen[connection.topic] = seen.get(connection.topic, 0) + 1
+            if connection.topic == '/motor/encoder':
+                t = timestamp * 1e-9
+                assert message.position[0] == pytest.approx(0.5 * math.sin(2 * math.pi * t), abs=1e-12)
+    assert seen == counts
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4'])
+def test_mcap_reader_decodes_every_message_with_ros2_support(tmp_path, compression):
+    counts = write_run(tmp_path / 'bag', samples=200, compression=compression, chunk_size=4096)
+    (mcap_file,) = (tmp_path / 'bag').glob('*.mcap')
+    seen = {}
+    with open(mcap_file, 'rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count == sum(counts.values())
+        assert reader.get_header().profile == 'ros2'
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+            assert channel.metadata['topic_type_hash'] == type_hash(schema.name)
+            assert isinstance(yaml.safe_load(channel.metadata['offered_qos_profiles']), list)
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.topic == '/motor/torque_command':
+                t = decoded.header.stamp.sec + decoded.header.stamp.nanosec * 1e-9
+                assert decoded.effort[0] == pytest.approx(0.4 * math.cos(2 * math.pi * t), abs=1e-12)
+    assert seen == counts
+
+
+def test_split_by_size_and_duration_gives_a_multi_file_bag_both_readers_accept(tmp_path):
+    by_size = write_run(tmp_path / 'size', samples=2000, chunk_size=4096, max_file_size=30_000)
+    by_time = write_run(tmp_path / 'time', samples=2000, chunk_size=4096, max_file_duration=0.5)
+    for name, counts in (('size', by_size), ('time', by_time)):
+        bag = tmp_path / name
+        files = sorted(bag.glob('*.mcap'))
+        assert len(files) >= 3, files
+        meta = md.load(bag)
+        assert [f.path for f in meta.files] == [f'{name}_{i}.mcap' for i in range(len(files))]
+        assert sum(f.message_count for f in meta.files) == sum(counts.values())
+        with RosbagsReader(bag) as reader:
+            assert sum(1 for _ in reader.messages()) == sum(counts.values())
+        ours = BagReader(bag).joint_states(['/motor/encoder'])['/motor/encoder']
+        assert len(ours) == counts['/motor/encoder']
+        assert np.all(np.diff(ours.stamp_ns) == 1_000_000)
+    for f in md.load(tmp_path / 'time').files[:-1]:
+        assert f.duration < 500_000_000
+
+
+def test_reader_arrays_match_the_written_values(tmp_path):
+    write_run(tmp_path / 'bag', samples=400)
+    series = BagReader(tmp_path / 'bag').joint_states(['/motor/encoder', '/rukf/state_estimate'])
+    encoder, estimate = series['/motor/encoder'], series['/rukf/state_estimate']
+    t = np.arange(400) * 1e-3
+    np.testing.assert_allclose(encoder.position[:, 0], 0.5 * np.sin(2 * np.pi * t), atol=1e-12)
+    np.testing.assert_array_equal(estimate.stamp_ns, encoder.stamp_ns)
+    assert estimate.name == ('motor_joint', 'motor_joint_std')
+    np.testing.assert_allclose(estimate.column('position', 'motor_joint_std'), 1e-3)
+
+
+def test_writer_refuses_an_existing_bag_and_bad_settings(tmp_path):
+    write_run(tmp_path / 'bag', samples=3)
+    with pytest.raises(ValueError, match='exists already'):
+        BagWriter(tmp_path / 'bag')
+    with pytest.raises(ValueError, match='compression'):
+        BagWriter(tmp_path / 'other', compression='gzip')
+    with pytest.raises(ValueError, match='not in the Jazzy typestore'):
+        with BagWriter(tmp_path / 'third') as writer:
+            writer.add_topic('/x', 'my_pkg/msg/Unknown')
