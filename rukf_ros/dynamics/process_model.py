@@ -124,25 +124,33 @@ class MotorProcessModel:
         a0, a1, a2 = X[iw + 1], X[iw + 2], X[iw + 3]
         J = self.J
         eps = (abs_torque + np.abs(a0 + a1)) * (h / J)           # local eq. (6), per column
+        h_over_J = h / J
+        neg_inv_ws2 = -self._inv_ws * self._inv_ws
         theta = X[0] if self._has_theta else None
         omega = X[iw]
+        zero = np.zeros(X.shape[1])
         for _ in range(steps):
-            s = a0 + a1 * np.exp(-np.square(omega * self._inv_ws))
+            s = a0 + a1 * np.exp(omega * omega * neg_inv_ws2)
             num = torque - a2 * omega + s                       # J (f_orig)_omega
             two_s = 2.0 * s                                     # -J Delta_omega
-            # 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside), written
-            # without the division so that s == 0 (singular, Delta = 0) needs no special case.
-            lo = np.minimum(two_s, 0.0)
-            hi = np.maximum(two_s, 0.0)
-            in_band = np.minimum(np.maximum(num, lo), hi)
             band = np.abs(omega) < eps
-            jump_part = np.where(band, in_band, s * (np.sign(omega) + 1.0))   # -J Delta mu
+            # Off the band the eq. (8) sign rule: 2 s mu = 2 s for omega > 0, 0 for omega < 0. (omega = 0
+            # is off the band only if eps = 0, i.e. u = 0 and alpha0 + alpha1 = 0 = s, so the
+            # (sign(0) + 1) / 2 = 1/2 weight contributes 0 there too.)
+            jump_part = two_s * (omega > 0.0)                   # -J Delta mu
+            # On the band 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside),
+            # written without the division so that s == 0 (singular, Delta = 0) needs no special case.
+            in_band = np.minimum(np.maximum(num, np.minimum(two_s, zero)), np.maximum(two_s, zero))
+            np.copyto(jump_part, in_band, where=band)
             sliding = band & (in_band == num) & (s != 0.0)
             if theta is not None:
                 theta = theta + h * omega
             # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
-            # omega to the surface in this step.
-            omega = np.where(sliding, 0.0, omega) + (num - jump_part) * (h / J)
+            # omega to the surface in this step (omega - omega is exactly 0).
+            delta = (num - jump_part) * h_over_J
+            new_omega = omega + delta
+            np.copyto(new_omega, delta, where=sliding)
+            omega = new_omega
         if theta is not None:
             out[0] = theta
         out[iw] = omega
