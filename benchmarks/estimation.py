@@ -3,23 +3,28 @@
     python -m benchmarks.run estimation          # full run
     python -m benchmarks.run estimation --quick  # smoke run
 
-Model: a DC motor with smooth (tanh-regularised) Stribeck friction, state
-``[theta, omega, alpha0, alpha1, alpha2]``, torque input, encoder angle measured; the same vectorised
-``fx``/``hx`` serve all three filters (filterpy calls them once per sigma point through a thin wrapper,
-which is how filterpy is used and part of its cost). Prints microseconds per step and the ratios of the
-targets: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms.
+Model A (the targets are stated on it): a DC motor with smooth (tanh-regularised) Stribeck friction,
+state ``[theta, omega, alpha0, alpha1, alpha2]``, torque input, encoder angle measured. Model B: the
+project's Filippov process model (``rukf_ros.dynamics.MotorProcessModel``), which the closed loop uses.
+The same vectorised ``fx``/``hx`` serve all three filters; filterpy calls them once per sigma point through
+a thin wrapper, which is how filterpy is used and part of its cost. The implementations run interleaved,
+best of several repeats, so that load from other processes hits them alike; BLAS is limited to one thread
+(``limit_blas_threads``), as the nodes and the experiment runner do. Prints microseconds per step and the
+target ratios: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms.
 """
 import time
 
 import numpy as np
 
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation.blas_threads import limit_blas_threads
 
 DT = 1e-3
 INERTIA = 0.01
 OMEGA_S = 2.4
 SIGN_WIDTH = 0.01  # rad/s: width of the tanh that stands in for sign(omega)
 TRUE_ALPHA = np.array([0.3, 0.2, 0.02])
+HORIZONS = (1, 2, 4, 8, 16)
 
 
 def motor_fx(X, torque):
@@ -38,6 +43,7 @@ def motor_hx(X):
 
 
 def _data(steps, seed=0):
+    """Torques (steps,) and encoder-like angles (steps, 1) from model A with the true parameters."""
     rng = np.random.default_rng(seed)
     t = np.arange(steps) * DT
     torques = 0.6 * np.sin(2 * np.pi * 1.0 * t) + 0.05 * rng.standard_normal(steps)
@@ -57,57 +63,81 @@ def _noise():
     return Q, R, x0, P0
 
 
-def _time_ours(filt, ys, torques):
+def _ours(cls, fx, hx, ys, torques, **extra):
+    Q, R, x0, P0 = _noise()
+    filt = cls(fx=fx, hx=hx, Q=Q, R=R, x0=x0, P0=P0, **extra)
     start = time.perf_counter()
     for k in range(len(ys)):
-        filt.step(ys[k], torques[k])
+        filt.step(ys[k], float(torques[k]))
     return (time.perf_counter() - start) / len(ys)
 
 
-def _time_filterpy(ys, torques, alpha, beta, kappa):
+def _filterpy(fx, hx, ys, torques):
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter as FilterpyUKF
     Q, R, x0, P0 = _noise()
-    points = MerweScaledSigmaPoints(5, alpha=alpha, beta=beta, kappa=kappa)
 
     def fx_point(x, dt, torque):  # filterpy calls fx once per sigma point, x (5,)
-        return motor_fx(x[:, None], torque)[:, 0]
+        return fx(x[:, None], torque)[:, 0]
 
     def hx_point(x):
-        return motor_hx(x[:, None])[:, 0]
+        return hx(x[:, None])[:, 0]
 
-    ukf = FilterpyUKF(dim_x=5, dim_z=1, dt=DT, hx=hx_point, fx=fx_point, points=points)
+    ukf = FilterpyUKF(dim_x=5, dim_z=1, dt=DT, hx=hx_point, fx=fx_point,
+                      points=MerweScaledSigmaPoints(5, alpha=1.0, beta=2.0, kappa=0.0))
     ukf.x, ukf.P, ukf.Q, ukf.R = x0.copy(), P0.copy(), Q.copy(), R.copy()
     start = time.perf_counter()
     for k in range(len(ys)):
-        ukf.predict(torque=torques[k])
+        ukf.predict(torque=float(torques[k]))
         ukf.update(ys[k])
     return (time.perf_counter() - start) / len(ys)
 
 
-def _best_of(repeats, fn):
-    return min(fn() for _ in range(repeats))
+def _measure(fx, hx, ys, torques, repeats):
+    """Best per-step time (s) of each implementation, run interleaved."""
+    runs = {'filterpy UKF': lambda: _filterpy(fx, hx, ys, torques),
+            'rukf_ros UKF': lambda: _ours(UnscentedKalmanFilter, fx, hx, ys, torques)}
+    for h in HORIZONS:
+        runs[f'rukf_ros RUKF h={h}'] = (lambda h=h: _ours(RecedingHorizonUKF, fx, hx, ys, torques, horizon=h))
+    best = {name: float('inf') for name in runs}
+    for _ in range(repeats):
+        for name, run_once in runs.items():
+            best[name] = min(best[name], run_once())
+    return best
+
+
+def _print_table(title, best):
+    base = best['filterpy UKF']
+    print(f'\n{title}')
+    print(f'{"implementation":<24}{"us/step":>10}{"/ filterpy":>12}')
+    for name, cost in best.items():
+        print(f'{name:<24}{cost * 1e6:>10.1f}{cost / base:>12.3f}')
+
+
+def _process_model():
+    try:
+        from rukf_ros.dynamics.process_model import MotorProcessModel
+    except ImportError:
+        return None
+    return MotorProcessModel(J=INERTIA, omega_s=OMEGA_S, dt=DT)
 
 
 def run(quick: bool) -> None:
-    steps = 300 if quick else 2000
-    repeats = 1 if quick else 3
+    limit_blas_threads(1)
+    steps = 200 if quick else 1500
+    repeats = 2 if quick else 5
     ys, torques = _data(steps)
-    Q, R, x0, P0 = _noise()
-    kw = dict(fx=motor_fx, hx=motor_hx, Q=Q, R=R, x0=x0, P0=P0, alpha=1.0, beta=2.0, kappa=0.0)
+    _measure(motor_fx, motor_hx, ys[:50], torques[:50], 1)  # warm-up: imports, caches, page faults
+    best = _measure(motor_fx, motor_hx, ys, torques, repeats)
+    print(f'{steps} steps per run, best of {repeats} interleaved runs; n = 5, p = 1')
+    _print_table('model A: smooth-friction motor (tanh), Euler step', best)
+    fp = best['filterpy UKF']
+    print(f'targets: RUKF(h=4)/filterpy = {best["rukf_ros RUKF h=4"] / fp:.3f} (<= 1.0); '
+          f'UKF/filterpy = {best["rukf_ros UKF"] / fp:.3f} (<= 0.2); '
+          f'RUKF(h=16) = {best["rukf_ros RUKF h=16"] * 1e6:.0f} us (< 2000)')
 
-    ukf = _best_of(repeats, lambda: _time_ours(UnscentedKalmanFilter(**kw), ys, torques))
-    rukf4 = _best_of(repeats, lambda: _time_ours(RecedingHorizonUKF(horizon=4, **kw), ys, torques))
-    filterpy = _best_of(repeats, lambda: _time_filterpy(ys, torques, 1.0, 2.0, 0.0))
-    print(f'model: smooth-friction motor, n = 5, p = 1; {steps} steps, best of {repeats}')
-    print(f'{"filter":<28}{"us/step":>10}{"/ filterpy":>12}')
-    for name, cost in (('filterpy UKF', filterpy), ('rukf_ros UKF', ukf), ('rukf_ros RUKF h=4', rukf4)):
-        print(f'{name:<28}{cost * 1e6:>10.1f}{cost / filterpy:>12.3f}')
-    print(f'target: RUKF(h=4)/filterpy <= 1.0 -> {rukf4 / filterpy:.3f}; '
-          f'UKF/filterpy <= 0.2 -> {ukf / filterpy:.3f}')
-
-    print(f'\n{"RUKF horizon":<28}{"us/step":>10}{"/ UKF":>12}')
-    for horizon in (1, 2, 4, 8, 16):
-        cost = _best_of(repeats, lambda: _time_ours(RecedingHorizonUKF(horizon=horizon, **kw), ys, torques))
-        print(f'{"h = " + str(horizon):<28}{cost * 1e6:>10.1f}{cost / ukf:>12.2f}')
-        if horizon == 16:
-            print(f'target: h = 16 under 2000 us/step -> {cost * 1e6:.0f} us')
+    model = _process_model()
+    if model is None:
+        print('\nmodel B: rukf_ros.dynamics.MotorProcessModel not available')
+        return
+    best_b = _measure(model, model.measure, ys, torques, max(1, repeats // 2))
+    _print_table('model B: rukf_ros.dynamics.MotorProcessModel (Filippov, as in the closed loop)', best_b)

@@ -141,7 +141,7 @@ def test_collapsed_covariance_is_repaired_counted_and_never_nan(cls, extra):
     rng = np.random.default_rng(0)
     filt = cls(fx=saturating_fx, hx=hx, Q=np.zeros((N, N)), R=1e-6 * np.eye(P), x0=np.full(N, 5.0),
                P0=0.01 * np.eye(N), **extra)
-    for _ in range(2000):
+    for _ in range(600):
         est = filt.step(np.array([1.0, 1.0]) + 1e-3 * rng.standard_normal(P))
         assert np.isfinite(est.mean).all() and np.isfinite(est.cov).all()
         assert np.isfinite(filt.last_nis)

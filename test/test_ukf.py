@@ -156,3 +156,19 @@ def test_estimates_are_read_only_views():
     with pytest.raises(ValueError):
         est.mean[0] = 1.0
     np.testing.assert_allclose(est.std, np.sqrt(np.diag(est.cov)))
+
+
+def test_rukf_keeps_its_own_copy_of_array_inputs():
+    """The window re-runs its inputs every step: a caller reusing one input buffer must not corrupt it."""
+    ys, us = simulate(30, seed=6)
+
+    def fx_array(X, u):
+        return pendulum_fx(X, u[0])
+    kw = dict(fx=fx_array, hx=range_bearing_hx, Q=Q, R=R, x0=X0, P0=P0, horizon=5)
+    fresh, reused = RecedingHorizonUKF(**kw), RecedingHorizonUKF(**kw)
+    buffer = np.zeros(1)
+    for k in range(len(ys)):
+        buffer[0] = us[k]
+        a = fresh.step(ys[k], np.array([us[k]]))
+        b = reused.step(ys[k], buffer)
+        np.testing.assert_array_equal(a.mean, b.mean)

@@ -3,6 +3,7 @@
 Pure numpy/scipy (no ROS). Models are callables vectorised over columns: ``fx(X (n, m), u) -> (n, m)``,
 ``hx(X (n, m)) -> (p, m)``.
 """
+from .blas_threads import limit_blas_threads
 from .gaussian import FilterResult, GaussianEstimate, WindowEstimate
 from .rukf import RecedingHorizonUKF
 from .sigma_points import MerweScaledSigmaPoints
@@ -17,5 +18,6 @@ __all__ = [
     'UnscentedKalmanFilter',
     'WindowEstimate',
     'cross_covariance',
+    'limit_blas_threads',
     'unscented_transform',
 ]

@@ -8,10 +8,11 @@ belong to the transition from sample k-1 to sample k, so the first step predicts
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
 from . import validation
 from .gaussian import FilterResult, GaussianEstimate
-from .linalg import cholesky_lower, repair_covariance
+from .linalg import repair_covariance
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -97,10 +98,15 @@ class UnscentedFilterBase:
     def _check_input(self, u) -> None:
         if u is None and self._u_shape is None:
             return
-        if isinstance(u, float) and self._u_shape is None:  # the common case, kept cheap
-            if not math.isfinite(u):
-                raise ValueError('u contains NaN or Inf')
-            return
+        if self._u_shape is None:  # the common cases, kept cheap: a float or a tuple of floats
+            if isinstance(u, float):
+                if not math.isfinite(u):
+                    raise ValueError('u contains NaN or Inf')
+                return
+            if type(u) is tuple and all(isinstance(v, float) for v in u):
+                if not all(map(math.isfinite, u)):
+                    raise ValueError('u contains NaN or Inf')
+                return
         validation.finite_input('u', u, self._u_shape)
 
     def _process_cov(self, Q) -> np.ndarray:
@@ -113,8 +119,8 @@ class UnscentedFilterBase:
 
         Returns ``(cov_used, factor)``: ``cov_used`` is ``cov`` itself unless it had to be repaired.
         """
-        factor, ok = cholesky_lower(cov)
-        if ok:
+        factor, info = lapack.dpotrf(cov, lower=1, clean=1)  # inlined cholesky_lower: hot path
+        if info == 0:
             return cov, factor
         self.repair_count += 1
         return repair_covariance(cov, self._reference_variance)

@@ -143,7 +143,8 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
         self._commit(filtered_mean, filtered_cov, float(newest @ newest), factor_yy[-p:, -p:] @ newest)
         self._history.append((self._mean, self._cov))
-        self._inputs.append(u)
+        # The window re-runs its inputs every step: keep our own copy of a mutable array or list.
+        self._inputs.append(u.copy() if isinstance(u, (np.ndarray, list)) else u)
         self._process_covs.append(process_cov)
         self._measurements = measurements
         self._length = length
