@@ -286,8 +286,8 @@ def planar_reference(x0, t_end):
         segments.append((t, t1, sol.sol))
         x = sol.sol(t1)
         for i in range(2):
-            if mode[i] == 0 or abs(x[i]) < 1e-9:
-                x[i] = 0.0 if (mode[i] == 0 or abs(x[i]) < 1e-9) else x[i]
+            if mode[i] == 0 or abs(x[i]) < 1e-9:                 # on a surface: exactly on it
+                x[i] = 0.0
         t = t1
         if t < t_end - 1e-12:
             mode = planar_next_mode(t, x, mode)
