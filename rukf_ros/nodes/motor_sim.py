@@ -64,7 +64,7 @@ PARAMETERS = (
                   maximum=1 << 30),
     ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity (rad/s)', minimum=-1e4, maximum=1e4),
-    ParameterSpec('disturbance_std', 0.0, 'std of a white torque disturbance held over each sample '
+    ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample '
                   '(N m)', minimum=0.0, maximum=100.0, runtime=True),
     ParameterSpec('seed', 0, 'seed of the disturbance and of the encoder grid offset', minimum=0,
                   maximum=2**31 - 1),

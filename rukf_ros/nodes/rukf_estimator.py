@@ -134,6 +134,7 @@ class EstimatorNode(GraphNode):
         self.resets = 0
         self.reconfigurations = 0
         self.torque_unmatched = 0
+        self.samples_missed = 0   # by the stamps: intervals longer than the nominal dt
         self.estimates = 0
         self.last_nis = math.nan
         self.nis_window = deque(maxlen=1000)
@@ -210,6 +211,8 @@ class EstimatorNode(GraphNode):
             elif step_ns * 1e-9 > self.params['max_gap']:
                 self._reset(f'gap of {step_ns * 1e-9:.3f} s exceeds max_gap')
                 previous = None
+            else:
+                self.samples_missed += max(0, round(step_ns * 1e-9 / self.config.dt) - 1)
         torque = self.latest_torque
         if previous is not None:
             matched = self.torques.get(previous)
@@ -292,6 +295,7 @@ class EstimatorNode(GraphNode):
             'resets': self.resets,
             'reconfigurations': self.reconfigurations,
             'torque_unmatched': self.torque_unmatched,
+            'samples_missed': self.samples_missed,
             'time_since_last_input': since,
             'dropped_total': dropped,
         }
@@ -301,6 +305,7 @@ class EstimatorNode(GraphNode):
     def stats(self) -> dict:
         return self.counters.as_dict(self.get_name(), resets=self.resets,
                                      torque_unmatched=self.torque_unmatched,
+                                     samples_missed=self.samples_missed,
                                      covariance_repairs=int(self.estimator.filter.repair_count))
 
 

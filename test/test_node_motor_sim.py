@@ -1,0 +1,169 @@
+"""motor_sim in-process: lock-step and paced stepping, stamps, /clock, zero-order hold, bad commands,
+discovery gate, parameters."""
+import threading
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ros_helpers import Probe, overrides, ros_context, stamp_of, torque_msg  # noqa: F401
+from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.nodes import topics
+from rukf_ros.nodes.joint_state import joint_state, stamp_ns
+from rukf_ros.nodes.motor_sim import MotorSimNode
+from rukf_ros.nodes.parameters import ParameterError
+from rukf_ros.nodes.qos import CLOCK_QOS
+
+DT = 1e-3
+
+
+def _sim(context, **values):
+    base = dict(real_time_factor=0.0, disturbance_std=0.0, command_timeout=5.0, settle_time=0.0)
+    base.update(values)
+    return MotorSimNode(context=context, parameter_overrides=overrides(**base))
+
+
+def _answering_probe(context, sim, answer):
+    """Probe that answers each encoder sample k with ``answer(k, stamp)`` (a message or None)."""
+    probe = Probe(context, sim)
+    command = probe.publisher(topics.TORQUE_COMMAND, JointState)
+    encoder = []
+
+    def on_encoder(msg):
+        encoder.append(msg)
+        reply = answer(len(encoder) - 1, msg.header.stamp)
+        if reply is not None:
+            command.publish(reply)
+
+    probe.collect(topics.ENCODER, JointState, callback=on_encoder)
+    truth = probe.collect(topics.TRUE_STATE, JointState)
+    clock = probe.collect(topics.CLOCK, Clock, qos=CLOCK_QOS)
+    return probe, command, encoder, truth, clock
+
+
+def _run(probe, sim):
+    """motor_sim's loop on the probe's executor (so the probe answers while it steps)."""
+    sim.run(probe.executor, threading.Event())
+
+
+def test_lock_step_applies_each_command_over_the_following_sample(ros_context):
+    torques = [0.8 + 0.05 * k for k in range(20)]
+    sim = _sim(ros_context, duration=0.02, wait_for_subscribers=['/motor/encoder:1'],
+               wait_for_publishers=['/motor/torque_command:1'])
+    probe, _, encoder, truth, clock = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp), ['motor_joint'],
+                                                       effort=[torques[k]]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(truth) == 20 and len(encoder) == 20)
+        # Independent replay of the same torque sequence on the plant model, sample by sample.
+        plant = MotorPlant(MotorParameters(J=0.01, alpha=(0.3, 0.2, 0.02), omega_s=2.4),
+                           substep=1e-4)
+        expected = []
+        for u in torques:
+            expected.append(plant.state.copy())
+            plant.advance(u, DT)
+        got = np.array([[m.position[0], m.velocity[0]] for m in truth])
+        np.testing.assert_allclose(got, np.array(expected), rtol=0, atol=1e-12)
+        assert [stamp_ns(m.header.stamp) for m in encoder] == [stamp_of(k * DT) for k in range(20)]
+        assert [stamp_ns(m.header.stamp) for m in truth] == [stamp_of(k * DT) for k in range(20)]
+        assert probe.spin_until(lambda: len(clock) == 20)
+        assert [stamp_ns(c.clock) for c in clock] == [stamp_of(k * DT) for k in range(20)]
+        resolution = 2 * np.pi / 4096
+        for e, t in zip(encoder, truth):
+            assert e.name == ['motor_joint'] and len(e.position) == 1
+            assert abs(e.position[0] - t.position[0]) <= resolution / 2 + 1e-12
+            counts = (e.position[0] + sim.grid_offset) / resolution
+            assert abs(counts - round(counts)) < 1e-6          # a whole number of counts
+        assert sim.late_commands == 0 and sim.done
+        stats = sim.stats()
+        assert stats['published'][topics.ENCODER] == 20
+        assert stats['received'][topics.TORQUE_COMMAND] == 20
+        assert stats['truth']['alpha'] == [0.3, 0.2, 0.02]
+    finally:
+        probe.close()
+
+
+def test_missing_and_bad_commands_hold_the_last_torque_and_are_counted(ros_context):
+    def answer(k, stamp):
+        s = stamp_ns(stamp)
+        if k == 0:
+            return joint_state(s, ['motor_joint'], effort=[0.9])
+        if k == 1:
+            return joint_state(s, ['motor_joint'], effort=[float('nan')])
+        if k == 2:
+            return joint_state(s, ['motor_joint'], effort=[])
+        if k == 3:
+            return joint_state(s, ['other_joint'], effort=[5.0])
+        if k == 4:
+            return joint_state(s, ['motor_joint', 'x'], effort=[5.0])
+        return None  # k = 5: no answer at all
+
+    sim = _sim(ros_context, duration=0.007, command_timeout=0.2,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, truth, _ = _answering_probe(ros_context, sim, answer)
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(truth) == 7)
+        dropped = sim.counters.dropped
+        assert dropped[f'{topics.TORQUE_COMMAND}:non_finite'] == 1
+        assert dropped[f'{topics.TORQUE_COMMAND}:empty'] == 1
+        assert dropped[f'{topics.TORQUE_COMMAND}:unknown_joint'] == 1
+        assert dropped[f'{topics.TORQUE_COMMAND}:mismatched_arrays'] == 1
+        assert sim.late_commands == 5      # samples 1..5 went on without their own command
+        assert sim.torque == 0.9           # held from sample 0
+        plant = MotorPlant(MotorParameters(), substep=1e-4)
+        for _ in range(6):
+            plant.advance(0.9, DT)
+        np.testing.assert_allclose([truth[-1].position[0], truth[-1].velocity[0]], plant.state,
+                                   atol=1e-12)
+    finally:
+        probe.close()
+
+
+def test_paced_mode_publishes_every_sample_with_regular_stamps(ros_context):
+    sim = _sim(ros_context, duration=0.03, real_time_factor=2.0,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, truth, _ = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp), ['motor_joint'],
+                                                       effort=[0.0]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(encoder) == 30)
+        assert [stamp_ns(m.header.stamp) for m in encoder] == [stamp_of(k * DT) for k in range(30)]
+        assert all(m.position[0] == 0.0 for m in truth)   # zero torque: the motor stays stuck
+    finally:
+        probe.close()
+
+
+def test_start_is_gated_on_the_graph(ros_context):
+    sim = _sim(ros_context, duration=0.01, startup_timeout=0.3,
+               wait_for_subscribers=['/motor/encoder:1', '/nobody/listens:1'])
+    probe, _, encoder, _, _ = _answering_probe(ros_context, sim, lambda k, s: None)
+    try:
+        _run(probe, sim)
+        assert sim.exit_code == 1 and sim.sample == -1
+        probe.spin_for(0.1)
+        assert encoder == []
+    finally:
+        probe.close()
+
+
+def test_parameters_at_start_and_at_runtime(ros_context):
+    with pytest.raises(ParameterError, match='substep'):
+        _sim(ros_context, substep=0.01)                   # longer than the 1 ms sample period
+    with pytest.raises(ParameterError, match='wait_for_subscribers'):
+        _sim(ros_context, wait_for_subscribers=['encoder'])
+    sim = _sim(ros_context)
+    try:
+        ok, = sim.set_parameters([Parameter('real_time_factor', value=2.0)])
+        assert ok.successful and sim.params['real_time_factor'] == 2.0
+        assert sim.pacing_changed.is_set()
+        bad, = sim.set_parameters([Parameter('real_time_factor', value=5000.0)])
+        assert not bad.successful and 'real_time_factor' in bad.reason
+        bad, = sim.set_parameters([Parameter('sample_rate', value=500.0)])
+        assert not bad.successful and 'sample_rate' in bad.reason
+    finally:
+        sim.destroy_node()
