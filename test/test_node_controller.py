@@ -1,0 +1,243 @@
+"""controller in-process: the command equals the law written out by hand, stamps, saturation, the
+watchdog (simulated time), bad input, runtime gains."""
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ros_helpers import Probe, diagnostic_values, finite_message, overrides, ros_context, stamp_of  # noqa: F401
+from rukf_ros.nodes import topics
+from rukf_ros.nodes.controller import ControllerNode
+from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns
+from rukf_ros.nodes.parameters import ParameterError
+from rukf_ros.nodes.qos import CLOCK_QOS
+
+ALPHA = [0.3, 0.2, 0.02]
+J, KP, KD, LIMIT, WS = 0.01, 36.0, 1.2, 5.0, 2.4
+
+
+def reference(t, amplitude=2.8, fe=0.01, fc=1.0):
+    """theta_r = A sin(a t) sin(b t) and its first two derivatives, by hand."""
+    a, b = 2 * math.pi * fe, 2 * math.pi * fc
+    theta = amplitude * math.sin(a * t) * math.sin(b * t)
+    omega = amplitude * (a * math.cos(a * t) * math.sin(b * t) + b * math.sin(a * t) * math.cos(b * t))
+    alpha = amplitude * (-(a * a + b * b) * math.sin(a * t) * math.sin(b * t)
+                         + 2 * a * b * math.cos(a * t) * math.cos(b * t))
+    return theta, omega, alpha
+
+
+def expected_torque(t, theta, omega, alpha=ALPHA, kp=KP, kd=KD, compensation=True, limit=LIMIT):
+    theta_r, omega_r, alpha_r = reference(t)
+    u = J * alpha_r + kp * (theta_r - theta) + kd * (omega_r - omega)
+    if compensation and omega != 0.0:
+        a0, a1, a2 = alpha
+        u += (a0 + a1 * math.exp(-(omega / WS) ** 2)) * math.copysign(1.0, omega) + a2 * omega
+    return min(max(u, -limit), limit)
+
+
+def estimate_msg(stamp: int, theta: float, omega: float, joint='motor_joint'):
+    return joint_state(stamp, [joint, f'{joint}_std'], position=[theta, 1e-4],
+                       velocity=[omega, 1e-2], effort=[0.0, 0.0])
+
+
+def friction_msg(stamp: int, alpha=ALPHA):
+    return joint_state(stamp, ['alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std',
+                               'alpha2_std'], position=[*alpha, 0.01, 0.01, 0.001])
+
+
+class Harness:
+    def __init__(self, context, **params):
+        self.node = ControllerNode(context=context, parameter_overrides=overrides(**params))
+        self.probe = Probe(context, self.node)
+        self.estimate = self.probe.publisher(topics.STATE_ESTIMATE, JointState)
+        self.friction = self.probe.publisher(topics.FRICTION_PARAMETERS, JointState)
+        self.clock = self.probe.publisher(topics.CLOCK, Clock, qos=CLOCK_QOS)
+        self.commands = self.probe.collect(topics.TORQUE_COMMAND, JointState)
+        self.references = self.probe.collect(topics.REFERENCE, JointState)
+        self.diagnostics = self.probe.collect(topics.DIAGNOSTICS, DiagnosticArray)
+        self.probe.wait_for_match(topics.STATE_ESTIMATE)
+        self.probe.wait_for_match(topics.FRICTION_PARAMETERS)
+        assert self.probe.spin_until(lambda: self.node.command_pub.get_subscription_count() >= 1
+                                     and self.node.reference_pub.get_subscription_count() >= 1)
+
+    def now(self) -> int:
+        return self.node.get_clock().now().nanoseconds
+
+    def set_clock(self, ns: int) -> None:
+        self.probe.wait_for_match(topics.CLOCK)
+        self.clock.publish(Clock(clock=ns_to_time(ns)))
+        assert self.probe.spin_until(lambda: self.now() == ns)
+
+    def send_alpha(self, msg) -> None:
+        before = self.node.counters.received[topics.FRICTION_PARAMETERS]
+        self.friction.publish(msg)
+        assert self.probe.spin_until(
+            lambda: self.node.counters.received[topics.FRICTION_PARAMETERS] > before)
+
+    def send(self, msg, expect_command=True):
+        before = self.node.counters.received[topics.STATE_ESTIMATE]
+        count = len(self.commands)
+        self.estimate.publish(msg)
+        assert self.probe.spin_until(
+            lambda: self.node.counters.received[topics.STATE_ESTIMATE] > before)
+        if expect_command:
+            assert self.probe.spin_until(lambda: len(self.commands) > count
+                                         and len(self.references) > count)
+            return self.commands[-1]
+        self.probe.spin_for(0.02)
+        assert len(self.commands) == count
+        return None
+
+
+@pytest.fixture
+def make(ros_context):
+    made = []
+
+    def factory(**params):
+        made.append(Harness(ros_context, **params))
+        return made[-1]
+
+    yield factory
+    for h in made:
+        h.probe.close()
+
+
+# On the wall clock the watchdog would act while a slow test runs: timeouts far away there.
+PATIENT = dict(stale_timeout=100.0, zero_torque_timeout=200.0)
+
+
+def test_command_is_the_law_on_the_estimate_stamped_like_it(make):
+    h = make(**PATIENT)
+    t0 = h.now()                                   # wall-clock stamps: estimates are fresh
+    h.send_alpha(friction_msg(t0))
+    samples = [(0, 0.0, 0.0), (1, 0.001, 0.5), (2, 0.002, -0.7), (3, -0.01, 3.0)]
+    for k, theta, omega in samples:
+        stamp = t0 + k * 1_000_000
+        command = h.send(estimate_msg(stamp, theta, omega))
+        assert stamp_ns(command.header.stamp) == stamp and list(command.name) == ['motor_joint']
+        np.testing.assert_allclose(command.effort[0], expected_torque(k * 1e-3, theta, omega),
+                                   rtol=1e-12, atol=1e-12)
+        ref = h.references[-1]
+        assert stamp_ns(ref.header.stamp) == stamp
+        np.testing.assert_allclose([ref.position[0], ref.velocity[0]], reference(k * 1e-3)[:2],
+                                   rtol=1e-12, atol=1e-15)
+        assert ref.effort[0] == command.effort[0]
+    assert h.node.mode == 'normal'
+
+
+def test_saturation_and_runtime_gains(make):
+    h = make(**PATIENT)
+    t0 = h.now()
+    h.send_alpha(friction_msg(t0))
+    command = h.send(estimate_msg(t0, 3.0, 0.0))           # far from the reference: saturates
+    assert command.effort[0] == -LIMIT
+    ok = h.node.set_parameters_atomically([Parameter('kp', value=50.0),
+                                           Parameter('torque_limit', value=8.0)])
+    assert ok.successful
+    command = h.send(estimate_msg(t0 + 1_000_000, 0.05, 0.2))
+    np.testing.assert_allclose(command.effort[0],
+                               expected_torque(1e-3, 0.05, 0.2, kp=50.0, limit=8.0), rtol=1e-12)
+    ok, = h.node.set_parameters([Parameter('compensation', value=False)])
+    command = h.send(estimate_msg(t0 + 2_000_000, 0.05, 0.2))
+    np.testing.assert_allclose(command.effort[0],
+                               expected_torque(2e-3, 0.05, 0.2, kp=50.0, limit=8.0,
+                                               compensation=False), rtol=1e-12)
+    bad, = h.node.set_parameters([Parameter('zero_torque_timeout', value=50.0)])
+    assert not bad.successful and 'zero_torque_timeout' in bad.reason
+    bad, = h.node.set_parameters([Parameter('torque_limit', value=0.0)])
+    assert not bad.successful and 'torque_limit' in bad.reason
+    bad, = h.node.set_parameters([Parameter('compensation_velocity', value='guess')])
+    assert not bad.successful and 'compensation_velocity' in bad.reason
+
+
+def test_watchdog_drops_compensation_then_torque_on_simulated_time(make):
+    h = make(use_sim_time=True, diagnostics_period=0.05)
+    base = stamp_of(10.0)
+    h.set_clock(base)
+    h.send_alpha(friction_msg(base))
+    command = h.send(estimate_msg(base, 0.0, 1.0))
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.0, 0.0, 1.0), rtol=1e-12)
+
+    count = len(h.commands)
+    h.set_clock(base + stamp_of(0.03))                     # younger than stale_timeout: nothing
+    h.probe.spin_for(0.05)
+    assert len(h.commands) == count and h.node.mode == 'normal'
+
+    h.set_clock(base + stamp_of(0.1))                      # stale: PD + feed-forward only
+    assert h.probe.spin_until(lambda: len(h.commands) > count)
+    command = h.commands[-1]
+    assert stamp_ns(command.header.stamp) == base + stamp_of(0.1)
+    np.testing.assert_allclose(command.effort[0],
+                               expected_torque(0.1, 0.0, 1.0, compensation=False), rtol=1e-12)
+    assert h.node.mode == 'no_compensation'
+
+    h.set_clock(base + stamp_of(0.5))                      # past zero_torque_timeout
+    assert h.probe.spin_until(lambda: h.commands[-1].effort[0] == 0.0
+                              and stamp_ns(h.commands[-1].header.stamp) == base + stamp_of(0.5))
+    assert h.node.mode == 'zero_torque'
+
+    def reported(mode):
+        return any((diagnostic_values(a, 'controller') or {}).get('mode') == mode
+                   for a in h.diagnostics)
+
+    assert h.probe.spin_until(lambda: reported('zero_torque'))
+    # A fresh estimate brings the full law back.
+    command = h.send(estimate_msg(base + stamp_of(0.5), 0.1, 0.8))
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.5, 0.1, 0.8), rtol=1e-12)
+    assert h.node.mode == 'normal'
+    assert h.node.mode_engaged == {'no_compensation': 1, 'zero_torque': 1}
+
+
+def test_bad_input_is_dropped_and_counted(make):
+    h = make(**PATIENT)
+    t0 = h.now()
+    h.send_alpha(friction_msg(t0))
+    h.send(estimate_msg(t0, 0.0, 0.0))
+    bad = [
+        (estimate_msg(t0 + 1_000_000, float('nan'), 0.0), 'non_finite'),
+        (estimate_msg(t0 + 1_000_000, 0.0, float('-inf')), 'non_finite'),
+        (joint_state(t0 + 1_000_000, ['motor_joint'], position=[], velocity=[]), 'empty'),
+        (joint_state(t0 + 1_000_000, ['motor_joint'], position=[0.0, 1.0], velocity=[0.0]),
+         'mismatched_arrays'),
+        (estimate_msg(t0 + 1_000_000, 0.0, 0.0, joint='wheel'), 'unknown_joint'),
+        (estimate_msg(t0, 0.0, 0.0), 'duplicate_stamp'),
+        (estimate_msg(t0 - 1_000_000, 0.0, 0.0), 'out_of_order'),
+    ]
+    for msg, _ in bad:
+        h.send(msg, expect_command=False)
+    h.send_alpha(friction_msg(t0, alpha=[float('nan'), 0.2, 0.02]))
+    h.send_alpha(joint_state(t0, ['alpha0'], position=[0.3]))
+    np.testing.assert_array_equal(h.node.alpha_hat, ALPHA)      # unchanged by the bad ones
+    command = h.send(estimate_msg(t0 + 1_000_000, 0.0, 0.5))
+    np.testing.assert_allclose(command.effort[0], expected_torque(1e-3, 0.0, 0.5), rtol=1e-12)
+    expected = {}
+    for _, reason in bad:
+        key = f'{topics.STATE_ESTIMATE}:{reason}'
+        expected[key] = expected.get(key, 0) + 1
+    expected[f'{topics.FRICTION_PARAMETERS}:non_finite'] = 1
+    expected[f'{topics.FRICTION_PARAMETERS}:unknown_joint'] = 1
+    assert dict(h.node.counters.dropped) == expected
+    assert all(finite_message(m) for m in h.commands + h.references)
+
+
+def test_backward_jump_restarts_the_reference(make):
+    h = make(**PATIENT)
+    t0 = h.now()
+    h.send(estimate_msg(t0, 0.0, 0.0))
+    h.send(estimate_msg(t0 + stamp_of(0.5), 0.0, 0.0))
+    command = h.send(estimate_msg(t0 - stamp_of(1000.0), 0.0, 0.0))   # a bag restarted
+    assert h.node.restarts == 1
+    # t = 0 again at the new origin; the estimate is old on the wall clock, so: zero torque.
+    assert command.effort[0] == 0.0 and h.references[-1].position[0] == 0.0
+
+
+def test_invalid_start_up_parameters(ros_context):
+    with pytest.raises(ParameterError, match='zero_torque_timeout'):
+        ControllerNode(context=ros_context,
+                       parameter_overrides=overrides(stale_timeout=0.5, zero_torque_timeout=0.1))
+    with pytest.raises(ParameterError, match='kd'):
+        ControllerNode(context=ros_context, parameter_overrides=overrides(kd=-1.0))
