@@ -8,12 +8,11 @@ A = C^T S[i-1,i-1]^{-1}, S[j,i] = S[j,i-1] A^T. The measurement update is paper 
 window with R^a = blockdiag(R), solved with the Cholesky factor of P_yy. The newest block is the filtered
 estimate; all blocks are the fixed-lag smoothed window p(x[s+1..k] | y[1..k]).
 
-Deviations from the paper's printed equations: eq. (24) forms the off-diagonal blocks from sigma sets that
-were drawn independently at different steps, so they are not covariances (wrong even for a scalar linear
-model); the regression chain above replaces eqs. (22)-(25) and is exact for linear models. The window
-restarts from the filtered, never the smoothed, estimate h steps back, since restarting from a smoothed
-estimate would count the window's measurements twice. With these two changes the RUKF equals the Kalman
-filter / Rauch-Tung-Striebel smoother for linear-Gaussian models and the UKF for h = 1.
+Deviations from the paper's printed equations: eq. (24) forms the off-diagonal blocks from sigma sets drawn
+independently at different steps, so they are not covariances (wrong even for a scalar linear model); the
+regression chain above replaces eqs. (22)-(25). The window restarts from the filtered, not a smoothed,
+estimate, which would count the window's measurements twice. With both, the RUKF equals the Kalman filter
+and Rauch-Tung-Striebel smoother for linear-Gaussian models, and the UKF for h = 1.
 """
 from collections import deque
 
@@ -93,9 +92,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         S = self._prior_cov[:n * length, :n * length]
         mean, cov = self._history[0]
         for i in range(length):
-            cov, factor = self._factor(cov)
-            if i > 0:
-                S[(i - 1) * n:i * n, (i - 1) * n:i * n] = cov  # the repaired block, if it was repaired
+            cov_used, factor = self._factor(cov)
+            if cov_used is not cov and i > 0:  # repaired: the window keeps the matrix actually used
+                S[(i - 1) * n:i * n, (i - 1) * n:i * n] = cov_used
             spread = points.spread(factor)
             images = self._propagate(mean[:, None] + spread, inputs[i])
             mean_next = images @ wm
