@@ -10,10 +10,16 @@ Every failure is one line on stderr, ``rukf-bag <command>: <file>: <problem>``, 
 status (2 for a bad bag or bad arguments); the input bag is never modified (except by ``recover``,
 whose job that is).
 """
-import argparse
-import sys
+import os
 
-from .errors import BagError
+# The estimator's matrices are tiny: BLAS threads only contend (see rukf_ros.estimation.blas_threads).
+# Must precede the first numpy import.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+
+from .errors import BagError  # noqa: E402
 
 EXIT_BAD_INPUT = 2
 
@@ -72,10 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('replay', help='run the estimator offline over a bag, write a new bag, compare')
     p.add_argument('bag')
     p.add_argument('--output', '-o', help='new bag directory (default: <bag>_replay)')
-    p.add_argument('--estimator', choices=('rukf', 'ukf'), help='default: as recorded, else rukf')
-    p.add_argument('--horizon', type=int, help='RUKF horizon h (default: as recorded, else 4)')
-    p.add_argument('--omega-s', type=float, dest='omega_s', help="estimator's Stribeck velocity")
-    p.add_argument('--config', help='YAML file of FrictionEstimatorConfig settings')
+    p.add_argument('--config', help='estimator settings: a ROS parameter file such as '
+                   'config/rukf_estimator.yaml, or a plain mapping of FrictionEstimatorConfig fields '
+                   '(default: the FrictionEstimatorConfig defaults, which that file repeats)')
+    p.add_argument('--estimator', choices=('rukf', 'ukf'), help='override the filter')
+    p.add_argument('--horizon', type=int, help='override the RUKF horizon h')
+    p.add_argument('--omega-s', type=float, dest='omega_s', help="override the estimator's Stribeck velocity")
+    p.add_argument('--estimates-only', action='store_true',
+                   help='write only the encoder and the new estimates (faster), not a copy of every topic')
     p.add_argument('--encoder-topic', default='/motor/encoder')
     p.add_argument('--torque-topic', default='/motor/torque_command')
     p.add_argument('--estimate-topic', default='/rukf/state_estimate')

@@ -23,7 +23,9 @@ from .types import JOINT_STATE
 class JointStateSeries:
     """One JointState topic as arrays. Shapes: ``stamp``/``log_time`` (T,) in seconds; ``position``,
     ``velocity``, ``effort`` (T, k) with k the widest message (shorter rows padded with NaN); ``name``
-    the joint names of the first message; ``stamp_ns``/``log_time_ns`` the exact int64 times."""
+    the joint names of the first message; ``stamp_ns``/``log_time_ns`` the exact int64 times;
+    ``order`` (T,) each message's position in file order among the topics read together (to interleave
+    them as they were received)."""
     topic: str
     name: Tuple[str, ...]
     stamp: np.ndarray
@@ -33,6 +35,7 @@ class JointStateSeries:
     effort: np.ndarray
     stamp_ns: np.ndarray
     log_time_ns: np.ndarray
+    order: np.ndarray
 
     def __len__(self):
         return len(self.stamp)
@@ -109,9 +112,11 @@ class BagReader:
             self.require(topic, JOINT_STATE)
         raw = {t: [] for t in topics}
         logs = {t: [] for t in topics}
-        for topic, log_time, data in self.messages(topics):
+        order = {t: [] for t in topics}
+        for index, (topic, log_time, data) in enumerate(self.messages(topics)):
             raw[topic].append(bytes(data))
             logs[topic].append(log_time)
+            order[topic].append(index)
         out = {}
         for topic in topics:
             try:
@@ -122,5 +127,6 @@ class BagReader:
             out[topic] = JointStateSeries(topic=topic, name=batch.name, stamp=batch.stamp_ns * 1e-9,
                                           log_time=log_ns * 1e-9, position=batch.position,
                                           velocity=batch.velocity, effort=batch.effort,
-                                          stamp_ns=batch.stamp_ns, log_time_ns=log_ns)
+                                          stamp_ns=batch.stamp_ns, log_time_ns=log_ns,
+                                          order=np.array(order[topic], dtype=np.int64))
         return out
