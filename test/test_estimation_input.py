@@ -18,7 +18,8 @@ def hx(X):
 
 
 GOOD = dict(fx=fx, hx=hx, Q=0.01 * np.eye(N), R=0.1 * np.eye(P), x0=np.zeros(N), P0=np.eye(N))
-FILTERS = [pytest.param(UnscentedKalmanFilter, {}, id='UKF'), pytest.param(RecedingHorizonUKF, {'horizon': 3}, id='RUKF')]
+FILTERS = [pytest.param(UnscentedKalmanFilter, {}, id='UKF'),
+           pytest.param(RecedingHorizonUKF, {'horizon': 3}, id='RUKF')]
 NAN, INF = float('nan'), float('inf')
 NOT_SYMMETRIC = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 INDEFINITE = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -102,7 +103,8 @@ def test_opaque_non_numeric_input_is_forwarded(cls, extra):
 
 @pytest.mark.parametrize('cls,extra', FILTERS)
 @pytest.mark.parametrize('bad_model,name', [
-    (dict(fx=lambda X, u: X * NAN), 'fx'), (dict(fx=lambda X, u: X[:2]), 'fx'), (dict(fx=lambda X, u: X.tolist()), 'fx'),
+    (dict(fx=lambda X, u: X * NAN), 'fx'), (dict(fx=lambda X, u: X[:2]), 'fx'),
+    (dict(fx=lambda X, u: X.tolist()), 'fx'),
     (dict(hx=lambda X: np.full((2, X.shape[1]), INF)), 'hx'), (dict(hx=lambda X: X), 'hx'),
 ])
 def test_bad_model_output_is_reported_not_propagated(cls, extra, bad_model, name):

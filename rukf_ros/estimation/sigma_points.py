@@ -42,7 +42,8 @@ class MerweScaledSigmaPoints:
         # to filling the columns directly (crossover measured near n = 30).
         self._pattern = None
         if self.n <= _PATTERN_MAX_DIM:
-            self._pattern = np.hstack([np.zeros((self.n, 1)), self.scale * np.eye(self.n), -self.scale * np.eye(self.n)])
+            scaled_identity = self.scale * np.eye(self.n)
+            self._pattern = np.hstack([np.zeros((self.n, 1)), scaled_identity, -scaled_identity])
 
     def sigma_points(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
         """Sigma points of ``N(mean (n,), cov (n, n))`` as columns, shape (n, 2n+1).

@@ -3,7 +3,6 @@
 Each step predicts through ``fx`` and then redraws sigma points of the prediction for ``hx``, so the
 process noise ``Q`` enters the innovation covariance; this is the UKF the RUKF reduces to for h = 1.
 """
-import numpy as np
 
 from .filter_base import UnscentedFilterBase
 from .gaussian import GaussianEstimate
