@@ -85,6 +85,9 @@ def message_class(msgtype: str):
 
 class Recorder(GraphNode):
     NODE_NAME = NODE_NAME
+    # rclpy 7.1's EventsExecutor fails on raw subscriptions ("null argument to internal routine"),
+    # so the recorder stays on the SingleThreadedExecutor.
+    EVENTS_EXECUTOR = False
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
@@ -109,8 +112,6 @@ class Recorder(GraphNode):
         self._clock = self.get_clock()
         self._discover()
         # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
-        # One clock object per timer: with two timers on one Clock, rclpy 7.1 raised SystemError
-        # from spin_once.
         self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._flush_timer = self.create_timer(p['flush_interval'], self.writer.flush_if_due,
