@@ -321,6 +321,7 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'late_commands': sim.get('late_commands'),
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
+        'tracking_samples': monitor['tracking_samples'],
         'theta_estimate_rms': monitor['theta_estimate_rms'],
         'omega_estimate_rms': monitor['omega_estimate_rms'],
         'alpha_true': truth,
@@ -341,7 +342,8 @@ def _fmt(values, digits=4):
     return '[' + ', '.join(f'{v:.{digits}g}' for v in values) + ']' if values else 'n/a'
 
 
-def print_summary(s: dict, out=sys.stdout) -> None:
+def print_summary(s: dict, out=None) -> None:
+    out = out or sys.stdout
     p = lambda *a: print(*a, file=out)  # noqa: E731
     rtf = s['real_time_factor_achieved']
     p(f'\nsimulated {s["duration_sim"] or 0:.3f} s in {s["wall_time"]:.1f} s wall'

@@ -1,0 +1,60 @@
+"""The closed loop as separate processes on simulated time (lock-step): the runner's own summary,
+checked against the truth motor_sim reports and against the message counts of every node."""
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from rukf_ros.launch import closed_loop
+
+SIM_SECONDS = 10.0
+
+
+def _run(tmp_path, *extra):
+    args = closed_loop.build_parser().parse_args(
+        ['--duration', str(SIM_SECONDS), '--output', str(tmp_path / 'run'), '--quiet', *extra])
+    return closed_loop.run(args)
+
+
+@pytest.fixture(scope='module')
+def summary(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp('e2e'), '--no-record')
+
+
+def test_all_nodes_exit_cleanly_and_nothing_is_lost(summary):
+    assert summary['exit_codes'] == {'motor_sim': 0, 'rukf_estimator': 0, 'controller': 0}
+    assert summary['missing_stats'] == []
+    samples = round(SIM_SECONDS * 1000)
+    assert summary['duration_sim'] == pytest.approx(SIM_SECONDS)
+    assert summary['late_commands'] == 0
+    # Every subscriber got every message of every counted topic.
+    assert summary['lost_total'] == 0
+    by_pair = {(m['topic'], m['subscriber']): m for m in summary['messages']}
+    for pair in [('/motor/encoder', 'rukf_estimator'), ('/motor/torque_command', 'motor_sim'),
+                 ('/motor/torque_command', 'rukf_estimator'), ('/rukf/state_estimate', 'controller'),
+                 ('/motor/true_state', 'closed_loop_monitor')]:
+        assert by_pair[pair]['published'] == samples and by_pair[pair]['received'] == samples, pair
+    assert all(not d for d in summary['dropped'].values())
+    assert closed_loop.succeeded(summary)
+
+
+def test_estimates_converge_toward_the_truth(summary):
+    truth = summary['alpha_true']
+    assert truth == [0.3, 0.2, 0.02]
+    initial_error = math.dist(summary['alpha_initial'], truth)
+    final_error = math.dist(summary['alpha_final'], truth)
+    assert final_error < 0.5 * initial_error, (summary['alpha_initial'], summary['alpha_final'])
+    resolution = 2 * math.pi / 4096
+    assert summary['theta_estimate_rms'] < 2 * resolution        # tracks the true angle
+    assert summary['tracking_samples'] == round(SIM_SECONDS * 1000)
+    assert summary['tracking_rms'] < 0.05                          # rad, reference amplitude ~1.6
+
+
+def test_summary_is_written_and_printed(summary, capsys):
+    closed_loop.print_summary(summary)
+    out = capsys.readouterr().out
+    assert 'tracking RMS' in out and 'alpha_hat final' in out and 'lost messages: 0' in out
+    assert 'recording: none' in out
+    written = json.loads((Path(summary['output']) / 'summary.json').read_text())
+    assert written['lost_total'] == 0 and written['alpha_final'] == summary['alpha_final']
