@@ -36,7 +36,7 @@ SINGULAR = np.diag([1.0, 1.0, 0.0])
     ('R', np.array([[NAN, 0.0], [0.0, 1.0]])),
     ('dQ', INDEFINITE), ('dQ', np.eye(2)),
     ('alpha', 0.0), ('alpha', -0.5), ('alpha', NAN), ('beta', INF), ('kappa', -3.0), ('kappa', NAN),
-    ('fx', None), ('hx', 'not callable'),
+    ('fx', None), ('hx', 'not callable'), ('nis_gate', 0.0), ('nis_gate', -1.0), ('nis_gate', NAN),
 ])
 def test_bad_constructor_argument_is_named(cls, extra, name, value):
     kwargs = {**GOOD, **extra, name: value}
@@ -128,6 +128,24 @@ def test_bad_reset_and_batch_arguments_are_named(cls, extra):
         filt.filter(np.zeros((5, 2)), us=[0.0] * 4)
     with pytest.raises(ValueError, match='Qs'):
         filt.filter(np.zeros((5, 2)), Qs=np.zeros((4, 3, 3)))
+
+
+@pytest.mark.parametrize('cls,extra', FILTERS)
+def test_nis_gate_rejects_outliers_and_keeps_the_state(cls, extra):
+    gated = cls(**GOOD, **extra, nis_gate=25.0)
+    plain = cls(**GOOD, **extra)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        y = 0.3 * rng.standard_normal(P)
+        gated.step(y, 0.1)
+        plain.step(y, 0.1)
+    before = gated.mean.copy()
+    with pytest.raises(ValueError, match=r'^y rejected as an outlier: NIS'):
+        gated.step(np.array([1e3, 0.0]), 0.1)
+    np.testing.assert_array_equal(gated.mean, before)
+    np.testing.assert_array_equal(gated.mean, plain.mean)  # the gate never touched the accepted ones
+    est = plain.step(np.array([1e3, 0.0]), 0.1)            # ungated: absorbed, finite
+    assert np.isfinite(est.mean).all() and plain.last_nis > 25.0
 
 
 # ---- lost positive definiteness -----------------------------------------------------------------------

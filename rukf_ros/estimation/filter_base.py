@@ -19,7 +19,8 @@ from .sigma_points import MerweScaledSigmaPoints
 class UnscentedFilterBase:
     """Common state and checks; subclasses implement ``step``."""
 
-    def __init__(self, *, fx, hx, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None):
+    def __init__(self, *, fx, hx, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None,
+                 nis_gate=None):
         if not callable(fx):
             raise ValueError(f'fx must be callable fx(X (n, m), u) -> (n, m), got {type(fx).__name__}')
         if not callable(hx):
@@ -46,6 +47,8 @@ class UnscentedFilterBase:
         self.alpha, self.beta, self.kappa = alpha, beta, kappa
         # Optional declared shape of a numeric u (u is otherwise opaque and only checked for finiteness).
         self._u_shape = None if u_shape is None else tuple(int(d) for d in np.atleast_1d(u_shape))
+        # Optional outlier gate: a measurement whose NIS exceeds it is rejected (ValueError, state unchanged).
+        self.nis_gate = None if nis_gate is None else validation.finite_real('nis_gate', nis_gate, 0.0, strict=True)
         self._points = MerweScaledSigmaPoints(n, alpha, beta, kappa)
         # Typical variance: keeps the eigenvalue floor of a repair meaningful even for a zero matrix.
         self._reference_variance = float(np.mean(np.diagonal(self._P0)))
@@ -108,6 +111,10 @@ class UnscentedFilterBase:
                     raise ValueError('u contains NaN or Inf')
                 return
         validation.finite_input('u', u, self._u_shape)
+
+    def _gate(self, nis: float) -> None:
+        if self.nis_gate is not None and not nis <= self.nis_gate:
+            raise ValueError(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
 
     def _process_cov(self, Q) -> np.ndarray:
         if Q is None:

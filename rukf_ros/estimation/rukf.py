@@ -34,10 +34,10 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     """
 
     def __init__(self, *, fx, hx, Q, R, x0, P0, horizon=4, alpha=1.0, beta=2.0, kappa=0.0, dQ=None,
-                 u_shape=None):
+                 u_shape=None, nis_gate=None):
         self.horizon = validation.positive_int('horizon', horizon, 1)
         super().__init__(fx=fx, hx=hx, Q=Q, R=R, x0=x0, P0=P0, alpha=alpha, beta=beta, kappa=kappa, dQ=dQ,
-                         u_shape=u_shape)
+                         u_shape=u_shape, nis_gate=nis_gate)
         n, p, h = self.n, self.p, self.horizon
         # Joint sigma sets, one per window length (weights depend on the dimension nL).
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
@@ -130,17 +130,19 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         measurements[-1] = y
         innovation = measurements[h - length:].reshape(-1) - y_pred
         white_innovation = solve_lower(factor_yy, innovation)                  # L_yy^-1 e, (pL,)
+        newest = white_innovation[-p:]
+        nis = float(newest @ newest)
+        self._gate(nis)
         gain_root = solve_lower(factor_yy, cov_xy.T)                           # L_yy^-1 P_yx, (pL, nL)
         window_mean = M + gain_root.T @ white_innovation
         window_cov = S - gain_root.T @ gain_root
         window_cov = 0.5 * (window_cov + window_cov.T)
 
         # Commit (nothing above changed the filter's state).
-        newest = white_innovation[-p:]
         filtered_mean = window_mean[-n:].copy()
         filtered_cov = window_cov[-n:, -n:].copy()
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
-        self._commit(filtered_mean, filtered_cov, float(newest @ newest), factor_yy[-p:, -p:] @ newest)
+        self._commit(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest)
         self._history.append((self._mean, self._cov))
         # The window re-runs its inputs every step: keep our own copy of a mutable array or list.
         self._inputs.append(u.copy() if isinstance(u, (np.ndarray, list)) else u)

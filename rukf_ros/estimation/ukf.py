@@ -14,7 +14,8 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
 
     Keywords: ``fx``, ``hx``, ``Q`` (n, n), ``R`` (p, p), ``x0`` (n,), ``P0`` (n, n); optional ``alpha``,
     ``beta``, ``kappa`` (sigma-point scaling), ``dQ`` (extra process covariance added to every Q),
-    ``u_shape`` (declared shape of a numeric ``u``, checked on every step).
+    ``u_shape`` (declared shape of a numeric ``u``, checked on every step), ``nis_gate`` (reject a
+    measurement whose NIS exceeds it: ``ValueError`` naming ``y``, state unchanged).
     """
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
@@ -48,9 +49,11 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._R)
         innovation = y - y_pred
         white_innovation = solve_lower(factor_yy, innovation)            # L_yy^-1 e, (p,)
+        nis = float(white_innovation @ white_innovation)
+        self._gate(nis)
         gain_root = solve_lower(factor_yy, cov_xy.T)                      # L_yy^-1 P_yx, (p, n)
         mean = mean_pred + gain_root.T @ white_innovation
         cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
         cov = 0.5 * (cov + cov.T)
-        self._commit(mean, cov, float(white_innovation @ white_innovation), innovation)
+        self._commit(mean, cov, nis, innovation)
         return GaussianEstimate(self._mean, self._cov)
