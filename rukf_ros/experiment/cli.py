@@ -98,8 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
     paper.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
                        help='report folder (default docs/paper_report)')
-    paper.add_argument('--decimate', type=_positive_int, default=10,
-                       help='keep every N-th sample in saved traces (default 10: 100 Hz)')
+    paper.add_argument('--decimate', type=_positive_int, default=1,
+                       help='keep every N-th sample in saved traces (default 1: full rate, so that '
+                            '`report` can recompute every metric)')
     paper.add_argument('--no-progress', action='store_true', help='no progress bar')
 
     report = sub.add_parser('report', help='rebuild the report from saved paper runs')
@@ -198,7 +199,8 @@ def _cmd_paper(args) -> int:
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
-        bar = tqdm(total=total, unit='sample', unit_scale=True, desc=f'{len(configs)} runs', file=sys.stderr)
+        bar = tqdm(total=total, unit='sample', unit_scale=True, desc=f'{len(configs)} runs', file=sys.stderr,
+                   mininterval=5.0)
     ctx = multiprocessing.get_context('spawn')   # no forked numpy/BLAS state
     queue = ctx.Queue()
     started = time.perf_counter()
@@ -224,6 +226,20 @@ def _cmd_paper(args) -> int:
     return 0
 
 
+def _resummarize(record: dict) -> dict:
+    """The record with its summary recomputed from the saved trace (metric definitions may have moved
+    on since the runs); unchanged if the trace is gone."""
+    from rukf_ros.experiment.metrics import summarize
+    from rukf_ros.experiment.traces import Trace, trace_paths
+    npz, _ = trace_paths(record.get('trace', ''))
+    if not npz.exists():
+        return record
+    trace = Trace.load(npz)
+    c = record['config']
+    return dict(record, summary=summarize(trace, c['true_alpha'], initial_alpha=c['estimator']['initial_alpha'],
+                                          envelope_hz=c['reference']['envelope_hz']))
+
+
 def _cmd_report(args) -> int:
     from rukf_ros.experiment.report import write_report
     index = args.output / 'paper_runs.json'
@@ -231,7 +247,8 @@ def _cmd_report(args) -> int:
         print(f'rukf-experiment: error: no {index}; run `rukf-experiment paper` first', file=sys.stderr)
         return 2
     data = json.loads(index.read_text())
-    path = write_report(data['records'], args.report_dir, elapsed=data.get('elapsed'), jobs=data.get('jobs'))
+    records = [_resummarize(r) for r in data['records']]
+    path = write_report(records, args.report_dir, elapsed=data.get('elapsed'), jobs=data.get('jobs'))
     print(f'report: {path}')
     return 0
 

@@ -185,8 +185,8 @@ class FrictionEstimator:
         else:
             self.filter = UnscentedKalmanFilter(**common)
         self._last_stamp = None
-        self._last_dt = c.dt
-        self._last_Q = self._Q_nominal
+        self._last_dt = None
+        self._last_Q = None
         self.steps = 0
 
     def reset(self) -> None:
@@ -199,8 +199,12 @@ class FrictionEstimator:
     def last_stamp(self) -> Optional[float]:
         return self._last_stamp
 
-    def _process_noise(self, dt: float) -> np.ndarray:
-        if dt != self._last_dt:   # constant-rate streams compute Q once
+    def _process_noise(self, dt: float) -> Optional[np.ndarray]:
+        """Q for an interval of ``dt``; ``None`` (the filter's own, already validated, nominal Q) when
+        ``dt`` is the nominal step up to stamp round-off -- that skips a per-step matrix check."""
+        if abs(dt - self.config.dt) <= 1e-9 * self.config.dt:
+            return None
+        if dt != self._last_dt:   # a stream at another constant rate computes Q once
             self._last_dt = dt
             self._last_Q = self.process_model.process_noise(dt)
         return self._last_Q

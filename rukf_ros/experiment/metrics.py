@@ -3,7 +3,7 @@
 Definitions (all RMS over samples):
 - tracking error ``theta_ref - theta`` (true angle) over the whole run, and over the *low-velocity
   stretches* where the reference envelope ``|sin(2 pi f_e t)| < LOW_VELOCITY_ENVELOPE`` (about +-3 s around
-  t = 0, 50, 100, ... s for the paper's reference);
+  t = 0, 50, 100, ... s for the paper's reference), also without the first stretch (t >= burn_in);
 - ``alpha_rms_error``: ``hat alpha_i - alpha_i`` after ``burn_in`` seconds (meaningful when the
   estimator's basis is unbiased);
 - ``alpha_std_last_period``: standard deviation of ``hat alpha_i`` over the last envelope half-period
@@ -80,6 +80,7 @@ def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float =
         'rms_tracking': rms(error),
         'rms_tracking_low_velocity': rms(error[low]),
         'rms_tracking_high_velocity': rms(error[~low]),
+        'rms_tracking_low_velocity_after_burn_in': rms(error[low & after]),
         'max_abs_tracking': float(np.max(np.abs(error))),
         'alpha_rms_error': [rms(alpha_hat[after, i] - true_alpha[i]) for i in range(3)],
         'alpha_std_last_period': [float(np.std(alpha_hat[last_period, i])) for i in range(3)],

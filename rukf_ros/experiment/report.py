@@ -16,6 +16,7 @@ import numpy as np
 from rukf_ros.experiment.traces import Trace
 
 FIGURE_DPI = 80
+PLOT_SAMPLE = 0.01               # s between plotted samples (the traces are 1 kHz)
 UNBIASED = 2.4
 BIASED = 0.01
 # Verdict thresholds (stated in the report).
@@ -84,6 +85,7 @@ def _percent(ratio):
 # ---- table --------------------------------------------------------------------------------------------
 def results_table(groups) -> str:
     head = ('| configuration | RMS tracking (mrad) | RMS tracking, low velocity (mrad) | '
+            'low velocity, t ≥ 50 s (mrad) | '
             'RMS err. α̂0 (mN m) | RMS err. α̂1 (mN m) | RMS err. α̂2 (mN m s/rad) | '
             'std α̂0 last 50 s (mN m) | std α̂1 last 50 s (mN m) | std α̂2 last 50 s (mN m s/rad) | '
             'RMS err. F̂f (mN m) | wall time (s) | × real time |')
@@ -94,6 +96,7 @@ def results_table(groups) -> str:
         if omega_s != UNBIASED:
             alpha_err = [f'({v})' for v in alpha_err]   # no true value exists for a biased basis
         cells = [label, _fmt(_values(recs, 'rms_tracking'), 1e3), _fmt(_values(recs, 'rms_tracking_low_velocity'), 1e3),
+                 _fmt(_values(recs, 'rms_tracking_low_velocity_after_burn_in'), 1e3),
                  *alpha_err, *[_fmt(_values(recs, 'alpha_std_last_period', i), 1e3) for i in range(3)],
                  _fmt(_values(recs, 'friction_rms_error'), 1e3),
                  _fmt(_values(recs, 'wall_time', source=None)), _fmt(_values(recs, 'real_time_factor', source=None))]
@@ -120,6 +123,7 @@ def claims(groups) -> list:
     if ukf_u and rukf_u:
         r_all, w_all, n = _paired(ukf_u, rukf_u, 'rms_tracking')
         r_low, w_low, _ = _paired(ukf_u, rukf_u, 'rms_tracking_low_velocity')
+        r_late, w_late, _ = _paired(ukf_u, rukf_u, 'rms_tracking_low_velocity_after_burn_in')
         better = r_all < 1 and r_low < 1
         most_low = r_low < r_all
         verdict = ('held' if better and most_low else 'partly held' if (r_all < 1 or r_low < 1)
@@ -128,7 +132,8 @@ def claims(groups) -> list:
             '1. Unbiased basis: RUKF tracks better than UKF, most of all at low velocity', verdict,
             f'{rname} / UKF RMS tracking error, paired by seed: whole run {r_all:.3f} ({_percent(r_all)}; '
             f'RUKF better in {w_all} of {n} seeds), low-velocity stretches {r_low:.3f} ({_percent(r_low)}; '
-            f'{w_low} of {n}). The improvement is {"larger" if most_low else "not larger"} at low velocity.'))
+            f'{w_low} of {n}); low-velocity stretches after the first 50 s {r_late:.3f} ({_percent(r_late)}; '
+            f'{w_late} of {n}). The difference is {"larger" if most_low else "not larger"} at low velocity.'))
         stds = [_paired(ukf_u, rukf_u, 'alpha_std_last_period', i) for i in range(3)]
         errs = [_paired(ukf_u, rukf_u, 'alpha_rms_error', i) for i in range(3)]
         smaller = sum(s[0] < 1 for s in stds)
@@ -195,7 +200,8 @@ def write_figures(groups, folder: Path) -> dict:
     for (ws, est, name), recs in groups.items():
         tr = _load_first(recs)
         if tr is not None:
-            traces[(ws, est)] = (name, tr, recs[0])
+            step = max(1, int(round(PLOT_SAMPLE / float(tr['t'][1] - tr['t'][0])))) if len(tr) > 1 else 1
+            traces[(ws, est)] = (name, tr.decimated(step), recs[0])
     figures = {}
     colours = {'ukf': 'tab:red', 'rukf': 'tab:blue'}
 
@@ -297,7 +303,7 @@ def write_figures(groups, folder: Path) -> dict:
         axes[-1].set_xlabel('t (s)')
         fig.tight_layout()
         save(fig, 'fig8_friction', 'Friction torque: true (black) and estimated (red) over 2 s late in the run '
-             '(paper Fig. 8; the trace is saved at 100 Hz).')
+             '(paper Fig. 8; plotted at 100 Hz).')
 
     # Main figure: rolling tracking error, both bases, both filters.
     if traces:

@@ -1,0 +1,111 @@
+"""Speed of the offline closed loop (paper Section 4) and where each 1 ms sample's time goes.
+
+    python -m benchmarks.run closed_loop          # 20 s simulated per configuration
+    python -m benchmarks.run closed_loop --quick  # 3 s
+
+Part 1 runs the whole loop (plant, encoder, estimator, controller) for UKF and RUKF h = 1, 2, 4 and
+prints the real-time factor; the target is RUKF h = 4 at >= 5x real time (<= 200 us per sample), which
+is what a 400 s run in under 80 s needs. Part 2 replays the RUKF h = 4 run's own inputs through each
+component alone, so the shares add up to the loop and show whose code the time is spent in.
+"""
+import time
+
+import numpy as np
+
+from rukf_ros.control.law import FrictionCompensatingPD
+from rukf_ros.dynamics.encoder import Encoder
+from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.estimation.blas_threads import limit_blas_threads
+from rukf_ros.experiment.cli import make_config
+from rukf_ros.experiment.closed_loop import run_closed_loop
+from rukf_ros.experiment.friction_estimator import FrictionEstimator
+
+TARGET_FACTOR = 5.0
+
+
+def _per_sample_us(seconds, steps):
+    return 1e6 * seconds / steps
+
+
+def _time(fn, steps):
+    start = time.perf_counter()
+    fn()
+    return _per_sample_us(time.perf_counter() - start, steps)
+
+
+def run(quick: bool) -> None:
+    limit_blas_threads(1)
+    duration = 3.0 if quick else 20.0
+    print(f'closed loop, {duration:g} s simulated at 1 kHz per configuration (unbiased basis)')
+    print(f'{"configuration":<16}{"wall (s)":>10}{"x real time":>13}{"us/sample":>11}{"target":>9}')
+    traces = {}
+    for estimator, horizon in (('ukf', 1), ('rukf', 1), ('rukf', 2), ('rukf', 4)):
+        config = make_config(estimator, horizon, 2.4, duration, seed=0)
+        trace = run_closed_loop(config)
+        wall = trace.meta['wall_time']
+        traces[(estimator, horizon)] = (config, trace)
+        label = 'UKF' if estimator == 'ukf' else f'RUKF h={horizon}'
+        verdict = ('met' if duration / wall >= TARGET_FACTOR else 'MISSED') if (estimator, horizon) == ('rukf', 4) else ''
+        print(f'{label:<16}{wall:>10.2f}{duration / wall:>13.2f}{_per_sample_us(wall, config.steps):>11.0f}{verdict:>9}')
+
+    config, trace = traces[('rukf', 4)]
+    steps = config.steps
+    torques = trace['torque']
+    thetas = trace['theta']
+    print(f'\nwhere the time goes (RUKF h=4, its own inputs replayed through each part; us per sample)')
+
+    plant = MotorPlant(MotorParameters(J=config.J, alpha=config.true_alpha, omega_s=config.true_omega_s),
+                       substep=config.plant_substep)
+
+    def plant_loop():
+        for u in torques.tolist():
+            plant.advance(u, config.dt)
+
+    encoder = Encoder(config.counts_per_rev)
+
+    def encoder_loop():
+        for th in thetas.tolist():
+            encoder.measure(th)
+
+    torque_prev = np.concatenate([[0.0], torques[:-1]]).tolist()
+    stamps, angles = trace['t'].tolist(), trace['angle_measured'].tolist()
+    estimator = FrictionEstimator(config.estimator)
+
+    def estimator_loop():
+        for k in range(steps):
+            estimator.step(stamps[k], angles[k], torque_prev[k])
+
+    bare = FrictionEstimator(config.estimator)
+    Q = bare.process_model.process_noise(config.dt)
+
+    def filter_loop():
+        f = bare.filter
+        for k in range(steps):
+            f.step(np.array([angles[k]]), u=(torque_prev[k], config.dt), Q=Q)
+
+    model = bare.process_model
+    X = np.tile(np.array([0.0, 1.0, 0.3, 0.2, 0.02])[:, None], (1, 11)) + 1e-3
+
+    def model_loop():
+        for k in range(steps):
+            model(X, (torque_prev[k], config.dt))
+
+    law = FrictionCompensatingPD(config.gains, J=config.estimator.J, omega_s=config.estimator.omega_s)
+    ref = config.reference.evaluate(trace['t'])
+    rows = list(zip(ref.theta.tolist(), ref.omega.tolist(), ref.alpha.tolist(), trace['theta_hat'].tolist(),
+                    trace['omega_hat'].tolist(), trace.alpha_hat))
+
+    def law_loop():
+        for row in rows:
+            law.torque(*row)
+
+    loop_us = _per_sample_us(trace.meta['wall_time'], steps)
+    parts = [('plant.advance (10 substeps)', _time(plant_loop, steps)),
+             ('encoder.measure', _time(encoder_loop, steps)),
+             ('FrictionEstimator.step', _time(estimator_loop, steps)),
+             ('  of which RUKF step (filter alone)', _time(filter_loop, steps)),
+             ('  of which 4 process-model calls (11 cols)', 4 * _time(model_loop, steps)),
+             ('controller law', _time(law_loop, steps))]
+    for name, us in parts:
+        print(f'  {name:<44}{us:>8.1f}{100 * us / loop_us:>7.0f} %')
+    print(f'  {"whole loop":<44}{loop_us:>8.1f}    100 %   (budget for {TARGET_FACTOR:g}x: {1000 / TARGET_FACTOR:.0f})')
