@@ -1,6 +1,6 @@
 # rukf_estimator: UKF/RUKF on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
 # Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
-# levels, publish_window, time_jump_threshold, max_gap, diagnostics_period.
+# levels, publish_window, time_jump_threshold, torque_wait, max_gap, diagnostics_period.
 rukf_estimator:
   ros__parameters:
     joint_name: motor_joint
@@ -24,5 +24,6 @@ rukf_estimator:
     sigma_kappa: 0.0
     publish_window: false
     time_jump_threshold: 0.1     # s
+    torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
     max_gap: 30.0                # s
     diagnostics_period: 1.0

@@ -33,7 +33,9 @@ def test_all_nodes_exit_cleanly_and_nothing_is_lost(summary):
     by_pair = {(m['topic'], m['subscriber']): m for m in summary['messages']}
     for pair in [('/motor/encoder', 'rukf_estimator'), ('/motor/torque_command', 'motor_sim'),
                  ('/motor/torque_command', 'rukf_estimator'), ('/rukf/state_estimate', 'controller'),
-                 ('/motor/true_state', 'closed_loop_monitor')]:
+                 ('/rukf/friction_parameters', 'controller'),
+                 ('/motor/true_state', 'closed_loop_monitor'),
+                 ('/controller/reference', 'closed_loop_monitor')]:
         assert by_pair[pair]['published'] == samples and by_pair[pair]['received'] == samples, pair
     assert all(not d for d in summary['dropped'].values())
     assert closed_loop.succeeded(summary)
@@ -45,8 +47,9 @@ def test_estimates_converge_toward_the_truth(summary):
     initial_error = math.dist(summary['alpha_initial'], truth)
     final_error = math.dist(summary['alpha_final'], truth)
     assert final_error < 0.5 * initial_error, (summary['alpha_initial'], summary['alpha_final'])
-    resolution = 2 * math.pi / 4096
-    assert summary['theta_estimate_rms'] < 2 * resolution        # tracks the true angle
+    # Consistent, not overconfident: the truth is within a few reported standard deviations.
+    for estimate, std, true in zip(summary['alpha_final'], summary['alpha_final_std'], truth):
+        assert abs(estimate - true) < 5 * std, (estimate, std, true)
     assert summary['tracking_samples'] == round(SIM_SECONDS * 1000)
     assert summary['tracking_rms'] < 0.05                          # rad, reference amplitude ~1.6
 

@@ -79,8 +79,8 @@ def _expected_graph(record: bool, sim_time: bool):
         topics.ENCODER: 1 + rec,                     # estimator
         topics.TRUE_STATE: 1 + rec,                  # monitor
         topics.TORQUE_COMMAND: 2 + rec,              # motor_sim, estimator
-        topics.STATE_ESTIMATE: 2 + rec,              # controller, monitor
-        topics.FRICTION_PARAMETERS: 2 + rec,         # controller, monitor
+        topics.STATE_ESTIMATE: 1 + rec,              # controller
+        topics.FRICTION_PARAMETERS: 1 + rec,         # controller
         topics.REFERENCE: 1 + rec,                   # monitor
     }
     if sim_time:
@@ -92,7 +92,11 @@ def _expected_graph(record: bool, sim_time: bool):
 
 
 class Monitor:
-    """In-process subscriber for the summary: truth, reference and estimates, matched by stamp."""
+    """In-process subscriber for the tracking error: true state and reference, matched by stamp.
+
+    Only these two topics, to keep the runner's share of the CPU small; the estimates' figures come
+    from the estimator's stats line.
+    """
 
     def __init__(self):
         import rclpy
@@ -102,49 +106,27 @@ class Monitor:
 
         from rukf_ros.nodes.joint_state import stamp_ns
         from rukf_ros.nodes.qos import DATA_QOS
+        from rukf_ros.nodes.runtime import make_executor
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(args=[], context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(MONITOR, context=self.context)
-        self.received = {t: 0 for t in (topics.TRUE_STATE, topics.REFERENCE, topics.STATE_ESTIMATE,
-                                        topics.FRICTION_PARAMETERS)}
-        self.truth: Dict[int, tuple] = {}
+        self.received = {topics.TRUE_STATE: 0, topics.REFERENCE: 0}
+        self.truth: Dict[int, float] = {}
         self.reference: Dict[int, float] = {}
-        self.estimate: Dict[int, tuple] = {}
-        self.first_alpha: Optional[list] = None
-        self.alpha: Optional[list] = None
         self.latest_stamp = 0
 
-        def store(topic, table, fields):
+        def store(topic, table):
             def callback(msg):
                 self.received[topic] += 1
                 stamp = stamp_ns(msg.header.stamp)
-                values = tuple(getattr(msg, f)[0] if len(getattr(msg, f)) else math.nan
-                               for f in fields)
-                if table is not None:
-                    table[stamp] = values if len(values) > 1 else values[0]
-                if topic == topics.TRUE_STATE:
-                    self.latest_stamp = stamp
+                table[stamp] = msg.position[0] if len(msg.position) else math.nan
+                self.latest_stamp = max(self.latest_stamp, stamp)
             return callback
 
-        def on_alpha(msg):
-            self.received[topics.FRICTION_PARAMETERS] += 1
-            self.alpha = list(msg.position)
-            if self.first_alpha is None:
-                self.first_alpha = list(msg.position)
-
-        self.node.create_subscription(JointState, topics.TRUE_STATE,
-                                      store(topics.TRUE_STATE, self.truth, ('position', 'velocity')),
-                                      DATA_QOS)
-        self.node.create_subscription(JointState, topics.REFERENCE,
-                                      store(topics.REFERENCE, self.reference, ('position',)),
-                                      DATA_QOS)
-        self.node.create_subscription(JointState, topics.STATE_ESTIMATE,
-                                      store(topics.STATE_ESTIMATE, self.estimate,
-                                            ('position', 'velocity')), DATA_QOS)
-        self.node.create_subscription(JointState, topics.FRICTION_PARAMETERS, on_alpha, DATA_QOS)
-        from rukf_ros.nodes.runtime import make_executor
+        for topic, table in ((topics.TRUE_STATE, self.truth), (topics.REFERENCE, self.reference)):
+            self.node.create_subscription(JointState, topic, store(topic, table), DATA_QOS)
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -164,25 +146,11 @@ class Monitor:
 
     def summary(self) -> dict:
         common = sorted(set(self.truth) & set(self.reference))
-        errors = [self.truth[s][0] - self.reference[s] for s in common]
-        est = sorted(set(self.truth) & set(self.estimate))
-        theta_err = [self.estimate[s][0] - self.truth[s][0] for s in est]
-        omega_err = [self.estimate[s][1] - self.truth[s][1] for s in est]
-
-        def rms(values):
-            return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
-
-        return {
-            'tracking_rms': rms(errors),
-            'tracking_max': max((abs(e) for e in errors), default=math.nan),
-            'tracking_samples': len(errors),
-            'theta_estimate_rms': rms(theta_err),
-            'omega_estimate_rms': rms(omega_err),
-            'alpha_initial': self.first_alpha[:3] if self.first_alpha else None,
-            'alpha_final': self.alpha[:3] if self.alpha else None,
-            'alpha_final_std': self.alpha[3:6] if self.alpha else None,
-            'received': dict(self.received),
-        }
+        errors = [self.truth[s] - self.reference[s] for s in common]
+        rms = math.sqrt(sum(e * e for e in errors) / len(errors)) if errors else math.nan
+        return {'tracking_rms': rms,
+                'tracking_max': max((abs(e) for e in errors), default=math.nan),
+                'tracking_samples': len(errors), 'received': dict(self.received)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,6 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='simulated seconds (default 60)')
     parser.add_argument('--real-time-factor', type=float, default=0.0,
                         help='<= 0: lock-step, as fast as the graph answers (default); 1.0: real time')
+    parser.add_argument('--clock', choices=('sim', 'wall'), default='sim',
+                        help='sim: motor_sim drives /clock and every node uses simulated time '
+                             '(default); wall: stamps from the system clock, as with a live graph '
+                             '(needs --real-time-factor 1)')
     parser.add_argument('--estimator', choices=('rukf', 'ukf'), default=None,
                         help='filter (default: config/rukf_estimator.yaml, rukf)')
     parser.add_argument('--horizon', type=int, default=None, help='RUKF horizon (default: config, 4)')
@@ -214,6 +186,9 @@ def run(args) -> dict:
     """Run the loop; returns the summary dict (also written to ``<output>/summary.json``)."""
     if args.duration <= 0 or not math.isfinite(args.duration):
         raise SystemExit('rukf-closed-loop: --duration must be > 0 simulated seconds')
+    if args.clock == 'wall' and args.real_time_factor != 1.0:
+        raise SystemExit('rukf-closed-loop: --clock wall needs --real-time-factor 1.0 (stamps must '
+                         'keep pace with the wall clock)')
     settings = parse_settings(args.set)
     output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
     output.mkdir(parents=True, exist_ok=True)
@@ -221,7 +196,7 @@ def run(args) -> dict:
     configs = args.config_dir or config_dir()
     record = not args.no_record and recorder_available()
     bag_dir = output / 'bag'
-    sim_time = True
+    sim_time = args.clock == 'sim'
     env = child_environment()
     env.setdefault('ROS_LOG_DIR', str((logs / 'ros').resolve()))
 
@@ -288,6 +263,7 @@ def run(args) -> dict:
     wall = time.monotonic() - started
     stats = {name: p.stats for name, p in processes.items()}
     summary = summarise(stats, monitor.summary(), exit_codes, wall, output, bag_dir if record else None)
+    summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
     summary['interrupted'] = interrupted.is_set()
     summary['config_dir'] = str(configs)
     (output / 'summary.json').write_text(json.dumps(summary, indent=2, default=str) + '\n')
@@ -313,7 +289,13 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
                                  'subscriber': name, 'received': got, 'lost': published - got})
     sim = stats.get('motor_sim') or {}
     truth = (sim.get('truth') or {}).get('alpha')
+    estimator = stats.get('rukf_estimator') or {}
+    final = estimator.get('final') or {}
     return {
+        'sample_rate_achieved': sim.get('samples', 0) / sim['wall_time'] if sim.get('wall_time')
+        else None,
+        'estimator_latency': estimator.get('latency') or {},
+        'samples_missed_by_estimator': estimator.get('samples_missed'),
         'duration_sim': sim.get('sim_time'),
         'wall_time': wall,
         'real_time_factor_achieved': (sim.get('sim_time') or 0.0) / sim['wall_time']
@@ -322,12 +304,10 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
         'tracking_samples': monitor['tracking_samples'],
-        'theta_estimate_rms': monitor['theta_estimate_rms'],
-        'omega_estimate_rms': monitor['omega_estimate_rms'],
         'alpha_true': truth,
-        'alpha_initial': monitor['alpha_initial'],
-        'alpha_final': monitor['alpha_final'],
-        'alpha_final_std': monitor['alpha_final_std'],
+        'alpha_initial': final.get('alpha_first'),
+        'alpha_final': final.get('alpha'),
+        'alpha_final_std': final.get('alpha_std'),
         'messages': messages,
         'lost_total': sum(max(0, m['lost']) for m in messages),
         'dropped': {name: (s or {}).get('dropped', {}) for name, s in stats.items()},
@@ -348,9 +328,12 @@ def print_summary(s: dict, out=None) -> None:
     rtf = s['real_time_factor_achieved']
     p(f'\nsimulated {s["duration_sim"] or 0:.3f} s in {s["wall_time"]:.1f} s wall'
       + (f' (real-time factor {rtf:.2f})' if rtf else ''))
+    latency = s.get('estimator_latency') or {}
+    if latency:
+        p(f'estimator latency (encoder stamp -> estimate published, node clock): '
+          f'p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
+          f'max {latency["max"] * 1e3:.3f} ms')
     p(f'tracking RMS (theta - theta_r): {s["tracking_rms"]:.5f} rad   max {s["tracking_max"]:.5f} rad')
-    p(f'estimate RMS error: theta {s["theta_estimate_rms"]:.2e} rad, omega '
-      f'{s["omega_estimate_rms"]:.3e} rad/s')
     if s['alpha_final']:
         std = s['alpha_final_std'] or [math.nan] * 3
         pairs = ', '.join(f'{a:.4g} ± {d:.2g}' for a, d in zip(s['alpha_final'], std))
@@ -365,6 +348,10 @@ def print_summary(s: dict, out=None) -> None:
     dropped = {n: d for n, d in s['dropped'].items() if d}
     if dropped:
         p(f'dropped (bad input): {json.dumps(dropped)}')
+    samples = round((s['duration_sim'] or 0) * 1000)
+    cpu = {n: c for n, c in (s.get('cpu_seconds') or {}).items() if c is not None}
+    if cpu and samples:
+        p('CPU per 1 ms sample: ' + ', '.join(f'{n} {c / samples * 1e3:.3f} ms' for n, c in cpu.items()))
     p('exit codes: ' + ', '.join(f'{n} {c}' for n, c in s['exit_codes'].items()))
     if s['missing_stats']:
         p(f'no RUKF_STATS line from: {", ".join(s["missing_stats"])}')

@@ -53,6 +53,7 @@ class NodeProcess:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.stats: Optional[dict] = None
         self.lines: List[str] = []
+        self.cpu_seconds: Optional[float] = None   # user + system, known once it has exited
         self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
         self.process = subprocess.Popen(
             self.argv, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
@@ -71,24 +72,41 @@ class NodeProcess:
                 out.write(line)
                 out.flush()
 
+    def _reap(self) -> bool:
+        """Collect the exit status (and the CPU time it used) if the process has ended."""
+        if self.process.returncode is not None:
+            return True
+        try:
+            pid, status, usage = os.wait4(self.process.pid, os.WNOHANG)
+        except ChildProcessError:      # reaped elsewhere: only the exit code is left
+            self.process.poll()
+            return self.process.returncode is not None
+        if pid == 0:
+            return False
+        self.process.returncode = os.waitstatus_to_exitcode(status)
+        self.cpu_seconds = usage.ru_utime + usage.ru_stime
+        return True
+
     @property
     def returncode(self) -> Optional[int]:
-        return self.process.poll()
+        self._reap()
+        return self.process.returncode
 
     def running(self) -> bool:
-        return self.process.poll() is None
+        return not self._reap()
 
     def signal(self, sig: int = signal.SIGINT) -> None:
         if self.running():
             self.process.send_signal(sig)
 
     def wait(self, timeout: Optional[float] = None) -> Optional[int]:
-        try:
-            code = self.process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._reap():
+            if deadline is not None and time.monotonic() > deadline:
+                return None
+            time.sleep(0.01)
         self._reader.join(timeout=5.0)
-        return code
+        return self.process.returncode
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout``; returns the exit code."""

@@ -23,6 +23,8 @@ import time
 from collections import OrderedDict, deque
 from typing import Dict, Optional
 
+import numpy as np
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
@@ -37,6 +39,10 @@ NODE_NAME = 'rukf_estimator'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 #: Torque commands remembered to pair each encoder sample with the command of the sample before it.
 TORQUE_HISTORY = 256
+#: How often samples waiting for their torque command are looked at (wall s).
+DRAIN_PERIOD = 0.002
+#: Latencies kept for the percentiles in the stats line (the most recent ones).
+LATENCY_SAMPLES = 200_000
 
 #: Parameters that go into FrictionEstimatorConfig under the same name.
 CONFIG_PARAMETERS = (
@@ -81,6 +87,9 @@ NODE_PARAMETERS = (
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
                   'resets the filter; a smaller step back is dropped as reordered', positive=True,
                   maximum=1e6, runtime=True),
+    ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
+                  'command of the sample before it (they travel on different topics)',
+                  minimum=0.0, maximum=10.0, runtime=True),
     ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; longer resets',
                   positive=True, maximum=1e6, runtime=True),
     ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
@@ -128,6 +137,10 @@ class EstimatorNode(GraphNode):
                                                 self._count_diagnostics)
 
         self.torques: "OrderedDict[int, float]" = OrderedDict()
+        self.pending: deque = deque()       # (stamp_ns, angle, wall arrival) not yet processed
+        self.wait_for_torque = True
+        self.create_timer(DRAIN_PERIOD, self._on_drain_timer,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.latest_torque = 0.0
         self.last_stamp_ns: Optional[int] = None
         self.epoch_ns: Optional[int] = None   # core stamps are relative to it (float precision)
@@ -136,8 +149,12 @@ class EstimatorNode(GraphNode):
         self.torque_unmatched = 0
         self.samples_missed = 0   # by the stamps: intervals longer than the nominal dt
         self.estimates = 0
+        self.first_alpha = None      # for the stats line: where the estimate started and ended
+        self.last_estimate = None
         self.last_nis = math.nan
         self.nis_window = deque(maxlen=1000)
+        # Encoder stamp -> estimate publish, on the node clock (meaningful with wall-clock stamps).
+        self.latencies = deque(maxlen=LATENCY_SAMPLES)
         self.wall_last_input: Optional[float] = None
         self.rate_mark = (time.monotonic(), 0)
         self.rate = 0.0
@@ -180,9 +197,12 @@ class EstimatorNode(GraphNode):
         self.latest_torque = effort
         while len(self.torques) > TORQUE_HISTORY:
             self.torques.popitem(last=False)
+        if self.pending:
+            self._drain()
 
     def _reset(self, why: str) -> None:
         self.estimator.reset()
+        self.wait_for_torque = True
         self.last_stamp_ns = None
         self.epoch_ns = None
         self.resets += 1
@@ -196,6 +216,29 @@ class EstimatorNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.ENCODER, bad.reason)
             return
+        self.pending.append((stamp, angle, self.wall_last_input))
+        self._drain()
+
+    def _drain(self) -> None:
+        """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
+        for the torque command of the sample before it, which travels on another topic and can
+        arrive second; once a wait has timed out, samples stop waiting until a command matches
+        again (a controller that is not there costs one wait, not one per sample)."""
+        while self.pending:
+            stamp, angle, arrived = self.pending[0]
+            previous = self.last_stamp_ns
+            if (previous is not None and previous not in self.torques and self.wait_for_torque
+                    and stamp > previous
+                    and time.monotonic() - arrived < self.params['torque_wait']):
+                return
+            self.pending.popleft()
+            self._process(stamp, angle)
+
+    def _on_drain_timer(self) -> None:
+        if self.pending:
+            self._drain()
+
+    def _process(self, stamp: int, angle: float) -> None:
         previous = self.last_stamp_ns
         if previous is not None:
             step_ns = stamp - previous
@@ -218,8 +261,10 @@ class EstimatorNode(GraphNode):
             matched = self.torques.get(previous)
             if matched is None:
                 self.torque_unmatched += 1
+                self.wait_for_torque = False
             else:
                 torque = matched
+                self.wait_for_torque = True
         if self.epoch_ns is None:
             self.epoch_ns = stamp
         try:
@@ -246,6 +291,10 @@ class EstimatorNode(GraphNode):
             stamp, [self.joint, f'{self.joint}_std'], position=[e.theta, e.theta_std],
             velocity=[e.omega, e.omega_std], effort=[e.friction_torque, e.friction_std]))
         self.counters.published[topics.STATE_ESTIMATE] += 1
+        self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
+        if self.first_alpha is None:
+            self.first_alpha = [float(a) for a in e.alpha]
+        self.last_estimate = e
         self.estimates += 1
         self.last_nis = e.nis
         if math.isfinite(e.nis):
@@ -302,8 +351,24 @@ class EstimatorNode(GraphNode):
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
         return level, message, values
 
+    def latency_percentiles(self) -> dict:
+        """p50/p99/max of encoder stamp -> estimate publish (s), or {} before any estimate."""
+        if not self.latencies:
+            return {}
+        p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99])
+        return {'p50': float(p50), 'p99': float(p99), 'max': float(max(self.latencies)),
+                'count': len(self.latencies)}
+
     def stats(self) -> dict:
+        final = {}
+        if self.last_estimate is not None:
+            final = {'stamp': self.last_estimate.stamp + (self.epoch_ns or 0) * 1e-9,
+                     'alpha': [float(a) for a in self.last_estimate.alpha],
+                     'alpha_std': [float(a) for a in self.last_estimate.alpha_std],
+                     'alpha_first': self.first_alpha}
         return self.counters.as_dict(self.get_name(), resets=self.resets,
+                                     estimates=self.estimates, final=final,
+                                     latency=self.latency_percentiles(),
                                      torque_unmatched=self.torque_unmatched,
                                      samples_missed=self.samples_missed,
                                      covariance_repairs=int(self.estimator.filter.repair_count))
