@@ -61,3 +61,17 @@ def test_summary_is_written_and_printed(summary, capsys):
     assert 'recording: none' in out
     written = json.loads((Path(summary['output']) / 'summary.json').read_text())
     assert written['lost_total'] == 0 and written['alpha_final'] == summary['alpha_final']
+
+
+def test_main_job_with_the_recorder_as_fourth_process(tmp_path):
+    if not closed_loop.recorder_available():
+        pytest.skip('rukf_ros.nodes.recorder is not in this tree')
+    summary = _run(tmp_path, '--duration', '2')   # the later --duration wins
+    assert summary['exit_codes'] == {'motor_sim': 0, 'rukf_estimator': 0, 'controller': 0,
+                                     'recorder': 0}
+    recorded = {m['topic']: m for m in summary['messages'] if m['subscriber'] == 'recorder'}
+    assert set(recorded) == set(closed_loop.COUNTED)
+    assert all(m['received'] == m['published'] == 2000 for m in recorded.values()), recorded
+    assert summary['lost_total'] == 0
+    bag = Path(summary['recording'])
+    assert (bag / 'metadata.yaml').is_file() and list(bag.glob('*.mcap'))
