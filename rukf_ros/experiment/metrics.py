@@ -8,6 +8,9 @@ Definitions (all RMS over samples):
   estimator's basis is unbiased);
 - ``alpha_std_last_period``: standard deviation of ``hat alpha_i`` over the last envelope half-period
   (50 s): how steady the estimate is;
+- ``alpha_jitter_last_period``: RMS of the sample-to-sample change of ``hat alpha_i`` over the last
+  period (an estimate that alternates between values from one sample to the next shows up here, not in
+  a slowly varying estimate);
 - ``friction_rms_error``: estimated minus true friction torque after ``burn_in``;
 - ``alpha_period_repeatability``: RMS of ``hat alpha_i(t) - hat alpha_i(t - 50 s)`` over the last period,
   divided by the estimate's std over that period (<< 1: the pattern repeats every 50 s);
@@ -85,6 +88,7 @@ def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float =
         'alpha_rms_error': [rms(alpha_hat[after, i] - true_alpha[i]) for i in range(3)],
         'alpha_std_last_period': [float(np.std(alpha_hat[last_period, i])) for i in range(3)],
         'alpha_mean_last_period': [float(np.mean(alpha_hat[last_period, i])) for i in range(3)],
+        'alpha_jitter_last_period': [rms(np.diff(alpha_hat[last_period, i])) for i in range(3)],
         'alpha_initial_error': [float(abs(initial[i] - true_alpha[i])) for i in range(3)],
         'alpha_final_error': [float(abs(np.mean(alpha_hat[t >= t[-1] - 1.0, i]) - true_alpha[i]))
                               for i in range(3)],

@@ -172,6 +172,34 @@ def claims(groups) -> list:
     return out
 
 
+# ---- discussion ---------------------------------------------------------------------------------------
+def discussion(groups) -> list:
+    """Markdown lines: sample-to-sample jitter of the estimates per configuration, and what it means."""
+    lines = ['| configuration | jitter α̂0 (mN m) | jitter α̂1 (mN m) | jitter α̂2 (mN m s/rad) |', '|---|---|---|---|']
+    for (omega_s, _, name), recs in groups.items():
+        if not all('alpha_jitter_last_period' in r['summary'] for r in recs):
+            continue
+        cells = [_fmt(_values(recs, 'alpha_jitter_last_period', i), 1e3) for i in range(3)]
+        lines.append(f'| {name}, ω_s = {omega_s:g} | ' + ' | '.join(cells) + ' |')
+    if len(lines) == 2:
+        return []
+    return [
+        'Jitter is the RMS change of α̂ from one sample to the next over the last 50 s:',
+        '',
+        *lines,
+        '',
+        'Why the RUKF can jitter where the UKF does not: as DESIGN.md §2 specifies it, each window starts from '
+        'the filtered estimate the filter published h samples earlier. The estimates at k, k + h, k + 2h, … '
+        'therefore form one recursion, and the h residues of k modulo h are h filters that share every '
+        'measurement but not their priors. Where the measurements determine the state the h branches agree '
+        '(for a linear-Gaussian model each of them is exactly the Kalman filter); in a direction the data do '
+        'not determine they keep whatever they had, and the published estimate alternates between the '
+        'branches from sample to sample. With the biased basis exp(−(ω/0.01)²) vanishes for |ω| above a few '
+        'hundredths of a rad/s, so α1 is unobservable almost everywhere and is the parameter to watch here.',
+        '',
+    ]
+
+
 # ---- figures ------------------------------------------------------------------------------------------
 def _load_first(recs):
     for r in recs:
@@ -399,6 +427,9 @@ def write_report(records, folder, elapsed=None, jobs=None) -> Path:
         'every part of it, "partly held" when some parts are. A ratio within the seed-to-seed spread is a '
         'small effect even when it is on the claimed side; see the counts of seeds.',
         '',
+        '## Discussion',
+        '',
+        *discussion(groups),
         '## Figures',
         '',
     ]
