@@ -94,3 +94,13 @@ def test_settling_time_edge_cases():
     t = np.linspace(0, 10, 101)
     assert np.isnan(settling_time(t, np.ones_like(t), 12.0, 0.1, 0.01))     # run too short to judge
     assert settling_time(t, np.ones_like(t), 2.0, 0.1, 0.01) == 0.0        # never leaves the band
+
+
+def test_jitter_sees_sample_to_sample_alternation():
+    trace = _synthetic_trace()
+    smooth = summarize(trace, TRUE_ALPHA)['alpha_jitter_last_period']
+    assert smooth[2] == 0.0
+    assert smooth[0] == pytest.approx(0.01 * 2 * np.pi / 50 * 0.01 / np.sqrt(2), rel=1e-2)
+    alternating = (np.arange(len(trace)) % 2) * 0.3                   # 0, 0.3, 0, 0.3, ...
+    trace.columns['alpha1_hat'] = 0.2 + alternating
+    assert summarize(trace, TRUE_ALPHA)['alpha_jitter_last_period'][1] == pytest.approx(0.3)
