@@ -40,6 +40,15 @@ def _positive(name, value):
     return value
 
 
+def _all_finite(X):
+    """Whether every entry of the float array X is finite, in one BLAS call (the hot-path check).
+
+    x . x is NaN/Inf iff some entry is NaN/Inf -- or the sum of squares overflows (|x| > ~1e154), which
+    the exact elementwise test then settles.
+    """
+    return math.isfinite(np.vdot(X, X)) or bool(np.isfinite(X).all())
+
+
 def _non_negative(name, value, size):
     arr = np.broadcast_to(np.asarray(value, dtype=float), (size,)).copy()
     if not (np.all(np.isfinite(arr)) and np.all(arr >= 0.0)):
@@ -74,6 +83,7 @@ class MotorProcessModel:
         self._has_theta = layout == 'theta_omega_alpha'
         self._iw = 1 if self._has_theta else 0                   # row of omega; alpha follows it
         self._inv_ws = 1.0 / self.omega_s
+        self._neg_inv_ws2 = -self._inv_ws * self._inv_ws       # exp(-(omega/omega_s)^2) = exp(omega^2 * this)
         self.p = 1
         self.measurement_names = ('theta',) if self._has_theta else ('omega',)
 
@@ -106,13 +116,17 @@ class MotorProcessModel:
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[0] != self.n:
             raise ValueError(f'X must have shape ({self.n}, m) for layout {self.layout!r}, got {X.shape}')
-        if not np.isfinite(X).all():
+        if not _all_finite(X):
             raise ValueError('X contains NaN/Inf')
         return X
 
     # -- F -----------------------------------------------------------------------------------------
     def __call__(self, X, u):
-        """One step of length dt (nominal, or the dt in ``u = (torque, dt)``): X (n,m) -> (n,m)."""
+        """One step of length dt (nominal, or the dt in ``u = (torque, dt)``): X (n,m) -> (n,m).
+
+        Only the theta and omega rows change (the alpha rows are random walks); the alpha rows are
+        copied through.
+        """
         X = self._check_state(X)
         torque, abs_torque, dt = self._split_input(u)
         out = X.copy()
@@ -122,39 +136,47 @@ class MotorProcessModel:
         h = dt / steps
         iw = self._iw
         a0, a1, a2 = X[iw + 1], X[iw + 2], X[iw + 3]
-        J = self.J
-        eps = (abs_torque + np.abs(a0 + a1)) * (h / J)           # local eq. (6), per column
-        h_over_J = h / J
-        neg_inv_ws2 = -self._inv_ws * self._inv_ws
+        eps = (abs_torque + np.abs(a0 + a1)) * (h / self.J)     # local eq. (6), per column
         theta = X[0] if self._has_theta else None
         omega = X[iw]
-        zero = np.zeros(X.shape[1])
         for _ in range(steps):
-            s = a0 + a1 * np.exp(omega * omega * neg_inv_ws2)
-            num = torque - a2 * omega + s                       # J (f_orig)_omega
-            two_s = 2.0 * s                                     # -J Delta_omega
-            band = np.abs(omega) < eps
-            # Off the band the eq. (8) sign rule: 2 s mu = 2 s for omega > 0, 0 for omega < 0. (omega = 0
-            # is off the band only if eps = 0, i.e. u = 0 and alpha0 + alpha1 = 0 = s, so the
-            # (sign(0) + 1) / 2 = 1/2 weight contributes 0 there too.)
-            jump_part = two_s * (omega > 0.0)                   # -J Delta mu
-            # On the band 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside),
-            # written without the division so that s == 0 (singular, Delta = 0) needs no special case.
-            in_band = np.minimum(np.maximum(num, np.minimum(two_s, zero)), np.maximum(two_s, zero))
-            np.copyto(jump_part, in_band, where=band)
-            sliding = band & (in_band == num) & (s != 0.0)
+            new_omega = self._omega_substep(omega, a0, a1, a2, torque, eps, h)
             if theta is not None:
                 theta = theta + h * omega
-            # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
-            # omega to the surface in this step (omega - omega is exactly 0).
-            delta = (num - jump_part) * h_over_J
-            new_omega = omega + delta
-            np.copyto(new_omega, delta, where=sliding)
             omega = new_omega
         if theta is not None:
             out[0] = theta
         out[iw] = omega
         return out
+
+    def _omega_substep(self, omega, a0, a1, a2, torque, eps, h):
+        """omega (m,) after one Euler substep h of the Filippov field; a0, a1, a2, eps (m,), torque
+        scalar or (m,)."""
+        s = a0 + a1 * np.exp(omega * omega * self._neg_inv_ws2)
+        num = torque - a2 * omega + s                           # J (f_orig)_omega
+        two_s = 2.0 * s                                         # -J Delta_omega
+        band = np.abs(omega) < eps
+        # Off the band the eq. (8) sign rule: 2 s mu = 2 s for omega > 0, 0 for omega < 0. (omega = 0
+        # is off the band only if eps = 0, i.e. u = 0 and alpha0 + alpha1 = 0 = s, so the
+        # (sign(0) + 1) / 2 = 1/2 weight contributes 0 there too.)
+        jump_part = two_s * (omega > 0.0)                       # -J Delta mu
+        h_over_J = h / self.J
+        if not np.count_nonzero(band):   # (cheaper than band.any() on short rows)
+            # The common case (every column slipping): the in-band rules below would change nothing;
+            # skipping them is what makes this path cheap.
+            return omega + (num - jump_part) * h_over_J
+        # On the band 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside),
+        # written without the division so that s == 0 (singular, Delta = 0) needs no special case.
+        zero = np.zeros(omega.shape[0])
+        in_band = np.minimum(np.maximum(num, np.minimum(two_s, zero)), np.maximum(two_s, zero))
+        np.copyto(jump_part, in_band, where=band)
+        sliding = band & (in_band == num) & (s != 0.0)
+        # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
+        # omega to the surface in this step (omega - omega is exactly 0).
+        delta = (num - jump_part) * h_over_J
+        new_omega = omega + delta
+        np.copyto(new_omega, delta, where=sliding)
+        return new_omega
 
     def measure(self, X):
         """H(X (n,m)) -> (1,m): the angle (theta layout) or omega (the paper's layout)."""
