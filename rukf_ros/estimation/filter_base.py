@@ -93,7 +93,7 @@ class UnscentedFilterBase:
     # ---- checks used on every step -------------------------------------------------------------------
     def _measurement(self, y) -> np.ndarray:
         if type(y) is np.ndarray and y.shape == (self.p,) and y.dtype == np.float64:
-            if not np.isfinite(y).all():
+            if not validation.all_finite(y):
                 raise ValueError('y contains NaN or Inf')
             return y
         return validation.finite_vector('y', y, self.p)
@@ -136,7 +136,7 @@ class UnscentedFilterBase:
         images = self._fx(points, u)
         if not isinstance(images, np.ndarray) or images.shape != points.shape:
             raise ValueError(f'fx must return an array of shape {points.shape}, got {np.shape(images)}')
-        if not np.isfinite(images).all():
+        if not validation.all_finite(images):
             raise ValueError('fx returned NaN or Inf')
         return images
 
@@ -145,7 +145,7 @@ class UnscentedFilterBase:
         want = (self.p, points.shape[1])
         if not isinstance(images, np.ndarray) or images.shape != want:
             raise ValueError(f'hx must return an array of shape {want}, got {np.shape(images)}')
-        if not np.isfinite(images).all():
+        if not validation.all_finite(images):
             raise ValueError('hx returned NaN or Inf')
         return images
 

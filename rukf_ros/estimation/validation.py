@@ -8,6 +8,18 @@ import numpy as np
 SYMMETRY_RTOL = 1e-9
 
 
+def all_finite(array: np.ndarray) -> bool:
+    """Whether every entry of the float array is finite, in one BLAS call (the filters' hot-path check).
+
+    ``x . x`` is NaN/Inf iff some entry is NaN/Inf -- or the sum of squares overflows (|x| > ~1e154),
+    which the exact elementwise test then settles. ~3x cheaper than ``np.isfinite(x).all()`` on the
+    filters' small arrays.
+    """
+    if array.dtype.kind == 'f' and math.isfinite(np.vdot(array, array)):
+        return True
+    return bool(np.isfinite(array).all())
+
+
 def finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
     """``value`` as a finite float vector (size,); a scalar is accepted when size == 1."""
     try:
