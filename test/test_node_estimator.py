@@ -212,7 +212,7 @@ def test_burst_of_1000_messages(harness_factory):
     assert h.probe.spin_until(lambda: len(h.estimates) == received)
     assert h.node.counters.dropped_total() == 0
     assert all(finite_message(m) for m in h.estimates)
-    # Which part of a burst survives is up to DDS (depth 100); what did arrive was all estimated,
+    # Which part of a burst survives is up to DDS (and the depth); what did arrive was all estimated,
     # in order, and the missing samples show up in the stamp-based count.
     index = [round(stamp_ns(m.header.stamp) * 1e-9 / DT) for m in h.estimates]
     assert index == sorted(index) and len(set(index)) == len(index)

@@ -242,6 +242,9 @@ def run(args) -> dict:
             dead = [p.name for p in processes.values() if not p.running() and p is not sim]
             if dead:
                 print(f'rukf-closed-loop: {", ".join(dead)} exited early; stopping', flush=True)
+                for name in dead:
+                    tail = processes[name].stderr_text().strip().splitlines()[-3:]
+                    print('\n'.join(f'  {name}: {line}' for line in tail), flush=True)
                 break
             if not args.quiet and time.monotonic() > next_progress:
                 print(f'  simulated {monitor.latest_stamp * 1e-9:7.1f} s of {args.duration:g} s',
@@ -261,6 +264,11 @@ def run(args) -> dict:
         for s, handler in previous.items():
             signal.signal(s, handler)
     wall = time.monotonic() - started
+    for name, code in exit_codes.items():
+        if code:
+            tail = processes[name].stderr_text().strip().splitlines()[-3:]
+            print(f'rukf-closed-loop: {name} exited with {code}:', flush=True)
+            print('\n'.join(f'  {line}' for line in tail), flush=True)
     stats = {name: p.stats for name, p in processes.items()}
     summary = summarise(stats, monitor.summary(), exit_codes, wall, output, bag_dir if record else None)
     summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}

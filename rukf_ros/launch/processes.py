@@ -119,7 +119,8 @@ class NodeProcess:
         return self.process.returncode
 
     def stderr_text(self) -> str:
-        self._stderr.flush()
+        if not self._stderr.closed:
+            self._stderr.flush()
         return (self.log_dir / f'{self.name}.log').read_text(encoding='utf-8', errors='replace')
 
 

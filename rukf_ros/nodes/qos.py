@@ -1,11 +1,12 @@
 """QoS profiles of the rukf_ros graph, chosen on purpose (docs/architecture.md).
 
 Data topics (encoder, true state, torque command, estimates, reference): RELIABLE, VOLATILE,
-KEEP_LAST depth 100. Reliable because the estimator must see every encoder sample and the lock-step
-simulation waits for every torque command; depth 100 absorbs 100 ms of 1 kHz traffic while a
-subscriber is busy, so a short stall loses nothing. VOLATILE: a late joiner has no use for old
-samples. A recorder must subscribe RELIABLE (a BEST_EFFORT subscription also matches, but may drop),
-VOLATILE, depth >= 100 to record without loss.
+KEEP_LAST depth 1000. Reliable because the estimator must see every encoder sample and the lock-step
+simulation waits for every torque command. The depth is what a reliable writer keeps for a reader
+that has not acknowledged yet: 1000 samples = 1 s at 1 kHz, so a subscriber starved of CPU for up to
+a second (a recorder on a loaded 2-core machine) still gets everything; with depth 100 such stalls
+lost samples. VOLATILE: a late joiner has no use for old samples. A recorder must subscribe RELIABLE
+(a BEST_EFFORT subscription also matches, but may drop), VOLATILE, and keep up on average.
 
 ``/clock``: RELIABLE, KEEP_LAST 10. rclpy's time source subscribes BEST_EFFORT depth 1, which matches
 a reliable publisher; only the newest time matters.
@@ -18,7 +19,7 @@ DATA_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=1000,
 )
 
 CLOCK_QOS = QoSProfile(
