@@ -241,3 +241,30 @@ def test_invalid_start_up_parameters(ros_context):
                        parameter_overrides=overrides(stale_timeout=0.5, zero_torque_timeout=0.1))
     with pytest.raises(ParameterError, match='kd'):
         ControllerNode(context=ros_context, parameter_overrides=overrides(kd=-1.0))
+
+
+def test_burst_and_gap(make):
+    h = make(use_sim_time=True)
+    base = stamp_of(20.0)
+    h.set_clock(base)
+    h.send_alpha(friction_msg(base))
+    for k in range(1000):                                 # a burst, nothing spun in between
+        h.estimate.publish(estimate_msg(base + k * 1_000_000, 0.0, 0.1))
+    last = -1
+    while h.node.counters.received[topics.STATE_ESTIMATE] != last:
+        last = h.node.counters.received[topics.STATE_ESTIMATE]
+        h.probe.spin_for(0.3)
+    received = h.node.counters.received[topics.STATE_ESTIMATE]
+    assert received >= 100
+    assert h.probe.spin_until(lambda: len(h.commands) == received)
+    assert all(finite_message(m) for m in h.commands) and h.node.counters.dropped_total() == 0
+    stamps = [stamp_ns(m.header.stamp) for m in h.commands]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+
+    # A gap of 5 s of simulated time: the watchdog takes the torque to zero meanwhile...
+    h.set_clock(base + stamp_of(5.0))
+    assert h.probe.spin_until(lambda: h.node.mode == 'zero_torque' and h.commands[-1].effort[0] == 0.0)
+    # ...and the next estimate is served normally, with the reference 5 s on.
+    command = h.send(estimate_msg(base + stamp_of(5.0), 0.2, 0.3))
+    np.testing.assert_allclose(command.effort[0], expected_torque(5.0, 0.2, 0.3), rtol=1e-12)
+    assert h.node.mode == 'normal'

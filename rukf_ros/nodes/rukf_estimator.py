@@ -338,6 +338,7 @@ class EstimatorNode(GraphNode):
             'horizon': self.config.horizon if self.config.estimator == 'rukf' else 1,
             'rate_hz': self.rate,
             'estimates': self.estimates,
+            'innovation': self._last_innovation(),
             'nis': self.last_nis,
             'nis_mean': nis_mean,
             'covariance_repairs': int(self.estimator.filter.repair_count),
@@ -358,6 +359,12 @@ class EstimatorNode(GraphNode):
         p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99])
         return {'p50': float(p50), 'p99': float(p99), 'max': float(max(self.latencies)),
                 'count': len(self.latencies)}
+
+    def _last_innovation(self) -> float:
+        innovation = getattr(self.estimator.filter, 'last_innovation', None)
+        if innovation is None or len(innovation) == 0:
+            return math.nan
+        return float(innovation[0])
 
     def stats(self) -> dict:
         final = {}
