@@ -69,3 +69,8 @@ def test_tiny_paper_run_writes_report(tmp_path):
     # `report` rebuilds from the saved runs.
     assert main(['report', '--output', str(out), '--report-dir', str(tmp_path / 'again')]) == 0
     assert (tmp_path / 'again' / 'report.md').exists()
+    # ... also without the index an interrupted `paper` never writes: from the runs' own JSON files.
+    (out / 'paper_runs.json').unlink()
+    assert main(['report', '--output', str(out), '--report-dir', str(tmp_path / 'third')]) == 0
+    assert 'RUKF (h = 2), biased' in (tmp_path / 'third' / 'report.md').read_text()
+    assert main(['report', '--output', str(tmp_path / 'empty'), '--report-dir', str(tmp_path / 'x')]) == 2

@@ -240,15 +240,34 @@ def _resummarize(record: dict) -> dict:
                                           envelope_hz=c['reference']['envelope_hz']))
 
 
+def _collect_records(folder: Path):
+    """Run records of ``folder``: its ``paper_runs.json`` index if there is one, else every run's own
+    ``<label>.json`` beside its trace (so a report can be made from the runs an interrupted ``paper``
+    finished). Returns ``(records, elapsed or None, jobs or None)``."""
+    index = folder / 'paper_runs.json'
+    if index.exists():
+        data = json.loads(index.read_text())
+        return data['records'], data.get('elapsed'), data.get('jobs')
+    records = []
+    for meta_path in sorted(folder.glob('*.json')):
+        meta = json.loads(meta_path.read_text())
+        npz = meta_path.with_name(meta_path.name[:-len('.json')] + '.npz')
+        if 'config' in meta and npz.exists():
+            record = {k: v for k, v in meta.items() if k != 'columns'}
+            record['trace'] = str(npz)
+            records.append(record)
+    return records, None, None
+
+
 def _cmd_report(args) -> int:
     from rukf_ros.experiment.report import write_report
-    index = args.output / 'paper_runs.json'
-    if not index.exists():
-        print(f'rukf-experiment: error: no {index}; run `rukf-experiment paper` first', file=sys.stderr)
+    records, elapsed, jobs = _collect_records(args.output)
+    if not records:
+        print(f'rukf-experiment: error: no runs in {args.output}; run `rukf-experiment paper` first',
+              file=sys.stderr)
         return 2
-    data = json.loads(index.read_text())
-    records = [_resummarize(r) for r in data['records']]
-    path = write_report(records, args.report_dir, elapsed=data.get('elapsed'), jobs=data.get('jobs'))
+    records = [_resummarize(r) for r in records]
+    path = write_report(records, args.report_dir, elapsed=elapsed, jobs=jobs)
     print(f'report: {path}')
     return 0
 

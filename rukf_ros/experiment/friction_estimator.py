@@ -11,7 +11,7 @@ report (docs/paper_report/report.md), the same for UKF and RUKF.
 """
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Optional, Tuple
 
 import numpy as np
