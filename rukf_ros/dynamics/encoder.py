@@ -23,6 +23,11 @@ class Encoder:
 
     def counts(self, theta):
         """Integer count(s) for angle(s) theta (rad); scalar -> int, array -> int64 array."""
+        if isinstance(theta, float):
+            # The 1 kHz loop's case, in plain floats: round() is round-half-to-even like np.rint.
+            if not math.isfinite(theta):
+                raise ValueError(f'theta must be finite, got {theta!r}')
+            return round(theta / self.resolution)
         theta_arr = np.asarray(theta, dtype=float)
         if not np.all(np.isfinite(theta_arr)):
             raise ValueError(f'theta must be finite, got {theta!r}')
