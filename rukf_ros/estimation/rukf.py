@@ -43,18 +43,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
                               for length in range(1, h + 1)]
         self._joint_R = np.kron(np.eye(h), self._R)
-        # Scratch, written afresh every step (nothing in it outlives a step):
-        # the predicted window M (nh,), S (nh, nh);
+        # Scratch for the predicted window (written afresh every step).
         self._prior_mean = np.empty(n * h)
         self._prior_cov = np.empty((n * h, n * h))
-        # one chain step's [sigma deviations; image deviations] (2n, 2n+1), so that one product gives
-        # both cov(x[i-1], x[i]) and cov(x[i]);
-        self._chain_dev = self._points.new_spread_buffer()
-        self._chain_dev = np.vstack([self._chain_dev, np.empty_like(self._chain_dev)])
-        # per window length L, the joint [sigma deviations; measurement deviations] (nL + pL, 2nL+1)
-        # (first column of the sigma part zero).
-        self._joint_dev = [np.vstack([pts.new_spread_buffer(), np.empty((p * length, pts.num_points))])
-                           for length, pts in enumerate(self._joint_points, start=1)]
 
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
@@ -99,58 +90,49 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         wm, wc = points.wm, points.wc
         M = self._prior_mean[:n * length]
         S = self._prior_cov[:n * length, :n * length]
-        Z = self._chain_dev
-        spread, dev = Z[:n], Z[n:]                                             # (n, 2n+1) each
         mean, cov = self._history[0]
         for i in range(length):
             cov_used, factor = self._factor(cov)
             if cov_used is not cov and i > 0:  # repaired: the window keeps the matrix actually used
                 S[(i - 1) * n:i * n, (i - 1) * n:i * n] = cov_used
-            points.spread(factor, out=spread)
-            images = self._propagate(spread + mean[:, None], inputs[i])
+            spread = points.spread(factor)
+            images = self._propagate(mean[:, None] + spread, inputs[i])
             mean_next = images @ wm
-            np.subtract(images, mean_next[:, None], out=dev)
-            # [cov(x[i-1], x[i])^T, cov(x[i]) without Q] in one product, (n, 2n).
-            moments = (dev * wc) @ Z.T
+            dev = images - mean_next[:, None]
+            dev_weighted = dev * wc
             block = slice(i * n, (i + 1) * n)
             if i > 0:
-                # Regression gain transposed, A^T = S[i-1,i-1]^-1 C with C = cov(x[i-1], x[i]).
-                gain_t = cholesky_solve(factor, moments[:, :n].T)
+                # C = cov(x[i-1], x[i]) from the sigma points; regression gain transposed A^T = S^-1 C.
+                gain_t = cholesky_solve(factor, spread @ dev_weighted.T)
                 S[:i * n, block] = S[:i * n, (i - 1) * n:i * n] @ gain_t
                 S[block, :i * n] = S[:i * n, block].T
             # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
-            np.add(moments[:, n:], process_covs[i], out=S[block, block])
+            S[block, block] = dev_weighted @ dev.T + process_covs[i]
             M[block] = mean_next
             mean, cov = mean_next, S[block, block]
 
         # Measurement update of the whole window (paper eq. 27).
         joint = self._joint_points[length - 1]
-        d, q = n * length, p * length                                          # joint state / measurement sizes
-        Z = self._joint_dev[length - 1]
-        spread, dev_y = Z[:d], Z[d:]                                           # (nL, m), (pL, m)
-        S, factor = self._factor(S)
-        joint.spread(factor, out=spread)
-        # One hx call for all blocks: the points (nL, m) regrouped as (n, L, m) -> (n, L m) -> hx -> (p, L m)
-        # -> (pL, m); the regrouping is written by the addition itself (a fresh array: hx may keep it).
         m = joint.num_points
-        chi = np.empty((n, length, m))
-        np.add(spread.reshape(length, n, m), M.reshape(length, n, 1), out=chi.transpose(1, 0, 2))
-        obs = self._observe(chi.reshape(n, length * m)).reshape(p, length, m).transpose(1, 0, 2).reshape(q, m)
+        S, factor = self._factor(S)
+        spread = joint.spread(factor)                                          # (nL, m)
+        chi = M[:, None] + spread
+        # One hx call for all blocks: (nL, m) -> (n, L m) -> hx -> (p, L m) -> (pL, m).
+        stacked = chi.reshape(length, n, m).transpose(1, 0, 2).reshape(n, length * m)
+        obs = self._observe(stacked).reshape(p, length, m).transpose(1, 0, 2).reshape(length * p, m)
         y_pred = obs @ joint.wm
-        np.subtract(obs, y_pred[:, None], out=dev_y)
-        # [P_yx, P_yy without R] in one product, (pL, nL + pL).
-        moments = (dev_y * joint.wc) @ Z.T
-        _, factor_yy = self._factor(moments[:, d:] + self._joint_R[:q, :q])
+        dev_y = obs - y_pred[:, None]
+        dev_y_weighted = dev_y * joint.wc
+        cov_yx = dev_y_weighted @ spread.T                                     # P_yx, (pL, nL)
+        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[:length * p, :length * p])
         measurements = np.empty_like(self._measurements)
         measurements[:-1] = self._measurements[1:]
         measurements[-1] = y
-        # One triangular solve for [L_yy^-1 P_yx, L_yy^-1 e]: the gain root (pL, nL) and the whitened
-        # window innovation (pL,).
-        rhs = np.empty((q, d + 1))
-        rhs[:, :d] = moments[:, :d]
-        np.subtract(measurements[h - length:].reshape(-1), y_pred, out=rhs[:, d])
-        solved = solve_lower(factor_yy, rhs)
-        gain_root, white_innovation = solved[:, :d], solved[:, d]
+        innovation = measurements[h - length:].reshape(-1) - y_pred
+        # One triangular solve gives both the gain root L_yy^-1 P_yx (pL, nL) and the whitened window
+        # innovation L_yy^-1 e (pL,).
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
         newest = white_innovation[-p:]
         nis = float(newest @ newest)
         self._gate(nis)

@@ -10,6 +10,8 @@ import numpy as np
 
 from .linalg import cholesky_lower
 
+_PATTERN_MAX_DIM = 30
+
 
 class MerweScaledSigmaPoints:
     """Sigma-point set of dimension ``n``: ``.wm`` and ``.wc`` (2n+1,), ``.num_points`` = 2n+1."""
@@ -36,6 +38,12 @@ class MerweScaledSigmaPoints:
         self.wc[0] = self.lambda_ / c + (1.0 - self.alpha ** 2 + self.beta)
         self.wm.flags.writeable = False
         self.wc.flags.writeable = False
+        # spread = factor @ pattern is one BLAS call; measured cheaper than filling the columns of a
+        # buffer elementwise (whose strided writes cost more than the product) up to n ~ 30.
+        self._pattern = None
+        if self.n <= _PATTERN_MAX_DIM:
+            scaled_identity = self.scale * np.eye(self.n)
+            self._pattern = np.hstack([np.zeros((self.n, 1)), scaled_identity, -scaled_identity])
 
     def sigma_points(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
         """Sigma points of ``N(mean (n,), cov (n, n))`` as columns, shape (n, 2n+1).
@@ -60,21 +68,9 @@ class MerweScaledSigmaPoints:
         """
         return mean[:, None] + self.spread(factor)
 
-    def spread(self, factor: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Deviations of the sigma points from their mean, ``sqrt(n + lambda) [0, L, -L]``, shape (n, 2n+1).
-
-        ``out`` (n, 2n+1), if given, receives the result; the filters pass a scratch buffer whose first
-        column is already zero (``new_spread_buffer``), so only the 2n factor columns are written.
-        """
-        n = self.n
-        if out is None:
-            out = self.new_spread_buffer()
-        # Two elementwise calls: cheaper than a product with a [0, I, -I] pattern (O(n^3)), and than
-        # concatenating three blocks.
-        np.multiply(factor, self.scale, out=out[:, 1:n + 1])
-        np.negative(out[:, 1:n + 1], out=out[:, n + 1:])
-        return out
-
-    def new_spread_buffer(self) -> np.ndarray:
-        """Scratch for ``spread(factor, out=...)``: (n, 2n+1) with a zero first column."""
-        return np.zeros((self.n, self.num_points))
+    def spread(self, factor: np.ndarray) -> np.ndarray:
+        """Deviations of the sigma points from their mean, ``sqrt(n + lambda) [0, L, -L]``, shape (n, 2n+1)."""
+        if self._pattern is not None:
+            return factor @ self._pattern
+        scaled = self.scale * factor
+        return np.concatenate((np.zeros((self.n, 1)), scaled, -scaled), axis=1)
