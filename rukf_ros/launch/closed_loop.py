@@ -33,6 +33,7 @@ from rukf_ros.launch.processes import NodeProcess, child_environment, node_comma
 from rukf_ros.nodes import topics
 
 NODES = ('rukf_estimator', 'controller', 'motor_sim')
+LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
 MONITOR = 'closed_loop_monitor'
 #: Topics whose every message must reach every subscriber (the clock is sampled, not counted).
 COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
@@ -227,6 +228,9 @@ def run(args) -> dict:
             processes[name] = NodeProcess(name, node_command(
                 name, params(name, extra), params_files=[configs / f'{name}.yaml']), logs, env)
         sim_params = {'real_time_factor': args.real_time_factor, 'duration': args.duration,
+                      # Lock-step: a healthy graph always answers; on a loaded machine it may take
+                      # long. A dead node is noticed by the runner, not by this timeout.
+                      'command_timeout': LOCK_STEP_COMMAND_TIMEOUT,
                       'publish_clock': sim_time, 'wait_for_subscribers': wait_subs,
                       'wait_for_publishers': wait_pubs, 'startup_timeout': args.startup_timeout}
         processes['motor_sim'] = NodeProcess('motor_sim', node_command(
