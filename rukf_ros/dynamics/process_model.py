@@ -83,7 +83,10 @@ class MotorProcessModel:
         self._has_theta = layout == 'theta_omega_alpha'
         self._iw = 1 if self._has_theta else 0                   # row of omega; alpha follows it
         self._inv_ws = 1.0 / self.omega_s
-        self._neg_inv_ws2 = -self._inv_ws * self._inv_ws       # exp(-(omega/omega_s)^2) = exp(omega^2 * this)
+        # Constants of the hot path as 0-d arrays (see _substeps): exp(-(omega/omega_s)^2) = exp(omega^2 * this).
+        self._neg_inv_ws2 = np.array(-self._inv_ws * self._inv_ws)
+        self._zero = np.array(0.0)
+        self._substeps_dt = None
         self.p = 1
         self.measurement_names = ('theta',) if self._has_theta else ('omega',)
 
@@ -132,15 +135,14 @@ class MotorProcessModel:
         out = X.copy()
         if dt == 0.0:
             return out
-        steps = max(1, math.ceil(dt / self.max_substep - 1e-9))
-        h = dt / steps
+        steps, h, h_over_J = self._substeps(dt)
         iw = self._iw
         a0, a1, a2 = X[iw + 1], X[iw + 2], X[iw + 3]
-        eps = (abs_torque + np.abs(a0 + a1)) * (h / self.J)     # local eq. (6), per column
+        eps = (abs_torque + np.abs(a0 + a1)) * h_over_J         # local eq. (6), per column
         theta = X[0] if self._has_theta else None
         omega = X[iw]
         for _ in range(steps):
-            new_omega = self._omega_substep(omega, a0, a1, a2, torque, eps, h)
+            new_omega = self._omega_substep(omega, a0, a1, a2, torque, eps, h_over_J)
             if theta is not None:
                 theta = theta + h * omega
             omega = new_omega
@@ -149,28 +151,37 @@ class MotorProcessModel:
         out[iw] = omega
         return out
 
-    def _omega_substep(self, omega, a0, a1, a2, torque, eps, h):
+    def _substeps(self, dt):
+        """(number of substeps, substep h, h / J) for a step dt; h and h / J as 0-d arrays, because numpy
+        multiplies an array by a 0-d array measurably faster than by a Python float (same result)."""
+        if dt != self._substeps_dt:   # a constant-rate stream computes these once
+            steps = max(1, math.ceil(dt / self.max_substep - 1e-9))
+            h = dt / steps
+            self._substeps_dt = dt
+            self._substeps_value = (steps, np.array(h), np.array(h / self.J))
+        return self._substeps_value
+
+    def _omega_substep(self, omega, a0, a1, a2, torque, eps, h_over_J):
         """omega (m,) after one Euler substep h of the Filippov field; a0, a1, a2, eps (m,), torque
-        scalar or (m,)."""
+        scalar or (m,), h_over_J = h / J."""
+        zero = self._zero
         s = a0 + a1 * np.exp(omega * omega * self._neg_inv_ws2)
         num = torque - a2 * omega + s                           # J (f_orig)_omega
-        two_s = 2.0 * s                                         # -J Delta_omega
+        two_s = s + s                                           # -J Delta_omega
         band = np.abs(omega) < eps
         # Off the band the eq. (8) sign rule: 2 s mu = 2 s for omega > 0, 0 for omega < 0. (omega = 0
         # is off the band only if eps = 0, i.e. u = 0 and alpha0 + alpha1 = 0 = s, so the
         # (sign(0) + 1) / 2 = 1/2 weight contributes 0 there too.)
-        jump_part = two_s * (omega > 0.0)                       # -J Delta mu
-        h_over_J = h / self.J
+        jump_part = two_s * (omega > zero)                      # -J Delta mu
         if not np.count_nonzero(band):   # (cheaper than band.any() on short rows)
             # The common case (every column slipping): the in-band rules below would change nothing;
             # skipping them is what makes this path cheap.
             return omega + (num - jump_part) * h_over_J
         # On the band 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside),
         # written without the division so that s == 0 (singular, Delta = 0) needs no special case.
-        zero = np.zeros(omega.shape[0])
         in_band = np.minimum(np.maximum(num, np.minimum(two_s, zero)), np.maximum(two_s, zero))
         np.copyto(jump_part, in_band, where=band)
-        sliding = band & (in_band == num) & (s != 0.0)
+        sliding = band & (in_band == num) & (s != zero)
         # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
         # omega to the surface in this step (omega - omega is exactly 0).
         delta = (num - jump_part) * h_over_J
