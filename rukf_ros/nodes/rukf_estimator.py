@@ -126,21 +126,9 @@ class EstimatorNode(GraphNode):
         self.config = estimator_config(self.params)
         self.estimator = FrictionEstimator(self.config)
 
-        # Torque subscription first: when both are ready the executor takes the command before the
-        # next encoder sample, which is the order they were sent in.
-        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS)
-        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS)
-        self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
-        self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
-        self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
-        self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
-                                                self._count_diagnostics)
-
         self.torques: "OrderedDict[int, float]" = OrderedDict()
         self.pending: deque = deque()       # (stamp_ns, angle, wall arrival) not yet processed
         self.wait_for_torque = True
-        self.create_timer(DRAIN_PERIOD, self._on_drain_timer,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.latest_torque = 0.0
         self.last_stamp_ns: Optional[int] = None
         self.epoch_ns: Optional[int] = None   # core stamps are relative to it (float precision)
@@ -158,6 +146,19 @@ class EstimatorNode(GraphNode):
         self.wall_last_input: Optional[float] = None
         self.rate_mark = (time.monotonic(), 0)
         self.rate = 0.0
+
+        # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
+        # when both are waiting it is taken first (the bounded wait in _drain covers the rest).
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS)
+        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS)
+        self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
+        self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
+        self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
+        self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
+                                                self._count_diagnostics)
+        # Runs only while a sample waits for its torque command.
+        self.drain_timer = self.create_timer(DRAIN_PERIOD, self._on_drain_timer, autostart=False,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- parameters ---------------------------------------------------------------------------
     def _apply(self, changed: Dict[str, object]) -> None:
@@ -230,13 +231,15 @@ class EstimatorNode(GraphNode):
             if (previous is not None and previous not in self.torques and self.wait_for_torque
                     and stamp > previous
                     and time.monotonic() - arrived < self.params['torque_wait']):
+                if self.drain_timer.is_canceled():
+                    self.drain_timer.reset()
                 return
             self.pending.popleft()
             self._process(stamp, angle)
+        self.drain_timer.cancel()
 
     def _on_drain_timer(self) -> None:
-        if self.pending:
-            self._drain()
+        self._drain()
 
     def _process(self, stamp: int, angle: float) -> None:
         previous = self.last_stamp_ns
