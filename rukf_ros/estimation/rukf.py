@@ -104,12 +104,13 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             if i > 0:
                 # C = cov(x[i-1], x[i]) from the sigma points; regression gain transposed A^T = S^-1 C.
                 gain_t = cholesky_solve(factor, spread @ dev_weighted.T)
-                S[:i * n, block] = S[:i * n, (i - 1) * n:i * n] @ gain_t
-                S[block, :i * n] = S[:i * n, block].T
+                cross = S[:i * n, (i - 1) * n:i * n] @ gain_t                  # S[j, i] for j < i
+                S[:i * n, block] = cross
+                S[block, :i * n] = cross.T
             # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
-            S[block, block] = dev_weighted @ dev.T + process_covs[i]
-            M[block] = mean_next
-            mean, cov = mean_next, S[block, block]
+            cov = dev_weighted @ dev.T + process_covs[i]
+            S[block, block] = cov
+            M[block] = mean = mean_next
 
         # Measurement update of the whole window (paper eq. 27).
         joint = self._joint_points[length - 1]
@@ -125,9 +126,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         dev_y_weighted = dev_y * joint.wc
         cov_yx = dev_y_weighted @ spread.T                                     # P_yx, (pL, nL)
         _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[:length * p, :length * p])
-        measurements = np.empty_like(self._measurements)
-        measurements[:-1] = self._measurements[1:]
-        measurements[-1] = y
+        measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
         innovation = measurements[h - length:].reshape(-1) - y_pred
         # One triangular solve gives both the gain root L_yy^-1 P_yx (pL, nL) and the whitened window
         # innovation L_yy^-1 e (pL,).
