@@ -75,3 +75,42 @@ def test_main_job_with_the_recorder_as_fourth_process(tmp_path):
     assert summary['lost_total'] == 0
     bag = Path(summary['recording'])
     assert (bag / 'metadata.yaml').is_file() and list(bag.glob('*.mcap'))
+
+
+def test_runner_accounting_reports_every_lost_message():
+    """The summary's loss table from synthetic stats lines: one subscriber missed 3 samples."""
+    stats = {
+        'motor_sim': {'node': 'motor_sim', 'published': {'/motor/encoder': 100,
+                                                         '/motor/true_state': 100},
+                      'received': {'/motor/torque_command': 100}, 'dropped': {},
+                      'sim_time': 0.1, 'wall_time': 0.2, 'samples': 100, 'late_commands': 0,
+                      'truth': {'alpha': [0.3, 0.2, 0.02]}},
+        'rukf_estimator': {'node': 'rukf_estimator', 'received': {'/motor/encoder': 97,
+                                                                  '/motor/torque_command': 100},
+                           'published': {'/rukf/state_estimate': 97}, 'dropped': {},
+                           'final': {'alpha': [0.29, 0.21, 0.02], 'alpha_std': [0.01] * 3,
+                                     'alpha_first': [0.15, 0.1, 0.01]}},
+        'controller': {'node': 'controller', 'published': {'/motor/torque_command': 100},
+                       'received': {'/rukf/state_estimate': 97}, 'dropped': {}},
+    }
+    monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 100,
+               'received': {'/motor/true_state': 100}}
+    summary = closed_loop.summarise(stats, monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    lost = {(m['topic'], m['subscriber']): m['lost'] for m in summary['messages'] if m['lost']}
+    assert lost == {('/motor/encoder', 'rukf_estimator'): 3}
+    assert summary['lost_total'] == 3 and not closed_loop.succeeded({**summary,
+                                                                      'interrupted': False})
+    assert summary['alpha_final'] == [0.29, 0.21, 0.02]
+    assert summary['real_time_factor_achieved'] == pytest.approx(0.5)
+
+
+def test_runner_settings_and_expected_graph():
+    assert closed_loop.parse_settings(['controller.kp=50', 'motor_sim.seed=3']) == {
+        'controller': {'kp': '50'}, 'motor_sim': {'seed': '3'}}
+    with pytest.raises(SystemExit):
+        closed_loop.parse_settings(['kp=50'])
+    assert closed_loop._as_declared('controller', 'kp', '50') == '50.0'     # a double parameter
+    assert closed_loop._as_declared('motor_sim', 'seed', '3') == '3'        # an integer one
+    subscribers, publishers = closed_loop._expected_graph(record=True, sim_time=True)
+    assert '/motor/encoder:2' in subscribers and '/clock:3' in subscribers
+    assert '/motor/torque_command:1' in publishers

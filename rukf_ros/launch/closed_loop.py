@@ -69,6 +69,30 @@ def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
     return settings
 
 
+def _declared_defaults(node: str) -> Dict[str, object]:
+    if node == 'motor_sim':
+        from rukf_ros.nodes.motor_sim import PARAMETERS
+    elif node == 'rukf_estimator':
+        from rukf_ros.nodes.rukf_estimator import CONFIG_PARAMETERS, NODE_PARAMETERS
+        PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
+    elif node == 'controller':
+        from rukf_ros.nodes.controller import PARAMETERS
+    else:
+        return {}
+    return {spec.name: spec.default for spec in PARAMETERS}
+
+
+def _as_declared(node: str, name: str, value: str) -> str:
+    """``--set controller.kp=50`` means 50.0: ROS would reject an integer for a double."""
+    if isinstance(_declared_defaults(node).get(name), float):
+        try:
+            int(value)
+        except ValueError:
+            return value
+        return value + '.0'
+    return value
+
+
 class _Raw(str):
     """A parameter value passed to ``-p`` verbatim."""
 
@@ -203,7 +227,7 @@ def run(args) -> dict:
 
     def params(name: str, extra: Dict[str, object]):
         merged = dict(extra)
-        merged.update({k: _Raw(v) for k, v in settings.get(name, {}).items()})
+        merged.update({k: _Raw(_as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
         return merged
 
     estimator_params: Dict[str, object] = {'use_sim_time': sim_time}
