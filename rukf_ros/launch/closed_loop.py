@@ -244,9 +244,10 @@ def run(args) -> dict:
                                                                            signal.SIGTERM)}
     try:
         if record:
+            recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
             processes['recorder'] = NodeProcess('recorder', node_command(
-                'recorder', params('recorder', {'output': str(bag_dir), 'use_sim_time': sim_time})),
-                logs, env)
+                'recorder', params('recorder', {'output': str(bag_dir), 'use_sim_time': sim_time}),
+                params_files=recorder_config), logs, env)
         for name, extra in (('rukf_estimator', estimator_params),
                             ('controller', {'use_sim_time': sim_time})):
             processes[name] = NodeProcess(name, node_command(
