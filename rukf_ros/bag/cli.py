@@ -107,7 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='after each encoder sample wait for the live estimate stamped with it')
     p.add_argument('--encoder-topic', default='/motor/encoder')
     p.add_argument('--estimate-topic', default='/rukf/state_estimate')
-    p.add_argument('--lock-step-timeout', type=float, default=2.0)
+    p.add_argument('--lock-step-timeout', type=float, default=2.0,
+                   help='seconds to wait for each estimate (default 2)')
+    p.add_argument('--lock-step-settle', type=float, default=0.002,
+                   help='seconds between the torque command and the next sample (default 0.002)')
     p.add_argument('--record-estimates', metavar='BAG',
                    help='also record the live estimates answered in lock-step into this new bag')
     p.set_defaults(func=_cmd_play)

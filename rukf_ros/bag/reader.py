@@ -47,6 +47,17 @@ class JointStateSeries:
         return getattr(self, field)[:, self.name.index(joint)]
 
 
+def series_from_messages(topic: str, messages: Sequence[bytes], log_times_ns: Sequence[int],
+                         order: Optional[Sequence[int]] = None) -> JointStateSeries:
+    """JointState CDR messages -> :class:`JointStateSeries` (``ValueError`` if one does not decode)."""
+    batch = joint_state_cdr.decode_batch(messages)
+    log_ns = np.array(log_times_ns, dtype=np.int64)
+    return JointStateSeries(topic=topic, name=batch.name, stamp=batch.stamp_ns * 1e-9, log_time=log_ns * 1e-9,
+                            position=batch.position, velocity=batch.velocity, effort=batch.effort,
+                            stamp_ns=batch.stamp_ns, log_time_ns=log_ns,
+                            order=np.arange(len(log_ns)) if order is None else np.asarray(order, dtype=np.int64))
+
+
 class BagReader:
     """Open a bag directory (the one holding ``metadata.yaml``)."""
 
@@ -120,13 +131,7 @@ class BagReader:
         out = {}
         for topic in topics:
             try:
-                batch = joint_state_cdr.decode_batch(raw[topic])
+                out[topic] = series_from_messages(topic, raw[topic], logs[topic], order[topic])
             except ValueError as exc:
                 raise BagError(self.path, f'a {topic} message does not decode as JointState: {exc}') from None
-            log_ns = np.array(logs[topic], dtype=np.int64)
-            out[topic] = JointStateSeries(topic=topic, name=batch.name, stamp=batch.stamp_ns * 1e-9,
-                                          log_time=log_ns * 1e-9, position=batch.position,
-                                          velocity=batch.velocity, effort=batch.effort,
-                                          stamp_ns=batch.stamp_ns, log_time_ns=log_ns,
-                                          order=np.array(order[topic], dtype=np.int64))
         return out

@@ -74,6 +74,10 @@ class ReplayEstimates:
             return self.alpha[:, int(name[-1])]
         return getattr(self, name)
 
+    def quantities(self) -> Dict[str, tuple]:
+        """``{quantity: (stamp_ns, values)}``, the form :func:`compare` takes."""
+        return {q: (self.stamp_ns, self.quantity(q)) for q in QUANTITIES}
+
 
 @dataclass
 class Difference:
@@ -106,11 +110,16 @@ class ReplayReport:
             lines.append('  the bag holds no recorded estimates to compare with')
             return '\n'.join(lines)
         lines.append(f'  difference from the {self.recorded} recorded estimates (matched by stamp):')
-        lines.append(f'    {"quantity":<16} {"matched":>8} {"RMS diff":>11} {"max |diff|":>11} {"RMS value":>11}')
-        for d in self.differences:
-            lines.append(f'    {d.quantity:<16} {d.matched:>8} {d.rms:>11.3e} {d.max_abs:>11.3e} '
-                         f'{d.recorded_rms:>11.3e}')
+        lines += difference_table(self.differences)
         return '\n'.join(lines)
+
+
+def difference_table(differences: List[Difference], indent: str = '    ') -> List[str]:
+    lines = [f'{indent}{"quantity":<16} {"matched":>8} {"RMS diff":>11} {"max |diff|":>11} {"RMS value":>11}']
+    for d in differences:
+        lines.append(f'{indent}{d.quantity:<16} {d.matched:>8} {d.rms:>11.3e} {d.max_abs:>11.3e} '
+                     f'{d.recorded_rms:>11.3e}')
+    return lines
 
 
 def load_estimator_config(path=None, **overrides) -> FrictionEstimatorConfig:
@@ -263,18 +272,20 @@ def recorded_quantities(estimate: Optional[JointStateSeries], parameters: Option
     return out
 
 
-def compare(new: ReplayEstimates, recorded: Dict[str, tuple]) -> List[Difference]:
-    """Per quantity: RMS and max |new - recorded| over the stamps both have."""
+def compare(new: Dict[str, tuple], recorded: Dict[str, tuple]) -> List[Difference]:
+    """Per quantity both sides have (``{quantity: (stamp_ns, values)}``): RMS and max |new - recorded|
+    over the stamps both have."""
     differences = []
     for quantity in QUANTITIES:
-        if quantity not in recorded:
+        if quantity not in recorded or quantity not in new:
             continue
         stamps, values = recorded[quantity]
-        _, i_new, i_rec = np.intersect1d(new.stamp_ns, stamps, assume_unique=False, return_indices=True)
+        new_stamps, new_values = new[quantity]
+        _, i_new, i_rec = np.intersect1d(new_stamps, stamps, assume_unique=False, return_indices=True)
         if len(i_new) == 0:
             differences.append(Difference(quantity, 0, math.nan, math.nan, math.nan))
             continue
-        delta = new.quantity(quantity)[i_new] - values[i_rec]
+        delta = new_values[i_new] - values[i_rec]
         differences.append(Difference(quantity, len(i_new), float(np.sqrt(np.mean(delta ** 2))),
                                       float(np.max(np.abs(delta))),
                                       float(np.sqrt(np.mean(values[i_rec] ** 2)))))
@@ -341,7 +352,7 @@ def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
                               progress, path=reader.path)
     recorded = recorded_quantities(series.get(settings.estimate_topic), series.get(settings.parameters_topic),
                                    settings.joint)
-    differences = compare(estimates, recorded)
+    differences = compare(estimates.quantities(), recorded)
     written = None
     if output is not None:
         written = str(write_replay_bag(reader, output, estimates, settings, copy_inputs=copy_inputs,

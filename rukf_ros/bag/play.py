@@ -1,0 +1,297 @@
+"""``rukf-bag play``: publish a bag's topics on their recorded timing, with ``/clock`` for sim-time nodes.
+
+Messages go out in the bag's file order (the recorder's receive order), serialized as recorded, each
+at wall time ``start + (log_time - first log_time) / rate``. ``/clock`` carries the bag's log time
+(the recording's simulated time when it was recorded on sim time); the recorded ``/clock`` topic is
+not replayed (it would fight the player's own). Each topic is published with the reliability and
+durability its recording publisher offered, KEEP_LAST 100.
+
+``--lock-step`` feeds a live estimator deterministically: no pacing; before each encoder sample the
+player gives what it published since the previous one (the torque command) ``lock_step_settle``
+seconds to be taken by the waiting estimator, publishes the sample, and waits for the estimate stamped
+with it (a sample unanswered within ``lock_step_timeout`` is counted; ten in a row end the run).
+The estimator's own output topics are then not replayed; the live estimates are compared with the
+ones recorded in the bag (and can be recorded with ``--record-estimates``).
+"""
+import time
+from pathlib import Path
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence
+
+from .errors import BagError
+from .reader import BagReader, series_from_messages
+from .replay import ESTIMATOR_OUTPUTS, compare, difference_table, recorded_quantities
+from .types import CLOCK, JOINT_STATE
+
+DEFAULT_DEPTH = 100
+
+
+@dataclass(frozen=True)
+class PlaySettings:
+    rate: float = 1.0
+    loop: bool = False
+    topics: Optional[Sequence[str]] = None       # None: every topic but /clock
+    remap: Dict[str, str] = field(default_factory=dict)
+    publish_clock: bool = True
+    clock_topic: str = '/clock'
+    start_delay: float = 1.0
+    lock_step: bool = False
+    encoder_topic: str = '/motor/encoder'
+    estimate_topic: str = '/rukf/state_estimate'
+    parameters_topic: str = '/rukf/friction_parameters'
+    lock_step_timeout: float = 2.0
+    lock_step_settle: float = 0.002
+    joint: str = 'motor_joint'
+
+    def __post_init__(self):
+        if not self.rate > 0:
+            raise ValueError(f'rate must be > 0, got {self.rate!r}')
+        if self.lock_step and self.loop:
+            raise ValueError('--lock-step and --loop do not go together')
+        for name in ('start_delay', 'lock_step_timeout', 'lock_step_settle'):
+            if getattr(self, name) < 0:
+                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
+
+
+@dataclass
+class PlayResult:
+    published: Counter = field(default_factory=Counter)
+    clock_published: int = 0
+    loops: int = 0
+    lock_step_timeouts: int = 0
+    live: Dict[str, List[tuple]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
+    wall_time: float = 0.0
+
+
+def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
+    remap = {}
+    for item in items:
+        if ':=' not in item:
+            raise ValueError(f'remap {item!r} is not FROM:=TO')
+        source, target = item.split(':=', 1)
+        if not source.startswith('/') or not target.startswith('/'):
+            raise ValueError(f'remap {item!r}: both names must be absolute topic names')
+        remap[source] = target
+    return remap
+
+
+def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
+    """The bag topics to publish; a :class:`BagError` names a requested topic the bag lacks."""
+    names = [t.name for t in reader.topics]
+    if settings.topics:
+        missing = [t for t in settings.topics if t not in names]
+        if missing:
+            raise BagError(reader.path, f'no topic {missing[0]} (topics: {", ".join(names)})')
+        chosen = list(settings.topics)
+    else:
+        own_clock = {settings.clock_topic, '/clock'} if settings.publish_clock else set()
+        chosen = [n for n in names if n not in own_clock]
+    if settings.lock_step:
+        reader.require(settings.encoder_topic, JOINT_STATE)
+        if settings.encoder_topic not in chosen:
+            raise BagError(reader.path, f'lock-step needs {settings.encoder_topic} among the played topics')
+        outputs = set(ESTIMATOR_OUTPUTS) | {settings.estimate_topic, settings.parameters_topic}
+        chosen = [n for n in chosen if n not in outputs]
+    if not chosen:
+        raise BagError(reader.path, 'no topic left to play')
+    return chosen
+
+
+def _qos(record, depth=DEFAULT_DEPTH):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    offered = record.offered_qos_profiles[0] if record.offered_qos_profiles else {}
+    reliability = (ReliabilityPolicy.BEST_EFFORT if offered.get('reliability') == 'best_effort'
+                   else ReliabilityPolicy.RELIABLE)
+    durability = (DurabilityPolicy.TRANSIENT_LOCAL if offered.get('durability') == 'transient_local'
+                  else DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_args: Sequence[str] = ()) -> PlayResult:
+    """Publish ``bag`` (module docstring). ``progress(done, total)`` per message. Validates the bag and
+    the settings before any ROS entity exists."""
+    reader = BagReader(bag)
+    chosen = select_topics(reader, settings)
+    total = sum(reader.metadata.topic(t).message_count for t in chosen)
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from builtin_interfaces.msg import Time
+
+    from rukf_ros.nodes.recorder import message_class
+
+    from . import joint_state_cdr as jsc
+
+    context = rclpy.Context()
+    rclpy.init(args=['rukf-bag', *ros_args], context=context)
+    result = PlayResult()
+    node = None
+    try:
+        node = rclpy.create_node('rukf_bag_player', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        publishers = {}
+        for name in chosen:
+            record = reader.metadata.topic(name)
+            publishers[name] = node.create_publisher(message_class(record.type), settings.remap.get(name, name),
+                                                     _qos(record))
+        clock_pub = None
+        if settings.publish_clock:
+            from rukf_ros.nodes.qos import CLOCK_QOS
+            clock_pub = node.create_publisher(Clock, settings.clock_topic, CLOCK_QOS)
+        answered = {}
+        if settings.lock_step:
+            from rukf_ros.nodes.qos import DATA_QOS
+            from sensor_msgs.msg import JointState
+            for topic in (settings.estimate_topic, settings.parameters_topic):
+                result.live[topic] = []
+
+                def on_estimate(data, info=None, topic=topic):
+                    result.live[topic].append((time.monotonic_ns(), bytes(data)))
+                    if topic == settings.estimate_topic:
+                        answered[jsc.decode(data).stamp_ns] = True
+                node.create_subscription(JointState, topic, on_estimate, DATA_QOS, raw=True)
+
+        # Give discovery a moment (in lock-step: until the estimator listens and answers).
+        deadline = time.monotonic() + settings.start_delay
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            if settings.lock_step and publishers[settings.encoder_topic].get_subscription_count() > 0 \
+                    and node.count_publishers(settings.estimate_topic) > 0:
+                break
+        if settings.lock_step and publishers[settings.encoder_topic].get_subscription_count() == 0:
+            raise BagError(bag, f'lock-step: nothing subscribes to {settings.remap.get(settings.encoder_topic, settings.encoder_topic)} '
+                                f'(is the estimator running?)')
+
+        started = time.monotonic()
+        done = 0
+        unanswered_in_row = 0
+        while True:
+            wall_start = time.monotonic()
+            first_log = None
+            last_clock = None
+            pending = set()
+            for topic, log_time, data in reader.messages(chosen):
+                if first_log is None:
+                    first_log = log_time
+                if not settings.lock_step:
+                    target = wall_start + (log_time - first_log) * 1e-9 / settings.rate
+                    while True:
+                        left = target - time.monotonic()
+                        if left <= 0:
+                            break
+                        if left > 0.002:
+                            executor.spin_once(timeout_sec=min(left - 0.001, 0.05))
+                        else:
+                            time.sleep(left)
+                if clock_pub is not None and log_time != last_clock:
+                    sec, nsec = divmod(log_time, 1_000_000_000)
+                    clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
+                    result.clock_published += 1
+                    last_clock = log_time
+                is_sample = settings.lock_step and topic == settings.encoder_topic
+                if is_sample and pending:
+                    # Give what went out since the last sample (the torque command) time to be taken
+                    # by the idle estimator before the sample it must be paired with. DDS orders
+                    # messages per writer only; acknowledgements come too late to wait for.
+                    settle_until = time.monotonic() + settings.lock_step_settle
+                    while time.monotonic() < settle_until:
+                        executor.spin_once(timeout_sec=max(0.0, settle_until - time.monotonic()))
+                    pending.clear()
+                publishers[topic].publish(bytes(data))
+                result.published[topic] += 1
+                done += 1
+                if is_sample:
+                    stamp = jsc.decode(data).stamp_ns
+                    wait_until = time.monotonic() + settings.lock_step_timeout
+                    while stamp not in answered and time.monotonic() < wait_until:
+                        executor.spin_once(timeout_sec=0.01)
+                    if stamp not in answered:
+                        result.lock_step_timeouts += 1
+                        unanswered_in_row += 1
+                        if unanswered_in_row >= 10:
+                            raise BagError(bag, f'lock-step: {unanswered_in_row} samples in a row got no '
+                                                f'estimate on {settings.estimate_topic}')
+                    else:
+                        unanswered_in_row = 0
+                elif settings.lock_step:
+                    pending.add(topic)
+                if progress is not None and done % 1000 == 0:
+                    progress(done, total * (result.loops + 1))
+            result.loops += 1
+            if not settings.loop:
+                break
+        # Let the last answers arrive.
+        deadline = time.monotonic() + (0.3 if settings.lock_step else 0.05)
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        for publisher in publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=1.0))
+        result.wall_time = time.monotonic() - started
+        return result
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def live_differences(reader: BagReader, result: PlayResult, settings: PlaySettings):
+    """Compare the live estimates collected in lock-step with the ones recorded in the bag."""
+    topics = [t for t in (settings.estimate_topic, settings.parameters_topic) if reader.metadata.topic(t)]
+    if not topics:
+        return None
+    recorded = reader.joint_states(topics)
+    live = {t: series_from_messages(t, [d for _, d in result.live.get(t, [])],
+                                    [ts for ts, _ in result.live.get(t, [])]) for t in topics}
+    return compare(recorded_quantities(live.get(settings.estimate_topic), live.get(settings.parameters_topic),
+                                       settings.joint),
+                   recorded_quantities(recorded.get(settings.estimate_topic),
+                                       recorded.get(settings.parameters_topic), settings.joint))
+
+
+def record_live(path, result: PlayResult):
+    """Write the live estimates collected in lock-step into a new bag (receive times on the wall clock)."""
+    from . import metadata as md
+    from .writer import BagWriter
+    with BagWriter(path, custom_data={'recorded_by': 'rukf-bag play --lock-step'}) as writer:
+        for topic, items in result.live.items():
+            topic_id = writer.add_topic(topic, JOINT_STATE, [md.qos_profile(depth=100)])
+            for log_time, data in items:
+                writer.write(topic_id, log_time, data)
+
+
+def main_play(args, progress_bar) -> int:
+    """The ``play`` subcommand (arguments from :mod:`rukf_ros.bag.cli`)."""
+    settings = PlaySettings(rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
+                            publish_clock=not args.no_clock, clock_topic=args.clock_topic,
+                            start_delay=args.start_delay, lock_step=args.lock_step,
+                            encoder_topic=args.encoder_topic, estimate_topic=args.estimate_topic,
+                            lock_step_timeout=args.lock_step_timeout, lock_step_settle=args.lock_step_settle)
+    if args.record_estimates and not args.lock_step:
+        raise ValueError('--record-estimates needs --lock-step')
+    if args.record_estimates and Path(args.record_estimates).exists():
+        raise BagError(args.record_estimates, 'exists already')
+    with progress_bar(unit='msg', desc='playing') as bar:
+        def progress(done, total):
+            bar.total = total
+            bar.update(done - bar.n)
+        result = play(args.bag, settings, progress=progress)
+    published = sum(result.published.values())
+    print(f'played {args.bag}: {published} messages on {len(result.published)} topics, '
+          f'{result.clock_published} /clock, {result.loops} pass(es) in {result.wall_time:.2f} s')
+    if settings.lock_step:
+        answered = len(result.live.get(settings.estimate_topic, []))
+        print(f'  lock-step: {answered} live estimates, {result.lock_step_timeouts} samples unanswered '
+              f'within {settings.lock_step_timeout} s')
+        differences = live_differences(BagReader(args.bag), result, settings)
+        if differences:
+            print('  live estimates vs recorded (matched by stamp):')
+            print('\n'.join(difference_table(differences)))
+        if args.record_estimates:
+            record_live(args.record_estimates, result)
+            print(f'  live estimates recorded in {args.record_estimates}')
+    return 1 if result.lock_step_timeouts else 0
