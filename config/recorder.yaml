@@ -12,6 +12,7 @@ recorder:
     max_bag_size: 0             # bytes per .mcap file before splitting; 0 = one file
     max_bag_duration: 0.0       # s per .mcap file before splitting; 0 = one file
     queue_depth: 1000           # KEEP_LAST depth of each subscription
+    batch_period: 0.005         # s between takes: messages queue up and are taken in one go
     discovery_period: 0.1       # s between looks for publishers of topics not yet subscribed
     drain_time: 0.3             # s of taking queued messages after SIGINT/SIGTERM
     use_sim_time: false         # true: receive times in simulated time (/clock); the runner sets it

@@ -20,6 +20,7 @@ from datetime import datetime
 from typing import Dict, List, Optional
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rukf_ros.bag import metadata as md
@@ -27,7 +28,7 @@ from rukf_ros.bag.types import is_known
 from rukf_ros.bag.writer import COMPRESSIONS, BagWriter
 from rukf_ros.nodes import topics as graph_topics
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
-from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
+from rukf_ros.nodes.runtime import EXIT_FAILURE, SPIN_PERIOD, GraphNode, run_node
 
 NODE_NAME = 'recorder'
 
@@ -48,6 +49,8 @@ PARAMETERS = (
                   maximum=100000),
     ParameterSpec('discovery_period', 0.1, 'seconds between looks for publishers of missing topics',
                   positive=True, maximum=60.0),
+    ParameterSpec('batch_period', 0.005, 'seconds to let messages queue up between takes (at most '
+                  'queue_depth per topic may arrive meanwhile)', minimum=0.0, maximum=1.0),
     ParameterSpec('drain_time', 0.3, 'on shutdown, seconds to keep taking queued messages',
                   minimum=0.0, maximum=60.0),
 )
@@ -109,7 +112,9 @@ class Recorder(GraphNode):
         self.output = str(self.writer.path)
         self._recorded_subs: Dict[str, object] = {}
         self._topic_ids: Dict[str, int] = {}
-        self._clock = self.get_clock()
+        self._active = []   # (topic, topic id, subscription)
+        self._node_clock = self.get_clock()
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._discover()
         # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
         self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
@@ -141,29 +146,68 @@ class Recorder(GraphNode):
             topic_id = self.writer.add_topic(topic, msgtype, [offered_profile(q) for q in offers],
                                              type_hash=digest)
             self._topic_ids[topic] = topic_id
-            self._recorded_subs[topic] = self.create_subscription(
+            # No QoS event handlers: each would add an entity to every wait of the executor.
+            subscription = self.create_subscription(
                 message_class(msgtype), topic, self._callback(topic, topic_id),
-                request_for(offers, self.params['queue_depth']), raw=True)
+                request_for(offers, self.params['queue_depth']), raw=True,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            self._recorded_subs[topic] = subscription
+            self._active.append((topic, topic_id, subscription))
             self.get_logger().info(f'recording {topic} ({msgtype}, '
                                    f'{request_for(offers, 1).reliability.name.lower()})')
 
     def _callback(self, topic: str, topic_id: int):
-        received = self.counters.received
-        write = self.writer.write
-        now = self._clock.now
-
+        """The executor's path (one message per wake-up); :meth:`_drain` takes the rest."""
         def on_message(data: bytes, info: dict):
-            write(topic_id, now().nanoseconds, data, info.get('source_timestamp'))
-            received[topic] += 1
+            self._write_batch([(info.get('received_timestamp') or 0, topic_id, topic, data,
+                                info.get('source_timestamp'))])
         return on_message
+
+    def _drain(self):
+        """Take every queued message of every recorded topic directly from its subscription.
+
+        rclpy's executor costs ~100 us per callback, more than the rest of recording a message; one
+        wake-up of the executor followed by direct takes keeps up with ~7 kHz of closed-loop traffic.
+        Messages of one drain are written in the order DDS received them (``received_timestamp``).
+        """
+        batch = []
+        for topic, topic_id, sub in self._active:
+            with sub.handle:
+                take = sub.handle.take_message
+                while True:
+                    got = take(sub.msg_type, True)
+                    if got is None:
+                        break
+                    data, info = got
+                    batch.append((info.get('received_timestamp') or 0, topic_id, topic, data,
+                                  info.get('source_timestamp')))
+        if batch:
+            batch.sort(key=lambda item: item[0])
+            self._write_batch(batch)
+
+    def _write_batch(self, batch):
+        # Receive time: simulated time when on sim time (the node clock), else the DDS receive time.
+        now = self._node_clock.now().nanoseconds if self._sim_time else None
+        write = self.writer.write
+        received = self.counters.received
+        for received_ns, topic_id, topic, data, source_ns in batch:
+            write(topic_id, now if now is not None else (received_ns or time.time_ns()), data, source_ns)
+            received[topic] += 1
 
     def run(self, executor, stop):
         try:
-            super().run(executor, stop)
+            batch_period = self.params['batch_period']
+            while not stop.is_set() and not self.done and self.context.ok():
+                executor.spin_once(timeout_sec=SPIN_PERIOD)
+                self._drain()
+                # Let messages pile up in the subscriptions' queues (queue_depth each) and take them
+                # in one go: the executor's wake-up, not the message, is the expensive part.
+                time.sleep(batch_period)
             # Take what is still queued, then close: a clean stop loses nothing that arrived.
             deadline = time.monotonic() + self.params['drain_time']
             while time.monotonic() < deadline and self.context.ok():
                 executor.spin_once(timeout_sec=0.02)
+                self._drain()
         except Exception as exc:  # keep the bag valid whatever happened
             self.get_logger().error(f'recording failed: {exc}')
             self.exit_code = EXIT_FAILURE
