@@ -75,6 +75,7 @@ class BagWriter:
         self._file: Optional[md.FileRecord] = None
         self._schema_ids: Dict[str, int] = {}
         self._last_flush = clock()
+        self.flushes = 0   # completed flushes: everything written before one is on disk
         self._closed = False
         self._open_file()
 
@@ -139,6 +140,7 @@ class BagWriter:
         if self._fsync:
             os.fsync(self._stream.fileno())
         self._last_flush = self._clock()
+        self.flushes += 1
 
     def close(self):
         """Finish the current file (summary section, footer) and write the final metadata.yaml."""
