@@ -13,9 +13,15 @@ independently at different steps, so they are not covariances (wrong even for a 
 regression chain above replaces eqs. (22)-(25). The window restarts from the filtered, not a smoothed,
 estimate, which would count the window's measurements twice. With both, the RUKF equals the Kalman filter
 and Rauch-Tung-Striebel smoother for linear-Gaussian models, and the UKF for h = 1.
-"""
-from collections import deque
 
+Pipelining (how the time update is scheduled, not what it computes): the chain of window k starts from
+the filtered estimate at s = k - h and its i-th transition uses only (u, Q) of sample s + 1 + i, never a
+measurement. So the chain of window k can be advanced one transition per sample from sample s + 1 on: at
+every sample the open chains (windows k .. k + h - 1, at most h) all take the transition into this
+sample, with the same (u, Q), in ONE vectorised fx call over all their sigma points; the oldest chain is
+then complete and is this sample's window prior. Each chain transition is computed exactly once, as
+before; only the order changes (so per-step inputs need not be stored and re-run).
+"""
 import numpy as np
 
 from . import validation
@@ -29,8 +35,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     """RUKF with horizon ``h`` (window length) for ``x[k] = fx(x[k-1], u) + v``, ``y[k] = hx(x[k]) + w``.
 
     Keywords as ``UnscentedKalmanFilter`` plus ``horizon`` (int >= 1). ``window()`` gives the smoothed
-    window after each step. Cost per step: h sigma-point propagations of dimension n, one joint
-    measurement update of dimension nh (2nh + 1 sigma points, one ``hx`` call).
+    window after each step. Cost per step: one ``fx`` call on the sigma points of the (at most h) open
+    chains, h(2n+1) columns; one joint measurement update of dimension nh (2nh + 1 sigma points, one
+    ``hx`` call).
     """
 
     def __init__(self, *, fx, hx, Q, R, x0, P0, horizon=4, alpha=1.0, beta=2.0, kappa=0.0, dQ=None,
@@ -43,21 +50,22 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
                               for length in range(1, h + 1)]
         self._joint_R = np.kron(np.eye(h), self._R)
-        # Scratch for the predicted window (written afresh every step).
-        self._prior_mean = np.empty(n * h)
-        self._prior_cov = np.empty((n * h, n * h))
 
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
-        h = self.horizon
-        # Filtered estimates of samples max(0, k-h+1) .. k: the oldest is the next window's prior.
-        self._history = deque([(self._mean, self._cov)], maxlen=h)
-        # Inputs, process covariances and measurements of the samples in the window, oldest first.
-        self._inputs = deque(maxlen=h)
-        self._process_covs = deque(maxlen=h)
+        n, h = self.n, self.horizon
+        # Open chains, oldest first: chain c predicts the window of sample k + c (after this step's k).
+        # Each holds its predicted window so far in buffers (nh,) and (nh, nh), valid up to its length
+        # (blocks beyond are scratch, so a rejected step that wrote there changed nothing); the heads
+        # are the newest block's mean (C, n) and covariance (C, n, n), stacked for the batched transition.
+        self._chain_means = []
+        self._chain_covs = []
+        self._chain_lengths = []
+        self._head_means = np.empty((0, n))
+        self._head_covs = np.empty((0, n, n))
         self._measurements = np.zeros((h, self.p))
         self._length = 0
-        self._window = WindowEstimate(np.empty((0, self.n)), np.empty((0, 0)))
+        self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
 
     def window(self) -> WindowEstimate:
         """The window after the last step, oldest first: means (L, n) and joint covariance (nL, nL).
@@ -66,10 +74,25 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         """
         return self._window
 
+    def _factor_heads(self, covs, lengths, chain_covs):
+        """Cholesky factors (C, n, n) of the chains' newest blocks (C, n, n), repairing (and counting) any
+        that lost positive definiteness; a repaired block is written back into its chain's window."""
+        try:
+            return np.linalg.cholesky(covs)                  # reads the lower triangles, like dpotrf
+        except np.linalg.LinAlgError:
+            pass
+        n = self.n
+        factors = np.empty_like(covs)
+        for c in range(covs.shape[0]):
+            used, factors[c] = self._factor(covs[c])
+            if used is not covs[c] and lengths[c] > 0:   # the window keeps the matrix actually used
+                last = slice((lengths[c] - 1) * n, lengths[c] * n)
+                chain_covs[c][last, last] = used
+        return factors
+
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
-        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added). Both are kept
-        for as long as the sample stays in the window.
+        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
 
         Returns the filtered estimate (newest window block); also sets ``last_innovation`` (p,) and
         ``last_nis``: the innovation of y given all earlier measurements and its normalised square.
@@ -79,38 +102,43 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._check_input(u)
         process_cov = self._process_cov(Q)
         n, p, h = self.n, self.p, self.horizon
-        length = min(self._length + 1, h)
-        inputs = list(self._inputs)[-(length - 1):] if length > 1 else []
-        inputs.append(u)
-        process_covs = list(self._process_covs)[-(length - 1):] if length > 1 else []
-        process_covs.append(process_cov)
-
-        # Time update: regression chain from the filtered estimate h steps back.
         points = self._points
-        wm, wc = points.wm, points.wc
-        M = self._prior_mean[:n * length]
-        S = self._prior_cov[:n * length, :n * length]
-        mean, cov = self._history[0]
-        for i in range(length):
-            cov_used, factor = self._factor(cov)
-            if cov_used is not cov and i > 0:  # repaired: the window keeps the matrix actually used
-                S[(i - 1) * n:i * n, (i - 1) * n:i * n] = cov_used
-            spread = points.spread(factor)
-            images = self._propagate(mean[:, None] + spread, inputs[i])
-            mean_next = images @ wm
-            dev = images - mean_next[:, None]
-            dev_weighted = dev * wc
-            block = slice(i * n, (i + 1) * n)
-            if i > 0:
-                # C = cov(x[i-1], x[i]) from the sigma points; regression gain transposed A^T = S^-1 C.
-                gain_t = cholesky_solve(factor, spread @ dev_weighted.T)
-                cross = S[:i * n, (i - 1) * n:i * n] @ gain_t                  # S[j, i] for j < i
-                S[:i * n, block] = cross
-                S[block, :i * n] = cross.T
+        wm, wc, m = points.wm, points.wc, points.num_points
+
+        # Time update: a new chain starts from the current filtered estimate (it will be the window prior
+        # h - 1 samples from now); every open chain takes the transition into this sample.
+        chain_means = self._chain_means + [np.empty(n * h)]
+        chain_covs = self._chain_covs + [np.empty((n * h, n * h))]
+        lengths = self._chain_lengths + [0]
+        chains = len(lengths)
+        heads_mean = np.concatenate((self._head_means, self._mean[None]))      # (C, n)
+        heads_cov = np.concatenate((self._head_covs, self._cov[None]))         # (C, n, n)
+        factors = self._factor_heads(heads_cov, lengths, chain_covs)
+        spreads = points.spread(factors)                                       # (C, n, m)
+        # One fx call for all chains: (C, n, m) -> (n, C m) -> fx -> (C, n, m).
+        sigma = (heads_mean[:, :, None] + spreads).transpose(1, 0, 2).reshape(n, chains * m)
+        images = self._propagate(sigma, u).reshape(n, chains, m).transpose(1, 0, 2)
+        means_next = images @ wm                                               # (C, n)
+        dev = images - means_next[:, :, None]
+        dev_weighted = dev * wc
+        covs_next = dev_weighted @ dev.transpose(0, 2, 1) + process_cov       # (C, n, n)
+        cross = spreads @ dev_weighted.transpose(0, 2, 1)                      # cov(x[i-1], x[i]), (C, n, n)
+        for c in range(chains):
+            length, M, S = lengths[c], chain_means[c], chain_covs[c]
+            block = slice(length * n, (length + 1) * n)
+            if length > 0:
+                # Regression gain transposed, A^T = S[i-1,i-1]^-1 C; S[j, i] = S[j, i-1] A^T for j < i.
+                gain_t = cholesky_solve(factors[c], cross[c])
+                new_cross = S[:length * n, (length - 1) * n:length * n] @ gain_t
+                S[:length * n, block] = new_cross
+                S[block, :length * n] = new_cross.T
             # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
-            cov = dev_weighted @ dev.T + process_covs[i]
-            S[block, block] = cov
-            M[block] = mean = mean_next
+            S[block, block] = covs_next[c]
+            M[block] = means_next[c]
+        # The oldest chain is this sample's window prior.
+        length = lengths[0] + 1
+        M = chain_means[0][:n * length]
+        S = chain_covs[0][:n * length, :n * length]
 
         # Measurement update of the whole window (paper eq. 27).
         joint = self._joint_points[length - 1]
@@ -139,15 +167,18 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         window_cov = S - gain_root.T @ gain_root
         window_cov = 0.5 * (window_cov + window_cov.T)
 
-        # Commit (nothing above changed the filter's state).
+        # Commit (nothing above changed the filter's state): every chain is one transition longer; the
+        # complete one (length h) is retired.
         filtered_mean = window_mean[-n:].copy()
         filtered_cov = window_cov[-n:, -n:].copy()
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
         self._commit(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest)
-        self._history.append((self._mean, self._cov))
-        # The window re-runs its inputs every step: keep our own copy of a mutable array or list.
-        self._inputs.append(u.copy() if isinstance(u, (np.ndarray, list)) else u)
-        self._process_covs.append(process_cov)
+        first = 1 if length == h else 0
+        self._chain_means = chain_means[first:]
+        self._chain_covs = chain_covs[first:]
+        self._chain_lengths = [length + 1 for length in lengths[first:]]
+        self._head_means = means_next[first:]
+        self._head_covs = covs_next[first:]
         self._measurements = measurements
         self._length = length
         window_means = window_mean.reshape(length, n)

@@ -69,8 +69,11 @@ class MerweScaledSigmaPoints:
         return mean[:, None] + self.spread(factor)
 
     def spread(self, factor: np.ndarray) -> np.ndarray:
-        """Deviations of the sigma points from their mean, ``sqrt(n + lambda) [0, L, -L]``, shape (n, 2n+1)."""
+        """Deviations of the sigma points from their mean, ``sqrt(n + lambda) [0, L, -L]``, shape (n, 2n+1).
+
+        ``factor`` may be a stack (..., n, n) of factors; the result is then (..., n, 2n+1).
+        """
         if self._pattern is not None:
             return factor @ self._pattern
         scaled = self.scale * factor
-        return np.concatenate((np.zeros((self.n, 1)), scaled, -scaled), axis=1)
+        return np.concatenate((np.zeros(factor.shape[:-1] + (1,)), scaled, -scaled), axis=-1)
