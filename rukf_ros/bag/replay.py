@@ -1,12 +1,14 @@
 """``rukf-bag replay``: run the friction estimator offline over a recorded run, as fast as possible.
 
-The encoder and torque-command topics are read in one pass, interleaved in the order the recorder
-received them, and fed to :class:`~rukf_ros.experiment.friction_estimator.FrictionEstimator` with the
-pairing rules of the ``rukf_estimator`` node: each encoder sample is estimated with the torque command
-stamped with the previous accepted sample (the command applied over the interval), or the latest
-command if that one had not arrived; core time is the stamp relative to the first sample since the
-last reset; duplicated stamps and small steps back are dropped, a large step back or a gap longer than
-``max_gap`` resets the filter, and a non-finite estimate is dropped and resets it.
+The encoder and torque-command topics are read in one pass and fed to
+:class:`~rukf_ros.experiment.friction_estimator.FrictionEstimator` with the rules of the
+``rukf_estimator`` node: each encoder sample is estimated with the torque command stamped with the
+previous accepted sample (the command applied over the interval); only if the bag holds no such
+command, the latest command recorded before the sample is used (counted as unmatched). Core time is the
+stamp relative to the first sample since the last reset; duplicated stamps and small steps back are
+dropped, a large step back or a gap longer than ``max_gap`` resets the filter, and a non-finite
+estimate is dropped and resets it. (Pairing by stamp, not by the recorder's receive order: the
+recorder may receive a command after the next sample even when the estimator did not.)
 
 The result is a new bag: every input topic except the estimator's outputs copied as recorded, plus the
 new estimates on the same topics, with the stamps of the encoder samples they answer. The command
@@ -103,7 +105,7 @@ class ReplayReport:
         lines = [f'replayed {self.bag}: {len(e)} estimates ({c.estimator}'
                  + (f', h = {c.horizon}' if c.estimator == 'rukf' else '') + f', omega_s = {c.omega_s})',
                  f'  dropped: {dict(e.dropped) or "none"}, resets: {e.resets}, '
-                 f'torque commands not yet received: {e.torque_unmatched}']
+                 f'samples without the command of the previous stamp: {e.torque_unmatched}']
         if self.output:
             lines.append(f'  new bag: {self.output}')
         if not self.differences:
@@ -184,7 +186,8 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     angle_list, effort_list = angles.tolist(), efforts.tolist()
     rows, kept = [], []
     dropped = Counter()
-    torques: Dict[int, float] = {}
+    # Every recorded command by stamp (the last one wins if a stamp repeats).
+    commanded: Dict[int, float] = {s: e for s, e in zip(torque_stamps, effort_list) if math.isfinite(e)}
     latest_torque = 0.0
     previous: Optional[int] = None
     epoch: Optional[int] = None
@@ -195,7 +198,6 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
         if not is_encoder[event]:
             effort = effort_list[i]
             if math.isfinite(effort):
-                torques[torque_stamps[i]] = effort
                 latest_torque = effort
             else:
                 dropped[f'{settings.torque_topic}:non_finite'] += 1
@@ -218,7 +220,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
                 resets += 1
         applied = latest_torque
         if previous is not None:
-            matched = torques.get(previous)
+            matched = commanded.get(previous)
             if matched is None:
                 unmatched += 1
             else:
