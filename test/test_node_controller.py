@@ -117,6 +117,7 @@ def test_command_is_the_law_on_the_estimate_stamped_like_it(make):
     samples = [(0, 0.0, 0.0), (1, 0.001, 0.5), (2, 0.002, -0.7), (3, -0.01, 3.0)]
     for k, theta, omega in samples:
         stamp = t0 + k * 1_000_000
+        h.send_alpha(friction_msg(stamp))
         command = h.send(estimate_msg(stamp, theta, omega))
         assert stamp_ns(command.header.stamp) == stamp and list(command.name) == ['motor_joint']
         np.testing.assert_allclose(command.effort[0], expected_torque(k * 1e-3, theta, omega),
@@ -126,7 +127,7 @@ def test_command_is_the_law_on_the_estimate_stamped_like_it(make):
         np.testing.assert_allclose([ref.position[0], ref.velocity[0]], reference(k * 1e-3)[:2],
                                    rtol=1e-12, atol=1e-15)
         assert ref.effort[0] == command.effort[0]
-    assert h.node.mode == 'normal'
+    assert h.node.mode == 'normal' and h.node.alpha_unmatched == 0
 
 
 def test_saturation_and_runtime_gains(make):
@@ -268,3 +269,26 @@ def test_burst_and_gap(make):
     command = h.send(estimate_msg(base + stamp_of(5.0), 0.2, 0.3))
     np.testing.assert_allclose(command.effort[0], expected_torque(5.0, 0.2, 0.3), rtol=1e-12)
     assert h.node.mode == 'normal'
+
+
+def test_estimate_waits_for_the_friction_estimate_of_its_stamp(make):
+    h = make(**PATIENT)
+    t0 = h.now()
+    h.send_alpha(friction_msg(t0))
+    h.send(estimate_msg(t0, 0.0, 0.5))
+    # Estimate k arrives before its friction estimate: the command waits and uses the new alpha.
+    new_alpha = [0.5, 0.1, 0.03]
+    count = len(h.commands)
+    h.estimate.publish(estimate_msg(t0 + 1_000_000, 0.0, 0.5))
+    assert h.probe.spin_until(lambda: h.node.pending is not None)
+    assert len(h.commands) == count
+    h.friction.publish(friction_msg(t0 + 1_000_000, alpha=new_alpha))
+    assert h.probe.spin_until(lambda: len(h.commands) > count)
+    np.testing.assert_allclose(h.commands[-1].effort[0],
+                               expected_torque(1e-3, 0.0, 0.5, alpha=new_alpha), rtol=1e-12)
+    assert h.node.alpha_unmatched == 0
+    # No friction estimate at all for the next one: served after alpha_wait with the latest alpha.
+    command = h.send(estimate_msg(t0 + 2_000_000, 0.0, 0.5))
+    np.testing.assert_allclose(command.effort[0], expected_torque(2e-3, 0.0, 0.5, alpha=new_alpha),
+                               rtol=1e-12)
+    assert h.node.alpha_unmatched == 1 and not h.node.wait_for_alpha

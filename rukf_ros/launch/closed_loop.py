@@ -125,6 +125,7 @@ class Monitor:
 
     def __init__(self):
         import rclpy
+        from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import JointState
@@ -150,8 +151,19 @@ class Monitor:
                 self.latest_stamp = max(self.latest_stamp, stamp)
             return callback
 
+        # Publishers matched to our readers, per topic: the runner starts motor_sim only once the
+        # controller's reference publisher is matched, so the first samples are not lost to us.
+        self.matched = {topics.TRUE_STATE: 0, topics.REFERENCE: 0}
+
+        def on_matched(topic):
+            def callback(info):
+                self.matched[topic] = info.current_count
+            return callback
+
         for topic, table in ((topics.TRUE_STATE, self.truth), (topics.REFERENCE, self.reference)):
-            self.node.create_subscription(JointState, topic, store(topic, table), DATA_QOS)
+            self.node.create_subscription(
+                JointState, topic, store(topic, table), DATA_QOS,
+                event_callbacks=SubscriptionEventCallbacks(matched=on_matched(topic)))
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
@@ -175,7 +187,16 @@ class Monitor:
         rms = math.sqrt(sum(e * e for e in errors) / len(errors)) if errors else math.nan
         return {'tracking_rms': rms,
                 'tracking_max': max((abs(e) for e in errors), default=math.nan),
-                'tracking_samples': len(errors), 'received': dict(self.received)}
+                'tracking_samples': len(errors), 'received': dict(self.received),
+                'missing_stamps': {topics.TRUE_STATE: _missing(self.truth, self.reference),
+                                   topics.REFERENCE: _missing(self.reference, self.truth)}}
+
+
+def _missing(table: Dict[int, float], other: Dict[int, float], show: int = 5) -> dict:
+    """Stamps (s) the other topic has and this one lacks: how many, first and last few."""
+    gone = sorted(set(other) - set(table))
+    return {'count': len(gone), 'first': [g * 1e-9 for g in gone[:show]],
+            'last': [g * 1e-9 for g in gone[-show:]]}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -252,6 +273,11 @@ def run(args) -> dict:
                             ('controller', {'use_sim_time': sim_time})):
             processes[name] = NodeProcess(name, node_command(
                 name, params(name, extra), params_files=[configs / f'{name}.yaml']), logs, env)
+        deadline = time.monotonic() + args.startup_timeout
+        while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
+            if any(not p.running() for p in processes.values()) or interrupted.is_set():
+                break
+            time.sleep(0.02)
         sim_params = {'real_time_factor': args.real_time_factor, 'duration': args.duration,
                       # Lock-step: a healthy graph always answers; on a loaded machine it may take
                       # long. A dead node is noticed by the runner, not by this timeout.
@@ -341,6 +367,7 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
         'tracking_samples': monitor['tracking_samples'],
+        'monitor_missing': monitor.get('missing_stamps'),
         'alpha_true': truth,
         'alpha_initial': final.get('alpha_first'),
         'alpha_final': final.get('alpha'),

@@ -8,6 +8,11 @@ the latest ``/rukf/friction_parameters``, saturated at ``torque_limit``) and pub
 * ``/motor/torque_command``: effort ``[u]``, stamped with the estimate's (= encoder sample's) stamp;
 * ``/controller/reference``: position theta_r, velocity omega_r, effort u, same stamp.
 
+Each state estimate is paired with the friction estimate of the same stamp: they travel on two
+topics, so the estimate waits at most ``alpha_wait`` for it (then the latest one is used, counted
+as ``alpha_unmatched``; waiting stops until stamps match again, so a missing friction topic costs
+one wait, not one per sample).
+
 The reference time is the estimate stamp minus the stamp of the first estimate (so a live graph
 with wall-clock stamps starts the trajectory at 0 too; on simulated time from 0 the two agree).
 
@@ -24,6 +29,7 @@ import time
 from typing import Dict, Optional
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
@@ -39,6 +45,9 @@ NODE_NAME = 'controller'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2')
 GAIN_PARAMETERS = ('kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity',
                    'feedforward')
+
+#: How often an estimate waiting for its friction estimate is looked at (wall s).
+ALPHA_WAIT_PERIOD = 0.002
 
 MODE_NORMAL = 'normal'
 MODE_NO_COMPENSATION = 'no_compensation'
@@ -68,6 +77,9 @@ PARAMETERS = (
                   'stops', positive=True, maximum=3600.0, runtime=True),
     ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',
                   positive=True, maximum=3600.0, runtime=True),
+    ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
+                  'estimate of the same stamp (they travel on different topics)', minimum=0.0,
+                  maximum=10.0, runtime=True),
     ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock)',
                   positive=True, maximum=10.0),
     ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
@@ -107,18 +119,13 @@ class ControllerNode(GraphNode):
                                         carrier_hz=p['carrier_hz'])
         self._build_laws()
 
-        # Friction parameters first: the estimator sends them just before the state estimate.
-        self.create_subscription(JointState, topics.FRICTION_PARAMETERS, self._on_friction,
-                                 DATA_QOS)
-        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS)
-        self.command_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, DATA_QOS)
-        self.reference_pub = self.create_publisher(JointState, topics.REFERENCE, DATA_QOS)
-        self.watchdog = self.create_timer(p['watchdog_period'], self._on_watchdog)
-        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
-                                                self._count_diagnostics)
-
         self.alpha_hat = np.zeros(3)
         self.alpha_stamp_ns: Optional[int] = None
+        # An estimate waits (at most alpha_wait) for the friction estimate of its own stamp, which
+        # travels on another topic: (stamp_ns, theta, omega, wall arrival) or None.
+        self.pending = None
+        self.wait_for_alpha = True
+        self.alpha_unmatched = 0
         self.last_estimate = None          # (stamp_ns, theta, omega)
         self.origin_ns: Optional[int] = None
         self.mode = MODE_NORMAL
@@ -128,6 +135,19 @@ class ControllerNode(GraphNode):
         self.restarts = 0
         self.last_torque = 0.0
         self.wall_last_input: Optional[float] = None
+
+        # Friction parameters first: the estimator sends them just before the state estimate.
+        self.create_subscription(JointState, topics.FRICTION_PARAMETERS, self._on_friction,
+                                 DATA_QOS)
+        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS)
+        self.command_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, DATA_QOS)
+        self.reference_pub = self.create_publisher(JointState, topics.REFERENCE, DATA_QOS)
+        self.watchdog = self.create_timer(p['watchdog_period'], self._on_watchdog)
+        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
+                                                self._count_diagnostics)
+        self.alpha_timer = self.create_timer(ALPHA_WAIT_PERIOD, self._on_alpha_timer,
+                                             autostart=False,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- parameters ---------------------------------------------------------------------------
     def _build_laws(self) -> None:
@@ -154,6 +174,8 @@ class ControllerNode(GraphNode):
             return
         self.alpha_hat = np.array(alpha)
         self.alpha_stamp_ns = stamp
+        if self.pending is not None and stamp >= self.pending[0]:
+            self._serve_pending()
 
     def _on_estimate(self, msg: JointState) -> None:
         self.counters.received[topics.STATE_ESTIMATE] += 1
@@ -176,11 +198,32 @@ class ControllerNode(GraphNode):
                 self.restarts += 1
                 self.get_logger().warning(
                     f'time jumped back by {-step_ns * 1e-9:.3f} s: reference restarted')
+        if self.pending is not None:      # its friction estimate never came: serve it now
+            self._serve_pending()
         if self.origin_ns is None:
             self.origin_ns = stamp
         self.last_estimate = (stamp, theta, omega)
-        age = self._age(stamp)
-        self._command(stamp, stamp, theta, omega, self._mode_for(age))
+        self.pending = (stamp, theta, omega, time.monotonic())
+        if self.alpha_stamp_ns == stamp or not self.wait_for_alpha:
+            self._serve_pending()
+        elif self.alpha_timer.is_canceled():
+            self.alpha_timer.reset()
+
+    def _serve_pending(self) -> None:
+        """Command the pending estimate with the friction estimate of the same stamp if it is in,
+        else with the latest one (counted; waiting stops until stamps match again)."""
+        stamp, theta, omega, _ = self.pending
+        self.pending = None
+        self.alpha_timer.cancel()
+        matched = self.alpha_stamp_ns == stamp
+        self.wait_for_alpha = matched
+        self.alpha_unmatched += int(not matched)
+        self._command(stamp, stamp, theta, omega, self._mode_for(self._age(stamp)))
+
+    def _on_alpha_timer(self) -> None:
+        waited = time.monotonic() - self.pending[3] if self.pending is not None else 0.0
+        if self.pending is not None and waited >= self.params['alpha_wait']:
+            self._serve_pending()
 
     def _age(self, stamp_ns: int) -> float:
         return max(0.0, (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
@@ -258,6 +301,7 @@ class ControllerNode(GraphNode):
             'no_compensation_engaged': self.mode_engaged[MODE_NO_COMPENSATION],
             'zero_torque_engaged': self.mode_engaged[MODE_ZERO_TORQUE],
             'watchdog_commands': self.watchdog_commands,
+            'alpha_unmatched': self.alpha_unmatched,
             'saturated_commands': self.saturated,
             'reference_restarts': self.restarts,
             'dropped_total': self.counters.dropped_total(),
@@ -267,6 +311,7 @@ class ControllerNode(GraphNode):
 
     def stats(self) -> dict:
         return self.counters.as_dict(self.get_name(), watchdog_commands=self.watchdog_commands,
+                                     alpha_unmatched=self.alpha_unmatched,
                                      mode_engaged=dict(self.mode_engaged))
 
 

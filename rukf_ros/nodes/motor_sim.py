@@ -14,9 +14,10 @@ Pacing, from ``real_time_factor``:
   command stamped ``t_k`` (at most ``command_timeout`` s of wall time; on timeout it holds the last
   torque and counts a late command). No sample is ever skipped.
 
-Before the first sample it waits until the graph shows the subscribers/publishers listed in
-``wait_for_subscribers``/``wait_for_publishers`` (``"<topic>:<count>"``), so nothing is lost to
-discovery. With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
+Before the first sample it waits until the subscribers/publishers listed in
+``wait_for_subscribers``/``wait_for_publishers`` (``"<topic>:<count>"``) are there -- for its own
+topics counted as subscriptions matched to its writers, for the others as the graph shows them -- so
+nothing is lost to discovery. With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
 command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
 """
 import math
@@ -179,9 +180,20 @@ class MotorSimNode(GraphNode):
         pubs, _ = _graph_requirements(self.params['wait_for_publishers'])
         deadline = time.monotonic() + self.params['startup_timeout']
 
+        own = {topics.ENCODER: self.encoder_pub, topics.TRUE_STATE: self.true_pub}
+        if self.clock_pub is not None:
+            own[topics.CLOCK] = self.clock_pub
+
+        def subscribers(topic):
+            # Our own topics: subscriptions matched to our writer (proof they will get sample 0);
+            # others: what the graph shows.
+            if topic in own:
+                return own[topic].get_subscription_count()
+            return self.count_subscribers(topic)
+
         def missing():
-            return ([f'{t} has {self.count_subscribers(t)}/{n} subscribers'
-                     for t, n in subs if self.count_subscribers(t) < n] +
+            return ([f'{t} has {subscribers(t)}/{n} subscribers'
+                     for t, n in subs if subscribers(t) < n] +
                     [f'{t} has {self.count_publishers(t)}/{n} publishers'
                      for t, n in pubs if self.count_publishers(t) < n])
 
