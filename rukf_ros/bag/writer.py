@@ -6,12 +6,13 @@ Layout and records follow rosbag2 Jazzy's MCAP storage: profile ``ros2``; one sc
 message with ``log_time`` = receive time and ``publish_time`` = send time; files
 ``<bag name>_<i>.mcap``; at close a ``rosbag2`` metadata record and the summary section.
 
-Durability: messages go into small chunks that are closed, flushed and fsync'ed every
-``flush_interval`` seconds (and whenever a chunk is full), so a SIGKILL or power loss costs at most the
-chunk being filled. ``metadata.yaml`` is written when the bag opens (topics, zero counts), on every file
+Durability: messages go into small chunks that are closed and written out every ``flush_interval``
+seconds (and whenever a chunk is full), then fsync'ed by a background thread, so a SIGKILL costs at
+most the chunk being filled, power loss at most that and the one being synced. ``metadata.yaml`` is written when the bag opens (topics, zero counts), on every file
 split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
 """
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,52 @@ from .types import message_definition, type_hash as jazzy_type_hash
 
 COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
+
+
+class _BackgroundSync:
+    """fsync a file descriptor in a worker thread; requests made while one runs fold into the next."""
+
+    def __init__(self):
+        self._cv = threading.Condition()
+        self._fd: Optional[int] = None
+        self._busy = False
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name='bag-fsync', daemon=True)
+        self._thread.start()
+
+    def request(self, fd: int):
+        with self._cv:
+            self._fd = fd
+            self._cv.notify_all()
+
+    def wait(self):
+        """Return once no fsync is pending or running."""
+        with self._cv:
+            while self._fd is not None or self._busy:
+                self._cv.wait()
+
+    def stop(self):
+        self.wait()
+        with self._cv:
+            self._stopping = True
+            self._cv.notify_all()
+        self._thread.join(timeout=5)
+
+    def _run(self):
+        while True:
+            with self._cv:
+                while self._fd is None and not self._stopping:
+                    self._cv.wait()
+                if self._stopping and self._fd is None:
+                    return
+                fd, self._fd, self._busy = self._fd, None, True
+            try:
+                os.fsync(fd)
+            except OSError:
+                pass   # the file went away (closed after a split); the next request covers the new one
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()
 
 
 @dataclass
@@ -77,6 +124,7 @@ class BagWriter:
         self._last_flush = clock()
         self.flushes = 0   # completed flushes: everything written before one is on disk
         self._closed = False
+        self._syncer = _BackgroundSync()
         self._open_file()
 
     # -- topics and messages --------------------------------------------------------------------------
@@ -134,11 +182,13 @@ class BagWriter:
             self.flush()
 
     def flush(self):
-        """Close the open chunk and push it to disk."""
+        """Close the open chunk and hand it to the OS (a killed process loses nothing after this); the
+        fsync that makes it survive power loss runs in a background thread, because on a busy disk it
+        can stall for 100 ms and more, longer than the publishers' queues last at 1 kHz."""
         self._check_open()
         self._mcap.flush()
         if self._fsync:
-            os.fsync(self._stream.fileno())
+            self._syncer.request(self._stream.fileno())
         self._last_flush = self._clock()
         self.flushes += 1
 
@@ -149,6 +199,7 @@ class BagWriter:
         self.metadata.custom_data.pop('rukf_ros.state', None)
         self._finish_file()
         self._closed = True
+        self._syncer.stop()
         md.write(self.path, self.metadata)
 
     @property
@@ -196,6 +247,7 @@ class BagWriter:
             metadata={'offered_qos_profiles': qos_text, 'topic_type_hash': rec.type_description_hash})
 
     def _finish_file(self):
+        self._syncer.wait()   # no background fsync may touch the file once it is closed
         self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
             self.metadata.to_yaml()['rosbag2_bagfile_information'], sort_keys=False)})
         self._mcap.finish()
