@@ -114,7 +114,8 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     the settings before any ROS entity exists."""
     reader = BagReader(bag)
     chosen = select_topics(reader, settings)
-    total = sum(reader.metadata.topic(t).message_count for t in chosen)
+    # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
+    total = sum(1 for _ in reader.messages(chosen))
 
     import rclpy
     from rclpy.duration import Duration
