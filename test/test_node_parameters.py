@@ -1,7 +1,6 @@
 """Parameter declaration and validation shared by the nodes: descriptors, start-up rejection,
 runtime ``set_parameters`` (direct and through the ROS service), config files."""
 import subprocess
-import sys
 
 import pytest
 import yaml

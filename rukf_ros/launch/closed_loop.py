@@ -21,7 +21,6 @@ import argparse
 import importlib.util
 import json
 import math
-import os
 import signal
 import sys
 import threading

@@ -31,7 +31,7 @@ from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEs
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, joint_state, read_joint
-from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
+from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import GraphNode, run_node
 
