@@ -27,7 +27,7 @@ import numpy as np
 from . import validation
 from .filter_base import UnscentedFilterBase
 from .gaussian import GaussianEstimate, WindowEstimate
-from .linalg import cholesky_solve, solve_lower
+from .linalg import solve_lower
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -54,15 +54,12 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
         n, h = self.n, self.horizon
-        # Open chains, oldest first: chain c predicts the window of sample k + c (after this step's k).
-        # Each holds its predicted window so far in buffers (nh,) and (nh, nh), valid up to its length
-        # (blocks beyond are scratch, so a rejected step that wrote there changed nothing); the heads
-        # are the newest block's mean (C, n) and covariance (C, n, n), stacked for the batched transition.
-        self._chain_means = []
-        self._chain_covs = []
-        self._chain_lengths = []
-        self._head_means = np.empty((0, n))
-        self._head_covs = np.empty((0, n, n))
+        # Open chains, oldest first; chain c will be the window prior c samples from now. All are held in
+        # one stack, right-aligned: chain c's predicted window so far (oldest block first) fills the last
+        # L_c blocks of means (C, nh) and covs (C, nh, nh); the rest is zero. The right alignment puts
+        # every chain's newest block at the same place, so one batched operation extends all of them.
+        self._chain_means = np.zeros((0, n * h))
+        self._chain_covs = np.zeros((0, n * h, n * h))
         self._measurements = np.zeros((h, self.p))
         self._length = 0
         self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
@@ -74,21 +71,17 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         """
         return self._window
 
-    def _factor_heads(self, covs, lengths, chain_covs):
-        """Cholesky factors (C, n, n) of the chains' newest blocks (C, n, n), repairing (and counting) any
-        that lost positive definiteness; a repaired block is written back into its chain's window."""
+    def _factor_heads(self, covs):
+        """Cholesky factors (C, n, n) of the chains' newest blocks (C, n, n); repairs (and counts) any that
+        lost positive definiteness. Returns ``(covs_used, factors)``."""
         try:
-            return np.linalg.cholesky(covs)                  # reads the lower triangles, like dpotrf
+            return covs, np.linalg.cholesky(covs)            # reads the lower triangles, like dpotrf
         except np.linalg.LinAlgError:
             pass
-        n = self.n
-        factors = np.empty_like(covs)
+        covs_used, factors = covs.copy(), np.empty_like(covs)
         for c in range(covs.shape[0]):
-            used, factors[c] = self._factor(covs[c])
-            if used is not covs[c] and lengths[c] > 0:   # the window keeps the matrix actually used
-                last = slice((lengths[c] - 1) * n, lengths[c] * n)
-                chain_covs[c][last, last] = used
-        return factors
+            covs_used[c], factors[c] = self._factor(covs[c])
+        return covs_used, factors
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
@@ -107,13 +100,11 @@ class RecedingHorizonUKF(UnscentedFilterBase):
 
         # Time update: a new chain starts from the current filtered estimate (it will be the window prior
         # h - 1 samples from now); every open chain takes the transition into this sample.
-        chain_means = self._chain_means + [np.empty(n * h)]
-        chain_covs = self._chain_covs + [np.empty((n * h, n * h))]
-        lengths = self._chain_lengths + [0]
-        chains = len(lengths)
-        heads_mean = np.concatenate((self._head_means, self._mean[None]))      # (C, n)
-        heads_cov = np.concatenate((self._head_covs, self._cov[None]))         # (C, n, n)
-        factors = self._factor_heads(heads_cov, lengths, chain_covs)
+        old_means, old_covs = self._chain_means, self._chain_covs                # (C-1, nh), (C-1, nh, nh)
+        chains = old_means.shape[0] + 1
+        heads_mean = np.concatenate((old_means[:, -n:], self._mean[None]))     # newest blocks, (C, n)
+        heads_cov = np.concatenate((old_covs[:, -n:, -n:], self._cov[None]))   # (C, n, n)
+        heads_cov_used, factors = self._factor_heads(heads_cov)
         spreads = points.spread(factors)                                       # (C, n, m)
         # One fx call for all chains: (C, n, m) -> (n, C m) -> fx -> (C, n, m).
         sigma = (heads_mean[:, :, None] + spreads).transpose(1, 0, 2).reshape(n, chains * m)
@@ -121,24 +112,27 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         means_next = images @ wm                                               # (C, n)
         dev = images - means_next[:, :, None]
         dev_weighted = dev * wc
-        covs_next = dev_weighted @ dev.transpose(0, 2, 1) + process_cov       # (C, n, n)
-        cross = spreads @ dev_weighted.transpose(0, 2, 1)                      # cov(x[i-1], x[i]), (C, n, n)
-        for c in range(chains):
-            length, M, S = lengths[c], chain_means[c], chain_covs[c]
-            block = slice(length * n, (length + 1) * n)
-            if length > 0:
-                # Regression gain transposed, A^T = S[i-1,i-1]^-1 C; S[j, i] = S[j, i-1] A^T for j < i.
-                gain_t = cholesky_solve(factors[c], cross[c])
-                new_cross = S[:length * n, (length - 1) * n:length * n] @ gain_t
-                S[:length * n, block] = new_cross
-                S[block, :length * n] = new_cross.T
-            # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
-            S[block, block] = covs_next[c]
-            M[block] = means_next[c]
-        # The oldest chain is this sample's window prior.
-        length = lengths[0] + 1
-        M = chain_means[0][:n * length]
-        S = chain_covs[0][:n * length, :n * length]
+        # Each chain one block longer: shift its window one block left, append the new block.
+        chain_means = np.zeros((chains, n * h))
+        chain_covs = np.zeros((chains, n * h, n * h))
+        chain_means[:-1, :-n] = old_means[:, n:]
+        chain_covs[:-1, :-n, :-n] = old_covs[:, n:, n:]
+        if chains > 1:
+            if heads_cov_used is not heads_cov:  # repaired: the window keeps the matrix actually used
+                chain_covs[:-1, -2 * n:-n, -2 * n:-n] = heads_cov_used[:-1]
+            # Regression on the previous block: C = cov(x[i-1], x[i]), A^T = S[i-1,i-1]^-1 C, and the
+            # new block's cross-covariances S[i, j] = A S[i-1, j] for all earlier blocks j at once.
+            cross = spreads[:-1] @ dev_weighted[:-1].transpose(0, 2, 1)       # (C-1, n, n)
+            gain = np.linalg.solve(heads_cov_used[:-1], cross).transpose(0, 2, 1)    # A, (C-1, n, n)
+            chain_covs[:-1, -n:, :-n] = gain @ chain_covs[:-1, -2 * n:-n, :-n]
+            chain_covs[:-1, :-n, -n:] = chain_covs[:-1, -n:, :-n].transpose(0, 2, 1)
+        # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
+        chain_covs[:, -n:, -n:] = dev_weighted @ dev.transpose(0, 2, 1) + process_cov
+        chain_means[:, -n:] = means_next
+        # The oldest chain is this sample's window prior: L = min(k, h) blocks.
+        length = min(self._length + 1, h)
+        M = chain_means[0, -n * length:]
+        S = chain_covs[0, -n * length:, -n * length:]
 
         # Measurement update of the whole window (paper eq. 27).
         joint = self._joint_points[length - 1]
@@ -167,18 +161,14 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         window_cov = S - gain_root.T @ gain_root
         window_cov = 0.5 * (window_cov + window_cov.T)
 
-        # Commit (nothing above changed the filter's state): every chain is one transition longer; the
-        # complete one (length h) is retired.
+        # Commit (nothing above changed the filter's state).
         filtered_mean = window_mean[-n:].copy()
         filtered_cov = window_cov[-n:, -n:].copy()
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
         self._commit(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest)
-        first = 1 if length == h else 0
+        first = 1 if length == h else 0                       # the complete chain is retired
         self._chain_means = chain_means[first:]
         self._chain_covs = chain_covs[first:]
-        self._chain_lengths = [length + 1 for length in lengths[first:]]
-        self._head_means = means_next[first:]
-        self._head_covs = covs_next[first:]
         self._measurements = measurements
         self._length = length
         window_means = window_mean.reshape(length, n)
