@@ -15,6 +15,7 @@ Durability (:class:`rukf_ros.bag.writer.BagWriter`): chunks are flushed and fsyn
 the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the per-topic ``received`` counts.
 """
 import importlib
+import struct
 import time
 from datetime import datetime
 from typing import Dict, List, Optional
@@ -115,6 +116,7 @@ class Recorder(GraphNode):
         self._active = []   # (topic, topic id, subscription)
         self._node_clock = self.get_clock()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._sim_now = 0   # newest recorded /clock (ns)
         self._discover()
         # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
         self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
@@ -186,12 +188,23 @@ class Recorder(GraphNode):
             self._write_batch(batch)
 
     def _write_batch(self, batch):
-        # Receive time: simulated time when on sim time (the node clock), else the DDS receive time.
-        now = self._node_clock.now().nanoseconds if self._sim_time else None
+        """Write messages in receive order. Receive time on simulated time is the newest /clock
+        received before the message (when /clock is recorded: the node clock is only updated between
+        batches, so it lags), else the node clock; on wall time it is the DDS receive time."""
         write = self.writer.write
         received = self.counters.received
+        clock_id = self._topic_ids.get('/clock')
+        if self._sim_time and clock_id is None:
+            now = self._node_clock.now().nanoseconds
         for received_ns, topic_id, topic, data, source_ns in batch:
-            write(topic_id, now if now is not None else (received_ns or time.time_ns()), data, source_ns)
+            if self._sim_time:
+                if topic_id == clock_id and len(data) >= 12:
+                    sec, nsec = struct.unpack_from('<iI', data, 4)
+                    self._sim_now = max(self._sim_now, sec * 1_000_000_000 + nsec)
+                log_time = self._sim_now if clock_id is not None else now
+            else:
+                log_time = received_ns or time.time_ns()
+            write(topic_id, log_time, data, source_ns)
             received[topic] += 1
 
     def run(self, executor, stop):
