@@ -31,6 +31,7 @@ DEFAULT_DEPTH = 100
 class PlaySettings:
     rate: float = 1.0
     loop: bool = False
+    passes: int = 0          # with loop: stop after this many passes (0 = until interrupted)
     topics: Optional[Sequence[str]] = None       # None: every topic but /clock
     remap: Dict[str, str] = field(default_factory=dict)
     publish_clock: bool = True
@@ -224,7 +225,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                 if progress is not None and done % 1000 == 0:
                     progress(done, total * (result.loops + 1))
             result.loops += 1
-            if not settings.loop:
+            if not settings.loop or (settings.passes and result.loops >= settings.passes):
                 break
         # Let the last answers arrive.
         deadline = time.monotonic() + (0.3 if settings.lock_step else 0.05)
