@@ -86,12 +86,15 @@ def test_metrics_on_synthetic_trace():
     assert s['alpha_std_last_period'][0] == pytest.approx(0.01 / np.sqrt(2), rel=1e-3)
     assert s['alpha_period_repeatability'][0] == pytest.approx(0.0, abs=1e-9)
     assert s['alpha_settling_time'][1] == pytest.approx(70.0, abs=0.011)
+    assert s['alpha_settling_time'][0] == 0.0          # a periodic pattern from the start is settled
     assert s['friction_rms_error'] == pytest.approx(0.05)
     assert s['alpha_initial_error'] == pytest.approx([0.15, 0.1, 0.01])
 
 
 def test_settling_time_edge_cases():
     t = np.linspace(0, 10, 101)
+    late_pattern = np.where(t < 4.0, 1.0, 0.3 + 0.05 * np.sin(2 * np.pi * t))   # pattern from t = 4 s
+    assert settling_time(t, late_pattern, 5.0, 0.1, 0.01) == pytest.approx(4.0)
     assert np.isnan(settling_time(t, np.ones_like(t), 12.0, 0.1, 0.01))     # run too short to judge
     assert settling_time(t, np.ones_like(t), 2.0, 0.1, 0.01) == 0.0        # never leaves the band
 

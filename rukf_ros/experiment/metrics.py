@@ -14,8 +14,8 @@ Definitions (all RMS over samples):
 - ``friction_rms_error``: estimated minus true friction torque after ``burn_in``;
 - ``alpha_period_repeatability``: RMS of ``hat alpha_i(t) - hat alpha_i(t - 50 s)`` over the last period,
   divided by the estimate's std over that period (<< 1: the pattern repeats every 50 s);
-- ``alpha_settling_time``: first time after which ``hat alpha_i`` stays within ``SETTLING_BAND`` (relative,
-  with an absolute floor) of its mean over the last 100 s.
+- ``alpha_settling_time``: first time after which ``hat alpha_i`` stays inside the range it covers over
+  the last 100 s, widened by ``SETTLING_BAND`` of that range (at least ``SETTLING_FLOOR``) on each side.
 """
 import numpy as np
 
@@ -36,19 +36,20 @@ def low_velocity_mask(t, envelope_hz: float, threshold: float = LOW_VELOCITY_ENV
 
 
 def settling_time(t, x, final_window: float, band_rel: float, band_floor: float) -> float:
-    """First time after which ``x`` stays within the band around its mean over the last ``final_window``
-    seconds; ``nan`` if the run is not longer than that window, ``t[0]`` if it never leaves the band."""
+    """First time after which ``x`` stays inside the range it occupies over the last ``final_window``
+    seconds, widened by ``band_rel`` of that range and at least ``band_floor`` on each side. A constant
+    final value gives an ordinary settling band; a periodic pattern counts as settled once the pattern
+    is established. ``nan`` if the run is not longer than the window; ``t[0]`` if ``x`` never leaves."""
     t, x = np.asarray(t), np.asarray(x)
-    tail = t >= t[-1] - final_window
     if t[-1] - t[0] <= final_window:
         return float('nan')
-    final = float(np.mean(x[tail]))
-    band = max(band_rel * abs(final), band_floor)
-    outside = np.nonzero(np.abs(x - final) > band)[0]
+    tail = x[t >= t[-1] - final_window]
+    low, high = float(np.min(tail)), float(np.max(tail))
+    margin = max(band_rel * (high - low), band_floor)
+    outside = np.nonzero((x < low - margin) | (x > high + margin))[0]
     if outside.size == 0:
         return float(t[0])
-    last = outside[-1]
-    return float(t[min(last + 1, len(t) - 1)])
+    return float(t[min(outside[-1] + 1, len(t) - 1)])
 
 
 def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float = 0.01,
