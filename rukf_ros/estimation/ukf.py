@@ -3,6 +3,7 @@
 Each step predicts through ``fx`` and then redraws sigma points of the prediction for ``hx``, so the
 process noise ``Q`` enters the innovation covariance; this is the UKF the RUKF reduces to for h = 1.
 """
+import numpy as np
 
 from .filter_base import UnscentedFilterBase
 from .gaussian import GaussianEstimate
@@ -45,13 +46,14 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         y_pred = obs @ wm
         dev_y = obs - y_pred[:, None]
         dev_y_weighted = dev_y * wc
-        cov_xy = spread @ dev_y_weighted.T                                # (n, p)
+        cov_yx = dev_y_weighted @ spread.T                                # P_yx, (p, n)
         _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._R)
         innovation = y - y_pred
-        white_innovation = solve_lower(factor_yy, innovation)            # L_yy^-1 e, (p,)
+        # One triangular solve gives both the gain root L_yy^-1 P_yx (p, n) and L_yy^-1 e (p,).
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
         nis = float(white_innovation @ white_innovation)
         self._gate(nis)
-        gain_root = solve_lower(factor_yy, cov_xy.T)                      # L_yy^-1 P_yx, (p, n)
         mean = mean_pred + gain_root.T @ white_innovation
         cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
         cov = 0.5 * (cov + cov.T)
