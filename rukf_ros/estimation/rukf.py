@@ -74,6 +74,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     def _factor_heads(self, covs):
         """Cholesky factors (C, n, n) of the chains' newest blocks (C, n, n); repairs (and counts) any that
         lost positive definiteness. Returns ``(covs_used, factors)``."""
+        if covs.shape[0] == 1:  # one chain (h = 1): the plain LAPACK call is cheaper
+            used, factor = self._factor(covs[0])
+            return (covs if used is covs[0] else used[None]), factor[None]
         try:
             return covs, np.linalg.cholesky(covs)            # reads the lower triangles, like dpotrf
         except np.linalg.LinAlgError:
@@ -102,8 +105,11 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # h - 1 samples from now); every open chain takes the transition into this sample.
         old_means, old_covs = self._chain_means, self._chain_covs                # (C-1, nh), (C-1, nh, nh)
         chains = old_means.shape[0] + 1
-        heads_mean = np.concatenate((old_means[:, -n:], self._mean[None]))     # newest blocks, (C, n)
-        heads_cov = np.concatenate((old_covs[:, -n:, -n:], self._cov[None]))   # (C, n, n)
+        if chains > 1:
+            heads_mean = np.concatenate((old_means[:, -n:], self._mean[None]))  # newest blocks, (C, n)
+            heads_cov = np.concatenate((old_covs[:, -n:, -n:], self._cov[None]))  # (C, n, n)
+        else:
+            heads_mean, heads_cov = self._mean[None], self._cov[None]
         heads_cov_used, factors = self._factor_heads(heads_cov)
         spreads = points.spread(factors)                                       # (C, n, m)
         # One fx call for all chains: (C, n, m) -> (n, C m) -> fx -> (C, n, m).
@@ -115,9 +121,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # Each chain one block longer: shift its window one block left, append the new block.
         chain_means = np.zeros((chains, n * h))
         chain_covs = np.zeros((chains, n * h, n * h))
-        chain_means[:-1, :-n] = old_means[:, n:]
-        chain_covs[:-1, :-n, :-n] = old_covs[:, n:, n:]
         if chains > 1:
+            chain_means[:-1, :-n] = old_means[:, n:]
+            chain_covs[:-1, :-n, :-n] = old_covs[:, n:, n:]
             if heads_cov_used is not heads_cov:  # repaired: the window keeps the matrix actually used
                 chain_covs[:-1, -2 * n:-n, -2 * n:-n] = heads_cov_used[:-1]
             # Regression on the previous block: C = cov(x[i-1], x[i]), A^T = S[i-1,i-1]^-1 C, and the
