@@ -30,6 +30,15 @@ def _lost(summary: dict) -> int:
     return summary['lost_total']
 
 
+def _cpu(summary: dict) -> str:
+    """CPU time (user + system, whole process life) per simulated 1 ms sample, per node."""
+    samples = round((summary['duration_sim'] or 0) * 1000)
+    cpu = {n: c for n, c in (summary.get('cpu_seconds') or {}).items() if c is not None}
+    if not samples or not cpu:
+        return 'n/a'
+    return ', '.join(f'{n} {c / samples * 1e3:.2f} ms' for n, c in cpu.items())
+
+
 def run(quick: bool) -> None:
     real_time_seconds = 5.0 if quick else 30.0
     sim_seconds = 3.0 if quick else 20.0
@@ -48,10 +57,11 @@ def run(quick: bool) -> None:
         print(f'{"samples missed by the estimator":34s} {s["samples_missed_by_estimator"] or 0:10d}')
         print(f'{"late torque commands":34s} {s["late_commands"] or 0:10d}')
         print(f'{"tracking RMS":34s} {s["tracking_rms"]:10.5f} rad')
+        print(f'{"CPU per sample":34s} {_cpu(s)}')
 
         print(f'\n### as fast as possible: lock-step on simulated time, {sim_seconds:g} s simulated')
         print(f'{"estimator":12s} {"wall s":>8s} {"real-time factor":>17s} {"lost":>6s} '
-              f'{"tracking RMS":>13s}')
+              f'{"tracking RMS":>13s}   CPU per sample')
         factors = {}
         for label, extra in (('rukf h=4', ['--estimator', 'rukf', '--horizon', '4']),
                              ('ukf', ['--estimator', 'ukf'])):
@@ -59,7 +69,7 @@ def run(quick: bool) -> None:
                       str(sim_seconds), *extra)
             factors[label] = s['real_time_factor_achieved'] or 0.0
             print(f'{label:12s} {s["wall_time"]:8.1f} {factors[label]:17.2f} {_lost(s):6d} '
-                  f'{s["tracking_rms"]:13.5f}')
+                  f'{s["tracking_rms"]:13.5f}   {_cpu(s)}')
         if factors.get('ukf'):
             print(f'ratio rukf/ukf real-time factor: {factors["rukf h=4"] / factors["ukf"]:.2f}'
                   '   (target: rukf > 1.0 on its own)')
