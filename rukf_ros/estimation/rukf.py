@@ -54,7 +54,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
         n, h = self.n, self.horizon
-        # Open chains, oldest first; chain c will be the window prior c samples from now. All are held in
+        # Open chains, oldest first; chain c becomes the window prior c + 1 samples from now. All are held in
         # one stack, right-aligned: chain c's predicted window so far (oldest block first) fills the last
         # L_c blocks of means (C, nh) and covs (C, nh, nh); the rest is zero. The right alignment puts
         # every chain's newest block at the same place, so one batched operation extends all of them.
@@ -129,6 +129,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             # Regression on the previous block: C = cov(x[i-1], x[i]), A^T = S[i-1,i-1]^-1 C, and the
             # new block's cross-covariances S[i, j] = A S[i-1, j] for all earlier blocks j at once.
             cross = spreads[:-1] @ dev_weighted[:-1].transpose(0, 2, 1)       # (C-1, n, n)
+            # (one batched LU solve on the blocks, symmetric to rounding: cheaper than C-1 Cholesky solves)
             gain = np.linalg.solve(heads_cov_used[:-1], cross).transpose(0, 2, 1)    # A, (C-1, n, n)
             chain_covs[:-1, -n:, :-n] = gain @ chain_covs[:-1, -2 * n:-n, :-n]
             chain_covs[:-1, :-n, -n:] = chain_covs[:-1, -n:, :-n].transpose(0, 2, 1)
