@@ -16,6 +16,7 @@ motor_sim:
     counts_per_rev: 4096
     initial_theta: 0.0
     initial_omega: 0.0
+    max_torque: 50.0             # N m, actuator limit: larger commands are clamped (and counted)
     disturbance_std: 0.005       # N m, white torque disturbance held over each sample
     seed: 0
     wait_for_subscribers: []     # e.g. ["/motor/encoder:2"]; the closed-loop runner fills these in

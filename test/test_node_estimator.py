@@ -276,3 +276,12 @@ def test_runtime_noise_change_and_rejections(harness_factory, ros_context):
         EstimatorNode(context=ros_context, parameter_overrides=overrides(horizon=0))
     with pytest.raises(ParameterError, match='estimator'):
         EstimatorNode(context=ros_context, parameter_overrides=overrides(estimator='kalman'))
+
+
+def test_absurd_but_finite_values_never_leak_non_finite_output(harness_factory):
+    h = harness_factory()
+    h.send(encoder_msg(0.0, 0.0))
+    h.send(encoder_msg(0.001, 1e300), torque=torque_msg(0.0, 1e300), expect_estimate=False)
+    h.send(encoder_msg(0.002, 0.0), torque=torque_msg(0.001, 0.0))
+    assert all(finite_message(m) for m in h.estimates + h.friction)
+    assert h.node.counters.dropped_total() >= 1 and h.node.resets >= 1

@@ -99,26 +99,32 @@ def test_missing_and_bad_commands_hold_the_last_torque_and_are_counted(ros_conte
             return joint_state(s, ['other_joint'], effort=[5.0])
         if k == 4:
             return joint_state(s, ['motor_joint', 'x'], effort=[5.0])
+        if k == 6:
+            return joint_state(s, ['motor_joint'], effort=[-1e300])   # clamped to max_torque
         return None  # k = 5: no answer at all
 
-    sim = _sim(ros_context, duration=0.007, command_timeout=0.2,
+    sim = _sim(ros_context, duration=0.008, command_timeout=0.2, max_torque=2.0,
                wait_for_subscribers=['/motor/encoder:1'])
     probe, _, encoder, truth, _ = _answering_probe(ros_context, sim, answer)
     try:
         _run(probe, sim)
-        assert probe.spin_until(lambda: len(truth) == 7)
+        assert probe.spin_until(lambda: len(truth) == 8)
         dropped = sim.counters.dropped
         assert dropped[f'{topics.TORQUE_COMMAND}:non_finite'] == 1
         assert dropped[f'{topics.TORQUE_COMMAND}:empty'] == 1
         assert dropped[f'{topics.TORQUE_COMMAND}:unknown_joint'] == 1
         assert dropped[f'{topics.TORQUE_COMMAND}:mismatched_arrays'] == 1
         assert sim.late_commands == 5      # samples 1..5 went on without their own command
-        assert sim.torque == 0.9           # held from sample 0
+        assert sim.clamped_commands == 1 and sim.torque == -2.0
         plant = MotorPlant(MotorParameters(), substep=1e-4)
         for _ in range(6):
-            plant.advance(0.9, DT)
-        np.testing.assert_allclose([truth[-1].position[0], truth[-1].velocity[0]], plant.state,
+            plant.advance(0.9, DT)         # held from sample 0
+        np.testing.assert_allclose([truth[6].position[0], truth[6].velocity[0]], plant.state,
                                    atol=1e-12)
+        plant.advance(-2.0, DT)            # sample 6's command, clamped
+        np.testing.assert_allclose([truth[7].position[0], truth[7].velocity[0]], plant.state,
+                                   atol=1e-12)
+        assert all(np.isfinite(m.position[0]) for m in encoder)
     finally:
         probe.close()
 

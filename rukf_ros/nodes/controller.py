@@ -132,6 +132,7 @@ class ControllerNode(GraphNode):
         self.mode_engaged = {MODE_NO_COMPENSATION: 0, MODE_ZERO_TORQUE: 0}
         self.watchdog_commands = 0
         self.saturated = 0
+        self.law_errors = 0
         self.restarts = 0
         self.last_torque = 0.0
         self.wall_last_input: Optional[float] = None
@@ -253,9 +254,14 @@ class ControllerNode(GraphNode):
             torque = 0.0
         else:
             law = self.law if mode == MODE_NORMAL else self.law_without_compensation
-            output = law.torque(theta_r, omega_r, alpha_r, theta, omega, self.alpha_hat)
-            torque = output.torque
-            self.saturated += int(output.saturated)
+            try:
+                output = law.torque(theta_r, omega_r, alpha_r, theta, omega, self.alpha_hat)
+                torque = output.torque
+                self.saturated += int(output.saturated)
+            except ValueError as exc:   # inputs are checked on arrival; this is a last resort
+                self.law_errors += 1
+                self.get_logger().error(f'control law refused its inputs ({exc}): zero torque')
+                torque = 0.0
         if not math.isfinite(torque):   # cannot happen with finite inputs; never send it anyway
             torque = 0.0
         self.last_torque = torque
@@ -303,6 +309,7 @@ class ControllerNode(GraphNode):
             'watchdog_commands': self.watchdog_commands,
             'alpha_unmatched': self.alpha_unmatched,
             'saturated_commands': self.saturated,
+            'law_errors': self.law_errors,
             'reference_restarts': self.restarts,
             'dropped_total': self.counters.dropped_total(),
         }

@@ -65,6 +65,9 @@ PARAMETERS = (
                   maximum=1 << 30),
     ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity (rad/s)', minimum=-1e4, maximum=1e4),
+    ParameterSpec('max_torque', 50.0, 'actuator limit (N m): larger commands are clamped to it '
+                  '(and counted), so a wild command cannot blow the simulation up', positive=True,
+                  maximum=1e6, runtime=True),
     ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample '
                   '(N m)', minimum=0.0, maximum=100.0, runtime=True),
     ParameterSpec('seed', 0, 'seed of the disturbance and of the encoder grid offset', minimum=0,
@@ -137,6 +140,7 @@ class MotorSimNode(GraphNode):
         self.sample = -1                # index of the last sample published
         self.sample_stamp_ns = None
         self.late_commands = 0
+        self.clamped_commands = 0
         self.overruns = 0
         self.pacing_changed = threading.Event()
         self.wall_started = None
@@ -157,6 +161,10 @@ class MotorSimNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
             return
+        limit = self.params['max_torque']
+        if abs(effort) > limit:
+            self.clamped_commands += 1
+            effort = math.copysign(limit, effort)
         self.torque, self.torque_stamp_ns = effort, stamp
 
     def _publish_sample(self, k: int, stamp_ns: int) -> None:
@@ -297,6 +305,7 @@ class MotorSimNode(GraphNode):
             'real_time_factor_achieved': sim / wall if wall > 0 else 0.0,
             'real_time_factor': self.params['real_time_factor'],
             'late_commands': self.late_commands,
+            'clamped_commands': self.clamped_commands,
             'overruns': self.overruns,
             'torque': self.torque,
             'commands_dropped': self.counters.dropped_total(),
@@ -308,6 +317,7 @@ class MotorSimNode(GraphNode):
         samples = self.sample + 1
         return self.counters.as_dict(
             self.get_name(), samples=samples, late_commands=self.late_commands,
+            clamped_commands=self.clamped_commands,
             overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
             truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),
                    'omega_s': self.params['omega_s']})

@@ -271,9 +271,14 @@ class EstimatorNode(GraphNode):
         if self.epoch_ns is None:
             self.epoch_ns = stamp
         try:
-            estimate = self.estimator.step((stamp - self.epoch_ns) * 1e-9, angle, torque)
+            with np.errstate(all='ignore'):   # overflow shows up as a non-finite estimate below
+                estimate = self.estimator.step((stamp - self.epoch_ns) * 1e-9, angle, torque)
         except ValueError:
             self.counters.drop(topics.ENCODER, 'rejected_by_filter')
+            return
+        except Exception as exc:  # a message must never take the node down
+            self.counters.drop(topics.ENCODER, 'filter_error')
+            self._reset(f'filter error ({type(exc).__name__}: {exc})')
             return
         values = (estimate.theta, estimate.omega, estimate.friction_torque, estimate.theta_std,
                   estimate.omega_std, estimate.friction_std, *estimate.alpha, *estimate.alpha_std)
