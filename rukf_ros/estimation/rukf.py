@@ -49,7 +49,8 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # Joint sigma sets, one per window length (weights depend on the dimension nL).
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
                               for length in range(1, h + 1)]
-        self._joint_R = np.kron(np.eye(h), self._R)
+        # R^a = blockdiag(R) for each window length L, (pL, pL).
+        self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
 
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
@@ -131,8 +132,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             cross = spreads[:-1] @ dev_weighted[:-1].transpose(0, 2, 1)       # (C-1, n, n)
             # (one batched LU solve on the blocks, symmetric to rounding: cheaper than C-1 Cholesky solves)
             gain = np.linalg.solve(heads_cov_used[:-1], cross).transpose(0, 2, 1)    # A, (C-1, n, n)
-            chain_covs[:-1, -n:, :-n] = gain @ chain_covs[:-1, -2 * n:-n, :-n]
-            chain_covs[:-1, :-n, -n:] = chain_covs[:-1, -n:, :-n].transpose(0, 2, 1)
+            new_rows = gain @ chain_covs[:-1, -2 * n:-n, :-n]                   # S[i, j], j < i
+            chain_covs[:-1, -n:, :-n] = new_rows
+            chain_covs[:-1, :-n, -n:] = new_rows.transpose(0, 2, 1)  # (from the fresh array: 2x cheaper)
         # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
         chain_covs[:, -n:, -n:] = dev_weighted @ dev.transpose(0, 2, 1) + process_cov
         chain_means[:, -n:] = means_next
@@ -154,7 +156,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         dev_y = obs - y_pred[:, None]
         dev_y_weighted = dev_y * joint.wc
         cov_yx = dev_y_weighted @ spread.T                                     # P_yx, (pL, nL)
-        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[:length * p, :length * p])
+        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[length - 1])
         measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
         innovation = measurements[h - length:].reshape(-1) - y_pred
         # One triangular solve gives both the gain root L_yy^-1 P_yx (pL, nL) and the whitened window
