@@ -100,15 +100,17 @@ def bench_recorder(seconds: float, work: Path):
         return
     summary = json.loads(summary_path.read_text())
     to_recorder = [m for m in summary.get('messages', []) if m.get('subscriber') == 'recorder']
-    lost = sum(m.get('lost', 0) for m in to_recorder)
+    lost = sum(max(0, m.get('published', 0) - m.get('received', 0)) for m in to_recorder)
     published = sum(m.get('published', 0) for m in to_recorder)
+    others = sum(max(0, m.get('published', 0) - m.get('received', 0)) for m in summary.get('messages', [])
+                 if m.get('subscriber') != 'recorder')
     counts = {t.name: t.message_count for t in md.load(out / 'bag').topics}
     cpu = summary.get('cpu_seconds', {})
     samples = seconds * 1000.0
     print(f'recorder, closed loop at 1 kHz real time for {seconds:.0f} s '
           f'(achieved real-time factor {summary.get("real_time_factor_achieved", float("nan")):.2f}): '
-          f'{published} counted messages published to it, {lost} lost; bag holds '
-          f'{sum(counts.values())} messages; exit code {done.returncode}')
+          f'{published} counted messages published to the recorder, {lost} lost by it '
+          f'({others} lost by other subscribers); bag holds {sum(counts.values())} messages')
     if cpu:
         per_sample = ', '.join(f'{node} {value / samples * 1e3:.3f} ms' for node, value in sorted(cpu.items()))
         print(f'  CPU per 1 ms sample (process total incl. start-up): {per_sample}')
