@@ -46,3 +46,5 @@ export PATH="$RUKF_VENV/bin:$PATH"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
+# The filters work on matrices of 5x5 to 80x80 at 1 kHz: OpenBLAS threads only cost wake-ups there.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
