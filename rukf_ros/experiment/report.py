@@ -415,7 +415,8 @@ def write_report(records, folder, elapsed=None, jobs=None) -> Path:
         '(bracketed for the biased basis, whose α has no true value to match); "std last 50 s" is the standard '
         'deviation of α̂ over the last envelope half-period; F̂_f error is F_f(ω̂; α̂) minus the friction torque '
         'the plant applies (including static friction while stuck), RMS over t ≥ 50 s; wall time is the '
-        'simulation loop of one run (one core, two runs in parallel).',
+        'simulation loop of one run (one core each, two runs in parallel, on a 2-core machine shared with other '
+        'jobs, so these are upper bounds; `python -m benchmarks.run closed_loop` measures the loop alone).',
         '',
         '## The paper\'s claims',
         '',
