@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rukf_ros.bag import joint_state_cdr as jsc
-from rukf_ros.bag.play import PlaySettings, live_differences, parse_remaps, play
+from rukf_ros.bag.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.replay import replay
 from rukf_ros.bag.synthetic import write_run
@@ -57,6 +57,22 @@ def test_remaps_parse_and_reject_bad_forms():
             parse_remaps([bad])
     with pytest.raises(ValueError, match='rate'):
         PlaySettings(rate=0.0)
+
+
+def test_lock_step_order_puts_each_sample_after_the_command_it_needs():
+    def enc(k):
+        return ('/motor/encoder', k * 10, jsc.encode(k * 1000, ['motor_joint'], [0.0]))
+
+    def cmd(k):
+        return ('/motor/torque_command', k * 10 + 5, jsc.encode(k * 1000, ['motor_joint'], effort=[1.0]))
+
+    # as recorded: command 1 arrived after samples 2 and 3, command 3 never
+    recorded = [enc(0), cmd(0), enc(1), enc(2), enc(3), cmd(1), cmd(2), enc(4)]
+    commanded = {0, 1000, 2000}
+    order = [(t.split('/')[-1], jsc.decode(d).stamp_ns // 1000)
+             for t, _, d in lock_step_order(iter(recorded), PlaySettings(lock_step=True), commanded)]
+    assert order == [('encoder', 0), ('torque_command', 0), ('encoder', 1), ('torque_command', 1),
+                     ('encoder', 2), ('torque_command', 2), ('encoder', 3), ('encoder', 4)]
 
 
 def test_play_sends_the_selected_topics_in_order_with_the_bags_clock(tmp_path):

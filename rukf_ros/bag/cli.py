@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--lock-step', action='store_true',
                    help='after each encoder sample wait for the live estimate stamped with it')
     p.add_argument('--encoder-topic', default='/motor/encoder')
+    p.add_argument('--torque-topic', default='/motor/torque_command',
+                   help='lock-step: each sample goes out after the command stamped with the previous one')
     p.add_argument('--estimate-topic', default='/rukf/state_estimate')
     p.add_argument('--lock-step-timeout', type=float, default=2.0,
                    help='seconds to wait for each estimate (default 2)')

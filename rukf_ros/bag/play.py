@@ -39,6 +39,7 @@ class PlaySettings:
     start_delay: float = 1.0
     lock_step: bool = False
     encoder_topic: str = '/motor/encoder'
+    torque_topic: str = '/motor/torque_command'
     estimate_topic: str = '/rukf/state_estimate'
     parameters_topic: str = '/rukf/friction_parameters'
     lock_step_timeout: float = 2.0
@@ -90,6 +91,8 @@ def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
         chosen = [n for n in names if n not in own_clock]
     if settings.lock_step:
         reader.require(settings.encoder_topic, JOINT_STATE)
+        if reader.metadata.topic(settings.torque_topic) is not None:
+            reader.require(settings.torque_topic, JOINT_STATE)
         if settings.encoder_topic not in chosen:
             raise BagError(reader.path, f'lock-step needs {settings.encoder_topic} among the played topics')
         outputs = set(ESTIMATOR_OUTPUTS) | {settings.estimate_topic, settings.parameters_topic}
@@ -97,6 +100,47 @@ def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
     if not chosen:
         raise BagError(reader.path, 'no topic left to play')
     return chosen
+
+
+def _stamp_of(data, reader, topic) -> int:
+    from . import joint_state_cdr as jsc
+    try:
+        return jsc.decode(data).stamp_ns
+    except ValueError as exc:
+        raise BagError(reader.path, f'a {topic} message does not decode as JointState: {exc}') from None
+
+
+def lock_step_order(messages, settings: PlaySettings, commanded: set):
+    """Reorder ``(topic, log_time, data)`` so that each encoder sample goes out after the torque
+    command stamped with the previous sample (when the bag has that command): the order the estimator
+    saw in the closed loop, which the recorder's receive order need not be."""
+    from collections import deque
+    from . import joint_state_cdr as jsc
+    previous = None          # stamp of the last sample let out
+    sent = set()
+    held = deque()
+
+    def ready():
+        return previous is None or previous not in commanded or previous in sent
+
+    for topic, log_time, data in messages:
+        if topic == settings.encoder_topic:
+            stamp = jsc.decode(data).stamp_ns
+            if held or not ready():
+                held.append((topic, log_time, bytes(data), stamp))
+                continue
+            previous = stamp
+            yield topic, log_time, data
+            continue
+        if topic == settings.torque_topic:
+            sent.add(jsc.decode(data).stamp_ns)
+        yield topic, log_time, data
+        while held and ready():
+            item = held.popleft()
+            previous = item[3]
+            yield item[:3]
+    for item in held:
+        yield item[:3]
 
 
 def _qos(record, depth=DEFAULT_DEPTH):
@@ -116,7 +160,13 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     reader = BagReader(bag)
     chosen = select_topics(reader, settings)
     # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
-    total = sum(1 for _ in reader.messages(chosen))
+    from . import joint_state_cdr as jsc
+    total = 0
+    commanded = set()
+    for topic, _, data in reader.messages(chosen):
+        total += 1
+        if settings.lock_step and topic == settings.torque_topic:
+            commanded.add(_stamp_of(data, reader, topic))
 
     import rclpy
     from rclpy.duration import Duration
@@ -125,8 +175,6 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     from builtin_interfaces.msg import Time
 
     from rukf_ros.nodes.recorder import message_class
-
-    from . import joint_state_cdr as jsc
 
     context = rclpy.Context()
     rclpy.init(args=['rukf-bag', *ros_args], context=context)
@@ -177,7 +225,10 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
             first_log = None
             last_clock = None
             pending = set()
-            for topic, log_time, data in reader.messages(chosen):
+            messages = reader.messages(chosen)
+            if settings.lock_step:
+                messages = lock_step_order(messages, settings, commanded)
+            for topic, log_time, data in messages:
                 if first_log is None:
                     first_log = log_time
                 if not settings.lock_step:
@@ -190,7 +241,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                             executor.spin_once(timeout_sec=min(left - 0.001, 0.05))
                         else:
                             time.sleep(left)
-                if clock_pub is not None and log_time != last_clock:
+                if clock_pub is not None and (last_clock is None or log_time > last_clock):
                     sec, nsec = divmod(log_time, 1_000_000_000)
                     clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
                     result.clock_published += 1
@@ -271,7 +322,8 @@ def main_play(args, progress_bar) -> int:
     settings = PlaySettings(rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
                             publish_clock=not args.no_clock, clock_topic=args.clock_topic,
                             start_delay=args.start_delay, lock_step=args.lock_step,
-                            encoder_topic=args.encoder_topic, estimate_topic=args.estimate_topic,
+                            encoder_topic=args.encoder_topic, torque_topic=args.torque_topic,
+                            estimate_topic=args.estimate_topic,
                             lock_step_timeout=args.lock_step_timeout, lock_step_settle=args.lock_step_settle)
     if args.record_estimates and not args.lock_step:
         raise ValueError('--record-estimates needs --lock-step')
