@@ -6,13 +6,17 @@ Topics are subscribed as serialized CDR (``raw=True``, nothing is deserialised) 
 up in the graph (checked every ``discovery_period``). The subscription's QoS follows what the
 publishers offer, as rosbag2 does: RELIABLE only if every publisher is reliable (else BEST_EFFORT),
 TRANSIENT_LOCAL only if every publisher is; KEEP_LAST ``queue_depth``. The bag stores each
-publisher's offered profile and the RIHS01 type hash the publisher advertised. Each message is written
-with ``log_time`` = receive time on this node's clock (simulated time with ``use_sim_time``) and
-``publish_time`` = the sender's source timestamp.
+publisher's offered profile and the RIHS01 type hash the publisher advertised.
 
-Durability (:class:`rukf_ros.bag.writer.BagWriter`): chunks are flushed and fsync'ed every
-``flush_interval`` s, so SIGKILL loses at most that much; SIGINT/SIGTERM drain what is queued, close
-the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the per-topic ``received`` counts.
+Messages are taken in batches (every ``batch_period``) straight from the subscriptions and written in
+DDS receive order, with ``log_time`` = receive time (with ``use_sim_time``: the newest ``/clock``
+received before the message; else the DDS receive time) and ``publish_time`` = the sender's
+timestamp.
+
+Durability (:class:`rukf_ros.bag.writer.BagWriter`): chunks are written out every ``flush_interval`` s
+and fsync'ed in the background, so SIGKILL loses at most that much; SIGINT/SIGTERM drain what is
+queued, close the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the per-topic
+``received`` counts.
 """
 import importlib
 import struct
@@ -40,8 +44,8 @@ PARAMETERS = (
     ParameterSpec('compression', 'zstd', 'MCAP chunk compression', choices=tuple(sorted(COMPRESSIONS))),
     ParameterSpec('chunk_size', 262144, 'bytes of messages per MCAP chunk', minimum=1024,
                   maximum=1 << 30),
-    ParameterSpec('flush_interval', 0.5, 'seconds between chunk flushes + fsync: the most a SIGKILL '
-                  'can lose', minimum=0.01, maximum=3600.0),
+    ParameterSpec('flush_interval', 0.5, 'seconds between chunk flushes (then fsync): the most a '
+                  'SIGKILL can lose', minimum=0.01, maximum=3600.0),
     ParameterSpec('max_bag_size', 0, 'split into a new .mcap file past this many bytes; 0 = never',
                   minimum=0, maximum=1 << 50),
     ParameterSpec('max_bag_duration', 0.0, 'split when a file spans this many seconds; 0 = never',
