@@ -38,8 +38,8 @@ class MerweScaledSigmaPoints:
         self.wc[0] = self.lambda_ / c + (1.0 - self.alpha ** 2 + self.beta)
         self.wm.flags.writeable = False
         self.wc.flags.writeable = False
-        # spread = factor @ pattern is one BLAS call; measured cheaper than filling the columns of a
-        # buffer elementwise (whose strided writes cost more than the product) up to n ~ 30.
+        # spread = factor @ pattern is one BLAS call for small n; for large n the O(n^3) product loses
+        # to filling the columns directly (crossover measured near n = 30).
         self._pattern = None
         if self.n <= _PATTERN_MAX_DIM:
             scaled_identity = self.scale * np.eye(self.n)
