@@ -27,37 +27,47 @@ def _per_sample_us(seconds, steps):
     return 1e6 * seconds / steps
 
 
-def _time(fn, steps):
-    start = time.perf_counter()
-    fn()
-    return _per_sample_us(time.perf_counter() - start, steps)
+def _time(fn, steps, repeats=1):
+    """Best of ``repeats`` runs of ``fn`` (a loop over ``steps`` samples), in us per sample."""
+    best = float('inf')
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return _per_sample_us(best, steps)
 
 
 def run(quick: bool) -> None:
     limit_blas_threads(1)
     duration = 3.0 if quick else 20.0
-    print(f'closed loop, {duration:g} s simulated at 1 kHz per configuration (unbiased basis)')
-    print(f'{"configuration":<16}{"wall (s)":>10}{"x real time":>13}{"us/sample":>11}{"target":>9}')
+    repeats = 1 if quick else 3
+    print(f'closed loop, {duration:g} s simulated at 1 kHz per configuration (unbiased basis), '
+          f'best of {repeats} (the machine is shared: the best run is the least disturbed one)')
+    print(f'{"configuration":<16}{"wall (s)":>10}{"x real time":>13}{"us/sample":>11}{"target":>9}'
+          f'{"worst x rt":>12}')
     traces = {}
     for estimator, horizon in (('ukf', 1), ('rukf', 1), ('rukf', 2), ('rukf', 4)):
         config = make_config(estimator, horizon, 2.4, duration, seed=0)
-        trace = run_closed_loop(config)
-        wall = trace.meta['wall_time']
+        runs = [run_closed_loop(config) for _ in range(repeats)]
+        walls = [r.meta['wall_time'] for r in runs]
+        trace = runs[int(np.argmin(walls))]
+        wall = min(walls)
         traces[(estimator, horizon)] = (config, trace)
         label = 'UKF' if estimator == 'ukf' else f'RUKF h={horizon}'
         verdict = ('met' if duration / wall >= TARGET_FACTOR else 'MISSED') if (estimator, horizon) == ('rukf', 4) else ''
-        print(f'{label:<16}{wall:>10.2f}{duration / wall:>13.2f}{_per_sample_us(wall, config.steps):>11.0f}{verdict:>9}')
+        print(f'{label:<16}{wall:>10.2f}{duration / wall:>13.2f}{_per_sample_us(wall, config.steps):>11.0f}'
+              f'{verdict:>9}{duration / max(walls):>12.2f}')
 
     config, trace = traces[('rukf', 4)]
     steps = config.steps
     torques = trace['torque']
     thetas = trace['theta']
-    print(f'\nwhere the time goes (RUKF h=4, its own inputs replayed through each part; us per sample)')
-
-    plant = MotorPlant(MotorParameters(J=config.J, alpha=config.true_alpha, omega_s=config.true_omega_s),
-                       substep=config.plant_substep)
+    print(f'\nwhere the time goes (RUKF h=4, its own inputs replayed through each part, best of {repeats}; '
+          f'us per sample)')
 
     def plant_loop():
+        plant = MotorPlant(MotorParameters(J=config.J, alpha=config.true_alpha, omega_s=config.true_omega_s),
+                           substep=config.plant_substep)
         for u in torques.tolist():
             plant.advance(u, config.dt)
 
@@ -69,19 +79,17 @@ def run(quick: bool) -> None:
 
     torque_prev = np.concatenate([[0.0], torques[:-1]]).tolist()
     stamps, angles = trace['t'].tolist(), trace['angle_measured'].tolist()
-    estimator = FrictionEstimator(config.estimator)
-
     def estimator_loop():
+        estimator = FrictionEstimator(config.estimator)
         for k in range(steps):
             estimator.step(stamps[k], angles[k], torque_prev[k])
 
     bare = FrictionEstimator(config.estimator)
-    Q = bare.process_model.process_noise(config.dt)
 
     def filter_loop():
-        f = bare.filter
+        f = FrictionEstimator(config.estimator).filter      # as the assembly calls it: nominal Q
         for k in range(steps):
-            f.step(np.array([angles[k]]), u=(torque_prev[k], config.dt), Q=Q)
+            f.step(np.array([angles[k]]), u=(torque_prev[k], config.dt))
 
     model = bare.process_model
     X = np.tile(np.array([0.0, 1.0, 0.3, 0.2, 0.02])[:, None], (1, 11)) + 1e-3
@@ -89,6 +97,13 @@ def run(quick: bool) -> None:
     def model_loop():
         for k in range(steps):
             model(X, (torque_prev[k], config.dt))
+
+    packed = FrictionEstimator(config.estimator)
+    mean, cov = packed.filter.mean, packed.filter.cov
+
+    def package_loop():
+        for k in range(steps):
+            packed._package(stamps[k], mean, cov)
 
     law = FrictionCompensatingPD(config.gains, J=config.estimator.J, omega_s=config.estimator.omega_s)
     ref = config.reference.evaluate(trace['t'])
@@ -100,12 +115,13 @@ def run(quick: bool) -> None:
             law.torque(*row)
 
     loop_us = _per_sample_us(trace.meta['wall_time'], steps)
-    parts = [('plant.advance (10 substeps)', _time(plant_loop, steps)),
-             ('encoder.measure', _time(encoder_loop, steps)),
-             ('FrictionEstimator.step', _time(estimator_loop, steps)),
-             ('  of which RUKF step (filter alone)', _time(filter_loop, steps)),
-             ('  of which 4 process-model calls (11 cols)', 4 * _time(model_loop, steps)),
-             ('controller law', _time(law_loop, steps))]
+    parts = [('plant.advance (10 substeps)', _time(plant_loop, steps, repeats)),
+             ('encoder.measure', _time(encoder_loop, steps, repeats)),
+             ('FrictionEstimator.step', _time(estimator_loop, steps, repeats)),
+             ('  of which RUKF step (filter alone)', _time(filter_loop, steps, repeats)),
+             ('  of which 4 process-model calls (11 cols)', 4 * _time(model_loop, steps, repeats)),
+             ('  of which packaging the estimate', _time(package_loop, steps, repeats)),
+             ('controller law', _time(law_loop, steps, repeats))]
     for name, us in parts:
         print(f'  {name:<44}{us:>8.1f}{100 * us / loop_us:>7.0f} %')
     print(f'  {"whole loop":<44}{loop_us:>8.1f}    100 %   (budget for {TARGET_FACTOR:g}x: {1000 / TARGET_FACTOR:.0f})')
