@@ -59,20 +59,25 @@ def test_remaps_parse_and_reject_bad_forms():
         PlaySettings(rate=0.0)
 
 
-def test_lock_step_order_puts_each_sample_after_the_command_it_needs():
+def test_lock_step_order_restores_the_closed_loops_order():
     def enc(k):
         return ('/motor/encoder', k * 10, jsc.encode(k * 1000, ['motor_joint'], [0.0]))
 
     def cmd(k):
         return ('/motor/torque_command', k * 10 + 5, jsc.encode(k * 1000, ['motor_joint'], effort=[1.0]))
 
-    # as recorded: command 1 arrived after samples 2 and 3, command 3 never
-    recorded = [enc(0), cmd(0), enc(1), enc(2), enc(3), cmd(1), cmd(2), enc(4)]
-    commanded = {0, 1000, 2000}
-    order = [(t.split('/')[-1], jsc.decode(d).stamp_ns // 1000)
-             for t, _, d in lock_step_order(iter(recorded), PlaySettings(lock_step=True), commanded)]
-    assert order == [('encoder', 0), ('torque_command', 0), ('encoder', 1), ('torque_command', 1),
-                     ('encoder', 2), ('torque_command', 2), ('encoder', 3), ('encoder', 4)]
+    def ref(k):
+        return ('/controller/reference', k * 10 + 6, jsc.encode(k * 1000, ['motor_joint'], [0.0]))
+
+    # as recorded: command 1 after samples 2 and 3; commands 4..6 ahead of their samples; no command 3
+    recorded = [enc(0), cmd(0), enc(1), ref(1), enc(2), enc(3), cmd(1), cmd(2), cmd(4), cmd(5), cmd(6),
+                enc(4), enc(5), enc(6)]
+    order = [(t.split('/')[-1][:3], jsc.decode(d).stamp_ns // 1000)
+             for t, _, d in lock_step_order(iter(recorded), PlaySettings(lock_step=True),
+                                            commanded={1000 * k for k in (0, 1, 2, 4, 5, 6)},
+                                            sampled={1000 * k for k in range(7)})]
+    assert order == [('enc', 0), ('tor', 0), ('enc', 1), ('ref', 1), ('tor', 1), ('enc', 2), ('tor', 2),
+                     ('enc', 3), ('enc', 4), ('tor', 4), ('enc', 5), ('tor', 5), ('enc', 6), ('tor', 6)]
 
 
 def test_play_sends_the_selected_topics_in_order_with_the_bags_clock(tmp_path):

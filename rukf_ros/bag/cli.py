@@ -101,8 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='publish FROM as TO')
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--clock-topic', default='/clock')
-    p.add_argument('--start-delay', type=float, default=1.0,
-                   help='seconds to wait for subscribers before the first message')
+    p.add_argument('--start-delay', type=float, default=None,
+                   help='seconds to wait for subscribers before the first message (default 1; with '
+                        '--lock-step: at most 15, until the estimator is there)')
     p.add_argument('--lock-step', action='store_true',
                    help='after each encoder sample wait for the live estimate stamped with it')
     p.add_argument('--encoder-topic', default='/motor/encoder')
@@ -112,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--lock-step-timeout', type=float, default=2.0,
                    help='seconds to wait for each estimate (default 2)')
     p.add_argument('--lock-step-settle', type=float, default=0.002,
-                   help='seconds between the torque command and the next sample (default 0.002)')
+                   help='seconds between the command and the next sample (default 0.002)')
     p.add_argument('--record-estimates', metavar='BAG',
                    help='also record the live estimates answered in lock-step into this new bag')
     p.set_defaults(func=_cmd_play)

@@ -6,10 +6,12 @@ at wall time ``start + (log_time - first log_time) / rate``. ``/clock`` carries 
 not replayed (it would fight the player's own). Each topic is published with the reliability and
 durability its recording publisher offered, KEEP_LAST 100.
 
-``--lock-step`` feeds a live estimator deterministically: no pacing; before each encoder sample the
-player gives what it published since the previous one (the torque command) ``lock_step_settle``
-seconds to be taken by the waiting estimator, publishes the sample, and waits for the estimate stamped
-with it (a sample unanswered within ``lock_step_timeout`` is counted; ten in a row end the run).
+``--lock-step`` feeds a live estimator deterministically: no pacing; samples and torque commands go
+out in the closed loop's order (sample k, command k, sample k+1, ...; the recorder's receive order may
+differ); after each sample the player waits for the estimate stamped with it, and before the next
+sample it gives the command (sent after the answer, as in the loop) ``lock_step_settle`` seconds to be
+taken by the idle estimator. A sample unanswered within ``lock_step_timeout`` is counted; ten in a
+row end the run.
 The estimator's own output topics are then not replayed; the live estimates are compared with the
 ones recorded in the bag (and can be recorded with ``--record-estimates``).
 """
@@ -110,37 +112,56 @@ def _stamp_of(data, reader, topic) -> int:
         raise BagError(reader.path, f'a {topic} message does not decode as JointState: {exc}') from None
 
 
-def lock_step_order(messages, settings: PlaySettings, commanded: set):
-    """Reorder ``(topic, log_time, data)`` so that each encoder sample goes out after the torque
-    command stamped with the previous sample (when the bag has that command): the order the estimator
-    saw in the closed loop, which the recorder's receive order need not be."""
+def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: set):
+    """Reorder ``(topic, log_time, data)`` into the closed loop's causal order: sample k, then the
+    command stamped k, then sample k+1. ``commanded``/``sampled`` are the command and sample stamps in
+    the bag. The recorder's receive order need not be this one (it may get a command after the next
+    sample, or, after a stall, a run of commands ahead of their samples), and the estimator must see
+    each command before the next sample and keeps only the last 256 commands."""
     from collections import deque
     from . import joint_state_cdr as jsc
-    previous = None          # stamp of the last sample let out
-    sent = set()
-    held = deque()
+    last_sample = None       # stamp of the last sample let out
+    sent_commands = set()
+    held_samples = deque()
+    held_commands = {}
 
-    def ready():
-        return previous is None or previous not in commanded or previous in sent
+    def sample_ready():
+        return last_sample is None or last_sample not in commanded or last_sample in sent_commands
+
+    def release():
+        nonlocal last_sample
+        while True:
+            if held_samples and sample_ready():
+                item = held_samples.popleft()
+                last_sample = item[3]
+                yield item[:3]
+                continue
+            if last_sample in held_commands:
+                item = held_commands.pop(last_sample)
+                sent_commands.add(item[3])
+                yield item[:3]
+                continue
+            return
 
     for topic, log_time, data in messages:
         if topic == settings.encoder_topic:
+            held_samples.append((topic, log_time, bytes(data), jsc.decode(data).stamp_ns))
+            yield from release()
+        elif topic == settings.torque_topic:
             stamp = jsc.decode(data).stamp_ns
-            if held or not ready():
-                held.append((topic, log_time, bytes(data), stamp))
-                continue
-            previous = stamp
+            if stamp in sampled and (last_sample is None or stamp > last_sample):
+                held_commands[stamp] = (topic, log_time, bytes(data), stamp)   # its sample is not out yet
+            else:
+                sent_commands.add(stamp)
+                yield topic, log_time, data
+            yield from release()
+        else:
             yield topic, log_time, data
-            continue
-        if topic == settings.torque_topic:
-            sent.add(jsc.decode(data).stamp_ns)
-        yield topic, log_time, data
-        while held and ready():
-            item = held.popleft()
-            previous = item[3]
-            yield item[:3]
-    for item in held:
+    yield from release()
+    for item in held_samples:
         yield item[:3]
+    for stamp in sorted(held_commands):
+        yield held_commands[stamp][:3]
 
 
 def _qos(record, depth=DEFAULT_DEPTH):
@@ -162,11 +183,13 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
     from . import joint_state_cdr as jsc
     total = 0
-    commanded = set()
+    commanded, sampled = set(), set()
     for topic, _, data in reader.messages(chosen):
         total += 1
         if settings.lock_step and topic == settings.torque_topic:
             commanded.add(_stamp_of(data, reader, topic))
+        elif settings.lock_step and topic == settings.encoder_topic:
+            sampled.add(_stamp_of(data, reader, topic))
 
     import rclpy
     from rclpy.duration import Duration
@@ -220,6 +243,22 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
         started = time.monotonic()
         done = 0
         unanswered_in_row = 0
+
+        def wait_for_answer(stamp):
+            nonlocal unanswered_in_row
+            if stamp is None:
+                return
+            wait_until = time.monotonic() + settings.lock_step_timeout
+            while stamp not in answered and time.monotonic() < wait_until:
+                executor.spin_once(timeout_sec=0.01)
+            if stamp in answered:
+                unanswered_in_row = 0
+                return
+            result.lock_step_timeouts += 1
+            unanswered_in_row += 1
+            if unanswered_in_row >= 10:
+                raise BagError(bag, f'lock-step: {unanswered_in_row} samples in a row got no estimate on '
+                                    f'{settings.estimate_topic}')
         while True:
             wall_start = time.monotonic()
             first_log = None
@@ -227,7 +266,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
             pending = set()
             messages = reader.messages(chosen)
             if settings.lock_step:
-                messages = lock_step_order(messages, settings, commanded)
+                messages = lock_step_order(messages, settings, commanded, sampled)
             for topic, log_time, data in messages:
                 if first_log is None:
                     first_log = log_time
@@ -248,9 +287,10 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                     last_clock = log_time
                 is_sample = settings.lock_step and topic == settings.encoder_topic
                 if is_sample and pending:
-                    # Give what went out since the last sample (the torque command) time to be taken
-                    # by the idle estimator before the sample it must be paired with. DDS orders
-                    # messages per writer only; acknowledgements come too late to wait for.
+                    # Give what went out since the last sample (the torque command, sent only after the
+                    # answer, as in the loop) time to be taken by the idle estimator before the sample
+                    # it must be paired with. DDS orders messages per writer only; acknowledgements
+                    # come too late to wait for.
                     settle_until = time.monotonic() + settings.lock_step_settle
                     while time.monotonic() < settle_until:
                         executor.spin_once(timeout_sec=max(0.0, settle_until - time.monotonic()))
@@ -259,18 +299,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                 result.published[topic] += 1
                 done += 1
                 if is_sample:
-                    stamp = jsc.decode(data).stamp_ns
-                    wait_until = time.monotonic() + settings.lock_step_timeout
-                    while stamp not in answered and time.monotonic() < wait_until:
-                        executor.spin_once(timeout_sec=0.01)
-                    if stamp not in answered:
-                        result.lock_step_timeouts += 1
-                        unanswered_in_row += 1
-                        if unanswered_in_row >= 10:
-                            raise BagError(bag, f'lock-step: {unanswered_in_row} samples in a row got no '
-                                                f'estimate on {settings.estimate_topic}')
-                    else:
-                        unanswered_in_row = 0
+                    wait_for_answer(jsc.decode(data).stamp_ns)
                 elif settings.lock_step:
                     pending.add(topic)
                 if progress is not None and done % 1000 == 0:
@@ -321,7 +350,9 @@ def main_play(args, progress_bar) -> int:
     """The ``play`` subcommand (arguments from :mod:`rukf_ros.bag.cli`)."""
     settings = PlaySettings(rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
                             publish_clock=not args.no_clock, clock_topic=args.clock_topic,
-                            start_delay=args.start_delay, lock_step=args.lock_step,
+                            start_delay=(args.start_delay if args.start_delay is not None
+                                         else 15.0 if args.lock_step else 1.0),
+                            lock_step=args.lock_step,
                             encoder_topic=args.encoder_topic, torque_topic=args.torque_topic,
                             estimate_topic=args.estimate_topic,
                             lock_step_timeout=args.lock_step_timeout, lock_step_settle=args.lock_step_settle)
