@@ -130,7 +130,8 @@ class Monitor:
         from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import JointState
 
-        from rukf_ros.nodes.joint_state import stamp_ns
+        from rukf_ros.nodes.cdr import decode_joint_state
+        from rukf_ros.nodes.joint_state import BadMessage
         from rukf_ros.nodes.qos import DATA_QOS
         from rukf_ros.nodes.runtime import make_executor
 
@@ -144,10 +145,14 @@ class Monitor:
         self.latest_stamp = 0
 
         def store(topic, table):
-            def callback(msg):
+            def callback(data):
                 self.received[topic] += 1
-                stamp = stamp_ns(msg.header.stamp)
-                table[stamp] = msg.position[0] if len(msg.position) else math.nan
+                try:
+                    sec, nanosec, _, position, _, _ = decode_joint_state(data)
+                except BadMessage:
+                    return
+                stamp = sec * 1_000_000_000 + nanosec
+                table[stamp] = position[0] if position else math.nan
                 self.latest_stamp = max(self.latest_stamp, stamp)
             return callback
 
@@ -162,7 +167,7 @@ class Monitor:
 
         for topic, table in ((topics.TRUE_STATE, self.truth), (topics.REFERENCE, self.reference)):
             self.node.create_subscription(
-                JointState, topic, store(topic, table), DATA_QOS,
+                JointState, topic, store(topic, table), DATA_QOS, raw=True,
                 event_callbacks=SubscriptionEventCallbacks(matched=on_matched(topic)))
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)

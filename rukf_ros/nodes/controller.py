@@ -36,7 +36,8 @@ from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, Frict
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.joint_state import BadMessage, joint_state, read_joint, read_stamp
+from rukf_ros.nodes.cdr import JointStateWriter, decode_joint_state, read_joint_cdr
+from rukf_ros.nodes.joint_state import BadMessage, check_joint
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import GraphNode, run_node
@@ -138,9 +139,14 @@ class ControllerNode(GraphNode):
         self.wall_last_input: Optional[float] = None
 
         # Friction parameters first: the estimator sends them just before the state estimate.
+        # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
+        # of a message at 1 kHz (rukf_ros.nodes.cdr).
         self.create_subscription(JointState, topics.FRICTION_PARAMETERS, self._on_friction,
-                                 DATA_QOS)
-        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS)
+                                 DATA_QOS, raw=True)
+        self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS,
+                                 raw=True)
+        self.command_writer = JointStateWriter([self.joint], (0, 0, 1))
+        self.reference_writer = JointStateWriter([self.joint], (1, 1, 1))
         self.command_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, DATA_QOS)
         self.reference_pub = self.create_publisher(JointState, topics.REFERENCE, DATA_QOS)
         self.watchdog = self.create_timer(p['watchdog_period'], self._on_watchdog)
@@ -165,11 +171,12 @@ class ControllerNode(GraphNode):
             self.diagnostics.set_period(changed['diagnostics_period'])
 
     # -- inputs -------------------------------------------------------------------------------
-    def _on_friction(self, msg: JointState) -> None:
+    def _on_friction(self, data: bytes) -> None:
         self.counters.received[topics.FRICTION_PARAMETERS] += 1
         try:
-            stamp = read_stamp(msg)
-            alpha = [read_joint(msg, name, ('position',))[1] for name in ALPHA_NAMES]
+            message = decode_joint_state(data)
+            readings = [check_joint(*message, name, ('position',)) for name in ALPHA_NAMES]
+            stamp, alpha = readings[0][0], [value for _, value in readings]
         except BadMessage as bad:
             self.counters.drop(topics.FRICTION_PARAMETERS, bad.reason)
             return
@@ -178,11 +185,11 @@ class ControllerNode(GraphNode):
         if self.pending is not None and stamp >= self.pending[0]:
             self._serve_pending()
 
-    def _on_estimate(self, msg: JointState) -> None:
+    def _on_estimate(self, data: bytes) -> None:
         self.counters.received[topics.STATE_ESTIMATE] += 1
         self.wall_last_input = time.monotonic()
         try:
-            stamp, theta, omega = read_joint(msg, self.joint, ('position', 'velocity'))
+            stamp, theta, omega = read_joint_cdr(data, self.joint, ('position', 'velocity'))
         except BadMessage as bad:
             self.counters.drop(topics.STATE_ESTIMATE, bad.reason)
             return
@@ -265,10 +272,9 @@ class ControllerNode(GraphNode):
         if not math.isfinite(torque):   # cannot happen with finite inputs; never send it anyway
             torque = 0.0
         self.last_torque = torque
-        self.command_pub.publish(joint_state(stamp_ns, [self.joint], effort=[torque]))
+        self.command_pub.publish(self.command_writer.encode(stamp_ns, torque))
         self.counters.published[topics.TORQUE_COMMAND] += 1
-        self.reference_pub.publish(joint_state(stamp_ns, [self.joint], position=[theta_r],
-                                               velocity=[omega_r], effort=[torque]))
+        self.reference_pub.publish(self.reference_writer.encode(stamp_ns, theta_r, omega_r, torque))
         self.counters.published[topics.REFERENCE] += 1
 
     def _on_watchdog(self) -> None:

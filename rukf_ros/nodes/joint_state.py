@@ -31,9 +31,16 @@ def ns_to_time(ns: int) -> Time:
 
 def read_stamp(msg: JointState) -> int:
     stamp = msg.header.stamp
-    if stamp.nanosec >= 1_000_000_000 or stamp.sec < 0:
-        raise BadMessage('bad_stamp', f'{stamp.sec} s {stamp.nanosec} ns')
-    return stamp_ns(stamp)
+    return checked_stamp(stamp.sec, stamp.nanosec)
+
+
+def checked_stamp(sec: int, nanosec: int) -> int:
+    if nanosec >= 1_000_000_000 or sec < 0:
+        raise BadMessage('bad_stamp', f'{sec} s {nanosec} ns')
+    return sec * 1_000_000_000 + nanosec
+
+
+_FIELDS = ('position', 'velocity', 'effort')
 
 
 def read_joint(msg: JointState, joint: str, fields: Sequence[str]) -> tuple:
@@ -41,12 +48,22 @@ def read_joint(msg: JointState, joint: str, fields: Sequence[str]) -> tuple:
 
     The joint must be named; each requested array must hold one value per name, finite.
     """
-    stamp = read_stamp(msg)
-    names = list(msg.name)
+    stamp = msg.header.stamp
+    return check_joint(stamp.sec, stamp.nanosec, msg.name, msg.position, msg.velocity, msg.effort,
+                       joint, fields)
+
+
+def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence[float],
+                velocity: Sequence[float], effort: Sequence[float], joint: str,
+                fields: Sequence[str]) -> tuple:
+    """:func:`read_joint` on the message's parts (shared by typed and serialized messages)."""
+    stamp = checked_stamp(sec, nanosec)
+    names = list(names)
     if not names:
         raise BadMessage('empty', 'no joint names')
-    for field in ('position', 'velocity', 'effort'):
-        size = len(getattr(msg, field))
+    arrays = {'position': position, 'velocity': velocity, 'effort': effort}
+    for field in _FIELDS:
+        size = len(arrays[field])
         if size and size != len(names):
             raise BadMessage('mismatched_arrays', f'{len(names)} names but {size} {field} values')
     try:
@@ -55,7 +72,7 @@ def read_joint(msg: JointState, joint: str, fields: Sequence[str]) -> tuple:
         raise BadMessage('unknown_joint', f'{names} has no {joint!r}') from None
     values = []
     for field in fields:
-        array = getattr(msg, field)
+        array = arrays[field]
         if len(array) == 0:
             raise BadMessage('empty', f'no {field}')
         value = float(array[index])

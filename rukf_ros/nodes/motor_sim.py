@@ -34,7 +34,8 @@ from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.joint_state import BadMessage, joint_state, ns_to_time, read_joint
+from rukf_ros.nodes.cdr import JointStateWriter, encode_clock, read_joint_cdr
+from rukf_ros.nodes.joint_state import BadMessage
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
 from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
@@ -131,7 +132,12 @@ class MotorSimNode(GraphNode):
         self.true_pub = self.create_publisher(JointState, topics.TRUE_STATE, DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
                           if p['publish_clock'] else None)
-        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS)
+        # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
+        # of a message at 1 kHz (rukf_ros.nodes.cdr).
+        self.encoder_writer = JointStateWriter([self.joint], (1, 0, 0))
+        self.true_writer = JointStateWriter([self.joint], (1, 1, 1))
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS,
+                                 raw=True)
         self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
                                                 self._count_diagnostics)
 
@@ -154,10 +160,10 @@ class MotorSimNode(GraphNode):
             self.diagnostics.set_period(changed['diagnostics_period'])
 
     # -- messages -----------------------------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
         self.counters.received[topics.TORQUE_COMMAND] += 1
         try:
-            stamp, effort = read_joint(msg, self.joint, ('effort',))
+            stamp, effort = read_joint_cdr(data, self.joint, ('effort',))
         except BadMessage as bad:
             self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
             return
@@ -168,16 +174,15 @@ class MotorSimNode(GraphNode):
         self.torque, self.torque_stamp_ns = effort, stamp
 
     def _publish_sample(self, k: int, stamp_ns: int) -> None:
-        theta, omega = (float(v) for v in self.plant.state)
+        theta, omega = float(self.plant.theta), float(self.plant.omega)
         angle = float(self.encoder.measure(theta + self.grid_offset)) - self.grid_offset
         if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=ns_to_time(stamp_ns)))
+            self.clock_pub.publish(encode_clock(stamp_ns))
             self.counters.published[topics.CLOCK] += 1
-        self.encoder_pub.publish(joint_state(stamp_ns, [self.joint], position=[angle]))
+        self.encoder_pub.publish(self.encoder_writer.encode(stamp_ns, angle))
         self.counters.published[topics.ENCODER] += 1
-        self.true_pub.publish(joint_state(stamp_ns, [self.joint], position=[theta],
-                                          velocity=[omega],
-                                          effort=[float(self.plant.friction_torque())]))
+        self.true_pub.publish(self.true_writer.encode(stamp_ns, theta, omega,
+                                                      float(self.plant.friction_torque())))
         self.counters.published[topics.TRUE_STATE] += 1
         self.sample, self.sample_stamp_ns = k, stamp_ns
         self.wall_last_sample = time.monotonic()

@@ -30,7 +30,8 @@ from sensor_msgs.msg import JointState
 from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.joint_state import BadMessage, all_finite, joint_state, read_joint
+from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr
+from rukf_ros.nodes.joint_state import BadMessage, all_finite
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import GraphNode, run_node
@@ -149,8 +150,14 @@ class EstimatorNode(GraphNode):
 
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
         # when both are waiting it is taken first (the bounded wait in _drain covers the rest).
-        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS)
-        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS)
+        # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
+        # of a message at 1 kHz (rukf_ros.nodes.cdr).
+        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
+                                 raw=True)
+        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS, raw=True)
+        self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
+        self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
+        self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
         self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
@@ -187,10 +194,10 @@ class EstimatorNode(GraphNode):
         self.get_logger().info('noise levels changed; filter continues from its current estimate')
 
     # -- inputs -------------------------------------------------------------------------------
-    def _on_torque(self, msg: JointState) -> None:
+    def _on_torque(self, data: bytes) -> None:
         self.counters.received[topics.TORQUE_COMMAND] += 1
         try:
-            stamp, effort = read_joint(msg, self.joint, ('effort',))
+            stamp, effort = read_joint_cdr(data, self.joint, ('effort',))
         except BadMessage as bad:
             self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
             return
@@ -209,11 +216,11 @@ class EstimatorNode(GraphNode):
         self.resets += 1
         self.get_logger().warning(f'filter reset: {why}')
 
-    def _on_encoder(self, msg: JointState) -> None:
+    def _on_encoder(self, data: bytes) -> None:
         self.counters.received[topics.ENCODER] += 1
         self.wall_last_input = time.monotonic()
         try:
-            stamp, angle = read_joint(msg, self.joint, ('position',))
+            stamp, angle = read_joint_cdr(data, self.joint, ('position',))
         except BadMessage as bad:
             self.counters.drop(topics.ENCODER, bad.reason)
             return
@@ -280,24 +287,24 @@ class EstimatorNode(GraphNode):
             self.counters.drop(topics.ENCODER, 'filter_error')
             self._reset(f'filter error ({type(exc).__name__}: {exc})')
             return
-        values = (estimate.theta, estimate.omega, estimate.friction_torque, estimate.theta_std,
-                  estimate.omega_std, estimate.friction_std, *estimate.alpha, *estimate.alpha_std)
+        # In the order they go on the wire (state estimate, then friction parameters).
+        values = (estimate.theta, estimate.theta_std, estimate.omega, estimate.omega_std,
+                  estimate.friction_torque, estimate.friction_std, *estimate.alpha,
+                  *estimate.alpha_std)
         if not all_finite(values):
             # Never publish NaN: the filter diverged on this sample; start over.
             self.counters.drop(topics.ENCODER, 'non_finite_estimate')
             self._reset('non-finite estimate')
             return
         self.last_stamp_ns = stamp
-        self._publish(stamp, estimate)
+        self._publish(stamp, estimate, values)
 
     # -- outputs ------------------------------------------------------------------------------
-    def _publish(self, stamp: int, e) -> None:
-        self.friction_pub.publish(joint_state(stamp, ALPHA_NAMES,
-                                              position=[*e.alpha, *e.alpha_std]))
+    def _publish(self, stamp: int, e, values) -> None:
+        """``values``: theta, sigma, omega, sigma, friction torque, sigma, alpha (3), alpha stds (3)."""
+        self.friction_pub.publish(self.friction_writer.encode(stamp, *values[6:]))
         self.counters.published[topics.FRICTION_PARAMETERS] += 1
-        self.estimate_pub.publish(joint_state(
-            stamp, [self.joint, f'{self.joint}_std'], position=[e.theta, e.theta_std],
-            velocity=[e.omega, e.omega_std], effort=[e.friction_torque, e.friction_std]))
+        self.estimate_pub.publish(self.estimate_writer.encode(stamp, *values[:6]))
         self.counters.published[topics.STATE_ESTIMATE] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         if self.first_alpha is None:
@@ -314,10 +321,14 @@ class EstimatorNode(GraphNode):
         means = self.estimator.filter.window().means          # (L, n), oldest first
         if not all_finite(means.ravel().tolist()):
             return
-        lags = range(len(means) - 1, -1, -1)
-        self.window_pub.publish(joint_state(
-            stamp, [f'{self.joint}@-{lag}' for lag in lags],
-            position=means[:, 0].tolist(), velocity=means[:, 1].tolist()))
+        length = len(means)
+        writer = self.window_writers.get(length)
+        if writer is None:
+            writer = JointStateWriter([f'{self.joint}@-{lag}' for lag in range(length - 1, -1, -1)],
+                                      (length, length, 0))
+            self.window_writers[length] = writer
+        self.window_pub.publish(writer.encode(stamp, *means[:, 0].tolist(),
+                                              *means[:, 1].tolist()))
         self.counters.published[topics.SMOOTHED_WINDOW] += 1
 
     # -- reporting ----------------------------------------------------------------------------

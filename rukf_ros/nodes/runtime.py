@@ -69,9 +69,10 @@ def flush_publishers(node: Node, timeout: float) -> None:
 def make_executor(context, events: bool = True) -> Executor:
     """The executor a node process spins.
 
-    ``events``: rclpy's EventsExecutor (callbacks dispatched from C++, several times less overhead
-    per message at 1 kHz); it does not take every kind of entity (e.g. raw subscriptions), so a node
-    opts in with ``GraphNode.EVENTS_EXECUTOR``. ``RUKF_EXECUTOR=single_threaded`` forces rclpy's
+    ``events``: rclpy's EventsExecutor (callbacks dispatched from C++; measured in one process,
+    rclpy 7.1: a raw subscription's take + callback 2.5 us against 81 us with the
+    SingleThreadedExecutor, a typed one 22 us against 107 us); a node opts in with
+    ``GraphNode.EVENTS_EXECUTOR``. ``RUKF_EXECUTOR=single_threaded`` forces rclpy's
     SingleThreadedExecutor everywhere.
     """
     if not events or os.environ.get('RUKF_EXECUTOR') == 'single_threaded':
