@@ -105,7 +105,14 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
             return EXIT_BAD_PARAMETER
         executor = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
         executor.add_node(node)
-        node.run(executor, stop)
+        profile_dir = os.environ.get('RUKF_PROFILE')
+        if profile_dir:   # where the time goes, per node process (benchmarks/ros_pipeline.py)
+            import cProfile
+            with cProfile.Profile() as profile:
+                node.run(executor, stop)
+            profile.dump_stats(os.path.join(profile_dir, f'{node.get_name()}.prof'))
+        else:
+            node.run(executor, stop)
         return node.exit_code
     finally:
         if node is not None:
