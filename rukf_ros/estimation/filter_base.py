@@ -2,7 +2,10 @@
 
 Model (DESIGN.md section 2): ``x[k] = fx(x[k-1], u) + v``, ``v ~ N(0, Q + dQ)``; ``y[k] = hx(x[k]) + w``,
 ``w ~ N(0, R)``, with ``fx(X (n, m), u) -> (n, m)`` and ``hx(X (n, m)) -> (p, m)`` vectorised over the
-columns (sigma points). ``step(y, u, Q)`` consumes the measurement ``y`` of sample k; ``u`` (and ``Q``)
+columns (sigma points). A linear measurement ``y[k] = H x[k] + w`` may be given as ``measurement_matrix=H``
+(p, n) instead of ``hx``: the unscented transform reproduces a linear map exactly, so the measurement update
+is then computed in closed form (P_xy = P H^T, P_yy = H P H^T + R, no sigma points, no ``hx`` call),
+identical to the unscented update up to rounding. ``step(y, u, Q)`` consumes the measurement ``y`` of sample k; ``u`` (and ``Q``)
 belong to the transition from sample k-1 to sample k, so the first step predicts from ``(x0, P0)``.
 """
 import math
@@ -19,11 +22,14 @@ from .sigma_points import MerweScaledSigmaPoints
 class UnscentedFilterBase:
     """Common state and checks; subclasses implement ``step``."""
 
-    def __init__(self, *, fx, hx, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None,
-                 nis_gate=None):
+    def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0,
+                 dQ=None, u_shape=None, nis_gate=None):
         if not callable(fx):
             raise ValueError(f'fx must be callable fx(X (n, m), u) -> (n, m), got {type(fx).__name__}')
-        if not callable(hx):
+        if (hx is None) == (measurement_matrix is None):
+            raise ValueError('give exactly one of hx (a measurement function) and measurement_matrix '
+                             '(a linear measurement H, (p, n))')
+        if hx is not None and not callable(hx):
             raise ValueError(f'hx must be callable hx(X (n, m)) -> (p, m), got {type(hx).__name__}')
         self._fx, self._hx = fx, hx
         x0 = validation.finite_vector('x0', x0)
@@ -32,6 +38,9 @@ class UnscentedFilterBase:
         if p < 1:
             raise ValueError(f'R must be a (p, p) matrix with p >= 1, got shape {np.shape(R)}')
         self.n, self.p = n, p
+        # H (p, n) of a linear measurement (closed-form update), or None when hx is used.
+        self._H = None if measurement_matrix is None else validation.matrix(
+            'measurement_matrix', measurement_matrix, (p, n), size_from=f'(p, n) from R (p = {p}) and x0 (n = {n})')
         self._x0 = x0
         self._P0 = validation.covariance('P0', P0, n, definite=True, size_from=f'x0 (n = {n})')
         self._R = validation.covariance('R', R, p, definite=True)

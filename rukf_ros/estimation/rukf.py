@@ -34,23 +34,28 @@ from .sigma_points import MerweScaledSigmaPoints
 class RecedingHorizonUKF(UnscentedFilterBase):
     """RUKF with horizon ``h`` (window length) for ``x[k] = fx(x[k-1], u) + v``, ``y[k] = hx(x[k]) + w``.
 
-    Keywords as ``UnscentedKalmanFilter`` plus ``horizon`` (int >= 1). ``window()`` gives the smoothed
-    window after each step. Cost per step: one ``fx`` call on the sigma points of the (at most h) open
-    chains, h(2n+1) columns; one joint measurement update of dimension nh (2nh + 1 sigma points, one
-    ``hx`` call).
+    Keywords as ``UnscentedKalmanFilter`` plus ``horizon`` (int >= 1); ``measurement_matrix`` H (p, n)
+    instead of ``hx`` declares a linear measurement (closed-form update with H^a = blockdiag(H), identical
+    to the unscented update up to rounding). ``window()`` gives the smoothed window after each step. Cost
+    per step: one ``fx`` call on the sigma points of the (at most h) open chains, h(2n+1) columns; one
+    joint measurement update of dimension nh (with ``hx``: 2nh + 1 sigma points, an nh x nh Cholesky
+    factor and one ``hx`` call; with ``measurement_matrix``: two small matrix products).
     """
 
-    def __init__(self, *, fx, hx, Q, R, x0, P0, horizon=4, alpha=1.0, beta=2.0, kappa=0.0, dQ=None,
-                 u_shape=None, nis_gate=None):
+    def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, horizon=4, alpha=1.0, beta=2.0,
+                 kappa=0.0, dQ=None, u_shape=None, nis_gate=None):
         self.horizon = validation.positive_int('horizon', horizon, 1)
-        super().__init__(fx=fx, hx=hx, Q=Q, R=R, x0=x0, P0=P0, alpha=alpha, beta=beta, kappa=kappa, dQ=dQ,
-                         u_shape=u_shape, nis_gate=nis_gate)
+        super().__init__(fx=fx, hx=hx, measurement_matrix=measurement_matrix, Q=Q, R=R, x0=x0, P0=P0,
+                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate)
         n, p, h = self.n, self.p, self.horizon
         # Joint sigma sets, one per window length (weights depend on the dimension nL).
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
                               for length in range(1, h + 1)]
         # R^a = blockdiag(R) for each window length L, (pL, pL).
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
+        # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
+        self._joint_H = (None if self._H is None
+                         else [np.kron(np.eye(length), self._H) for length in range(1, h + 1)])
 
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
@@ -144,19 +149,27 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         S = chain_covs[0, -n * length:, -n * length:]
 
         # Measurement update of the whole window (paper eq. 27).
-        joint = self._joint_points[length - 1]
-        m = joint.num_points
-        S, factor = self._factor(S)
-        spread = joint.spread(factor)                                          # (nL, m)
-        chi = M[:, None] + spread
-        # One hx call for all blocks: (nL, m) -> (n, L m) -> hx -> (p, L m) -> (pL, m).
-        stacked = chi.reshape(length, n, m).transpose(1, 0, 2).reshape(n, length * m)
-        obs = self._observe(stacked).reshape(p, length, m).transpose(1, 0, 2).reshape(length * p, m)
-        y_pred = obs @ joint.wm
-        dev_y = obs - y_pred[:, None]
-        dev_y_weighted = dev_y * joint.wc
-        cov_yx = dev_y_weighted @ spread.T                                     # P_yx, (pL, nL)
-        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._joint_R[length - 1])
+        if self._H is None:
+            joint = self._joint_points[length - 1]
+            m = joint.num_points
+            S, factor = self._factor(S)
+            spread = joint.spread(factor)                                      # (nL, m)
+            chi = M[:, None] + spread
+            # One hx call for all blocks: (nL, m) -> (n, L m) -> hx -> (p, L m) -> (pL, m).
+            stacked = chi.reshape(length, n, m).transpose(1, 0, 2).reshape(n, length * m)
+            obs = self._observe(stacked).reshape(p, length, m).transpose(1, 0, 2).reshape(length * p, m)
+            y_pred = obs @ joint.wm
+            dev_y = obs - y_pred[:, None]
+            dev_y_weighted = dev_y * joint.wc
+            cov_yx = dev_y_weighted @ spread.T                                 # P_yx, (pL, nL)
+            cov_yy = dev_y_weighted @ dev_y.T + self._joint_R[length - 1]
+        else:
+            # Linear measurement, H^a = blockdiag(H): what the 2nL + 1 sigma points would give exactly.
+            H_joint = self._joint_H[length - 1]                                # (pL, nL)
+            y_pred = H_joint @ M
+            cov_yx = H_joint @ S                                               # P_yx = H^a S, (pL, nL)
+            cov_yy = cov_yx @ H_joint.T + self._joint_R[length - 1]            # H^a S H^a^T + R^a
+        _, factor_yy = self._factor(cov_yy)
         measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
         innovation = measurements[h - length:].reshape(-1) - y_pred
         # One triangular solve gives both the gain root L_yy^-1 P_yx (pL, nL) and the whitened window

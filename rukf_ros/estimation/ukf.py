@@ -13,7 +13,9 @@ from .linalg import solve_lower
 class UnscentedKalmanFilter(UnscentedFilterBase):
     """UKF for ``x[k] = fx(x[k-1], u) + v``, ``y[k] = hx(x[k]) + w`` (see ``filter_base``).
 
-    Keywords: ``fx``, ``hx``, ``Q`` (n, n), ``R`` (p, p), ``x0`` (n,), ``P0`` (n, n); optional ``alpha``,
+    Keywords: ``fx``, ``hx`` or ``measurement_matrix`` (exactly one; ``measurement_matrix`` H (p, n) is a
+    linear measurement y = H x + w, closed-form update, identical to the unscented update up to rounding),
+    ``Q`` (n, n), ``R`` (p, p), ``x0`` (n,), ``P0`` (n, n); optional ``alpha``,
     ``beta``, ``kappa`` (sigma-point scaling), ``dQ`` (extra process covariance added to every Q),
     ``u_shape`` (declared shape of a numeric ``u``, checked on every step), ``nis_gate`` (reject a
     measurement whose NIS exceeds it: ``ValueError`` naming ``y``, state unchanged).
@@ -39,15 +41,23 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         dev = images - mean_pred[:, None]
         cov_pred = (dev * wc) @ dev.T + process_cov  # LAPACK reads one triangle: no symmetrising here
 
-        # Measurement update on sigma points redrawn from the prediction.
-        cov_pred, factor = self._factor(cov_pred)
-        spread = points.spread(factor)
-        obs = self._observe(mean_pred[:, None] + spread)
-        y_pred = obs @ wm
-        dev_y = obs - y_pred[:, None]
-        dev_y_weighted = dev_y * wc
-        cov_yx = dev_y_weighted @ spread.T                                # P_yx, (p, n)
-        _, factor_yy = self._factor(dev_y_weighted @ dev_y.T + self._R)
+        H = self._H
+        if H is None:
+            # Measurement update on sigma points redrawn from the prediction.
+            cov_pred, factor = self._factor(cov_pred)
+            spread = points.spread(factor)
+            obs = self._observe(mean_pred[:, None] + spread)
+            y_pred = obs @ wm
+            dev_y = obs - y_pred[:, None]
+            dev_y_weighted = dev_y * wc
+            cov_yx = dev_y_weighted @ spread.T                            # P_yx, (p, n)
+            cov_yy = dev_y_weighted @ dev_y.T + self._R
+        else:
+            # Linear measurement: what the sigma points would give exactly, in closed form.
+            y_pred = H @ mean_pred
+            cov_yx = H @ cov_pred                                         # P_yx = H P, (p, n)
+            cov_yy = cov_yx @ H.T + self._R                               # H P H^T + R
+        _, factor_yy = self._factor(cov_yy)
         innovation = y - y_pred
         # One triangular solve gives both the gain root L_yy^-1 P_yx (p, n) and L_yy^-1 e (p,).
         solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))

@@ -65,6 +65,21 @@ def covariance(name: str, value, size: int, definite: bool = True, size_from: st
     return array
 
 
+def matrix(name: str, value, shape: tuple[int, int], size_from: str = '') -> np.ndarray:
+    """``value`` as a finite float matrix of ``shape`` (a read-only copy); ``size_from`` explains the shape."""
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a numeric matrix, got {type(value).__name__}') from None
+    if array.shape != tuple(shape):
+        origin = f' ({size_from})' if size_from else ''
+        raise ValueError(f'{name} must have shape {tuple(shape)}{origin}, got {array.shape}')
+    if not np.isfinite(array).all():
+        raise ValueError(f'{name} contains NaN or Inf')
+    array.flags.writeable = False
+    return array
+
+
 def step_covariance(name: str, value, size: int) -> np.ndarray:
     """Cheap hot-path check of a per-step covariance: shape, finite, symmetric, non-negative diagonal.
 
