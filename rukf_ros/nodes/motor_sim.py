@@ -150,6 +150,7 @@ class MotorSimNode(GraphNode):
         self.overruns = 0
         self.pacing_changed = threading.Event()
         self.wall_started = None
+        self.wall_finished = None       # end of the sample loop (the flush on exit is not counted)
         self.wall_last_sample = None
 
     # -- parameters ---------------------------------------------------------------------------
@@ -287,6 +288,7 @@ class MotorSimNode(GraphNode):
             self.plant.advance(self.torque + disturbance, self.dt)
             k += 1
             self._publish_sample(k, start_ns + k * self.period_ns)
+        self.wall_finished = time.monotonic()
         self.done = True
 
     # -- reporting ----------------------------------------------------------------------------
@@ -295,7 +297,7 @@ class MotorSimNode(GraphNode):
 
     def _report(self):
         samples = self.sample + 1
-        wall = (time.monotonic() - self.wall_started) if self.wall_started else 0.0
+        wall = self._wall_running()
         sim = samples * self.dt
         level, message = diagnostics.OK, 'running'
         if self.wall_started is None:
@@ -317,8 +319,14 @@ class MotorSimNode(GraphNode):
             'time_since_last_sample': since,
         }
 
+    def _wall_running(self) -> float:
+        """Wall seconds from the first sample to the last (or to now while running)."""
+        if self.wall_started is None:
+            return 0.0
+        return (self.wall_finished or time.monotonic()) - self.wall_started
+
     def stats(self) -> dict:
-        wall = (time.monotonic() - self.wall_started) if self.wall_started else 0.0
+        wall = self._wall_running()
         samples = self.sample + 1
         return self.counters.as_dict(
             self.get_name(), samples=samples, late_commands=self.late_commands,
