@@ -90,3 +90,23 @@ def test_read_joint_cdr_checks_like_read_joint():
 def test_writer_refuses_the_wrong_number_of_values():
     with pytest.raises(ValueError, match='2 values expected'):
         JointStateWriter(['a'], (1, 1, 0)).encode(0, 1.0)
+
+
+def test_decoder_with_remembered_names_still_reads_each_message():
+    """Names are remembered per topic layout; messages that share a prefix of it, or change it
+    from one message to the next, must still decode to their own fields."""
+    messages = [joint_state(1, ['motor_joint'], position=[1.0]),
+                joint_state(2, ['motor_joint', 'motor_joint_std'], [1.0, 2.0], [3.0, 4.0]),
+                joint_state(3, ['motor_joint'], position=[], effort=[5.0]),
+                joint_state(4, ['motor_joint2'], position=[6.0]),
+                joint_state(5, ['motor'], velocity=[7.0])]
+    for name_count in range(1, 12):   # more layouts than are remembered
+        messages.append(joint_state(10 + name_count, [f'j{i}' for i in range(name_count)],
+                                    position=[float(i) for i in range(name_count)]))
+    for msg in messages * 3:
+        sec, nanosec, names, position, velocity, effort = decode_joint_state(
+            JointStateWriter(msg.name, (len(msg.position), len(msg.velocity), len(msg.effort)))
+            .encode(msg.header.stamp.nanosec, *msg.position, *msg.velocity, *msg.effort))
+        assert (nanosec, list(names), list(position), list(velocity), list(effort)) == \
+            (msg.header.stamp.nanosec, list(msg.name), list(msg.position), list(msg.velocity),
+             list(msg.effort))

@@ -25,7 +25,7 @@ from rukf_ros.nodes.joint_state import BadMessage, check_joint
 
 _HEADER = b'\x00\x01\x00\x00'          # CDR, little endian
 _U32 = struct.Struct('<I')
-_STAMP_AND_LENGTH = struct.Struct('<iII')
+_STAMP = struct.Struct('<iI')
 _CLOCK = struct.Struct('<4siI')
 _FLOATS = {n: struct.Struct(f'<{n}d') for n in range(1, 17)}
 
@@ -105,6 +105,12 @@ class JointStateWriter:
         return self._layout.pack(*args)
 
 
+#: Recently seen (frame id + names) sections and their names: a topic repeats the same names in
+#: every message, so they are compared as bytes instead of parsed again.
+_NAME_SECTIONS: list = []
+_NAME_SECTIONS_KEPT = 8
+
+
 def decode_joint_state(data: bytes):
     """``(sec, nanosec, names, position, velocity, effort)`` of a serialized JointState; names and
     arrays as tuples. Raises ``BadMessage('malformed')`` on bytes that are not one."""
@@ -112,40 +118,58 @@ def decode_joint_state(data: bytes):
     if size < 16 or data[0:2] != b'\x00\x01':
         raise BadMessage('malformed', 'not a little-endian CDR message')
     try:
-        sec, nanosec, length = _STAMP_AND_LENGTH.unpack_from(data, 4)
-        offset = 16 + length
-        if length == 0 or offset > size:
-            raise BadMessage('malformed', 'bad frame_id length')
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        for section, names, end in _NAME_SECTIONS:
+            if data.startswith(section, 12):
+                return (sec, nanosec, names, *_read_arrays(data, end, size))
+        names, end = _read_names(data, size)
+        if len(_NAME_SECTIONS) >= _NAME_SECTIONS_KEPT:
+            _NAME_SECTIONS.pop()
+        _NAME_SECTIONS.insert(0, (bytes(data[12:end]), names, end))
+        return (sec, nanosec, names, *_read_arrays(data, end, size))
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise BadMessage('malformed', f'truncated or garbled JointState ({exc})') from None
+
+
+def _read_names(data: bytes, size: int):
+    """``(names, offset after them)``, from the frame id on."""
+    (length,) = _U32.unpack_from(data, 12)
+    offset = 16 + length
+    if length == 0 or offset > size:
+        raise BadMessage('malformed', 'bad frame_id length')
+    offset += _pad(offset, 4)
+    (count,) = _U32.unpack_from(data, offset)
+    offset += 4
+    if count > size:
+        raise BadMessage('malformed', 'bad name count')
+    names = []
+    for _ in range(count):
+        offset += _pad(offset, 4)
+        (length,) = _U32.unpack_from(data, offset)
+        offset += 4
+        if length == 0 or offset + length > size:
+            raise BadMessage('malformed', 'bad name length')
+        names.append(bytes(data[offset:offset + length - 1]).decode())
+        offset += length
+    return tuple(names), offset
+
+
+def _read_arrays(data: bytes, offset: int, size: int):
+    """position, velocity, effort from ``offset`` (just after the names)."""
+    arrays = []
+    for _ in range(3):
         offset += _pad(offset, 4)
         (count,) = _U32.unpack_from(data, offset)
         offset += 4
-        if count > size:
-            raise BadMessage('malformed', 'bad name count')
-        names = []
-        for _ in range(count):
-            offset += _pad(offset, 4)
-            (length,) = _U32.unpack_from(data, offset)
-            offset += 4
-            if length == 0 or offset + length > size:
-                raise BadMessage('malformed', 'bad name length')
-            names.append(bytes(data[offset:offset + length - 1]).decode())
-            offset += length
-        arrays = []
-        for _ in range(3):
-            offset += _pad(offset, 4)
-            (count,) = _U32.unpack_from(data, offset)
-            offset += 4
-            if count:
-                offset += _pad(offset, 8)
-                if offset + 8 * count > size:
-                    raise BadMessage('malformed', 'sequence runs past the end')
-                arrays.append(_floats(count).unpack_from(data, offset))
-                offset += 8 * count
-            else:
-                arrays.append(())
-    except (struct.error, UnicodeDecodeError) as exc:
-        raise BadMessage('malformed', f'truncated or garbled JointState ({exc})') from None
-    return sec, nanosec, tuple(names), arrays[0], arrays[1], arrays[2]
+        if count:
+            offset += _pad(offset, 8)
+            if offset + 8 * count > size:
+                raise BadMessage('malformed', 'sequence runs past the end')
+            arrays.append(_floats(count).unpack_from(data, offset))
+            offset += 8 * count
+        else:
+            arrays.append(())
+    return arrays
 
 
 def read_joint_cdr(data: bytes, joint: str, fields: Sequence[str]) -> tuple:

@@ -58,21 +58,20 @@ def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence
                 fields: Sequence[str]) -> tuple:
     """:func:`read_joint` on the message's parts (shared by typed and serialized messages)."""
     stamp = checked_stamp(sec, nanosec)
-    names = list(names)
-    if not names:
+    count = len(names)
+    if not count:
         raise BadMessage('empty', 'no joint names')
-    arrays = {'position': position, 'velocity': velocity, 'effort': effort}
-    for field in _FIELDS:
-        size = len(arrays[field])
-        if size and size != len(names):
-            raise BadMessage('mismatched_arrays', f'{len(names)} names but {size} {field} values')
+    arrays = (position, velocity, effort)
+    for field, array in zip(_FIELDS, arrays):
+        if array and len(array) != count:
+            raise BadMessage('mismatched_arrays', f'{count} names but {len(array)} {field} values')
     try:
         index = names.index(joint)
     except ValueError:
-        raise BadMessage('unknown_joint', f'{names} has no {joint!r}') from None
+        raise BadMessage('unknown_joint', f'{list(names)} has no {joint!r}') from None
     values = []
     for field in fields:
-        array = arrays[field]
+        array = arrays[_FIELDS.index(field)]
         if len(array) == 0:
             raise BadMessage('empty', f'no {field}')
         value = float(array[index])

@@ -108,7 +108,10 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
         profile_dir = os.environ.get('RUKF_PROFILE')
         if profile_dir:   # where the time goes, per node process (benchmarks/ros_pipeline.py)
             import cProfile
-            with cProfile.Profile() as profile:
+            import time
+            # RUKF_PROFILE_TIMER=cpu: CPU time of the spinning thread instead of wall time
+            timer = time.thread_time if os.environ.get('RUKF_PROFILE_TIMER') == 'cpu' else None
+            with (cProfile.Profile(timer) if timer else cProfile.Profile()) as profile:
                 node.run(executor, stop)
             profile.dump_stats(os.path.join(profile_dir, f'{node.get_name()}.prof'))
         else:
