@@ -23,6 +23,7 @@ then complete and is this sample's window prior. Each chain transition is comput
 before; only the order changes (so per-step inputs need not be stored and re-run).
 """
 import numpy as np
+from scipy.linalg import lapack
 
 from . import validation
 from .filter_base import UnscentedFilterBase
@@ -53,6 +54,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
                               for length in range(1, h + 1)]
         # R^a = blockdiag(R) for each window length L, (pL, pL).
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
+        # Diagonal block indices of a C-chain block matrix, and 1 / (2s) of the regression (see step()).
+        self._block_diagonal = [np.arange(chains) for chains in range(1, h + 1)]
+        self._regression_scale = 0.5 / self._points.scale
         # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
         self._joint_H = (None if self._H is None
                          else [np.kron(np.eye(length), self._H) for length in range(1, h + 1)])
@@ -73,24 +77,47 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     def window(self) -> WindowEstimate:
         """The window after the last step, oldest first: means (L, n) and joint covariance (nL, nL).
 
-        L = min(k, h) after k steps (L = 0 before the first step). Read-only arrays.
+        L = min(k, h) after k steps (L = 0 before the first step). Read-only arrays. Conditioned on demand
+        from the step's stored update and cached, so steps whose window nobody reads do not pay for it.
         """
+        if self._window is None:
+            M, S, cov_yx, factor_yy, white_innovation = self._window_update
+            gain_root = solve_lower(factor_yy, cov_yx)                         # L_yy^-1 P_yx, (pL, nL)
+            window_mean = M + white_innovation @ gain_root
+            window_cov = S - gain_root.T @ gain_root
+            window_cov = 0.5 * (window_cov + window_cov.T)
+            window_means = window_mean.reshape(-1, self.n)
+            window_means.flags.writeable = False
+            window_cov.flags.writeable = False
+            self._window = WindowEstimate(window_means, window_cov)
         return self._window
 
-    def _factor_heads(self, covs):
-        """Cholesky factors (C, n, n) of the chains' newest blocks (C, n, n); repairs (and counts) any that
-        lost positive definiteness. Returns ``(covs_used, factors)``."""
-        if covs.shape[0] == 1:  # one chain (h = 1): the plain LAPACK call is cheaper
-            used, factor = self._factor(covs[0])
-            return (covs if used is covs[0] else used[None]), factor[None]
-        try:
-            return covs, np.linalg.cholesky(covs)            # reads the lower triangles, like dpotrf
-        except np.linalg.LinAlgError:
-            pass
-        covs_used, factors = covs.copy(), np.empty_like(covs)
-        for c in range(covs.shape[0]):
-            covs_used[c], factors[c] = self._factor(covs[c])
-        return covs_used, factors
+    def _factor_heads(self, old_heads, newest):
+        """Cholesky factors of the chains' newest blocks: the open chains' ``old_heads`` (C-1, n, n) and the
+        new chain's ``newest`` (n, n). Repairs (and counts) any that lost positive definiteness.
+
+        Returns ``(heads_used, factors, block_factor)``: ``heads_used`` (C, n, n) the blocks as used, or
+        None when none was repaired; ``factors`` (C, n, n); ``block_factor`` (Cn, Cn) = blockdiag(factors).
+        All chains are factored in ONE LAPACK call on the block-diagonal matrix (the Cholesky factor of a
+        block-diagonal matrix is the block diagonal of the blocks' factors, the zeros stay exact), which
+        also gives the regression its triangular block matrix for free.
+        """
+        n, chains = self.n, old_heads.shape[0] + 1
+        diagonal = self._block_diagonal[chains - 1]
+        blocks = np.zeros((chains, n, chains, n))
+        if chains > 1:
+            blocks[diagonal[:-1], :, diagonal[:-1], :] = old_heads
+        blocks[-1, :, -1, :] = newest
+        block_factor, info = lapack.dpotrf(blocks.reshape(chains * n, chains * n), lower=1, clean=1)
+        if info == 0:
+            return None, block_factor.reshape(chains, n, chains, n)[diagonal, :, diagonal, :], block_factor
+        heads = np.concatenate((old_heads, newest[None]))
+        heads_used, factors = heads.copy(), np.empty_like(heads)
+        for c in range(chains):
+            heads_used[c], factors[c] = self._factor(heads[c])
+        blocks = np.zeros((chains, n, chains, n))
+        blocks[diagonal, :, diagonal, :] = factors
+        return heads_used, factors, blocks.reshape(chains * n, chains * n)
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
@@ -113,10 +140,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         chains = old_means.shape[0] + 1
         if chains > 1:
             heads_mean = np.concatenate((old_means[:, -n:], self._mean[None]))  # newest blocks, (C, n)
-            heads_cov = np.concatenate((old_covs[:, -n:, -n:], self._cov[None]))  # (C, n, n)
         else:
-            heads_mean, heads_cov = self._mean[None], self._cov[None]
-        heads_cov_used, factors = self._factor_heads(heads_cov)
+            heads_mean = self._mean[None]
+        heads_used, factors, block_factor = self._factor_heads(old_covs[:, -n:, -n:], self._cov)
         spreads = points.spread(factors)                                       # (C, n, m)
         # One fx call for all chains: (C, n, m) -> (n, C m) -> fx -> (C, n, m).
         sigma = (heads_mean[:, :, None] + spreads).transpose(1, 0, 2).reshape(n, chains * m)
@@ -130,14 +156,19 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         if chains > 1:
             chain_means[:-1, :-n] = old_means[:, n:]
             chain_covs[:-1, :-n, :-n] = old_covs[:, n:, n:]
-            if heads_cov_used is not heads_cov:  # repaired: the window keeps the matrix actually used
-                chain_covs[:-1, -2 * n:-n, -2 * n:-n] = heads_cov_used[:-1]
-            # Regression on the previous block: C = cov(x[i-1], x[i]), A^T = S[i-1,i-1]^-1 C, and the
-            # new block's cross-covariances S[i, j] = A S[i-1, j] for all earlier blocks j at once.
-            cross = spreads[:-1] @ dev_weighted[:-1].transpose(0, 2, 1)       # (C-1, n, n)
-            # (one batched LU solve on the blocks, symmetric to rounding: cheaper than C-1 Cholesky solves)
-            gain = np.linalg.solve(heads_cov_used[:-1], cross).transpose(0, 2, 1)    # A, (C-1, n, n)
-            new_rows = gain @ chain_covs[:-1, -2 * n:-n, :-n]                   # S[i, j], j < i
+            if heads_used is not None:  # repaired: the window keeps the matrix actually used
+                chain_covs[:-1, -2 * n:-n, -2 * n:-n] = heads_used[:-1]
+            # Regression on the previous block: C = cov(x[i-1], x[i]), A = C^T S[i-1,i-1]^-1, and the new
+            # block's cross-covariances S[i, j] = A S[i-1, j] for all earlier blocks j at once. With the
+            # sigma points [0, sL, -sL] (S = L L^T, weights 1 / (2 s^2)) C = L D^T / (2s), D the differences
+            # of the images of the +/- points, so A^T = L^-T D^T / (2s): one triangular solve for all chains
+            # on the block-diagonal factor (no LU of S, no cross-covariance product).
+            old = (chains - 1) * n
+            differences = images[:-1, :, 1:n + 1] - images[:-1, :, n + 1:]      # D, (C-1, n, n)
+            gain_t, _ = lapack.dtrtrs(block_factor[:old, :old],
+                                      differences.transpose(0, 2, 1).reshape(old, n), lower=1, trans=1)
+            gain = gain_t.reshape(chains - 1, n, n).transpose(0, 2, 1)           # 2s A, (C-1, n, n)
+            new_rows = (gain @ chain_covs[:-1, -2 * n:-n, :-n]) * self._regression_scale  # S[i, j], j < i
             chain_covs[:-1, -n:, :-n] = new_rows
             chain_covs[:-1, :-n, -n:] = new_rows.transpose(0, 2, 1)  # (from the fresh array: 2x cheaper)
         # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
@@ -172,20 +203,19 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         _, factor_yy = self._factor(cov_yy)
         measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
         innovation = measurements[h - length:].reshape(-1) - y_pred
-        # One triangular solve gives both the gain root L_yy^-1 P_yx (pL, nL) and the whitened window
-        # innovation L_yy^-1 e (pL,).
-        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        # The filtered estimate is the newest block, so only the newest n columns of the gain root are
+        # needed here; the whole window is conditioned when window() asks for it. One triangular solve
+        # gives both L_yy^-1 P_yx[:, newest] (pL, n) and the whitened window innovation L_yy^-1 e (pL,).
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
         gain_root, white_innovation = solved[:, :-1], solved[:, -1]
         newest = white_innovation[-p:]
         nis = float(newest @ newest)
         self._gate(nis)
-        window_mean = M + gain_root.T @ white_innovation
-        window_cov = S - gain_root.T @ gain_root
-        window_cov = 0.5 * (window_cov + window_cov.T)
+        filtered_mean = M[-n:] + white_innovation @ gain_root
+        filtered_cov = S[-n:, -n:] - gain_root.T @ gain_root
+        filtered_cov = 0.5 * (filtered_cov + filtered_cov.T)
 
         # Commit (nothing above changed the filter's state).
-        filtered_mean = window_mean[-n:].copy()
-        filtered_cov = window_cov[-n:, -n:].copy()
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
         self._commit(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest)
         first = 1 if length == h else 0                       # the complete chain is retired
@@ -193,8 +223,6 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._chain_covs = chain_covs[first:]
         self._measurements = measurements
         self._length = length
-        window_means = window_mean.reshape(length, n)
-        window_means.flags.writeable = False
-        window_cov.flags.writeable = False
-        self._window = WindowEstimate(window_means, window_cov)
+        self._window = None
+        self._window_update = (M, S, cov_yx, factor_yy, white_innovation)
         return GaussianEstimate(self._mean, self._cov)
