@@ -54,8 +54,12 @@ class RecedingHorizonUKF(UnscentedFilterBase):
                               for length in range(1, h + 1)]
         # R^a = blockdiag(R) for each window length L, (pL, pL).
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
-        # Diagonal block indices of a C-chain block matrix, and 1 / (2s) of the regression (see step()).
-        self._block_diagonal = [np.arange(chains) for chains in range(1, h + 1)]
+        # Block-diagonal matrices of the chain heads, one per chain count C: (Cn, Cn) and a view (C, n, n) of
+        # its diagonal blocks; and 1 / (2s) of the regression (see step()).
+        self._head_blocks = []
+        for chains in range(1, h + 1):
+            blocks = np.zeros((chains * n, chains * n))
+            self._head_blocks.append((blocks, _diagonal_blocks(blocks, chains, n)))
         self._regression_scale = 0.5 / self._points.scale
         # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
         self._joint_H = (None if self._H is None
@@ -103,21 +107,19 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         also gives the regression its triangular block matrix for free.
         """
         n, chains = self.n, old_heads.shape[0] + 1
-        diagonal = self._block_diagonal[chains - 1]
-        blocks = np.zeros((chains, n, chains, n))
-        if chains > 1:
-            blocks[diagonal[:-1], :, diagonal[:-1], :] = old_heads
-        blocks[-1, :, -1, :] = newest
-        block_factor, info = lapack.dpotrf(blocks.reshape(chains * n, chains * n), lower=1, clean=1)
+        blocks, diagonal = self._head_blocks[chains - 1]   # off-diagonal blocks are zero and never written
+        diagonal[:-1] = old_heads
+        diagonal[-1] = newest
+        block_factor, info = lapack.dpotrf(blocks, lower=1, clean=1)   # a fresh array; blocks is kept
         if info == 0:
-            return None, block_factor.reshape(chains, n, chains, n)[diagonal, :, diagonal, :], block_factor
-        heads = np.concatenate((old_heads, newest[None]))
+            return None, _diagonal_blocks(block_factor, chains, n), block_factor
+        heads = diagonal.copy()
         heads_used, factors = heads.copy(), np.empty_like(heads)
         for c in range(chains):
             heads_used[c], factors[c] = self._factor(heads[c])
-        blocks = np.zeros((chains, n, chains, n))
-        blocks[diagonal, :, diagonal, :] = factors
-        return heads_used, factors, blocks.reshape(chains * n, chains * n)
+        block_factor = np.zeros_like(blocks)
+        _diagonal_blocks(block_factor, chains, n)[...] = factors
+        return heads_used, factors, block_factor
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
@@ -226,3 +228,10 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._window = None
         self._window_update = (M, S, cov_yx, factor_yy, white_innovation)
         return GaussianEstimate(self._mean, self._cov)
+
+
+def _diagonal_blocks(matrix: np.ndarray, count: int, size: int) -> np.ndarray:
+    """View (count, size, size) of the diagonal blocks of a contiguous (count size, count size) matrix."""
+    row, column = matrix.strides
+    return np.ndarray((count, size, size), dtype=matrix.dtype, buffer=matrix,
+                      strides=(size * (row + column), row, column))
