@@ -10,7 +10,9 @@ The same vectorised ``fx``/``hx`` serve all three filters; filterpy calls them o
 a thin wrapper, which is how filterpy is used and part of its cost. The implementations run interleaved,
 best of several repeats, so that load from other processes hits them alike; BLAS is limited to one thread
 (``limit_blas_threads``), as the nodes and the experiment runner do. Prints microseconds per step and the
-target ratios: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms.
+target ratios: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms. Rows ending in ", H" run
+the same filter with ``measurement_matrix=H`` (the angle row) instead of ``hx`` (closed-form linear
+measurement update); "H / hx" is their ratio to the row with ``hx``, measured in the same run.
 """
 import time
 
@@ -25,6 +27,9 @@ OMEGA_S = 2.4
 SIGN_WIDTH = 0.01  # rad/s: width of the tanh that stands in for sign(omega)
 TRUE_ALPHA = np.array([0.3, 0.2, 0.02])
 HORIZONS = (1, 2, 4, 8, 16)
+# Both models measure the angle, y = H x: the filters' closed-form linear update gets this H.
+ANGLE_ROW = np.array([[1.0, 0.0, 0.0, 0.0, 0.0]])
+LINEAR_HORIZONS = (4,)
 
 
 def motor_fx(X, torque):
@@ -64,8 +69,10 @@ def _noise():
 
 
 def _ours(cls, fx, hx, ys, torques, **extra):
+    """Per-step time (s); ``hx=None`` gives the filter the linear ``measurement_matrix=ANGLE_ROW`` instead."""
     Q, R, x0, P0 = _noise()
-    filt = cls(fx=fx, hx=hx, Q=Q, R=R, x0=x0, P0=P0, **extra)
+    measurement = dict(hx=hx) if hx is not None else dict(measurement_matrix=ANGLE_ROW)
+    filt = cls(fx=fx, Q=Q, R=R, x0=x0, P0=P0, **measurement, **extra)
     start = time.perf_counter()
     for k in range(len(ys)):
         filt.step(ys[k], float(torques[k]))
@@ -98,6 +105,10 @@ def _measure(fx, hx, ys, torques, repeats):
             'rukf_ros UKF': lambda: _ours(UnscentedKalmanFilter, fx, hx, ys, torques)}
     for h in HORIZONS:
         runs[f'rukf_ros RUKF h={h}'] = (lambda h=h: _ours(RecedingHorizonUKF, fx, hx, ys, torques, horizon=h))
+    # The same filters told that the measurement is linear (measurement_matrix=H, closed-form update).
+    runs['rukf_ros UKF, H'] = lambda: _ours(UnscentedKalmanFilter, fx, None, ys, torques)
+    for h in LINEAR_HORIZONS:
+        runs[f'rukf_ros RUKF h={h}, H'] = (lambda h=h: _ours(RecedingHorizonUKF, fx, None, ys, torques, horizon=h))
     best = {name: float('inf') for name in runs}
     for _ in range(repeats):
         for name, run_once in runs.items():
@@ -108,9 +119,11 @@ def _measure(fx, hx, ys, torques, repeats):
 def _print_table(title, best):
     base = best['filterpy UKF']
     print(f'\n{title}')
-    print(f'{"implementation":<24}{"us/step":>10}{"/ filterpy":>12}')
+    print(f'{"implementation":<28}{"us/step":>10}{"/ filterpy":>12}{"H / hx":>10}')
     for name, cost in best.items():
-        print(f'{name:<24}{cost * 1e6:>10.1f}{cost / base:>12.3f}')
+        with_hx = best.get(name[:-len(', H')]) if name.endswith(', H') else None
+        versus_hx = f'{cost / with_hx:>10.3f}' if with_hx else ''
+        print(f'{name:<28}{cost * 1e6:>10.1f}{cost / base:>12.3f}{versus_hx}')
 
 
 def _process_model():
