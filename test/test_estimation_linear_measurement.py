@@ -29,10 +29,11 @@ def nonlinear_fx(n, rng):
     return fx
 
 
-def nonlinear_problem(n, p, steps, seed):
+def nonlinear_problem(n, p, steps, seed, H=None):
     rng = np.random.default_rng(seed)
     fx = nonlinear_fx(n, rng)
-    H = rng.standard_normal((p, n))
+    dense = rng.standard_normal((p, n))
+    H = dense if H is None else H
     Q, R, P0 = random_spd(rng, n, 0.05), random_spd(rng, p, 0.1), random_spd(rng, n, 0.5)
     x0 = rng.standard_normal(n)
     us = rng.standard_normal(steps)
@@ -57,17 +58,25 @@ def assert_same_filter(by_matrix, by_function, what):
     assert by_matrix.last_nis == pytest.approx(by_function.last_nis, rel=RTOL, abs=RTOL), f'NIS, {what}'
 
 
+def selection_rows(n, p, seed):
+    """A measurement that picks p distinct states (rows of the identity, in a shuffled order)."""
+    return np.eye(n)[np.random.default_rng(seed).permutation(n)[:p]]
+
+
 FILTER_CASES = [  # (n, p, h); h = None is the UKF
     (1, 1, None), (3, 2, None), (5, 1, None), (6, 3, None),
     (1, 1, 1), (2, 1, 3), (3, 2, 4), (5, 1, 4), (5, 2, 8), (4, 3, 2), (6, 1, 16),
 ]
 
 
+@pytest.mark.parametrize('selection', [False, True], ids=['dense-H', 'H-picks-states'])
 @pytest.mark.parametrize('per_step_q', [True, False], ids=['per-step-Q', 'constant-Q'])
 @pytest.mark.parametrize('n,p,h', FILTER_CASES)
-def test_measurement_matrix_equals_unscented_update_on_a_nonlinear_model(n, p, h, per_step_q):
+def test_measurement_matrix_equals_unscented_update_on_a_nonlinear_model(n, p, h, per_step_q, selection):
+    """Dense H takes the products H S, H S H^T; an H of identity rows takes the indexing shortcut."""
     steps = (h or 1) + 12                                  # the start-up windows and a dozen full ones
-    prob = nonlinear_problem(n, p, steps, seed=100 * n + 10 * p + (h or 0))
+    seed = 100 * n + 10 * p + (h or 0)
+    prob = nonlinear_problem(n, p, steps, seed=seed, H=selection_rows(n, p, seed) if selection else None)
     H = prob['H']
     common = dict(fx=prob['fx'], Q=prob['Q'], R=prob['R'], x0=prob['x0'], P0=prob['P0'])
     if h is None:

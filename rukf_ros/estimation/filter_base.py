@@ -41,6 +41,12 @@ class UnscentedFilterBase:
         # H (p, n) of a linear measurement (closed-form update), or None when hx is used.
         self._H = None if measurement_matrix is None else validation.matrix(
             'measurement_matrix', measurement_matrix, (p, n), size_from=f'(p, n) from R (p = {p}) and x0 (n = {n})')
+        # When H just picks states (rows of the identity), the states it picks, H x = x[picked], and an index
+        # for them (a slice when p = 1, so that selecting is a view); else None.
+        self._picked_states = None if self._H is None else _picked_states(self._H)
+        picked = self._picked_states
+        self._measured = (None if picked is None
+                          else slice(int(picked[0]), int(picked[0]) + 1) if p == 1 else picked)
         self._x0 = x0
         self._P0 = validation.covariance('P0', P0, n, definite=True, size_from=f'x0 (n = {n})')
         self._R = validation.covariance('R', R, p, definite=True)
@@ -187,3 +193,12 @@ class UnscentedFilterBase:
             means[k] = estimate.mean
             covs[k] = estimate.cov
         return FilterResult(means, covs)
+
+
+def _picked_states(H: np.ndarray):
+    """Indices (p,) of the states a selection matrix H (p, n) picks (every row a row of the identity), else
+    None. Selecting is exact (H x computes 1 * x_i + 0 * ...), so the filters may index instead of multiply."""
+    picked = np.argmax(H, axis=1)
+    if np.array_equal(H, np.eye(H.shape[1])[picked]):
+        return picked
+    return None

@@ -64,6 +64,13 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
         self._joint_H = (None if self._H is None
                          else [np.kron(np.eye(length), self._H) for length in range(1, h + 1)])
+        # When H picks states: their indices in a window of L blocks, block-major like H^a (a strided slice
+        # when p = 1, so the selections are views).
+        picked = self._picked_states
+        self._joint_measured = (
+            None if picked is None
+            else [slice(int(picked[0]), None, n)] * h if p == 1
+            else [(np.arange(length)[:, None] * n + picked).reshape(-1) for length in range(1, h + 1)])
 
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
@@ -196,12 +203,18 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             dev_y_weighted = dev_y * joint.wc
             cov_yx = dev_y_weighted @ spread.T                                 # P_yx, (pL, nL)
             cov_yy = dev_y_weighted @ dev_y.T + self._joint_R[length - 1]
-        else:
+        elif self._joint_measured is None:
             # Linear measurement, H^a = blockdiag(H): what the 2nL + 1 sigma points would give exactly.
             H_joint = self._joint_H[length - 1]                                # (pL, nL)
             y_pred = H_joint @ M
             cov_yx = H_joint @ S                                               # P_yx = H^a S, (pL, nL)
             cov_yy = cov_yx @ H_joint.T + self._joint_R[length - 1]            # H^a S H^a^T + R^a
+        else:
+            # H picks states: the same products, as indexing.
+            picked = self._joint_measured[length - 1]
+            y_pred = M[picked]
+            cov_yx = S[picked]
+            cov_yy = cov_yx[:, picked] + self._joint_R[length - 1]
         _, factor_yy = self._factor(cov_yy)
         measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
         innovation = measurements[h - length:].reshape(-1) - y_pred
