@@ -155,7 +155,8 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         spreads = points.spread(factors)                                       # (C, n, m)
         # One fx call for all chains: (C, n, m) -> (n, C m) -> fx -> (C, n, m).
         sigma = (heads_mean[:, :, None] + spreads).transpose(1, 0, 2).reshape(n, chains * m)
-        images = self._propagate(sigma, u).reshape(n, chains, m).transpose(1, 0, 2)
+        images_by_state = self._propagate(sigma, u).reshape(n, chains, m)
+        images = images_by_state.transpose(1, 0, 2)
         means_next = images @ wm                                               # (C, n)
         dev = images - means_next[:, :, None]
         dev_weighted = dev * wc
@@ -172,11 +173,12 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             # sigma points [0, sL, -sL] (S = L L^T, weights 1 / (2 s^2)) C = L D^T / (2s), D the differences
             # of the images of the +/- points, so A^T = L^-T D^T / (2s): one triangular solve for all chains
             # on the block-diagonal factor (no LU of S, no cross-covariance product).
+            # (Taken in fx's layout, D (n, C-1, n) read as (n, (C-1) n) and transposed IS the stacked D^T in
+            # Fortran order, and the solution read back the same way is A: no copies either side.)
             old = (chains - 1) * n
-            differences = images[:-1, :, 1:n + 1] - images[:-1, :, n + 1:]      # D, (C-1, n, n)
-            gain_t, _ = lapack.dtrtrs(block_factor[:old, :old],
-                                      differences.transpose(0, 2, 1).reshape(old, n), lower=1, trans=1)
-            gain = gain_t.reshape(chains - 1, n, n).transpose(0, 2, 1)           # 2s A, (C-1, n, n)
+            differences = images_by_state[:, :-1, 1:n + 1] - images_by_state[:, :-1, n + 1:]  # D, (n, C-1, n)
+            gain_t, _ = lapack.dtrtrs(block_factor[:old, :old], differences.reshape(n, old).T, lower=1, trans=1)
+            gain = gain_t.T.reshape(n, chains - 1, n).transpose(1, 0, 2)          # 2s A, (C-1, n, n)
             new_rows = (gain @ chain_covs[:-1, -2 * n:-n, :-n]) * self._regression_scale  # S[i, j], j < i
             chain_covs[:-1, -n:, :-n] = new_rows
             chain_covs[:-1, :-n, -n:] = new_rows.transpose(0, 2, 1)  # (from the fresh array: 2x cheaper)
