@@ -1,7 +1,8 @@
 """Unscented estimation: sigma points, the unscented transform, the UKF and the receding-horizon UKF.
 
 Pure numpy/scipy (no ROS). Models are callables vectorised over columns: ``fx(X (n, m), u) -> (n, m)``,
-``hx(X (n, m)) -> (p, m)``.
+``hx(X (n, m)) -> (p, m)``; a linear measurement may be given instead as ``measurement_matrix=H`` (p, n)
+(closed-form measurement update, identical to the unscented one up to rounding).
 """
 from .blas_threads import limit_blas_threads
 from .gaussian import FilterResult, GaussianEstimate, WindowEstimate
