@@ -5,8 +5,10 @@ Model (DESIGN.md section 2): ``x[k] = fx(x[k-1], u) + v``, ``v ~ N(0, Q + dQ)``;
 columns (sigma points). A linear measurement ``y[k] = H x[k] + w`` may be given as ``measurement_matrix=H``
 (p, n) instead of ``hx``: the unscented transform reproduces a linear map exactly, so the measurement update
 is then computed in closed form (P_xy = P H^T, P_yy = H P H^T + R, no sigma points, no ``hx`` call),
-identical to the unscented update up to rounding. ``step(y, u, Q)`` consumes the measurement ``y`` of sample k; ``u`` (and ``Q``)
-belong to the transition from sample k-1 to sample k, so the first step predicts from ``(x0, P0)``.
+identical to the unscented update up to rounding (a predicted covariance that lost definiteness is then
+repaired at the next step's factorisation instead of before the update). ``step(y, u, Q)`` consumes the
+measurement ``y`` of sample k; ``u`` (and ``Q``) belong to the transition from sample k-1 to sample k, so
+the first step predicts from ``(x0, P0)``.
 """
 import math
 
