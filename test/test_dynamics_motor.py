@@ -206,6 +206,14 @@ def test_measurement_is_angle_or_omega():
     np.testing.assert_array_equal(MotorProcessModel(layout='omega_alpha').measure(X[:4]), X[:1])
 
 
+@pytest.mark.parametrize('layout, n', [('theta_omega_alpha', 5), ('omega_alpha', 4)])
+def test_measurement_matrix_is_the_measurement(layout, n):
+    X = np.random.default_rng(3).normal(size=(n, 7))
+    model = MotorProcessModel(layout=layout)
+    assert model.measurement_matrix.shape == (1, n)
+    np.testing.assert_array_equal(model.measurement_matrix @ X, model.measure(X))
+
+
 def test_friction_of_columns_uses_each_columns_alpha():
     model = MotorProcessModel(omega_s=0.01)
     X = sigma_like_columns(np.random.default_rng(1), 7)

@@ -40,7 +40,9 @@ def test_assembly_matches_hand_built_filter(estimator, horizon):
     R = np.array([[(2 * math.pi / 2048) ** 2 / 12]])
     x0 = np.array([0.0, 0.0, 0.15, 0.1, 0.01])
     P0 = np.diag(np.square([0.01, 0.1, 0.3, 0.2, 0.02]))
-    kwargs = dict(fx=model, hx=model.measure, Q=_hand_Q(1e-3, 1e-8, 3e-2, (2e-4, 1e-4, 3e-6)), R=R, x0=x0, P0=P0)
+    # The encoder reads the angle: H = [1 0 0 0 0] (test_estimation_linear_measurement proves H == hx).
+    kwargs = dict(fx=model, measurement_matrix=np.array([[1.0, 0.0, 0.0, 0.0, 0.0]]),
+                  Q=_hand_Q(1e-3, 1e-8, 3e-2, (2e-4, 1e-4, 3e-6)), R=R, x0=x0, P0=P0)
     ref = RecedingHorizonUKF(horizon=horizon, **kwargs) if estimator == 'rukf' else UnscentedKalmanFilter(**kwargs)
     stamps, angles, torques = _samples()
     previous = None

@@ -194,6 +194,14 @@ class MotorProcessModel:
         X = np.asarray(X, dtype=float)
         return X[0:1].copy()
 
+    @property
+    def measurement_matrix(self):
+        """(1, n) H of the linear measurement ``measure(X) == H @ X``: the first state (angle or omega).
+
+        Give it to the filters as ``measurement_matrix=`` for their closed-form linear update.
+        """
+        return np.eye(1, self.n)
+
     def process_noise(self, dt=None):
         """(n,n) Q for a step of dt (default the nominal): the integrated continuous white noise.
 

@@ -178,8 +178,9 @@ class FrictionEstimator:
         self._x0 = np.array([c.initial_theta, c.initial_omega, *c.initial_alpha])
         self._P0 = np.diag(np.square(c.initial_std))
         self._Q_nominal = self.process_model.process_noise(c.dt)
-        common = dict(fx=self.process_model, hx=self.process_model.measure, Q=self._Q_nominal, R=self._R,
-                      x0=self._x0, P0=self._P0, alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
+        # The encoder measurement is linear (the angle): the filters' closed-form update, exact.
+        common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
+                      Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0, alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
         if c.estimator == 'rukf':
             self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
         else:
