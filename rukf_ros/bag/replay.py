@@ -14,8 +14,16 @@ The result is a new bag: every input topic except the estimator's outputs copied
 new estimates on the same topics, with the stamps of the encoder samples they answer. The command
 prints, per estimated quantity, how the new estimates differ from the ones recorded in the bag
 (matched by stamp): RMS and largest absolute difference.
+
+On a machine with more than one core, a long replay writes the new bag in a second process while the
+estimator runs (:func:`replay`, ``parallel``): the estimates go to it through a pipe in batches of
+``BATCH`` samples, and it copies the inputs up to the encoder sample it has no decision for yet. The
+bag holds the same messages in the same order as when written afterwards in one process.
 """
 import math
+import multiprocessing
+import os
+import shutil
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +43,10 @@ from .writer import BagWriter
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 #: Topics the estimator publishes: replaced by the replay, never copied.
 ESTIMATOR_OUTPUTS = ('/rukf/state_estimate', '/rukf/friction_parameters', '/rukf/smoothed_window')
+#: Encoder samples per batch sent to the writer process (and per progress update).
+BATCH = 2000
+#: Below this many encoder samples the bag is written in-process (a second process costs ~0.5 s).
+PARALLEL_MIN_SAMPLES = 5000
 #: Compared quantities: name -> (estimate attribute, recorded topic kind, field, joint name or column)
 QUANTITIES = ('theta', 'omega', 'friction_torque', 'alpha0', 'alpha1', 'alpha2')
 
@@ -64,6 +76,7 @@ class ReplayEstimates:
     friction_std: np.ndarray
     alpha: np.ndarray
     alpha_std: np.ndarray
+    encoder_index: np.ndarray   # (T,) position of the answered sample among the encoder messages
     dropped: Counter = field(default_factory=Counter)
     resets: int = 0
     torque_unmatched: int = 0
@@ -171,8 +184,14 @@ def _joint_column(series: JointStateSeries, field_name: str, joint: str, path) -
 
 
 def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: FrictionEstimatorConfig,
-                  settings: ReplaySettings = ReplaySettings(), progress=None, *, path='<bag>') -> ReplayEstimates:
-    """Estimate over the recorded streams with the node's rules (module docstring)."""
+                  settings: ReplaySettings = ReplaySettings(), progress=None, *, path='<bag>',
+                  sink=None) -> ReplayEstimates:
+    """Estimate over the recorded streams with the node's rules (module docstring).
+
+    ``sink(decided, encoder_index (B,), stamp_ns (B,), rows (B, 12))``, if given, receives the new
+    estimates every ``BATCH`` events and at the end: every encoder sample before index ``decided`` has
+    been estimated (a row) or dropped (none). Row layout: theta, omega, friction_torque, theta_std,
+    omega_std, friction_std, alpha0..2, alpha0..2 std."""
     angles = _joint_column(encoder, 'position', settings.joint, path)
     efforts = (_joint_column(torque, 'effort', settings.joint, path) if len(torque)
                else np.zeros(0))
@@ -193,7 +212,21 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     epoch: Optional[int] = None
     resets = unmatched = 0
     jump_ns, gap_ns = settings.time_jump_threshold * 1e9, settings.max_gap * 1e9
+    sent = 0      # rows handed to the sink so far
+    decided = 0   # encoder samples decided (in receive order, so indices increase)
+
+    def flush():
+        nonlocal sent
+        if sink is not None:
+            k = np.array(kept[sent:], dtype=np.int64)
+            sink(decided, k, encoder.stamp_ns[k], np.array(rows[sent:], dtype=float).reshape(len(k), 12))
+            sent = len(rows)
+
     for n, event in enumerate(sequence.tolist()):
+        if n % BATCH == 0 and n:
+            flush()
+            if progress is not None:
+                progress(n, len(sequence))
         i = int(index[event])
         if not is_encoder[event]:
             effort = effort_list[i]
@@ -202,6 +235,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
             else:
                 dropped[f'{settings.torque_topic}:non_finite'] += 1
             continue
+        decided = i + 1
         stamp, angle = enc_stamps[i], angle_list[i]
         if not math.isfinite(angle):
             dropped[f'{settings.encoder_topic}:non_finite'] += 1
@@ -243,8 +277,8 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
         previous = stamp
         rows.append(values)
         kept.append(i)
-        if progress is not None and n % 2000 == 0:
-            progress(n, len(sequence))
+    decided = len(encoder)
+    flush()
     if progress is not None:
         progress(len(sequence), len(sequence))
     table = np.array(rows, dtype=float).reshape(len(rows), 12)
@@ -252,7 +286,8 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     return ReplayEstimates(stamp_ns=encoder.stamp_ns[kept], log_time_ns=encoder.log_time_ns[kept],
                            theta=table[:, 0], omega=table[:, 1], friction_torque=table[:, 2],
                            theta_std=table[:, 3], omega_std=table[:, 4], friction_std=table[:, 5],
-                           alpha=table[:, 6:9], alpha_std=table[:, 9:12], dropped=dropped, resets=resets,
+                           alpha=table[:, 6:9], alpha_std=table[:, 9:12], encoder_index=kept,
+                           dropped=dropped, resets=resets,
                            torque_unmatched=unmatched)
 
 
@@ -294,22 +329,50 @@ def compare(new: Dict[str, tuple], recorded: Dict[str, tuple]) -> List[Differenc
     return differences
 
 
-def write_replay_bag(reader: BagReader, output, estimates: ReplayEstimates, settings: ReplaySettings,
-                     *, copy_inputs: bool = True, overwrite: bool = False):
-    """The new bag: inputs copied in file order (unless ``copy_inputs`` is False), each new estimate
-    written right after the encoder sample it answers."""
+def _check_output(reader: BagReader, output, overwrite: bool) -> Path:
     output = Path(output)
     if output.resolve() == reader.path.resolve() or reader.path.resolve() in output.resolve().parents:
         raise BagError(output, 'the output bag must not be the input bag or inside it')
     if output.exists() and overwrite:
         if not (output / 'metadata.yaml').is_file():
             raise BagError(output, 'exists and is not a bag; refusing to replace it')
-        import shutil
         shutil.rmtree(output)
+    return output
+
+
+class _KnownRows:
+    """Estimate rows by encoder index, all known up front."""
+
+    def __init__(self, estimates: ReplayEstimates):
+        e = estimates
+        table = np.column_stack([e.theta, e.omega, e.friction_torque, e.theta_std, e.omega_std,
+                                 e.friction_std, e.alpha.reshape(-1, 3), e.alpha_std.reshape(-1, 3)])
+        self._rows = dict(zip(e.encoder_index.tolist(), zip(e.stamp_ns.tolist(), table)))
+
+    def get(self, encoder_index: int):
+        """``(stamp_ns, row (12,))`` of the estimate answering that encoder sample, or None."""
+        return self._rows.pop(encoder_index, None)
+
+
+class _StreamedRows:
+    """Estimate rows arriving through a pipe from :func:`run_estimator`'s sink; :meth:`get` waits for
+    the batch that decides the sample."""
+
+    def __init__(self, connection):
+        self._connection = connection
+        self._decided = 0
+        self._rows = {}
+
+    def get(self, encoder_index: int):
+        while encoder_index >= self._decided:
+            self._decided, index, stamp_ns, table = self._connection.recv()
+            self._rows.update(zip(index.tolist(), zip(stamp_ns.tolist(), table)))
+        return self._rows.pop(encoder_index, None)
+
+
+def _write_bag(reader: BagReader, output: Path, rows, settings: ReplaySettings, copy_inputs: bool):
     skip = set(ESTIMATOR_OUTPUTS) | {settings.estimate_topic, settings.parameters_topic}
     estimate_names = [settings.joint, f'{settings.joint}_std']
-    rows = {int(s): k for k, s in enumerate(estimates.stamp_ns.tolist())}
-    e = estimates
     with BagWriter(output, custom_data={'replayed_from': str(reader.path)}) as writer:
         ids = {}
         for record in reader.topics:
@@ -322,25 +385,87 @@ def write_replay_bag(reader: BagReader, output, estimates: ReplayEstimates, sett
         estimate_id = writer.add_topic(settings.estimate_topic, JOINT_STATE, profiles)
         params_id = writer.add_topic(settings.parameters_topic, JOINT_STATE, profiles)
         encode = jsc.encode
+        encoder_topic = settings.encoder_topic
+        encoder_index = 0
         for topic, log_time, data in reader.messages(list(ids)):
             writer.write(ids[topic], log_time, data)
-            if topic != settings.encoder_topic:
+            if topic != encoder_topic:
                 continue
-            stamp = jsc.decode(data).stamp_ns
-            k = rows.pop(stamp, None)
-            if k is None:
+            found = rows.get(encoder_index)
+            encoder_index += 1
+            if found is None:
                 continue
-            writer.write(estimate_id, log_time, encode(
-                stamp, estimate_names, (e.theta[k], e.theta_std[k]), (e.omega[k], e.omega_std[k]),
-                (e.friction_torque[k], e.friction_std[k])))
-            writer.write(params_id, log_time, encode(stamp, ALPHA_NAMES, (*e.alpha[k], *e.alpha_std[k])))
+            stamp, r = found
+            writer.write(estimate_id, log_time, encode(stamp, estimate_names, (r[0], r[3]), (r[1], r[4]),
+                                                       (r[2], r[5])))
+            writer.write(params_id, log_time, encode(stamp, ALPHA_NAMES, r[6:12]))
     return output
+
+
+def write_replay_bag(reader: BagReader, output, estimates: ReplayEstimates, settings: ReplaySettings,
+                     *, copy_inputs: bool = True, overwrite: bool = False):
+    """The new bag: inputs copied in file order (unless ``copy_inputs`` is False), each new estimate
+    written right after the encoder sample it answers."""
+    output = _check_output(reader, output, overwrite)
+    return _write_bag(reader, output, _KnownRows(estimates), settings, copy_inputs)
+
+
+def _writer_process(bag: str, output: str, settings: ReplaySettings, copy_inputs: bool, connection):
+    """Body of the writer process: write the bag from streamed rows, answer ``('done', None)`` or
+    ``('error', (path, problem))``."""
+    try:
+        _write_bag(BagReader(bag), Path(output), _StreamedRows(connection), settings, copy_inputs)
+        connection.send(('done', None))
+    except BagError as exc:
+        connection.send(('error', (exc.path, exc.problem)))
+    except EOFError:
+        pass   # the estimator side gave up; it removes the partial bag
+    except Exception as exc:   # noqa: BLE001 -- reported as one line by the parent
+        connection.send(('error', (output, f'writing failed: {type(exc).__name__}: {exc}')))
+    finally:
+        connection.close()
+
+
+def _estimate_and_write(reader: BagReader, output: Path, encoder, torque, config, settings, progress,
+                        copy_inputs: bool) -> ReplayEstimates:
+    """:func:`run_estimator` in this process, the bag written by a second one as the rows come."""
+    context = multiprocessing.get_context('spawn')   # no fork of a process that may hold DDS threads
+    ours, theirs = context.Pipe()
+    worker = context.Process(target=_writer_process, name='rukf-bag-writer', daemon=True,
+                             args=(str(reader.path), str(output), settings, copy_inputs, theirs))
+    worker.start()
+    theirs.close()
+    finished = False
+    try:
+        def sink(decided, index, stamp_ns, table):
+            ours.send((decided, index, stamp_ns, table))
+        estimates = run_estimator(encoder, torque, config, settings, progress, path=reader.path, sink=sink)
+        try:
+            status, detail = ours.recv()
+        except EOFError:
+            worker.join()
+            raise BagError(output, f'the writer process ended without finishing (exit code {worker.exitcode})') \
+                from None
+        if status == 'error':
+            raise BagError(*detail)
+        finished = True
+        return estimates
+    finally:
+        ours.close()
+        if not finished:
+            worker.terminate()
+        worker.join()
+        if not finished and output.exists():
+            shutil.rmtree(output, ignore_errors=True)
 
 
 def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
            settings: ReplaySettings = ReplaySettings(), *, copy_inputs: bool = True, overwrite: bool = False,
-           progress=None) -> ReplayReport:
-    """Replay ``bag`` (see module docstring); ``output=None`` skips writing the new bag."""
+           progress=None, parallel: Optional[bool] = None) -> ReplayReport:
+    """Replay ``bag`` (see module docstring); ``output=None`` skips writing the new bag.
+
+    ``parallel``: write the bag in a second process while estimating (None: when there are at least
+    ``PARALLEL_MIN_SAMPLES`` encoder samples and more than one CPU is usable)."""
     reader = BagReader(bag)
     reader.require(settings.encoder_topic, JOINT_STATE)
     reader.require(settings.torque_topic, JOINT_STATE)
@@ -350,13 +475,24 @@ def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
         reader.require(topic, JOINT_STATE)
     series = reader.joint_states([settings.encoder_topic, settings.torque_topic, *optional])
     config = config or FrictionEstimatorConfig()
-    estimates = run_estimator(series[settings.encoder_topic], series[settings.torque_topic], config, settings,
-                              progress, path=reader.path)
+    encoder, torque = series[settings.encoder_topic], series[settings.torque_topic]
+    if parallel is None:
+        parallel = len(encoder) >= PARALLEL_MIN_SAMPLES and len(os.sched_getaffinity(0)) > 1
+    written = None
+    if output is not None and parallel:
+        # Column checks first: the estimator must not fail after the writer has started.
+        _joint_column(encoder, 'position', settings.joint, reader.path)
+        if len(torque):
+            _joint_column(torque, 'effort', settings.joint, reader.path)
+        target = _check_output(reader, output, overwrite)
+        estimates = _estimate_and_write(reader, target, encoder, torque, config, settings, progress, copy_inputs)
+        written = str(target)
+    else:
+        estimates = run_estimator(encoder, torque, config, settings, progress, path=reader.path)
     recorded = recorded_quantities(series.get(settings.estimate_topic), series.get(settings.parameters_topic),
                                    settings.joint)
     differences = compare(estimates.quantities(), recorded)
-    written = None
-    if output is not None:
+    if output is not None and not parallel:
         written = str(write_replay_bag(reader, output, estimates, settings, copy_inputs=copy_inputs,
                                        overwrite=overwrite))
     recorded_count = len(series[settings.estimate_topic]) if settings.estimate_topic in series else 0
