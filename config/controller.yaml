@@ -3,8 +3,8 @@
 controller:
   ros__parameters:
     joint_name: motor_joint
-    kp: 36.0                     # N m/rad
-    kd: 1.2                      # N m s/rad
+    kp: 144.0                    # N m/rad (omega_n = 120 rad/s, zeta = 0.7 on J = 0.01)
+    kd: 1.68                     # N m s/rad
     torque_limit: 5.0            # N m
     compensation: true
     compensation_velocity: estimate   # estimate | reference

@@ -17,7 +17,7 @@ from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.qos import CLOCK_QOS
 
 ALPHA = [0.3, 0.2, 0.02]
-J, KP, KD, LIMIT, WS = 0.01, 36.0, 1.2, 5.0, 2.4
+J, KP, KD, LIMIT, WS = 0.01, 144.0, 1.68, 5.0, 2.4   # the default parameters, written out
 
 
 def reference(t, amplitude=2.8, fe=0.01, fc=1.0):

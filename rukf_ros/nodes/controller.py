@@ -54,13 +54,16 @@ MODE_NORMAL = 'normal'
 MODE_NO_COMPENSATION = 'no_compensation'
 MODE_ZERO_TORQUE = 'zero_torque'
 
+# Gains default to the core law's (the offline experiment's tuned values), so both loops agree.
+_GAINS = ControllerGains()
+
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the estimate and the command'),
-    ParameterSpec('kp', 36.0, 'proportional gain (N m/rad)', minimum=0.0, maximum=1e6,
+    ParameterSpec('kp', _GAINS.kp, 'proportional gain (N m/rad)', minimum=0.0, maximum=1e6,
                   runtime=True),
-    ParameterSpec('kd', 1.2, 'derivative gain (N m s/rad)', minimum=0.0, maximum=1e6,
+    ParameterSpec('kd', _GAINS.kd, 'derivative gain (N m s/rad)', minimum=0.0, maximum=1e6,
                   runtime=True),
-    ParameterSpec('torque_limit', 5.0, 'symmetric torque saturation (N m)', positive=True,
+    ParameterSpec('torque_limit', _GAINS.torque_limit, 'symmetric torque saturation (N m)', positive=True,
                   maximum=1e6, runtime=True),
     ParameterSpec('compensation', True, 'add the estimated friction torque', runtime=True),
     ParameterSpec('compensation_velocity', 'estimate', 'velocity at which friction is '
