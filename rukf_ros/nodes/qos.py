@@ -8,8 +8,9 @@ a second (a recorder on a loaded 2-core machine) still gets everything; with dep
 lost samples. VOLATILE: a late joiner has no use for old samples. A recorder must subscribe RELIABLE
 (a BEST_EFFORT subscription also matches, but may drop), VOLATILE, and keep up on average.
 
-``/clock``: RELIABLE, KEEP_LAST 10. rclpy's time source subscribes BEST_EFFORT depth 1, which matches
-a reliable publisher; only the newest time matters.
+``/clock``: RELIABLE, KEEP_LAST 100. rclpy's time source subscribes BEST_EFFORT depth 1, which matches
+a reliable publisher and only needs the newest time; the depth is for a recorder, which wants every
+tick (with 10, a recorder stalled on a loaded machine lost 2 of 20000 ticks).
 
 ``/diagnostics``: RELIABLE, KEEP_LAST 10, like the diagnostic_aggregator expects.
 """
@@ -26,7 +27,7 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=100,
 )
 
 DIAGNOSTICS_QOS = QoSProfile(
