@@ -196,6 +196,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     efforts = (_joint_column(torque, 'effort', settings.joint, path) if len(torque)
                else np.zeros(0))
     estimator = FrictionEstimator(config)
+    step_values = estimator.step_values
     # Merge the two streams in receive order: torque events update the commands known so far.
     events = np.concatenate([encoder.order, torque.order])
     is_encoder = np.concatenate([np.ones(len(encoder), bool), np.zeros(len(torque), bool)])
@@ -261,13 +262,11 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
                 applied = matched
         if epoch is None:
             epoch = stamp
-        try:
-            e = estimator.step((stamp - epoch) * 1e-9, angle, applied)
+        try:   # step()'s numbers in ESTIMATE_COLUMNS order, the row layout used here
+            values = step_values((stamp - epoch) * 1e-9, angle, applied)
         except ValueError:
             dropped[f'{settings.encoder_topic}:rejected_by_filter'] += 1
             continue
-        values = (e.theta, e.omega, e.friction_torque, e.theta_std, e.omega_std, e.friction_std,
-                  *e.alpha, *e.alpha_std)
         if not all(math.isfinite(v) for v in values):
             dropped[f'{settings.encoder_topic}:non_finite_estimate'] += 1
             estimator.reset()

@@ -22,6 +22,10 @@ from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
 
 ESTIMATORS = ('ukf', 'rukf')
 STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
+#: Columns of :meth:`FrictionEstimator.step_values` / :meth:`FrictionEstimator.run` (FrictionEstimate's
+#: numbers, ``alpha``/``alpha_std`` spread over three columns each).
+ESTIMATE_COLUMNS = ('theta', 'omega', 'friction_torque', 'theta_std', 'omega_std', 'friction_std',
+                    'alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 
 
 def _is_number(value) -> bool:
@@ -221,6 +225,48 @@ class FrictionEstimator:
         Raises:
             ValueError: non-finite input, or ``stamp`` not after the previous one (nothing is changed).
         """
+        est = self._advance(stamp, angle, torque)
+        return self._package(self._last_stamp, est.mean, est.cov)
+
+    def step_values(self, stamp: float, angle: float, torque: float) -> tuple:
+        """:meth:`step` for offline use: the same numbers, as a tuple of 12 floats in
+        ``ESTIMATE_COLUMNS`` order, without building a :class:`FrictionEstimate` (nor ``nis`` /
+        ``repair_count``, which the filter keeps). Raises like :meth:`step`."""
+        est = self._advance(stamp, angle, torque)
+        mean, cov = est.mean, est.cov
+        std = np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist()
+        theta, omega, a0, a1, a2 = mean.tolist()
+        return (theta, omega, stribeck_torque(omega, a0, a1, a2, self.config.omega_s), std[0], std[1],
+                friction_torque_std(mean, cov, self.config.omega_s), a0, a1, a2, std[2], std[3], std[4])
+
+    def run(self, stamps, angles, torques, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """:meth:`step_values` over many samples: stamps, angles, torques (T,) -> rows (T, 12) in
+        ``ESTIMATE_COLUMNS`` order (into ``out`` if given), the same numbers as a :meth:`step` loop.
+
+        Raises:
+            ValueError: inputs not of one length T (nothing is changed), or a row :meth:`step` would
+                reject: the message names the row; rows before it are in ``out`` and the estimator is
+                in the state after them, as after a :meth:`step` loop that stopped there.
+        """
+        columns = [np.asarray(v, dtype=float) for v in (stamps, angles, torques)]
+        if any(c.ndim != 1 for c in columns) or len({len(c) for c in columns}) != 1:
+            raise ValueError(f'stamps, angles, torques must be 1-D of one length, got shapes '
+                             f'{[c.shape for c in columns]}')
+        count = len(columns[0])
+        if out is None:
+            out = np.empty((count, len(ESTIMATE_COLUMNS)))
+        elif out.shape != (count, len(ESTIMATE_COLUMNS)):
+            raise ValueError(f'out must have shape {(count, len(ESTIMATE_COLUMNS))}, got {out.shape}')
+        step_values = self.step_values
+        for k, (stamp, angle, torque) in enumerate(zip(*(c.tolist() for c in columns))):
+            try:
+                out[k] = step_values(stamp, angle, torque)
+            except ValueError as exc:
+                raise ValueError(f'row {k}: {exc}') from None
+        return out
+
+    def _advance(self, stamp, angle, torque):
+        """Validate, predict and update; the filter's estimate."""
         stamp, angle, torque = _finite('stamp', stamp), _finite('angle', angle), _finite('torque', torque)
         if self._last_stamp is None:
             dt = self.config.dt
@@ -231,7 +277,7 @@ class FrictionEstimator:
         est = self.filter.step(np.array([angle]), u=(torque, dt), Q=self._process_noise(dt))
         self._last_stamp = stamp
         self.steps += 1
-        return self._package(stamp, est.mean, est.cov)
+        return est
 
     def _package(self, stamp, mean, cov) -> FrictionEstimate:
         std = np.sqrt(np.maximum(np.diag(cov), 0.0))
