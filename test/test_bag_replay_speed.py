@@ -3,6 +3,7 @@ replay written afterwards in one process: the same messages, byte for byte, in t
 a bag with dropped samples, resets and gaps; each new estimate right after the encoder sample it
 answers (checked from the output bag alone)."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
+from rukf_ros.bag import replay as replay_module
 from rukf_ros.bag.replay import replay
 from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS, clock_bytes
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
@@ -100,3 +102,23 @@ def test_parallel_refuses_a_bad_output_before_writing(bag, tmp_path):
         replay(bag, tmp_path / 'notabag', parallel=True, overwrite=True)
     assert (tmp_path / 'notabag' / 'keep.txt').read_text() == 'x'
     assert not (bag / 'inside').exists()
+
+
+def _failing_write(*args, **kwargs):
+    raise OSError(28, 'No space left on device')
+
+
+def _dying_write(reader, output, *args, **kwargs):
+    output.mkdir()
+    os._exit(3)
+
+
+@pytest.mark.parametrize('write, problem', [(_failing_write, 'writing failed: OSError: .*No space left'),
+                                            (_dying_write, 'writer process ended without finishing '
+                                                           r'\(exit code 3\)')])
+def test_a_failing_writer_process_is_one_error_and_no_partial_bag(bag, tmp_path, monkeypatch, write, problem):
+    monkeypatch.setattr(replay_module, '_write_bag', write)   # inherited by the forked writer
+    with pytest.raises(BagError, match=problem) as caught:
+        replay(bag, tmp_path / 'out', parallel=True)
+    assert '\n' not in str(caught.value)
+    assert not (tmp_path / 'out').exists()

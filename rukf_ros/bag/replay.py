@@ -24,6 +24,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import signal
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -409,9 +410,12 @@ def write_replay_bag(reader: BagReader, output, estimates: ReplayEstimates, sett
     return _write_bag(reader, output, _KnownRows(estimates), settings, copy_inputs)
 
 
-def _writer_process(bag: str, output: str, settings: ReplaySettings, copy_inputs: bool, connection):
-    """Body of the writer process: write the bag from streamed rows, answer ``('done', None)`` or
-    ``('error', (path, problem))``."""
+def _writer_process(bag: str, output: str, settings: ReplaySettings, copy_inputs: bool, connection,
+                    parents_end):
+    """Body of the (forked) writer process: write the bag from streamed rows, answer ``('done', None)``
+    or ``('error', (path, problem))``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C is the parent's: it stops this process
+    parents_end.close()   # so that a parent that dies is an EOF here, not a wait for ever
     try:
         _write_bag(BagReader(bag), Path(output), _StreamedRows(connection), settings, copy_inputs)
         connection.send(('done', None))
@@ -428,16 +432,24 @@ def _writer_process(bag: str, output: str, settings: ReplaySettings, copy_inputs
 def _estimate_and_write(reader: BagReader, output: Path, encoder, torque, config, settings, progress,
                         copy_inputs: bool) -> ReplayEstimates:
     """:func:`run_estimator` in this process, the bag written by a second one as the rows come."""
-    context = multiprocessing.get_context('spawn')   # no fork of a process that may hold DDS threads
+    # fork: the child needs nothing but this module and the bag (and spawn would re-run the caller's
+    # main module, which a script without a __main__ guard cannot take)
+    context = multiprocessing.get_context('fork')
     ours, theirs = context.Pipe()
     worker = context.Process(target=_writer_process, name='rukf-bag-writer', daemon=True,
-                             args=(str(reader.path), str(output), settings, copy_inputs, theirs))
+                             args=(str(reader.path), str(output), settings, copy_inputs, theirs, ours))
     worker.start()
     theirs.close()
     finished = False
     try:
+        broken = []
+
         def sink(decided, index, stamp_ns, table):
-            ours.send((decided, index, stamp_ns, table))
+            if not broken:
+                try:
+                    ours.send((decided, index, stamp_ns, table))
+                except OSError as exc:   # the writer died: say so once the estimates are done
+                    broken.append(exc)
         estimates = run_estimator(encoder, torque, config, settings, progress, path=reader.path, sink=sink)
         try:
             status, detail = ours.recv()
