@@ -92,7 +92,10 @@ def run(quick: bool) -> None:
             f.step(np.array([angles[k]]), u=(torque_prev[k], config.dt))
 
     model = bare.process_model
-    X = np.tile(np.array([0.0, 1.0, 0.3, 0.2, 0.02])[:, None], (1, 11)) + 1e-3
+    # The RUKF propagates all its open window chains in one call: h (2n + 1) columns.
+    chain_columns = config.estimator.horizon * (2 * model.n + 1) if config.estimator.estimator == 'rukf' \
+        else 2 * model.n + 1
+    X = np.tile(np.array([0.0, 1.0, 0.3, 0.2, 0.02])[:, None], (1, chain_columns)) + 1e-3
 
     def model_loop():
         for k in range(steps):
@@ -119,7 +122,7 @@ def run(quick: bool) -> None:
              ('encoder.measure', _time(encoder_loop, steps, repeats)),
              ('FrictionEstimator.step', _time(estimator_loop, steps, repeats)),
              ('  of which RUKF step (filter alone)', _time(filter_loop, steps, repeats)),
-             ('  of which 4 process-model calls (11 cols)', 4 * _time(model_loop, steps, repeats)),
+             (f'  of which the process-model call ({chain_columns} cols)', _time(model_loop, steps, repeats)),
              ('  of which packaging the estimate', _time(package_loop, steps, repeats)),
              ('controller law', _time(law_loop, steps, repeats))]
     for name, us in parts:
