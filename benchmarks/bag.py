@@ -10,6 +10,8 @@
 """
 import json
 import os
+import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -76,15 +78,32 @@ def bench_reading(bag: Path):
 
 
 def bench_replay(bag: Path, seconds: float, work: Path):
-    print(f'replay of {seconds:.0f} s at 1 kHz ({int(seconds * 1000)} samples):')
-    print(f'  {"estimator":<10} {"output":<16} {"wall s":>8} {"x real time":>12} {"us/sample":>10}')
-    for estimator, copy in (('rukf', False), ('rukf', True), ('ukf', False)):
+    """Wall time, and CPU time of this process and of the writer process (what bounds the wall time
+    when a second core is free: the shared machine's load moves the wall time a lot)."""
+    print(f'replay of {seconds:.0f} s at 1 kHz ({int(seconds * 1000)} samples), load {os.getloadavg()[0]:.1f}:')
+    print(f'  {"estimator":<10} {"output":<19} {"bag written":<12} {"wall s":>7} {"x real time":>11} '
+          f'{"us/sample":>9} {"CPU s: main":>12} {"writer":>7}')
+    walls, cpus = {}, {}
+    for estimator, copy, parallel in (('rukf', False, True), ('rukf', True, False), ('rukf', True, True),
+                                      ('ukf', False, True)):
         config = FrictionEstimatorConfig(estimator=estimator, horizon=4)
-        out = work / f'replay_{estimator}_{copy}'
-        report, wall = _timed(lambda: replay(bag, out, config, copy_inputs=copy))
+        out = work / f'replay_{estimator}_{copy}_{parallel}'
+        children, main = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime, time.process_time()
+        report, wall = _timed(lambda: replay(bag, out, config, copy_inputs=copy, parallel=parallel))
+        main = time.process_time() - main
+        children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - children
+        shutil.rmtree(out)
+        walls[estimator, copy, parallel] = wall
+        cpus[estimator, copy, parallel] = max(main, children)
         label = 'RUKF h=4' if estimator == 'rukf' else 'UKF'
-        print(f'  {label:<10} {"inputs + estimates" if copy else "estimates":<16} {wall:>8.1f} '
-              f'{seconds / wall:>12.1f} {wall / len(report.estimates) * 1e6:>10.0f}')
+        print(f'  {label:<10} {"inputs + estimates" if copy else "estimates":<19} '
+              f'{"2nd process" if parallel else "afterwards":<12} {wall:>7.1f} '
+              f'{seconds / wall:>11.1f} {wall / len(report.estimates) * 1e6:>9.0f} {main:>12.1f} {children:>7.1f}')
+    key_serial, key_parallel = ('rukf', True, False), ('rukf', True, True)
+    print(f'  RUKF, inputs + estimates, writer in a 2nd process vs afterwards: wall '
+          f'{walls[key_serial] / walls[key_parallel]:.2f}x, busiest process CPU '
+          f'{cpus[key_serial] / cpus[key_parallel]:.2f}x (bound with a free core: '
+          f'{seconds / cpus[key_parallel]:.1f}x real time; target 10x)')
 
 
 def bench_recorder(seconds: float, work: Path):
