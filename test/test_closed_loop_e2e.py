@@ -104,6 +104,29 @@ def test_runner_accounting_reports_every_lost_message():
     assert summary['real_time_factor_achieved'] == pytest.approx(0.5)
 
 
+def test_runner_accounting_keeps_watchdog_commands_apart():
+    """After a wall-clock run the controller's watchdog goes on commanding zero torque to subscribers
+    that have left: those commands are reported apart, not as losses; a missed answer still is."""
+    def stats(received_by_sim, received_by_estimator):
+        return {
+            'motor_sim': {'node': 'motor_sim', 'published': {'/motor/encoder': 100},
+                          'received': {'/motor/torque_command': received_by_sim}, 'dropped': {},
+                          'sim_time': 0.1, 'wall_time': 0.1, 'samples': 100, 'late_commands': 0},
+            'rukf_estimator': {'node': 'rukf_estimator', 'dropped': {},
+                               'received': {'/motor/encoder': 100,
+                                            '/motor/torque_command': received_by_estimator}},
+            'controller': {'node': 'controller', 'published': {'/motor/torque_command': 100},
+                           'received': {}, 'dropped': {}, 'watchdog_commands': 40},
+        }
+    monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 100, 'received': {}}
+    # motor_sim got all 100 answers plus 3 watchdog commands before it left; the estimator 120.
+    summary = closed_loop.summarise(stats(103, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    assert summary['lost_total'] == 0 and summary['watchdog_commands'] == 40
+    summary = closed_loop.summarise(stats(98, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    lost = {(m['topic'], m['subscriber']): m['lost'] for m in summary['messages'] if m['lost']}
+    assert lost == {('/motor/torque_command', 'motor_sim'): 2}
+
+
 def test_runner_settings_and_expected_graph():
     assert closed_loop.parse_settings(['controller.kp=50', 'motor_sim.seed=3']) == {
         'controller': {'kp': '50'}, 'motor_sim': {'seed': '3'}}

@@ -261,6 +261,12 @@ def run(args) -> dict:
         estimator_params['estimator'] = args.estimator
     if args.horizon is not None:
         estimator_params['horizon'] = args.horizon
+    if args.real_time_factor > 0:
+        # Paced runs: the estimator takes the latest command instead of waiting for the previous
+        # sample's. Waiting chains estimator -> controller -> estimator into one round trip per
+        # sample, which a loaded machine cannot hold at 1 kHz (the backlog then grows without bound).
+        # Lock-step runs keep the wait: there it costs nothing and makes the run deterministic.
+        estimator_params['torque_wait'] = 0.0
     wait_subs, wait_pubs = _expected_graph(record, sim_time)
     started = time.monotonic()
     processes: Dict[str, NodeProcess] = {}
@@ -353,8 +359,10 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         for name, received in receivers.items():
             if topic in received or (name == 'recorder' and stats.get('recorder')):
                 got = received.get(topic, 0)
+                # Counted commands answer an estimate; the controller's watchdog commands are
+                # counted apart (its stats' watchdog_commands), so a subscriber may get more.
                 messages.append({'topic': topic, 'publisher': source, 'published': published,
-                                 'subscriber': name, 'received': got, 'lost': published - got})
+                                 'subscriber': name, 'received': got, 'lost': max(0, published - got)})
     sim = stats.get('motor_sim') or {}
     truth = (sim.get('truth') or {}).get('alpha')
     estimator = stats.get('rukf_estimator') or {}
@@ -369,6 +377,7 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'real_time_factor_achieved': (sim.get('sim_time') or 0.0) / sim['wall_time']
         if sim.get('wall_time') else None,
         'late_commands': sim.get('late_commands'),
+        'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
         'tracking_samples': monitor['tracking_samples'],
@@ -413,7 +422,8 @@ def print_summary(s: dict, out=None) -> None:
     for m in s['messages']:
         p(f'  {m["topic"]:28s} {str(m["publisher"]):15s} {m["published"]:9d}  '
           f'{m["subscriber"]:20s} {m["received"]:9d} {m["lost"]:5d}')
-    p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}')
+    p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}   '
+      f'watchdog torque commands (not counted above): {s.get("watchdog_commands")}')
     dropped = {n: d for n, d in s['dropped'].items() if d}
     if dropped:
         p(f'dropped (bad input): {json.dumps(dropped)}')

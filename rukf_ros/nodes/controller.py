@@ -254,8 +254,12 @@ class ControllerNode(GraphNode):
             self.mode = mode
 
     def _command(self, stamp_ns: int, reference_ns: int, theta: float, omega: float,
-                 mode: str) -> None:
-        """Compute and publish the command for the estimate ``(theta, omega)``, stamped ``stamp_ns``."""
+                 mode: str, answers_estimate: bool = True) -> None:
+        """Compute and publish the command for the estimate ``(theta, omega)``, stamped ``stamp_ns``.
+
+        Watchdog commands (``answers_estimate=False``) are counted apart from the commands that answer
+        an estimate: after a run they go on to subscribers that have already left, which is no loss.
+        """
         self._set_mode(mode)
         t = (reference_ns - self.origin_ns) * 1e-9
         ref = self.reference.evaluate(t)
@@ -276,7 +280,10 @@ class ControllerNode(GraphNode):
             torque = 0.0
         self.last_torque = torque
         self.command_pub.publish(self.command_writer.encode(stamp_ns, torque))
-        self.counters.published[topics.TORQUE_COMMAND] += 1
+        if answers_estimate:
+            self.counters.published[topics.TORQUE_COMMAND] += 1
+        else:
+            self.watchdog_commands += 1
         self.reference_pub.publish(self.reference_writer.encode(stamp_ns, theta_r, omega_r, torque))
         self.counters.published[topics.REFERENCE] += 1
 
@@ -289,8 +296,7 @@ class ControllerNode(GraphNode):
             self._set_mode(mode)
             return
         now = self.get_clock().now().nanoseconds
-        self.watchdog_commands += 1
-        self._command(now, now, theta, omega, mode)
+        self._command(now, now, theta, omega, mode, answers_estimate=False)
 
     # -- reporting ----------------------------------------------------------------------------
     def _count_diagnostics(self) -> None:
