@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 19999000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 140226
+  message_count: 140100
   topics_with_message_count:
   - topic_metadata:
       name: /motor/torque_command
@@ -131,7 +131,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 228
+    message_count: 100
   - topic_metadata:
       name: /motor/encoder
       type: sensor_msgs/msg/JointState
@@ -197,7 +197,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 19998
+    message_count: 20000
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -208,7 +208,7 @@ rosbag2_bagfile_information:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 19999000000
-    message_count: 140226
+    message_count: 140100
   custom_data:
     recorded_by: rukf_ros recorder
   ros_distro: jazzy
