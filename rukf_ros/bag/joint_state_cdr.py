@@ -35,9 +35,10 @@ def _aligned(offset: int, size: int) -> int:
     return offset + (-rel) % size
 
 
-def decode(data: bytes) -> JointStateFields:
-    """CDR bytes -> fields. Raises ``ValueError`` on anything that is not a little-endian JointState."""
-    data = bytes(data)
+def _walk(data: bytes):
+    """Validated walk over one message: ``(sec, nanosec, frame_id, names, spans)``, where ``spans`` is
+    ``[(offset, count)] * 3`` of the position, velocity and effort float64 sequences. Raises
+    ``ValueError`` on anything that is not a little-endian JointState."""
     if len(data) < 12 or data[:2] != b'\x00\x01':
         raise ValueError('not a little-endian CDR message')
     try:
@@ -62,7 +63,7 @@ def decode(data: bytes) -> JointStateFields:
                 raise ValueError('bad name length')
             names.append(data[off:off + slen - 1].decode())
             off += slen
-        arrays = []
+        spans = []
         for _ in range(3):
             off = _aligned(off, 4)
             (count,) = _U32.unpack_from(data, off)
@@ -71,14 +72,20 @@ def decode(data: bytes) -> JointStateFields:
                 off = _aligned(off, 8)
                 if off + 8 * count > len(data):
                     raise ValueError('sequence runs past the end')
-                arrays.append(struct.unpack_from(f'<{count}d', data, off))
-                off += 8 * count
-            else:
-                arrays.append(())
+            spans.append((off, count))
+            off += 8 * count
     except (struct.error, UnicodeDecodeError) as exc:
         raise ValueError(f'truncated or garbled JointState: {exc}') from None
     # Trailing bytes are ignored, as Fast CDR does: rclpy.serialize_message pads to an estimated size.
-    return JointStateFields(sec * 1_000_000_000 + nsec, frame_id, tuple(names), *arrays)
+    return sec, nsec, frame_id, tuple(names), spans
+
+
+def decode(data: bytes) -> JointStateFields:
+    """CDR bytes -> fields. Raises ``ValueError`` on anything that is not a little-endian JointState."""
+    data = bytes(data)
+    sec, nsec, frame_id, names, spans = _walk(data)
+    arrays = [struct.unpack_from(f'<{count}d', data, off) if count else () for off, count in spans]
+    return JointStateFields(sec * 1_000_000_000 + nsec, frame_id, names, *arrays)
 
 
 def encode(stamp_ns: int, name: Sequence[str], position: Sequence[float] = (),
@@ -118,29 +125,6 @@ class JointStateBatch(NamedTuple):
     effort: np.ndarray
 
 
-def _layout(data: bytes):
-    """Offsets of the three float64 sequences of one message: ``[(offset, count)] * 3``."""
-    off = 12
-    (flen,) = _U32.unpack_from(data, off)
-    off = _aligned(off + 4 + flen, 4)
-    (count,) = _U32.unpack_from(data, off)
-    off += 4
-    for _ in range(count):
-        off = _aligned(off, 4)
-        (slen,) = _U32.unpack_from(data, off)
-        off += 4 + slen
-    spans = []
-    for _ in range(3):
-        off = _aligned(off, 4)
-        (count,) = _U32.unpack_from(data, off)
-        off += 4
-        if count:
-            off = _aligned(off, 8)
-        spans.append((off, count))
-        off += 8 * count
-    return spans
-
-
 def _padded(rows) -> np.ndarray:
     width = max((len(r) for r in rows), default=0)
     out = np.full((len(rows), width), np.nan)
@@ -158,11 +142,10 @@ def decode_batch(messages: Sequence[bytes]) -> JointStateBatch:
     if count == 0:
         empty = np.zeros((0, 0))
         return JointStateBatch(np.zeros(0, dtype=np.int64), (), empty, empty, empty.copy())
-    first = decode(messages[0])
+    _, _, _, first_name, spans = _walk(bytes(messages[0]))
     size = len(messages[0])
     if all(len(m) == size for m in messages):
         table = np.frombuffer(b''.join(messages), dtype=np.uint8).reshape(count, size)
-        spans = _layout(bytes(messages[0]))
         varying = np.zeros(size, dtype=bool)
         varying[4:12] = True  # the stamp
         for off, n in spans:
@@ -173,8 +156,8 @@ def decode_batch(messages: Sequence[bytes]) -> JointStateBatch:
             stamp_ns = stamp[:, 0].astype(np.int64) * 1_000_000_000 + stamp[:, 1].view('<u4').astype(np.int64)
             arrays = [np.ascontiguousarray(table[:, off:off + 8 * n]).view('<f8').reshape(count, n)
                       for off, n in spans]
-            return JointStateBatch(stamp_ns, first.name, *arrays)
+            return JointStateBatch(stamp_ns, first_name, *arrays)
     decoded = [decode(m) for m in messages]
-    return JointStateBatch(np.array([d.stamp_ns for d in decoded], dtype=np.int64), first.name,
+    return JointStateBatch(np.array([d.stamp_ns for d in decoded], dtype=np.int64), first_name,
                            _padded([d.position for d in decoded]), _padded([d.velocity for d in decoded]),
                            _padded([d.effort for d in decoded]))
