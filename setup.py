@@ -12,7 +12,7 @@ PACKAGE = 'rukf_ros'
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*']),
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks', 'benchmarks.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
@@ -24,7 +24,6 @@ setup(
     maintainer_email='maintainers@rukf-ros.dev',
     description='Receding-horizon unscented Kalman filter for discontinuous dynamics, on ROS 2',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             # ROS nodes: `ros2 run rukf_ros <name>`

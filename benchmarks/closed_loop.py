@@ -54,7 +54,9 @@ def run(quick: bool) -> None:
         wall = min(walls)
         traces[(estimator, horizon)] = (config, trace)
         label = 'UKF' if estimator == 'ukf' else f'RUKF h={horizon}'
-        verdict = ('met' if duration / wall >= TARGET_FACTOR else 'MISSED') if (estimator, horizon) == ('rukf', 4) else ''
+        verdict = ''
+        if (estimator, horizon) == ('rukf', 4):
+            verdict = 'met' if duration / wall >= TARGET_FACTOR else 'MISSED'
         print(f'{label:<16}{wall:>10.2f}{duration / wall:>13.2f}{_per_sample_us(wall, config.steps):>11.0f}'
               f'{verdict:>9}{duration / max(walls):>12.2f}')
 

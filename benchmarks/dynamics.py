@@ -51,11 +51,15 @@ def run(quick: bool) -> None:
     print('| what | us per call | ratio |')
     print('|---|---:|---:|')
     print(f'| process model, 1 column | {fast[1]:.1f} | 1.00 |')
-    print(f'| process model, 11 columns, some on the stick band (UKF sigma set) | {fast[11]:.1f} | {fast[11] / fast[1]:.2f} |')
+    print(f'| process model, 11 columns, some on the stick band (UKF sigma set) | {fast[11]:.1f} '
+          f'| {fast[11] / fast[1]:.2f} |')
     print(f'| process model, 11 columns, all slipping | {slip[11]:.1f} | {slip[11] / fast[1]:.2f} |')
-    print(f'| process model, 44 columns, some on the band (RUKF h = 4: 4 chains, one call) | {fast[44]:.1f} | {fast[44] / fast[1]:.2f} (target < 3) |')
+    print(f'| process model, 44 columns, some on the band (RUKF h = 4: 4 chains, one call) | {fast[44]:.1f} '
+          f'| {fast[44] / fast[1]:.2f} (target < 3) |')
     print(f'| process model, 44 columns, all slipping | {slip[44]:.1f} | {slip[44] / fast[1]:.2f} |')
-    print(f'| same step on general FilippovSystem, 44 columns | {general_44:.1f} | {general_44 / fast[44]:.1f}x the fast path |')
-    print(f'| fast path looped column by column, 44 columns | {looped_44:.1f} | {looped_44 / fast[44]:.1f}x the vectorised call |')
+    print(f'| same step on general FilippovSystem, 44 columns | {general_44:.1f} '
+          f'| {general_44 / fast[44]:.1f}x the fast path |')
+    print(f'| fast path looped column by column, 44 columns | {looped_44:.1f} '
+          f'| {looped_44 / fast[44]:.1f}x the vectorised call |')
     print(f'| MotorPlant.advance, one 1 ms sample (10 substeps) | {plant_us:.1f} | |')
     print(f'| Encoder.measure, one angle | {encoder_us:.2f} | |')

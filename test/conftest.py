@@ -9,6 +9,8 @@ import fcntl
 import os
 import tempfile
 
+import pytest
+
 # Fast DDS derives UDP ports from the domain id; ids up to 101 keep them below Linux's ephemeral range.
 _DOMAIN_IDS = range(1, 102)
 _LOCK_DIR = os.path.join(tempfile.gettempdir(), 'rukf_ros_test_domains')
@@ -38,3 +40,11 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='rukf_test_roslog_'))
 os.environ.setdefault('MPLBACKEND', 'Agg')
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh rclpy context for one test, always shut down."""
+    from ros_helpers import context_scope  # imported here: rclpy must load after the environment above
+    with context_scope() as context:
+        yield context

@@ -5,7 +5,9 @@ DDS isolation (a ROS domain of its own per pytest run, localhost discovery) is s
 before rclpy is imported; subprocesses inherit it. Waits are on conditions with generous timeouts,
 never on wall-clock speed.
 
-    from ros_helpers import ros_context, Probe, start_node   # noqa  (pytest puts test/ on sys.path)
+    from ros_helpers import Probe, start_node   # pytest puts test/ on sys.path
+
+The ``ros_context`` fixture lives in conftest.py.
 """
 import contextlib
 import math
@@ -13,7 +15,6 @@ import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional
 
-import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -42,12 +43,6 @@ def context_scope():
         yield context
     finally:
         rclpy.try_shutdown(context=context)
-
-
-@pytest.fixture
-def ros_context():
-    with context_scope() as context:
-        yield context
 
 
 def overrides(**values) -> List[Parameter]:

@@ -40,7 +40,8 @@ def test_encoder_quantises_to_nearest_count_with_uniform_error():
     assert np.abs(error).max() <= encoder.resolution / 2 * (1 + 1e-9)
     assert np.var(error) == pytest.approx(encoder.noise_variance, rel=0.02)
     assert abs(np.mean(error)) < 0.01 * encoder.resolution
-    assert encoder.counts(encoder.resolution * 7.2) == 7 and encoder.measure(-encoder.resolution * 2.6) == pytest.approx(-3 * encoder.resolution)
+    assert encoder.counts(encoder.resolution * 7.2) == 7
+    assert encoder.measure(-encoder.resolution * 2.6) == pytest.approx(-3 * encoder.resolution)
     assert isinstance(encoder.measure(0.1), float)
     with pytest.raises(ValueError, match='counts_per_rev'):
         Encoder(0)

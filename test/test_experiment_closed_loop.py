@@ -30,7 +30,8 @@ def test_rukf_learns_friction_from_wrong_start(rukf_30s):
 def test_compensation_beats_plain_pd(rukf_30s):
     config, trace = rukf_30s
     plain = run_closed_loop(config.replace(gains=ControllerGains(compensation=False)))
-    rms = lambda tr: np.sqrt(np.mean((tr['theta_ref'] - tr['theta']) ** 2))
+    def rms(tr):
+        return np.sqrt(np.mean((tr['theta_ref'] - tr['theta']) ** 2))
     assert rms(trace) < rms(plain)
     assert np.all(plain['compensation'] == 0.0)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from sensor_msgs.msg import JointState
 
-from ros_helpers import REPO, TIMEOUT, Probe, ros_context  # noqa: F401
+from ros_helpers import REPO, TIMEOUT, Probe
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.stats import find_stats
 

@@ -9,7 +9,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, diagnostic_values, finite_message, overrides, ros_context, stamp_of  # noqa: F401
+from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns

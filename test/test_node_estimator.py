@@ -9,8 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ros_helpers import (Probe, diagnostic_values, encoder_msg, finite_message, overrides,  # noqa: F401
-                         ros_context, stamp_of, torque_msg)
+from ros_helpers import Probe, diagnostic_values, encoder_msg, finite_message, overrides, stamp_of, torque_msg
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig

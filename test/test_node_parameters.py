@@ -8,7 +8,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ros_helpers import CONFIG, TIMEOUT, Probe, overrides, ros_context  # noqa: F401
+from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
 from rukf_ros.launch.processes import child_environment, node_command
 from rukf_ros.nodes import controller, motor_sim, rukf_estimator
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated

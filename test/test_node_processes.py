@@ -8,7 +8,7 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 
-from ros_helpers import TIMEOUT, Probe, ros_context, start_node  # noqa: F401
+from ros_helpers import TIMEOUT, Probe, start_node
 from rukf_ros.launch.processes import child_environment
 from rukf_ros.nodes import topics
 

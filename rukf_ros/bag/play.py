@@ -24,7 +24,7 @@ from typing import Dict, List, Optional, Sequence
 from .errors import BagError
 from .reader import BagReader, series_from_messages
 from .replay import ESTIMATOR_OUTPUTS, compare, difference_table, recorded_quantities
-from .types import CLOCK, JOINT_STATE
+from .types import JOINT_STATE
 
 DEFAULT_DEPTH = 100
 
@@ -237,7 +237,8 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                     and node.count_publishers(settings.estimate_topic) > 0:
                 break
         if settings.lock_step and publishers[settings.encoder_topic].get_subscription_count() == 0:
-            raise BagError(bag, f'lock-step: nothing subscribes to {settings.remap.get(settings.encoder_topic, settings.encoder_topic)} '
+            encoder_topic = settings.remap.get(settings.encoder_topic, settings.encoder_topic)
+            raise BagError(bag, f'lock-step: nothing subscribes to {encoder_topic} '
                                 f'(is the estimator running?)')
 
         started = time.monotonic()

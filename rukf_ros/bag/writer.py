@@ -8,7 +8,8 @@ message with ``log_time`` = receive time and ``publish_time`` = send time; files
 
 Durability: messages go into small chunks that are closed and written out every ``flush_interval``
 seconds (and whenever a chunk is full), then fsync'ed by a background thread, so a SIGKILL costs at
-most the chunk being filled, power loss at most that and the one being synced. ``metadata.yaml`` is written when the bag opens (topics, zero counts), on every file
+most the chunk being filled, power loss at most that and the one being synced. ``metadata.yaml`` is
+written when the bag opens (topics, zero counts), on every file
 split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
 """
 import os

@@ -247,7 +247,8 @@ class FilippovSystem:
         norm2 = _rowdot(grad, grad)
         for k in range(N):
             if sliding[k].any():
-                gain = np.where(sliding[k], self.attraction_gain / (self.dt * np.where(norm2[k] > 0, norm2[k], 1.0)), 0.0)
+                safe_norm2 = np.where(norm2[k] > 0, norm2[k], 1.0)
+                gain = np.where(sliding[k], self.attraction_gain / (self.dt * safe_norm2), 0.0)
                 field = field - grad[k] * (gain * sig[k])
         if squeeze:
             field = field[:, 0]

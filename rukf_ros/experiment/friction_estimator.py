@@ -184,7 +184,8 @@ class FrictionEstimator:
         self._Q_nominal = self.process_model.process_noise(c.dt)
         # The encoder measurement is linear (the angle): the filters' closed-form update, exact.
         common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
-                      Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0, alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
+                      Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0,
+                      alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
         if c.estimator == 'rukf':
             self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
         else:

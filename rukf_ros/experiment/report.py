@@ -154,7 +154,8 @@ def claims(groups) -> list:
             periodic_ok &= rep0 < PERIODIC_REPEATABILITY and rep2 < PERIODIC_REPEATABILITY
             parts.append(f'{label}: period-to-period change / in-period spread α̂0 {rep0:.2f}, α̂2 {rep2:.2f}; '
                          f'α̂1 settles after {settle[0]:.0f} ± {settle[1]:.0f} s')
-        settle_all = np.concatenate([_values(ukf_b, 'alpha_settling_time', 1), _values(rukf_b, 'alpha_settling_time', 1)])
+        settle_all = np.concatenate([_values(ukf_b, 'alpha_settling_time', 1),
+                                     _values(rukf_b, 'alpha_settling_time', 1)])
         settle_mean = float(np.nanmean(settle_all)) if np.any(np.isfinite(settle_all)) else math.nan
         settle_ok = (math.isfinite(settle_mean)
                      and SETTLING_PAPER / SETTLING_FACTOR <= settle_mean <= SETTLING_PAPER * SETTLING_FACTOR)
@@ -353,7 +354,8 @@ def write_figures(groups, folder: Path) -> dict:
             ax.legend(loc='upper right', fontsize=8)
         axes[-1].set_xlabel('t (s)')
         fig.tight_layout()
-        save(fig, 'fig_main_tracking', 'UKF vs RUKF: RMS tracking error per second, unbiased (top) and biased (bottom).')
+        save(fig, 'fig_main_tracking',
+             'UKF vs RUKF: RMS tracking error per second, unbiased (top) and biased (bottom).')
     return figures
 
 
@@ -362,7 +364,9 @@ def _settings_section(record) -> str:
     c = record['config']
     e, g = c['estimator'], c['gains']
     resolution = 2 * math.pi / c['counts_per_rev']
-    R = e['measurement_variance'] if e['measurement_variance'] is not None else (2 * math.pi / e['counts_per_rev']) ** 2 / 12
+    R = e['measurement_variance']
+    if R is None:
+        R = (2 * math.pi / e['counts_per_rev']) ** 2 / 12
     return '\n'.join([
         f"- Plant (DESIGN.md §3; the paper's reference [16] values are not available): J = {c['J']} kg m², "
         f"α = {c['true_alpha']} (N m, N m, N m s/rad), ω_s = {c['true_omega_s']} rad/s; Filippov integration "

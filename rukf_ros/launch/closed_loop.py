@@ -9,7 +9,8 @@ Order of events (no launch files here, this is the launch): an in-process monito
 reference, for the tracking error), the recorder (when rukf_ros.nodes.recorder exists and not
 ``--no-record``), rukf_estimator and controller start first; once the monitor is matched to the
 controller, motor_sim starts and itself waits until every expected subscriber is matched to its
-writers and the graph shows the other expected endpoints, so no sample is lost to discovery. motor_sim drives ``/clock`` and stops by
+writers and the graph shows the other expected endpoints, so no sample is lost to discovery.
+motor_sim drives ``/clock`` and stops by
 itself after ``--duration`` simulated seconds; then the others get time to drain and are stopped with
 SIGINT (recorder last). Each prints its ``RUKF_STATS`` line, which the summary uses: tracking RMS,
 final alpha estimate against the truth, messages published/received per topic (losses reported) and

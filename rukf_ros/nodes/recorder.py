@@ -22,7 +22,7 @@ import importlib
 import struct
 import time
 from datetime import datetime
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
