@@ -32,10 +32,10 @@ setup(
             'controller = rukf_ros.nodes.controller:main',
             'recorder = rukf_ros.nodes.recorder:main',
             # Tools
-            'rukf-closed-loop = rukf_ros.launch.closed_loop:main',
+            'rukf-closed-loop = rukf_ros.runner.closed_loop:main',
             'rukf-experiment = rukf_ros.experiment.cli:main',
             'rukf-chattering = rukf_ros.experiment.chattering:main',
-            'rukf-bag = rukf_ros.bag.cli:main',
+            'rukf-bag = rukf_ros.bag_tools.cli:main',
         ],
     },
 )

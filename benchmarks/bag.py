@@ -22,11 +22,11 @@ import numpy as np
 
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag.replay import replay
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.types import JOINT_STATE, deserialize
 from rukf_ros.bag.writer import BagWriter
 from rukf_ros.estimation.blas_threads import limit_blas_threads
-from rukf_ros.experiment.friction_estimator import FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 
 REFERENCE = Path(__file__).resolve().parents[1] / 'bags' / 'reference_run'
 INPUTS = ('/motor/encoder', '/motor/torque_command')
@@ -109,7 +109,7 @@ def bench_replay(bag: Path, seconds: float, work: Path):
 def bench_recorder(seconds: float, work: Path):
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get('RUKF_BENCH_DOMAIN_ID', '77'))
     out = work / 'realtime'
-    cmd = [sys.executable, '-c', 'import sys; from rukf_ros.launch.closed_loop import main; sys.exit(main())',
+    cmd = [sys.executable, '-c', 'import sys; from rukf_ros.runner.closed_loop import main; sys.exit(main())',
            '--duration', str(seconds), '--real-time-factor', '1.0', '--output', str(out), '--quiet']
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     summary_path = out / 'summary.json'

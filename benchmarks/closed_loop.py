@@ -18,7 +18,7 @@ from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.estimation.blas_threads import limit_blas_threads
 from rukf_ros.experiment.cli import make_config
 from rukf_ros.experiment.closed_loop import run_closed_loop
-from rukf_ros.experiment.friction_estimator import FrictionEstimator
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
 
 TARGET_FACTOR = 5.0
 

@@ -1,5 +1,5 @@
 """ROS pipeline: the closed loop as separate processes (motor_sim, rukf_estimator, controller and the
-runner's monitor; no recorder), through ``rukf_ros.launch.closed_loop``, plus what one message costs.
+runner's monitor; no recorder), through ``rukf_ros.runner.closed_loop``, plus what one message costs.
 
 1. Per message, in one process: the nodes' own CDR codec (rukf_ros.nodes.cdr) against rclpy's
    serialize/deserialize of the same JointState, and the estimator node's whole path per sample
@@ -28,7 +28,7 @@ from pathlib import Path
 os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-from rukf_ros.launch import closed_loop  # noqa: E402  (after the domain is chosen)
+from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chosen)
 
 
 def _loop(output: Path, *args: str) -> dict:
@@ -108,7 +108,7 @@ def _estimator_node_path(quick: bool) -> None:
     to no subscriber), against the core step alone on the same samples."""
     import rclpy
 
-    from rukf_ros.experiment.friction_estimator import FrictionEstimator
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
     from rukf_ros.nodes.cdr import JointStateWriter
     from rukf_ros.nodes.rukf_estimator import EstimatorNode
 

@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads
-from rukf_ros.launch.processes import NodeProcess, child_environment, node_command
+from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
 from rukf_ros.nodes.joint_state import joint_state
 from rukf_ros.nodes.qos import DATA_QOS
 

@@ -15,13 +15,13 @@ import yaml
 
 from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag import metadata as md
-from rukf_ros.bag.cli import main
+from rukf_ros.bag_tools.cli import main
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag.replay import ALPHA_NAMES
+from rukf_ros.bag_tools.replay import ALPHA_NAMES
 from rukf_ros.bag.synthetic import clock_bytes, write_run
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
-from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 
 def digest(path) -> dict:
@@ -173,7 +173,7 @@ def test_lock_step_play_needs_the_encoder_topic(tmp_path, capsys):
 def test_the_installed_console_script_prints_one_line_too(tmp_path):
     bag, file_name, words = truncated(tmp_path)
     before = digest(bag)
-    done = subprocess.run([sys.executable, '-m', 'rukf_ros.bag.cli', 'replay', str(bag), '-o',
+    done = subprocess.run([sys.executable, '-m', 'rukf_ros.bag_tools.cli', 'replay', str(bag), '-o',
                            str(tmp_path / 'r')], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert done.stderr.count('\n') == 1 and 'Traceback' not in done.stderr

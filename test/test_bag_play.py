@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from rukf_ros.bag import joint_state_cdr as jsc
-from rukf_ros.bag.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
+from rukf_ros.bag_tools.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag.replay import replay
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.synthetic import write_run
 
 

@@ -12,8 +12,8 @@ from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag import replay as replay_module
-from rukf_ros.bag.replay import replay
+from rukf_ros.bag_tools import replay as replay_module
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS, clock_bytes
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter

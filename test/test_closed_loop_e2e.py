@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from rukf_ros.launch import closed_loop
+from rukf_ros.runner import closed_loop
 
 SIM_SECONDS = 10.0
 

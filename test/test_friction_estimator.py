@@ -8,7 +8,7 @@ import pytest
 from rukf_ros.dynamics.friction import friction_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
-from rukf_ros.experiment.friction_estimator import (FrictionEstimator, FrictionEstimatorConfig,
+from rukf_ros.motor_estimator.friction_estimator import (FrictionEstimator, FrictionEstimatorConfig,
                                                     friction_torque_std)
 
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rukf_ros.experiment.friction_estimator import (ESTIMATE_COLUMNS, FrictionEstimator,
+from rukf_ros.motor_estimator.friction_estimator import (ESTIMATE_COLUMNS, FrictionEstimator,
                                                     FrictionEstimatorConfig)
 
 

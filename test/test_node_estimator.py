@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from ros_helpers import Probe, diagnostic_values, encoder_msg, finite_message, overrides, stamp_of, torque_msg
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
-from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.joint_state import joint_state, stamp_ns
 from rukf_ros.nodes.parameters import ParameterError

@@ -9,7 +9,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
-from rukf_ros.launch.processes import child_environment, node_command
+from rukf_ros.runner.processes import child_environment, node_command
 from rukf_ros.nodes import controller, motor_sim, rukf_estimator
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
 

@@ -9,7 +9,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from ros_helpers import TIMEOUT, Probe, start_node
-from rukf_ros.launch.processes import child_environment
+from rukf_ros.runner.processes import child_environment
 from rukf_ros.nodes import topics
 
 
@@ -39,7 +39,7 @@ def test_signal_ends_the_node_cleanly_with_its_stats_line(tmp_path, ros_context,
 
 def test_interrupted_runner_stops_the_nodes_in_order_and_reports(tmp_path):
     runner = subprocess.Popen(
-        [sys.executable, '-m', 'rukf_ros.launch.closed_loop', '--duration', '1000', '--no-record',
+        [sys.executable, '-m', 'rukf_ros.runner.closed_loop', '--duration', '1000', '--no-record',
          '--output', str(tmp_path / 'run')],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_environment())
     try:

@@ -1,4 +1,4 @@
-"""rosbag2 (metadata.yaml version 9 + MCAP) recording, reading, replay and tools.
+"""rosbag2 storage (metadata.yaml version 9 + MCAP): writing, reading and salvaging bags, no rclpy.
 
 * ``metadata``        the metadata.yaml model, writer and Jazzy's version-9 checks
 * ``types``           Jazzy message definitions and RIHS01 type hashes (rosbags typestore)
@@ -6,8 +6,9 @@
 * ``writer``          BagWriter: small flushed chunks, splits, metadata at open/split/close
 * ``mcap_scan``       truncation-tolerant MCAP record scanner
 * ``reader``          BagReader: validated reading, JointState topics as numpy arrays
-* ``recover``, ``info``, ``replay``, ``play``, ``plot``, ``cli``: the ``rukf-bag`` commands
+* ``recover``         salvage of a bag cut short or damaged (``rukf-bag recover``)
 * ``synthetic``       closed-form bags for tests and benchmarks
 
-The recorder node is :mod:`rukf_ros.nodes.recorder`. Only ``play`` imports rclpy.
+The recorder node (:mod:`rukf_ros.nodes.recorder`) writes through this layer; the ``rukf-bag`` tools are in
+:mod:`rukf_ros.bag_tools`.
 """

@@ -27,7 +27,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
-from rukf_ros.experiment.friction_estimator import ESTIMATORS  # noqa: E402
+from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS  # noqa: E402
 
 UNBIASED_OMEGA_S = 2.4
 BIASED_OMEGA_S = 0.01
@@ -115,7 +115,7 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else)."""
     from rukf_ros.control.law import ControllerGains
     from rukf_ros.experiment.closed_loop import ClosedLoopConfig
-    from rukf_ros.experiment.friction_estimator import FrictionEstimatorConfig
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     base = ClosedLoopConfig()
     return base.replace(duration=duration, seed=seed,
                         estimator=FrictionEstimatorConfig(estimator=estimator, horizon=horizon, omega_s=omega_s),

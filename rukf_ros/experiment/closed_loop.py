@@ -23,7 +23,7 @@ from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
-from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.experiment.traces import COLUMNS, Trace
 
 PROGRESS_EVERY = 1000   # samples between progress callbacks

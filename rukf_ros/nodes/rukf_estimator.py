@@ -1,6 +1,6 @@
 """rukf_estimator: the UKF/RUKF friction estimator on the encoder and torque-command streams.
 
-For each encoder sample it calls :class:`rukf_ros.experiment.friction_estimator.FrictionEstimator`
+For each encoder sample it calls :class:`rukf_ros.motor_estimator.friction_estimator.FrictionEstimator`
 (the core; this node holds no estimation maths) with the angle and the torque commanded for the
 previous sample, and publishes, stamped with the encoder sample's stamp:
 
@@ -27,7 +27,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
 from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr

@@ -19,7 +19,7 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import argparse  # noqa: E402
 import sys  # noqa: E402
 
-from .errors import BagError  # noqa: E402
+from rukf_ros.bag.errors import BagError  # noqa: E402
 
 EXIT_BAD_INPUT = 2
 
@@ -39,7 +39,7 @@ def _cmd_info(args):
 
 
 def _cmd_recover(args):
-    from .recover import recover
+    from rukf_ros.bag.recover import recover
     with _progress_bar(unit='file', desc='recovering') as bar:
         report = recover(args.bag, progress=lambda done, total: (setattr(bar, 'total', total),
                                                                  bar.update(done - bar.n)))

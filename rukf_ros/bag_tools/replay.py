@@ -1,7 +1,7 @@
 """``rukf-bag replay``: run the friction estimator offline over a recorded run, as fast as possible.
 
 The encoder and torque-command topics are read in one pass and fed to
-:class:`~rukf_ros.experiment.friction_estimator.FrictionEstimator` with the rules of the
+:class:`~rukf_ros.motor_estimator.friction_estimator.FrictionEstimator` with the rules of the
 ``rukf_estimator`` node: each encoder sample is estimated with the torque command stamped with the
 previous accepted sample (the command applied over the interval); only if the bag holds no such
 command, the latest command recorded before the sample is used (counted as unmatched). Core time is the
@@ -33,13 +33,13 @@ from typing import Dict, List, Optional
 import numpy as np
 import yaml
 
-from rukf_ros.experiment.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
-from . import joint_state_cdr as jsc
-from .errors import BagError
-from .reader import BagReader, JointStateSeries
-from .types import JOINT_STATE
-from .writer import BagWriter
+from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.reader import BagReader, JointStateSeries
+from rukf_ros.bag.types import JOINT_STATE
+from rukf_ros.bag.writer import BagWriter
 
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 #: Topics the estimator publishes: replaced by the replay, never copied.
@@ -512,7 +512,7 @@ def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
 
 
 def main_replay(args, progress_bar) -> int:
-    """The ``replay`` subcommand (arguments from :mod:`rukf_ros.bag.cli`)."""
+    """The ``replay`` subcommand (arguments from :mod:`rukf_ros.bag_tools.cli`)."""
     config = load_estimator_config(args.config, estimator=args.estimator, horizon=args.horizon,
                                    omega_s=args.omega_s)
     settings = ReplaySettings(encoder_topic=args.encoder_topic, torque_topic=args.torque_topic,

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from rukf_ros.launch.processes import NodeProcess, child_environment, node_command
+from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
 from rukf_ros.nodes import topics
 
 NODES = ('rukf_estimator', 'controller', 'motor_sim')

@@ -14,9 +14,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import BagError
-from .reader import BagReader, JointStateSeries
-from .types import JOINT_STATE
+from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.reader import BagReader, JointStateSeries
+from rukf_ros.bag.types import JOINT_STATE
 
 TOPICS = {
     'encoder': '/motor/encoder',

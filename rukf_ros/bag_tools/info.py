@@ -6,7 +6,7 @@ also checks the bag: a count that disagrees with metadata.yaml is reported as a 
 from dataclasses import dataclass, field
 from typing import Dict, List
 
-from .reader import BagReader
+from rukf_ros.bag.reader import BagReader
 
 
 @dataclass

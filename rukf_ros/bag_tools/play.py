@@ -21,10 +21,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence
 
-from .errors import BagError
-from .reader import BagReader, series_from_messages
+from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.reader import BagReader, series_from_messages
 from .replay import ESTIMATOR_OUTPUTS, compare, difference_table, recorded_quantities
-from .types import JOINT_STATE
+from rukf_ros.bag.types import JOINT_STATE
 
 DEFAULT_DEPTH = 100
 
@@ -105,7 +105,7 @@ def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
 
 
 def _stamp_of(data, reader, topic) -> int:
-    from . import joint_state_cdr as jsc
+    from rukf_ros.bag import joint_state_cdr as jsc
     try:
         return jsc.decode(data).stamp_ns
     except ValueError as exc:
@@ -119,7 +119,7 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
     sample, or, after a stall, a run of commands ahead of their samples), and the estimator must see
     each command before the next sample and keeps only the last 256 commands."""
     from collections import deque
-    from . import joint_state_cdr as jsc
+    from rukf_ros.bag import joint_state_cdr as jsc
     last_sample = None       # stamp of the last sample let out
     sent_commands = set()
     held_samples = deque()
@@ -181,7 +181,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     reader = BagReader(bag)
     chosen = select_topics(reader, settings)
     # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
-    from . import joint_state_cdr as jsc
+    from rukf_ros.bag import joint_state_cdr as jsc
     total = 0
     commanded, sampled = set(), set()
     for topic, _, data in reader.messages(chosen):
@@ -338,8 +338,8 @@ def live_differences(reader: BagReader, result: PlayResult, settings: PlaySettin
 
 def record_live(path, result: PlayResult):
     """Write the live estimates collected in lock-step into a new bag (receive times on the wall clock)."""
-    from . import metadata as md
-    from .writer import BagWriter
+    from rukf_ros.bag import metadata as md
+    from rukf_ros.bag.writer import BagWriter
     with BagWriter(path, custom_data={'recorded_by': 'rukf-bag play --lock-step'}) as writer:
         for topic, items in result.live.items():
             topic_id = writer.add_topic(topic, JOINT_STATE, [md.qos_profile(depth=100)])
@@ -348,7 +348,7 @@ def record_live(path, result: PlayResult):
 
 
 def main_play(args, progress_bar) -> int:
-    """The ``play`` subcommand (arguments from :mod:`rukf_ros.bag.cli`)."""
+    """The ``play`` subcommand (arguments from :mod:`rukf_ros.bag_tools.cli`)."""
     settings = PlaySettings(rate=args.rate, loop=args.loop, topics=args.topics, remap=parse_remaps(args.remap),
                             publish_clock=not args.no_clock, clock_topic=args.clock_topic,
                             start_delay=(args.start_delay if args.start_delay is not None

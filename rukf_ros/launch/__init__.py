@@ -1,2 +1,0 @@
-"""Starting the graph without launch files: ``closed_loop`` (the ``rukf-closed-loop`` runner) and
-``processes`` (node subprocesses, shared with the tests)."""

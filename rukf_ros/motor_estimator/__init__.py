@@ -1,0 +1,8 @@
+"""The motor's online estimator, shared by the ROS estimator node, the bag tools and the offline experiment.
+
+* ``friction_estimator``  FrictionEstimatorConfig and FrictionEstimator: filter, process model and noise
+  settings assembled in one place; one encoder sample (and the torque applied before it) per step.
+
+numpy/scipy only, no rclpy: it sits above the numerical core (estimation, dynamics, control) and below
+everything that runs it.
+"""
