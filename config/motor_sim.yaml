@@ -1,4 +1,4 @@
-# motor_sim: the simulated motor (DESIGN.md section 3 numbers), its encoder and the clock.
+# motor_sim: the simulated motor (the project's motor numbers, docs/algorithms.md), its encoder and the clock.
 # `ros2 run rukf_ros motor_sim --ros-args --params-file config/motor_sim.yaml`
 motor_sim:
   ros__parameters:

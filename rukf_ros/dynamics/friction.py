@@ -54,7 +54,7 @@ def friction_torque(omega, alpha, omega_s):
 
 @dataclass(frozen=True)
 class StribeckFriction:
-    """Friction parameters of eq. (29); defaults are the project's motor (DESIGN.md section 3)."""
+    """Friction parameters of eq. (29); defaults are the project's motor (docs/algorithms.md)."""
 
     alpha0: float = 0.3
     alpha1: float = 0.2

@@ -189,7 +189,7 @@ def discussion(groups) -> list:
         '',
         *lines,
         '',
-        'Why the RUKF can jitter where the UKF does not: as DESIGN.md §2 specifies it, each window starts from '
+        'Why the RUKF can jitter where the UKF does not: as the RUKF is built here, each window starts from '
         'the filtered estimate the filter published h samples earlier. The estimates at k, k + h, k + 2h, … '
         'therefore form one recursion, and the h residues of k modulo h are h filters that share every '
         'measurement but not their priors. Where the measurements determine the state the h branches agree '
@@ -368,7 +368,8 @@ def _settings_section(record) -> str:
     if R is None:
         R = (2 * math.pi / e['counts_per_rev']) ** 2 / 12
     return '\n'.join([
-        f"- Plant (DESIGN.md §3; the paper's reference [16] values are not available): J = {c['J']} kg m², "
+        f"- Plant (the project's own numbers; the paper's reference [16] values are not available): "
+        f"J = {c['J']} kg m², "
         f"α = {c['true_alpha']} (N m, N m, N m s/rad), ω_s = {c['true_omega_s']} rad/s; Filippov integration "
         f"with a {c['plant_substep'] * 1e3:g} ms internal step, zero-order-hold torque.",
         f"- Encoder {c['counts_per_rev']} counts/rev (resolution {resolution:.3e} rad), sample time "
