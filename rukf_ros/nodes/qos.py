@@ -1,4 +1,4 @@
-"""QoS profiles of the rukf_ros graph, chosen on purpose (docs/architecture.md).
+"""QoS profiles of the rukf_ros graph, chosen on purpose (docs/ros_interface.md).
 
 Data topics (encoder, true state, torque command, estimates, reference): RELIABLE, VOLATILE,
 KEEP_LAST depth 1000. Reliable because the estimator must see every encoder sample and the lock-step

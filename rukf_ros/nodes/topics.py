@@ -1,4 +1,4 @@
-"""Default topic names of the rukf_ros graph (docs/architecture.md); remap them with ``-r``."""
+"""Default topic names of the rukf_ros graph (docs/ros_interface.md); remap them with ``-r``."""
 
 ENCODER = '/motor/encoder'
 TRUE_STATE = '/motor/true_state'
