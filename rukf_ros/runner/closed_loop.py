@@ -23,6 +23,7 @@ import argparse
 import importlib.util
 import json
 import math
+import shlex
 import signal
 import sys
 import threading
@@ -68,6 +69,23 @@ def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
                              f'one of {", ".join(NODES + ("recorder",))}, got {item!r}')
         settings.setdefault(node, {})[name] = value
     return settings
+
+
+def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
+    """``["motor_sim=ip netns exec host_a", ...]`` -> ``{"motor_sim": ["ip", "netns", "exec", "host_a"]}``.
+
+    A prefix is put before a node's command line, as launch's ``prefix`` does: ``ssh robot``, ``ip netns exec``,
+    ``taskset -c 1``, ``nice -n 5`` or a debugger.
+    """
+    prefixes: Dict[str, List[str]] = {}
+    for item in items:
+        node, sep, command = item.partition('=')
+        words = shlex.split(command) if sep else []
+        if node not in NODES + ('recorder',) or not words:
+            raise SystemExit(f'rukf-closed-loop: --prefix expects <node>=<command> with node one of '
+                             f'{", ".join(NODES + ("recorder",))} and a command, got {item!r}')
+        prefixes[node] = words
+    return prefixes
 
 
 def _declared_defaults(node: str) -> Dict[str, object]:
@@ -226,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='folder with motor_sim.yaml, rukf_estimator.yaml, controller.yaml')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override a node parameter (repeatable), e.g. controller.kp=50.0')
+    parser.add_argument('--prefix', action='append', default=[], metavar='NODE=COMMAND',
+                        help='start NODE through COMMAND (repeatable), e.g. motor_sim="taskset -c 1" or '
+                             'motor_sim="ip netns exec host_a"')
     parser.add_argument('--startup-timeout', type=float, default=60.0,
                         help='wall seconds for the graph to come up (default 60)')
     parser.add_argument('--drain', type=float, default=1.0,
@@ -242,6 +263,7 @@ def run(args) -> dict:
         raise SystemExit('rukf-closed-loop: --clock wall needs --real-time-factor 1.0 (stamps must '
                          'keep pace with the wall clock)')
     settings = parse_settings(args.set)
+    prefixes = parse_prefixes(args.prefix)
     output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
     output.mkdir(parents=True, exist_ok=True)
     logs = output / 'logs'
@@ -251,6 +273,9 @@ def run(args) -> dict:
     sim_time = args.clock == 'sim'
     env = child_environment()
     env.setdefault('ROS_LOG_DIR', str((logs / 'ros').resolve()))
+
+    def command(name: str, extra: Dict[str, object], params_files) -> List[str]:
+        return prefixes.get(name, []) + node_command(name, params(name, extra), params_files=params_files)
 
     def params(name: str, extra: Dict[str, object]):
         merged = dict(extra)
@@ -278,13 +303,11 @@ def run(args) -> dict:
     try:
         if record:
             recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
-            processes['recorder'] = NodeProcess('recorder', node_command(
-                'recorder', params('recorder', {'output': str(bag_dir), 'use_sim_time': sim_time}),
-                params_files=recorder_config), logs, env)
+            processes['recorder'] = NodeProcess('recorder', command(
+                'recorder', {'output': str(bag_dir.resolve()), 'use_sim_time': sim_time}, recorder_config), logs, env)
         for name, extra in (('rukf_estimator', estimator_params),
                             ('controller', {'use_sim_time': sim_time})):
-            processes[name] = NodeProcess(name, node_command(
-                name, params(name, extra), params_files=[configs / f'{name}.yaml']), logs, env)
+            processes[name] = NodeProcess(name, command(name, extra, [configs / f'{name}.yaml']), logs, env)
         deadline = time.monotonic() + args.startup_timeout
         while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
             if any(not p.running() for p in processes.values()) or interrupted.is_set():
@@ -296,9 +319,8 @@ def run(args) -> dict:
                       'command_timeout': LOCK_STEP_COMMAND_TIMEOUT,
                       'publish_clock': sim_time, 'wait_for_subscribers': wait_subs,
                       'wait_for_publishers': wait_pubs, 'startup_timeout': args.startup_timeout}
-        processes['motor_sim'] = NodeProcess('motor_sim', node_command(
-            'motor_sim', params('motor_sim', sim_params),
-            params_files=[configs / 'motor_sim.yaml']), logs, env)
+        processes['motor_sim'] = NodeProcess('motor_sim', command('motor_sim', sim_params,
+                                                                  [configs / 'motor_sim.yaml']), logs, env)
         if not args.quiet:
             print(f'rukf-closed-loop: {", ".join(processes)} started; {args.duration:g} s of '
                   f'simulated time, ' + ('lock-step' if args.real_time_factor <= 0 else
