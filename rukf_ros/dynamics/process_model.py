@@ -2,9 +2,14 @@
 
 Layouts (``layout=``):
 - ``'theta_omega_alpha'``: x = [theta, omega, alpha0, alpha1, alpha2], measurement the angle;
-- ``'omega_alpha'`` (the paper's): x = [omega, alpha0, alpha1, alpha2], measurement omega.
-The friction parameters are random walks (constant in F; their drift is in ``process_noise``). The
-model's Stribeck velocity ``omega_s`` is a parameter: 2.4 is the unbiased basis, 0.01 the biased one.
+- ``'omega_alpha'`` (the paper's): x = [omega, alpha0, alpha1, alpha2], measurement omega;
+- ``'theta_omega_alpha_log_omega_s'``: x = [theta, omega, alpha0, alpha1, alpha2, log omega_s], measurement the
+  angle: the Stribeck velocity is estimated too. Its logarithm is the state, so every sigma point has a positive
+  omega_s: F reads each column's own ``omega_s = exp(x[5])`` (log omega_s clipped to [-20, 20] inside F, so
+  that no column overflows), and the constructor's ``omega_s`` is not used.
+The friction parameters (and log omega_s) are random walks (constant in F; their drift is in
+``process_noise``). In the fixed layouts the model's Stribeck velocity ``omega_s`` is a parameter: 2.4 is the
+unbiased basis, 0.01 the biased one.
 
 The field per column j is the motor's (see ``motor.py``) with that column's own alpha, so the surface
 ``sigma = omega`` has jump ``-2 s_j(omega) / J``, ``s_j = alpha0_j + alpha1_j exp(-(omega/omega_s)^2)``, the
@@ -27,9 +32,13 @@ from .filippov import DiscontinuitySurface, FilippovSystem
 
 __all__ = ['MotorProcessModel']
 
+#: |log omega_s| beyond this is clipped inside F (omega_s within [2e-9, 5e8] rad/s): no overflow.
+LOG_OMEGA_S_LIMIT = 20.0
+
 _LAYOUTS = {
     'theta_omega_alpha': ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2'),
     'omega_alpha': ('omega', 'alpha0', 'alpha1', 'alpha2'),
+    'theta_omega_alpha_log_omega_s': ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2', 'log_omega_s'),
 }
 
 
@@ -63,11 +72,12 @@ class MotorProcessModel:
     a step longer than this is split into ``ceil(dt / max_substep)`` equal Euler substeps.
     Spectral densities of the continuous process noise (``process_noise``): q_theta (rad^2/s) white
     noise on dtheta/dt, q_omega (rad^2/s^3) white noise on domega/dt, q_alpha (3,) or scalar
-    (N^2 m^2/s) random-walk rates of alpha0..alpha2.
+    (N^2 m^2/s) random-walk rates of alpha0..alpha2, q_log_omega_s (1/s) the random-walk rate of log omega_s
+    (its layout only).
     """
 
     def __init__(self, J=0.01, omega_s=2.4, dt=1e-3, max_substep=1e-3, layout='theta_omega_alpha', *,
-                 q_theta=1e-8, q_omega=1e-2, q_alpha=(1e-4, 1e-4, 1e-6)):
+                 q_theta=1e-8, q_omega=1e-2, q_alpha=(1e-4, 1e-4, 1e-6), q_log_omega_s=1e-3):
         if layout not in _LAYOUTS:
             raise ValueError(f'layout must be one of {sorted(_LAYOUTS)}, got {layout!r}')
         self.J = _positive('J', J)
@@ -80,7 +90,9 @@ class MotorProcessModel:
         self.q_theta = float(_non_negative('q_theta', q_theta, 1)[0])
         self.q_omega = float(_non_negative('q_omega', q_omega, 1)[0])
         self.q_alpha = _non_negative('q_alpha', q_alpha, 3)
-        self._has_theta = layout == 'theta_omega_alpha'
+        self.q_log_omega_s = float(_non_negative('q_log_omega_s', q_log_omega_s, 1)[0])
+        self._has_theta = layout != 'omega_alpha'
+        self.estimates_omega_s = layout == 'theta_omega_alpha_log_omega_s'
         self._iw = 1 if self._has_theta else 0                   # row of omega; alpha follows it
         self._inv_ws = 1.0 / self.omega_s
         # Constants of the hot path as 0-d arrays (see _substeps): exp(-(omega/omega_s)^2) = exp(omega^2 * this).
@@ -138,11 +150,12 @@ class MotorProcessModel:
         steps, h, h_over_J = self._substeps(dt)
         iw = self._iw
         a0, a1, a2 = X[iw + 1], X[iw + 2], X[iw + 3]
+        neg_inv_ws2 = self._neg_inverse_square_omega_s(X)
         eps = (abs_torque + np.abs(a0 + a1)) * h_over_J         # local eq. (6), per column
         theta = X[0] if self._has_theta else None
         omega = X[iw]
         for _ in range(steps):
-            new_omega = self._omega_substep(omega, a0, a1, a2, torque, eps, h_over_J)
+            new_omega = self._omega_substep(omega, a0, a1, a2, torque, eps, h_over_J, neg_inv_ws2)
             if theta is not None:
                 theta = theta + h * omega
             omega = new_omega
@@ -150,6 +163,12 @@ class MotorProcessModel:
             out[0] = theta
         out[iw] = omega
         return out
+
+    def _neg_inverse_square_omega_s(self, X):
+        """-1 / omega_s^2: the model's constant (0-d), or each column's -exp(-2 log omega_s) (m,)."""
+        if self.estimates_omega_s:
+            return -np.exp(-2.0 * np.clip(X[5], -LOG_OMEGA_S_LIMIT, LOG_OMEGA_S_LIMIT))
+        return self._neg_inv_ws2
 
     def _substeps(self, dt):
         """(number of substeps, substep h, h / J) for a step dt; h and h / J as 0-d arrays, because numpy
@@ -161,11 +180,11 @@ class MotorProcessModel:
             self._substeps_value = (steps, np.array(h), np.array(h / self.J))
         return self._substeps_value
 
-    def _omega_substep(self, omega, a0, a1, a2, torque, eps, h_over_J):
+    def _omega_substep(self, omega, a0, a1, a2, torque, eps, h_over_J, neg_inv_ws2):
         """omega (m,) after one Euler substep h of the Filippov field; a0, a1, a2, eps (m,), torque
-        scalar or (m,), h_over_J = h / J."""
+        scalar or (m,), h_over_J = h / J, neg_inv_ws2 = -1 / omega_s^2 (0-d or (m,))."""
         zero = self._zero
-        s = a0 + a1 * np.exp(omega * omega * self._neg_inv_ws2)
+        s = a0 + a1 * np.exp(omega * omega * neg_inv_ws2)
         num = torque - a2 * omega + s                           # J (f_orig)_omega
         two_s = s + s                                           # -J Delta_omega
         band = np.abs(omega) < eps
@@ -217,7 +236,9 @@ class MotorProcessModel:
             Q[0, 0] = self.q_theta * dt + self.q_omega * dt ** 3 / 3.0
             Q[0, 1] = Q[1, 0] = self.q_omega * dt ** 2 / 2.0
         Q[iw, iw] = self.q_omega * dt
-        Q[iw + 1:, iw + 1:] = np.diag(self.q_alpha * dt)
+        Q[iw + 1:iw + 4, iw + 1:iw + 4] = np.diag(self.q_alpha * dt)
+        if self.estimates_omega_s:
+            Q[5, 5] = self.q_log_omega_s * dt
         return Q
 
     def friction(self, X):
@@ -226,7 +247,8 @@ class MotorProcessModel:
         iw = self._iw
         omega = X[iw]
         sign = np.sign(omega)
-        return (X[iw + 1] + X[iw + 2] * np.exp(-np.square(omega * self._inv_ws))) * sign + X[iw + 3] * omega
+        decay = np.exp(omega * omega * self._neg_inverse_square_omega_s(X))
+        return (X[iw + 1] + X[iw + 2] * decay) * sign + X[iw + 3] * omega
 
     # -- the same model on the general machinery (for tests and as a reference) -------------------
     def filippov_system(self, dt=None, **options):
@@ -234,10 +256,11 @@ class MotorProcessModel:
         step); ``F(X, torque)`` with one substep equals ``X + dt * system.field(X, 0, torque)``."""
         if dt is None:
             dt = self.dt / max(1, math.ceil(self.dt / self.max_substep - 1e-9))
-        iw, J, inv_ws, has_theta = self._iw, self.J, self._inv_ws, self._has_theta
+        iw, J, has_theta = self._iw, self.J, self._has_theta
+        neg_inv_ws2 = self._neg_inverse_square_omega_s
 
         def stribeck(X):
-            return X[iw + 1] + X[iw + 2] * np.exp(-np.square(X[iw] * inv_ws))
+            return X[iw + 1] + X[iw + 2] * np.exp(X[iw] * X[iw] * neg_inv_ws2(X))
 
         def f_orig(X, t, u):                                     # omega < 0 side
             f = np.zeros_like(X)
