@@ -15,13 +15,28 @@ _rukf_fingerprint() {
   cat "$RUKF_ROOT/requirements.lock" "$RUKF_ROOT/setup.py" "$RUKF_ROOT/setup.cfg" | sha256sum | cut -c1-16
 }
 
+_rukf_ready() {
+  [ -x "$RUKF_VENV/bin/python" ] && [ "$(_rukf_fingerprint)" = "$(cat "$RUKF_VENV/.rukf-fingerprint" 2>/dev/null)" ]
+}
+
+# Two first runs at once (main.sh and test.sh, or two terminals) would build one venv together and break it:
+# the set-up holds a lock; whoever waited finds the environment ready.
+_rukf_bootstrap_locked() {
+  _rukf_ready && return 0
+  local lock_fd status
+  exec {lock_fd}>"$RUKF_VENV.lock" || return 1
+  flock "$lock_fd"
+  _rukf_bootstrap
+  status=$?
+  flock -u "$lock_fd"
+  exec {lock_fd}>&-
+  return $status
+}
+
 _rukf_bootstrap() {
-  local want have
+  local want
   want="$(_rukf_fingerprint)"
-  have="$(cat "$RUKF_VENV/.rukf-fingerprint" 2>/dev/null || true)"
-  if [ -x "$RUKF_VENV/bin/python" ] && [ "$want" = "$have" ]; then
-    return 0
-  fi
+  _rukf_ready && return 0
   echo "rukf_ros: setting up the virtual environment in $RUKF_VENV (pinned, one-off) ..." >&2
   # Each step checked explicitly: `set -e` is void inside a function called from an && list.
   "$PYTHON" -m venv "$RUKF_VENV" || return 1
@@ -39,7 +54,7 @@ _rukf_bootstrap() {
   echo "rukf_ros: environment ready." >&2
 }
 
-_rukf_bootstrap || { echo "rukf_ros: set-up failed (see the pip output above)" >&2; return 1 2>/dev/null || exit 1; }
+_rukf_bootstrap_locked || { echo "rukf_ros: set-up failed (see the pip output above)" >&2; return 1 2>/dev/null || exit 1; }
 export PATH="$RUKF_VENV/bin:$PATH"
 # The ROS 2 middleware from the ros-jazzy-rmw-fastrtps-cpp wheel; keep traffic on this machine
 # unless the user already chose otherwise.
