@@ -38,7 +38,7 @@ def tiled_run(path: Path, seconds: float) -> int:
     messages = [(t, lt, bytes(d)) for t, lt, d in reader.messages(INPUTS)]
     span = 20_000_000_000
     tiles = int(np.ceil(seconds / 20.0))
-    from rukf_ros.bag import joint_state_cdr as jsc
+    from rukf_ros.cdr import joint_state as jsc
     decoded = [(t, lt, jsc.decode(d)) for t, lt, d in messages]
     with BagWriter(path) as writer:
         ids = {t: writer.add_topic(t, JOINT_STATE, [md.qos_profile(depth=100)]) for t in INPUTS}

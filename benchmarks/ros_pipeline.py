@@ -1,8 +1,9 @@
 """ROS pipeline: the closed loop as separate processes (motor_sim, rukf_estimator, controller and the
 runner's monitor; no recorder), through ``rukf_ros.runner.closed_loop``, plus what one message costs.
 
-1. Per message, in one process: the nodes' own CDR codec (rukf_ros.nodes.cdr) against rclpy's
-   serialize/deserialize of the same JointState, and the estimator node's whole path per sample
+1. Per message, in one process: the project's CDR codec (rukf_ros.cdr) against rclpy's
+   serialize/deserialize of the same JointState, each 1 kHz encode/decode of the graph on its own, and
+   the estimator node's whole path per sample
    (decode, pairing, ``FrictionEstimator.step``, encode, publish without subscribers) against
    ``FrictionEstimator.step`` alone on the same samples: what the node adds to the core.
 2. Real time: 1 kHz paced on the wall clock with wall-clock stamps (a live graph), 30 s (quick: 5 s):
@@ -81,8 +82,8 @@ def _message_costs(quick: bool) -> None:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
 
-    from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr
-    from rukf_ros.nodes.joint_state import joint_state, read_joint
+    from rukf_ros.cdr import JointStateWriter
+    from rukf_ros.nodes.joint_state import joint_state, read_joint, read_joint_cdr
 
     n = 2000 if quick else 20000
     names = ['motor_joint', 'motor_joint_std']
@@ -96,11 +97,53 @@ def _message_costs(quick: bool) -> None:
     rclpy_decode = _per_call_us(lambda: read_joint(deserialize_message(data, JointState), 'motor_joint',
                                                    ('position', 'velocity')), n)
     print('### one state-estimate JointState, in one process')
-    print(f'{"":34s} {"rukf_ros.nodes.cdr":>19s} {"rclpy (typed)":>14s} {"ratio":>7s}')
+    print(f'{"":34s} {"rukf_ros.cdr":>19s} {"rclpy (typed)":>14s} {"ratio":>7s}')
     print(f'{"build + serialize":34s} {ours_encode:16.2f} us {rclpy_encode:11.2f} us '
           f'{rclpy_encode / ours_encode:6.1f}x')
     print(f'{"deserialize + read the joint":34s} {ours_decode:16.2f} us {rclpy_decode:11.2f} us '
           f'{rclpy_decode / ours_decode:6.1f}x')
+    _hot_paths(n)
+
+
+def _hot_paths(n: int) -> None:
+    """Every hand-coded encode/decode the graph does per 1 ms sample, timed on its own."""
+    from rukf_ros.bag.reader import series_from_messages
+    from rukf_ros.cdr import JointStateWriter, decode_clock, encode_clock
+    from rukf_ros.cdr import joint_state as jsc
+    from rukf_ros.nodes.joint_state import decode_joint_state, read_joint_cdr
+
+    joint = 'motor_joint'
+    encoder = JointStateWriter([joint], (1, 0, 0))
+    command = JointStateWriter([joint], (0, 0, 1))
+    triple = JointStateWriter([joint], (1, 1, 1))
+    friction = JointStateWriter(['alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std'],
+                                (6, 0, 0))
+    encoder_msg, command_msg = encoder.encode(5, 0.1), command.encode(5, 0.2)
+    friction_msg = friction.encode(5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    clock_msg = encode_clock(123_456_789_012)
+    rows = [
+        ('encoder: encode (motor_sim)', lambda: encoder.encode(123_456_789, 0.1)),
+        ('true state: encode (motor_sim)', lambda: triple.encode(123_456_789, 0.1, 0.2, 0.3)),
+        ('/clock: encode (motor_sim)', lambda: encode_clock(123_456_789_012)),
+        ('/clock: decode (recorder)', lambda: decode_clock(clock_msg)),
+        ('friction: encode (estimator)', lambda: friction.encode(123_456_789, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)),
+        ('encoder: read position (estimator)', lambda: read_joint_cdr(encoder_msg, joint, ('position',))),
+        ('command: read effort (sim, est.)', lambda: read_joint_cdr(command_msg, joint, ('effort',))),
+        ('friction: decode (controller)', lambda: decode_joint_state(friction_msg)),
+        ('generic decode (bag tools)', lambda: jsc.decode(friction_msg)),
+        ('generic encode (bag tools)', lambda: jsc.encode(123_456_789, [joint], [0.1])),
+    ]
+    print(f'\n### each hand-coded 1 kHz codec call on its own (best of 3 x {n})')
+    for label, call in rows:
+        print(f'{label:34s} {_per_call_us(call, n):10.2f} us')
+    messages = [jsc.encode(k * 1_000_000, [joint, f'{joint}_std'], [0.1, 0.2], [0.3, 0.4], [0.5, 0.6])
+                for k in range(100_000)]
+    best = math.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        series_from_messages('/rukf/state_estimate', messages, range(len(messages)))
+        best = min(best, time.perf_counter() - start)
+    print(f'{"batch decode, 1e5 estimates (bag)":34s} {best / len(messages) * 1e6:10.2f} us per message')
 
 
 def _estimator_node_path(quick: bool) -> None:
@@ -109,7 +152,7 @@ def _estimator_node_path(quick: bool) -> None:
     import rclpy
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
-    from rukf_ros.nodes.cdr import JointStateWriter
+    from rukf_ros.cdr import JointStateWriter
     from rukf_ros.nodes.rukf_estimator import EstimatorNode
 
     samples = 1000 if quick else 4000

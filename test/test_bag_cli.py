@@ -13,14 +13,15 @@ import numpy as np
 import pytest
 import yaml
 
-from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag_tools.cli import main
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag_tools.replay import ALPHA_NAMES
-from rukf_ros.bag.synthetic import clock_bytes, write_run
+from rukf_ros.bag.synthetic import write_run
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.cdr import encode_clock
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 
@@ -104,7 +105,7 @@ def no_needed_topics(tmp_path):
     with BagWriter(tmp_path / 'clock_only') as writer:
         topic = writer.add_topic('/clock', CLOCK, [md.qos_profile()])
         for k in range(10):
-            writer.write(topic, k * 1_000_000, clock_bytes(k * 1_000_000))
+            writer.write(topic, k * 1_000_000, encode_clock(k * 1_000_000))
     return tmp_path / 'clock_only', None, 'no topic /motor/encoder'
 
 
@@ -113,7 +114,7 @@ def wrong_type(tmp_path):
         topic = writer.add_topic('/motor/encoder', CLOCK, [md.qos_profile()])
         torque = writer.add_topic('/motor/torque_command', JOINT_STATE, [md.qos_profile()])
         for k in range(10):
-            writer.write(topic, k * 1_000_000, clock_bytes(k * 1_000_000))
+            writer.write(topic, k * 1_000_000, encode_clock(k * 1_000_000))
             writer.write(torque, k * 1_000_000, jsc.encode(k * 1_000_000, ['motor_joint'], effort=[0.1]))
     return tmp_path / 'wrong', None, 'has type rosgraph_msgs/msg/Clock, expected sensor_msgs/msg/JointState'
 

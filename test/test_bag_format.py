@@ -1,5 +1,5 @@
-"""The bag format: JointState codec, type hashes, metadata.yaml v9, and interoperability of what
-BagWriter writes with two independent readers (rosbags; mcap + mcap-ros2-support)."""
+"""The bag format: type hashes, metadata.yaml v9, and interoperability of what BagWriter writes with two
+independent readers (rosbags; mcap + mcap-ros2-support). The message codec is checked in test_cdr.py."""
 import math
 
 import numpy as np
@@ -9,76 +9,11 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 
-from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.synthetic import write_run
-from rukf_ros.bag.types import JOINT_STATE, deserialize, serialize, type_hash, typestore
+from rukf_ros.bag.types import deserialize, type_hash
 from rukf_ros.bag.writer import BagWriter
-
-CASES = [
-    dict(stamp_ns=0, name=['motor_joint'], position=[1.25]),
-    dict(stamp_ns=1_500_000_001, name=['motor_joint'], effort=[-0.4]),
-    dict(stamp_ns=7, name=['motor_joint', 'motor_joint_std'], position=[1.0, 2.0], velocity=[3.0, 4.0],
-         effort=[5.0, 6.0], frame_id='abc'),
-    dict(stamp_ns=123456789012, name=[], frame_id='odd_len'),
-    dict(stamp_ns=5, name=['a', 'bb', 'ccc'], position=[1.0, 2.0, 3.0], velocity=[], effort=[0.5, 0.25, 0.0]),
-]
-
-
-def _rosbags_joint_state(case):
-    store = typestore()
-    T = store.types
-    sec, nsec = divmod(case['stamp_ns'], 1_000_000_000)
-    header = T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                                      frame_id=case.get('frame_id', ''))
-    return T[JOINT_STATE](header=header, name=list(case['name']),
-                          position=np.array(case.get('position', []), dtype=float),
-                          velocity=np.array(case.get('velocity', []), dtype=float),
-                          effort=np.array(case.get('effort', []), dtype=float))
-
-
-@pytest.mark.parametrize('case', CASES)
-def test_joint_state_encoding_equals_rosbags_serializer(case):
-    assert jsc.encode(**case) == serialize(_rosbags_joint_state(case), JOINT_STATE)
-
-
-@pytest.mark.parametrize('case', CASES)
-def test_joint_state_decoding_of_rclpy_bytes(case):
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-    msg = JointState(name=case['name'], position=case.get('position', []),
-                     velocity=case.get('velocity', []), effort=case.get('effort', []))
-    msg.header.frame_id = case.get('frame_id', '')
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(case['stamp_ns'], 1_000_000_000)
-    fields = jsc.decode(serialize_message(msg))
-    assert fields.stamp_ns == case['stamp_ns']
-    assert fields.frame_id == case.get('frame_id', '')
-    assert fields.name == tuple(case['name'])
-    for key in ('position', 'velocity', 'effort'):
-        assert getattr(fields, key) == tuple(case.get(key, []))
-
-
-def test_batch_decoding_matches_single_decoding_on_both_paths():
-    uniform = [jsc.encode(k * 1000, ['j', 'j_std'], [k * 0.5, 1.0], [k * -0.25, 2.0]) for k in range(50)]
-    mixed = uniform[:10] + [jsc.encode(99, ['j'], [3.0], frame_id='x')] + uniform[10:20]
-    for messages in (uniform, mixed):
-        batch = jsc.decode_batch(messages)
-        singles = [jsc.decode(m) for m in messages]
-        assert batch.stamp_ns.tolist() == [s.stamp_ns for s in singles]
-        for key in ('position', 'velocity', 'effort'):
-            expected = [list(getattr(s, key)) for s in singles]
-            width = max(len(e) for e in expected)
-            padded = np.array([e + [math.nan] * (width - len(e)) for e in expected])
-            np.testing.assert_array_equal(getattr(batch, key), padded)
-
-
-@pytest.mark.parametrize('bad', [b'', b'\x00\x01\x00\x00', b'\x01\x00\x00\x00' + bytes(20),
-                                 jsc.encode(1, ['abc'], [1.0])[:-3]])
-def test_garbled_joint_state_raises_value_error(bad):
-    with pytest.raises(ValueError):
-        jsc.decode(bad)
-
 
 def test_type_hashes_equal_what_live_jazzy_endpoints_advertise():
     import rclpy

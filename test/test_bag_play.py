@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag_tools.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag_tools.replay import replay

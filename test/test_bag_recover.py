@@ -23,7 +23,8 @@ from rukf_ros.bag.synthetic import write_run
 
 WRITER_SCRIPT = textwrap.dedent('''
     import sys, time
-    from rukf_ros.bag import joint_state_cdr as jsc, metadata as md
+    from rukf_ros.bag import metadata as md
+    from rukf_ros.cdr import joint_state as jsc
     from rukf_ros.bag.writer import BagWriter
     writer = BagWriter(sys.argv[1], chunk_size=1 << 20, flush_interval=0.1)
     topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])
@@ -52,7 +53,7 @@ def _both_readers_count(bag):
 
 def _unclosed_bag(path, samples):
     """A bag whose writer flushed but never closed (what a kill leaves), with its byte size per flush."""
-    from rukf_ros.bag import joint_state_cdr as jsc
+    from rukf_ros.cdr import joint_state as jsc
     from rukf_ros.bag.writer import BagWriter
     writer = BagWriter(path, chunk_size=1500, flush_interval=0)
     topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])

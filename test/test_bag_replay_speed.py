@@ -8,15 +8,16 @@ import os
 import numpy as np
 import pytest
 
-from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag_tools import replay as replay_module
 from rukf_ros.bag_tools.replay import replay
-from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS, clock_bytes
+from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.cdr import encode_clock
 
 ENCODER, TORQUE = '/motor/encoder', '/motor/torque_command'
 ESTIMATE, PARAMS = '/rukf/state_estimate', '/rukf/friction_parameters'
@@ -39,7 +40,7 @@ def irregular_run(path, samples=3000):
             t_ns = int(t_ns)
             angle = math.nan if k == 1500 else 0.5 * math.sin(2 * math.pi * k * 1e-3)
             log = k * 1_000_000
-            writer.write(clock, log, clock_bytes(log))
+            writer.write(clock, log, encode_clock(log))
             writer.write(encoder, log, jsc.encode(t_ns, ['motor_joint'], [angle]))
             writer.write(estimate, log + 1, jsc.encode(t_ns, ['motor_joint', 'motor_joint_std'],
                                                         [angle, 1e-3], [0.0, 1e-2], [0.1, 1e-2]))

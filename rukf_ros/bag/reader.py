@@ -12,7 +12,8 @@ from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from . import joint_state_cdr
+from rukf_ros.cdr import joint_state as joint_state_cdr
+
 from . import metadata as md
 from .errors import BagError
 from .mcap_scan import McapScanner

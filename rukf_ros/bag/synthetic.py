@@ -5,21 +5,15 @@ to the angle), so a reader of the bag can be checked value by value.
 """
 import math
 
-from . import joint_state_cdr as jsc
+from rukf_ros.cdr import encode_clock
+from rukf_ros.cdr import joint_state as jsc
+
 from . import metadata as md
-from .types import CLOCK, JOINT_STATE, serialize, typestore
+from .types import CLOCK, JOINT_STATE
 from .writer import BagWriter
 
 DATA_QOS = md.qos_profile(depth=100)
 CLOCK_QOS = md.qos_profile(depth=10)
-
-
-def clock_bytes(stamp_ns: int) -> bytes:
-    store = typestore()
-    Clock = store.types[CLOCK]
-    Time = store.types['builtin_interfaces/msg/Time']
-    sec, nsec = divmod(stamp_ns, 1_000_000_000)
-    return serialize(Clock(clock=Time(sec=sec, nanosec=nsec)), CLOCK)
 
 
 def write_run(path, samples=500, dt_ns=1_000_000, *, with_estimates=True, compression='zstd', **writer_args):
@@ -36,7 +30,7 @@ def write_run(path, samples=500, dt_ns=1_000_000, *, with_estimates=True, compre
             t_ns = k * dt_ns
             t = t_ns * 1e-9
             angle = 0.5 * math.sin(2 * math.pi * t)
-            writer.write(clock, t_ns, clock_bytes(t_ns))
+            writer.write(clock, t_ns, encode_clock(t_ns))
             writer.write(encoder, t_ns, jsc.encode(t_ns, ['motor_joint'], [angle]))
             if with_estimates:
                 writer.write(estimate, t_ns + 1, jsc.encode(

@@ -105,7 +105,7 @@ def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
 
 
 def _stamp_of(data, reader, topic) -> int:
-    from rukf_ros.bag import joint_state_cdr as jsc
+    from rukf_ros.cdr import joint_state as jsc
     try:
         return jsc.decode(data).stamp_ns
     except ValueError as exc:
@@ -119,7 +119,7 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
     sample, or, after a stall, a run of commands ahead of their samples), and the estimator must see
     each command before the next sample and keeps only the last 256 commands."""
     from collections import deque
-    from rukf_ros.bag import joint_state_cdr as jsc
+    from rukf_ros.cdr import joint_state as jsc
     last_sample = None       # stamp of the last sample let out
     sent_commands = set()
     held_samples = deque()
@@ -181,7 +181,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     reader = BagReader(bag)
     chosen = select_topics(reader, settings)
     # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
-    from rukf_ros.bag import joint_state_cdr as jsc
+    from rukf_ros.cdr import joint_state as jsc
     total = 0
     commanded, sampled = set(), set()
     for topic, _, data in reader.messages(chosen):
@@ -195,7 +195,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
     from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
-    from builtin_interfaces.msg import Time
+    from rukf_ros.cdr import encode_clock
 
     from rukf_ros.nodes.recorder import message_class
 
@@ -282,8 +282,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                         else:
                             time.sleep(left)
                 if clock_pub is not None and (last_clock is None or log_time > last_clock):
-                    sec, nsec = divmod(log_time, 1_000_000_000)
-                    clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
+                    clock_pub.publish(encode_clock(log_time))
                     result.clock_published += 1
                     last_clock = log_time
                 is_sample = settings.lock_step and topic == settings.encoder_topic

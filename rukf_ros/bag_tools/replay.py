@@ -35,7 +35,7 @@ import yaml
 
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
-from rukf_ros.bag import joint_state_cdr as jsc
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader, JointStateSeries
 from rukf_ros.bag.types import JOINT_STATE

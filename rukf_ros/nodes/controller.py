@@ -32,12 +32,12 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from rukf_ros.cdr import JointStateWriter
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.cdr import JointStateWriter, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.joint_state import BadMessage, check_joint
+from rukf_ros.nodes.joint_state import BadMessage, check_joint, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import GraphNode, run_node
@@ -143,7 +143,7 @@ class ControllerNode(GraphNode):
 
         # Friction parameters first: the estimator sends them just before the state estimate.
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
-        # of a message at 1 kHz (rukf_ros.nodes.cdr).
+        # of a message at 1 kHz (rukf_ros.cdr).
         self.create_subscription(JointState, topics.FRICTION_PARAMETERS, self._on_friction,
                                  DATA_QOS, raw=True)
         self.create_subscription(JointState, topics.STATE_ESTIMATE, self._on_estimate, DATA_QOS,

@@ -1,14 +1,18 @@
 """Reading and writing the ``sensor_msgs/JointState`` messages of the graph, with input checks.
 
-Readers raise :class:`BadMessage` with a short machine-readable reason (``empty``,
+Readers raise :class:`BadMessage` with a short machine-readable reason (``malformed``, ``empty``,
 ``mismatched_arrays``, ``unknown_joint``, ``non_finite``, ``bad_stamp``); nodes drop the message and
-count the reason.
+count the reason. Serialized messages (the nodes subscribe with ``raw=True``) are decoded by
+:mod:`rukf_ros.cdr.joint_state`; :func:`read_joint_cdr` applies the same checks as :func:`read_joint`.
 """
 import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
+
+from rukf_ros.cdr import CdrError
+from rukf_ros.cdr.joint_state import decode_tuple as _decode_cdr
 
 
 class BadMessage(ValueError):
@@ -27,11 +31,6 @@ def stamp_ns(stamp: Time) -> int:
 def ns_to_time(ns: int) -> Time:
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)
-
-
-def read_stamp(msg: JointState) -> int:
-    stamp = msg.header.stamp
-    return checked_stamp(stamp.sec, stamp.nanosec)
 
 
 def checked_stamp(sec: int, nanosec: int) -> int:
@@ -79,6 +78,25 @@ def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence
             raise BadMessage('non_finite', f'{field} = {value}')
         values.append(value)
     return (stamp, *values)
+
+
+def decode_joint_state(data: bytes) -> tuple:
+    """``(sec, nanosec, names, position, velocity, effort)`` of a serialized JointState (the parts
+    :func:`check_joint` takes), arrays as tuples; ``BadMessage('malformed')`` on bytes that are not one."""
+    try:
+        sec, nanosec, _, names, position, velocity, effort = _decode_cdr(data)
+    except CdrError as exc:
+        raise BadMessage('malformed', str(exc)) from None
+    return sec, nanosec, names, position, velocity, effort
+
+
+def read_joint_cdr(data: bytes, joint: str, fields: Sequence[str]) -> tuple:
+    """:func:`read_joint` on serialized bytes (same checks, same reasons, plus ``malformed``)."""
+    try:
+        sec, nanosec, _, names, position, velocity, effort = _decode_cdr(data)
+    except CdrError as exc:
+        raise BadMessage('malformed', str(exc)) from None
+    return check_joint(sec, nanosec, names, position, velocity, effort, joint, fields)
 
 
 def joint_state(stamp_ns_: int, names: Sequence[str], position: Sequence[float] = (),

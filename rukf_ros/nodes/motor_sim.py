@@ -30,12 +30,12 @@ import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from rukf_ros.cdr import JointStateWriter, encode_clock
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.cdr import JointStateWriter, encode_clock, read_joint_cdr
-from rukf_ros.nodes.joint_state import BadMessage
+from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
 from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
@@ -133,7 +133,7 @@ class MotorSimNode(GraphNode):
         self.clock_pub = (self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
                           if p['publish_clock'] else None)
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
-        # of a message at 1 kHz (rukf_ros.nodes.cdr).
+        # of a message at 1 kHz (rukf_ros.cdr).
         self.encoder_writer = JointStateWriter([self.joint], (1, 0, 0))
         self.true_writer = JointStateWriter([self.joint], (1, 1, 1))
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS,

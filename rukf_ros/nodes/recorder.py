@@ -19,7 +19,6 @@ queued, close the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the
 ``received`` counts.
 """
 import importlib
-import struct
 import time
 from datetime import datetime
 from typing import Dict, List
@@ -31,6 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.types import is_known
 from rukf_ros.bag.writer import COMPRESSIONS, BagWriter
+from rukf_ros.cdr import CdrError, decode_clock
 from rukf_ros.nodes import topics as graph_topics
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
 from rukf_ros.nodes.runtime import EXIT_FAILURE, SPIN_PERIOD, GraphNode, run_node
@@ -202,9 +202,11 @@ class Recorder(GraphNode):
             now = self._node_clock.now().nanoseconds
         for received_ns, topic_id, topic, data, source_ns in batch:
             if self._sim_time:
-                if topic_id == clock_id and len(data) >= 12:
-                    sec, nsec = struct.unpack_from('<iI', data, 4)
-                    self._sim_now = max(self._sim_now, sec * 1_000_000_000 + nsec)
+                if topic_id == clock_id:
+                    try:
+                        self._sim_now = max(self._sim_now, decode_clock(data))
+                    except CdrError:        # not a Clock: the time stays the last good one
+                        pass
                 log_time = self._sim_now if clock_id is not None else now
             else:
                 log_time = received_ns or time.time_ns()

@@ -27,11 +27,11 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from rukf_ros.cdr import JointStateWriter
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
-from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr
-from rukf_ros.nodes.joint_state import BadMessage, all_finite
+from rukf_ros.nodes.joint_state import BadMessage, all_finite, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import GraphNode, run_node
@@ -151,7 +151,7 @@ class EstimatorNode(GraphNode):
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
         # when both are waiting it is taken first (the bounded wait in _drain covers the rest).
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
-        # of a message at 1 kHz (rukf_ros.nodes.cdr).
+        # of a message at 1 kHz (rukf_ros.cdr).
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
                                  raw=True)
         self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS, raw=True)

@@ -131,8 +131,7 @@ class Monitor:
         from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import JointState
 
-        from rukf_ros.nodes.cdr import decode_joint_state
-        from rukf_ros.nodes.joint_state import BadMessage
+        from rukf_ros.nodes.joint_state import BadMessage, decode_joint_state
         from rukf_ros.nodes.qos import DATA_QOS
         from rukf_ros.nodes.runtime import make_executor
 
