@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from rukf_ros.runner import closed_loop
+from rukf_ros.runner import closed_loop, orchestration
+from rukf_ros.runner.summary import COUNTED, summarise
 
 SIM_SECONDS = 10.0
 
@@ -64,13 +65,11 @@ def test_summary_is_written_and_printed(summary, capsys):
 
 
 def test_main_job_with_the_recorder_as_fourth_process(tmp_path):
-    if not closed_loop.recorder_available():
-        pytest.skip('rukf_ros.nodes.recorder is not in this tree')
     summary = _run(tmp_path, '--duration', '2')   # the later --duration wins
     assert summary['exit_codes'] == {'motor_sim': 0, 'rukf_estimator': 0, 'controller': 0,
                                      'recorder': 0}
     recorded = {m['topic']: m for m in summary['messages'] if m['subscriber'] == 'recorder'}
-    assert set(recorded) == set(closed_loop.COUNTED)
+    assert set(recorded) == set(COUNTED)
     assert all(m['received'] == m['published'] == 2000 for m in recorded.values()), recorded
     assert summary['lost_total'] == 0
     bag = Path(summary['recording'])
@@ -95,7 +94,7 @@ def test_runner_accounting_reports_every_lost_message():
     }
     monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 100,
                'received': {'/motor/true_state': 100}}
-    summary = closed_loop.summarise(stats, monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    summary = summarise(stats, monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
     lost = {(m['topic'], m['subscriber']): m['lost'] for m in summary['messages'] if m['lost']}
     assert lost == {('/motor/encoder', 'rukf_estimator'): 3}
     assert summary['lost_total'] == 3 and not closed_loop.succeeded({**summary,
@@ -120,20 +119,20 @@ def test_runner_accounting_keeps_watchdog_commands_apart():
         }
     monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 100, 'received': {}}
     # motor_sim got all 100 answers plus 3 watchdog commands before it left; the estimator 120.
-    summary = closed_loop.summarise(stats(103, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    summary = summarise(stats(103, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
     assert summary['lost_total'] == 0 and summary['watchdog_commands'] == 40
-    summary = closed_loop.summarise(stats(98, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
+    summary = summarise(stats(98, 120), monitor, {'motor_sim': 0}, 1.0, Path('out'), None)
     lost = {(m['topic'], m['subscriber']): m['lost'] for m in summary['messages'] if m['lost']}
     assert lost == {('/motor/torque_command', 'motor_sim'): 2}
 
 
 def test_runner_settings_and_expected_graph():
-    assert closed_loop.parse_settings(['controller.kp=50', 'motor_sim.seed=3']) == {
+    assert orchestration.parse_settings(['controller.kp=50', 'motor_sim.seed=3']) == {
         'controller': {'kp': '50'}, 'motor_sim': {'seed': '3'}}
     with pytest.raises(SystemExit):
-        closed_loop.parse_settings(['kp=50'])
-    assert closed_loop._as_declared('controller', 'kp', '50') == '50.0'     # a double parameter
-    assert closed_loop._as_declared('motor_sim', 'seed', '3') == '3'        # an integer one
-    subscribers, publishers = closed_loop._expected_graph(record=True, sim_time=True)
+        orchestration.parse_settings(['kp=50'])
+    assert orchestration.as_declared('controller', 'kp', '50') == '50.0'     # a double parameter
+    assert orchestration.as_declared('motor_sim', 'seed', '3') == '3'        # an integer one
+    subscribers, publishers = orchestration.expected_graph(record=True, sim_time=True)
     assert '/motor/encoder:2' in subscribers and '/clock:3' in subscribers
     assert '/motor/torque_command:1' in publishers

@@ -1,0 +1,225 @@
+"""The closed loop's orchestration: which processes start in which order with which parameters, and how
+they are stopped.
+
+An in-process monitor (:mod:`rukf_ros.runner.monitor`), the recorder (unless ``--no-record``),
+rukf_estimator and controller start first; once the monitor is matched to the controller, motor_sim
+starts and itself waits until every expected subscriber is matched to its writers and the graph shows
+the other expected endpoints (:func:`expected_graph`), so no sample is lost to discovery. motor_sim
+drives ``/clock`` and stops by itself after ``--duration`` simulated seconds; then the others get time to
+drain and are stopped with SIGINT (recorder last). Each prints its ``RUKF_STATS`` line, which
+:func:`rukf_ros.runner.summary.summarise` reads.
+"""
+import json
+import math
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Dict, List, Optional
+
+from rukf_ros.nodes import topics
+from rukf_ros.runner.monitor import Monitor
+from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
+from rukf_ros.runner.summary import summarise
+
+NODES = ('rukf_estimator', 'controller', 'motor_sim')
+LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
+
+
+def config_dir() -> Path:
+    """The installed ``share/rukf_ros/config`` if the ament index has it, else the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = Path(get_package_share_directory('rukf_ros')) / 'config'
+        if installed.is_dir():
+            return installed
+    except Exception:  # not on an AMENT_PREFIX_PATH: running from the source tree / venv
+        pass
+    return Path(__file__).resolve().parents[2] / 'config'
+
+
+def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
+    """``["controller.kp=50", ...]`` -> ``{"controller": {"kp": "50"}}`` (values stay ROS YAML)."""
+    settings: Dict[str, Dict[str, str]] = {}
+    for item in items:
+        key, sep, value = item.partition('=')
+        node, dot, name = key.partition('.')
+        if not sep or not dot or node not in NODES + ('recorder',) or not name:
+            raise SystemExit(f'rukf-closed-loop: --set expects <node>.<parameter>=<value> with node '
+                             f'one of {", ".join(NODES + ("recorder",))}, got {item!r}')
+        settings.setdefault(node, {})[name] = value
+    return settings
+
+
+def _declared_defaults(node: str) -> Dict[str, object]:
+    if node == 'motor_sim':
+        from rukf_ros.nodes.motor_sim import PARAMETERS
+    elif node == 'rukf_estimator':
+        from rukf_ros.nodes.rukf_estimator import CONFIG_PARAMETERS, NODE_PARAMETERS
+        PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
+    elif node == 'controller':
+        from rukf_ros.nodes.controller import PARAMETERS
+    else:
+        return {}
+    return {spec.name: spec.default for spec in PARAMETERS}
+
+
+def as_declared(node: str, name: str, value: str) -> str:
+    """``--set controller.kp=50`` means 50.0: ROS would reject an integer for a double."""
+    if isinstance(_declared_defaults(node).get(name), float):
+        try:
+            int(value)
+        except ValueError:
+            return value
+        return value + '.0'
+    return value
+
+
+class _Raw(str):
+    """A parameter value passed to ``-p`` verbatim."""
+
+
+def expected_graph(record: bool, sim_time: bool, monitor: bool = True):
+    """What motor_sim must see before its first sample: subscribers and publishers per topic
+    (``monitor``: the runner's monitor listens too; the launch file has none)."""
+    rec = 1 if record else 0
+    mon = 1 if monitor else 0
+    subscribers = {
+        topics.ENCODER: 1 + rec,                     # estimator
+        topics.TRUE_STATE: mon + rec,                # monitor
+        topics.TORQUE_COMMAND: 2 + rec,              # motor_sim, estimator
+        topics.STATE_ESTIMATE: 1 + rec,              # controller
+        topics.FRICTION_PARAMETERS: 1 + rec,         # controller
+        topics.REFERENCE: mon + rec,                 # monitor
+    }
+    if sim_time:
+        subscribers[topics.CLOCK] = 2 + rec          # the time sources of estimator and controller
+    publishers = {topics.TORQUE_COMMAND: 1, topics.STATE_ESTIMATE: 1,
+                  topics.FRICTION_PARAMETERS: 1, topics.REFERENCE: 1}
+    return ([f'{t}:{n}' for t, n in subscribers.items() if n],
+            [f'{t}:{n}' for t, n in publishers.items()])
+
+
+def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, duration: float,
+                    startup_timeout: float, estimator: Optional[str] = None, horizon: Optional[int] = None,
+                    bag_dir: str = '', monitor: bool = True) -> Dict[str, Dict[str, object]]:
+    """Per node, in start order, the parameters set on top of its config file: the graph of the main job,
+    shared by :func:`run` and launch/closed_loop.launch.py (which has no monitor)."""
+    estimator_params: Dict[str, object] = {'use_sim_time': sim_time}
+    if estimator:
+        estimator_params['estimator'] = estimator
+    if horizon is not None:
+        estimator_params['horizon'] = horizon
+    if real_time_factor > 0:
+        # Paced runs: the estimator takes the latest command instead of waiting for the previous
+        # sample's. Waiting chains estimator -> controller -> estimator into one round trip per
+        # sample, which a loaded machine cannot hold at 1 kHz (the backlog then grows without bound).
+        # Lock-step runs keep the wait: there it costs nothing and makes the run deterministic.
+        estimator_params['torque_wait'] = 0.0
+    wait_subs, wait_pubs = expected_graph(record, sim_time, monitor)
+    nodes: Dict[str, Dict[str, object]] = {}
+    if record:
+        nodes['recorder'] = {'output': str(bag_dir), 'use_sim_time': sim_time}
+    nodes['rukf_estimator'] = estimator_params
+    nodes['controller'] = {'use_sim_time': sim_time}
+    nodes['motor_sim'] = {'real_time_factor': float(real_time_factor), 'duration': float(duration),
+                          # Lock-step: a healthy graph always answers; on a loaded machine it may take
+                          # long. A dead node is noticed by the runner, not by this timeout.
+                          'command_timeout': LOCK_STEP_COMMAND_TIMEOUT,
+                          'publish_clock': sim_time, 'wait_for_subscribers': wait_subs,
+                          'wait_for_publishers': wait_pubs, 'startup_timeout': float(startup_timeout)}
+    return nodes
+
+
+def run(args) -> dict:
+    """Run the loop; returns the summary dict (also written to ``<output>/summary.json``)."""
+    if args.duration <= 0 or not math.isfinite(args.duration):
+        raise SystemExit('rukf-closed-loop: --duration must be > 0 simulated seconds')
+    if args.clock == 'wall' and args.real_time_factor != 1.0:
+        raise SystemExit('rukf-closed-loop: --clock wall needs --real-time-factor 1.0 (stamps must '
+                         'keep pace with the wall clock)')
+    settings = parse_settings(args.set)
+    output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
+    output.mkdir(parents=True, exist_ok=True)
+    logs = output / 'logs'
+    configs = args.config_dir or config_dir()
+    record = not args.no_record
+    bag_dir = output / 'bag'
+    sim_time = args.clock == 'sim'
+    env = child_environment()
+    env.setdefault('ROS_LOG_DIR', str((logs / 'ros').resolve()))
+
+    def params(name: str, extra: Dict[str, object]):
+        merged = dict(extra)
+        merged.update({k: _Raw(as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
+        return merged
+
+    graph = node_parameters(record=record, sim_time=sim_time, real_time_factor=args.real_time_factor,
+                            duration=args.duration, startup_timeout=args.startup_timeout,
+                            estimator=args.estimator, horizon=args.horizon, bag_dir=str(bag_dir))
+    started = time.monotonic()
+    processes: Dict[str, NodeProcess] = {}
+    monitor = Monitor()
+    interrupted = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
+                                                                           signal.SIGTERM)}
+    try:
+        if record:
+            recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
+            processes['recorder'] = NodeProcess('recorder', node_command(
+                'recorder', params('recorder', graph['recorder']), params_files=recorder_config), logs, env)
+        for name in ('rukf_estimator', 'controller'):
+            processes[name] = NodeProcess(name, node_command(
+                name, params(name, graph[name]), params_files=[configs / f'{name}.yaml']), logs, env)
+        deadline = time.monotonic() + args.startup_timeout
+        while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
+            if any(not p.running() for p in processes.values()) or interrupted.is_set():
+                break
+            time.sleep(0.02)
+        processes['motor_sim'] = NodeProcess('motor_sim', node_command(
+            'motor_sim', params('motor_sim', graph['motor_sim']),
+            params_files=[configs / 'motor_sim.yaml']), logs, env)
+        if not args.quiet:
+            print(f'rukf-closed-loop: {", ".join(processes)} started; {args.duration:g} s of '
+                  f'simulated time, ' + ('lock-step' if args.real_time_factor <= 0 else
+                                         f'real-time factor {args.real_time_factor:g}'), flush=True)
+        sim = processes['motor_sim']
+        next_progress = time.monotonic() + 10.0
+        while sim.running() and not interrupted.is_set():
+            dead = [p.name for p in processes.values() if not p.running() and p is not sim]
+            if dead:
+                print(f'rukf-closed-loop: {", ".join(dead)} exited early; stopping', flush=True)
+                for name in dead:
+                    tail = processes[name].stderr_text().strip().splitlines()[-3:]
+                    print('\n'.join(f'  {name}: {line}' for line in tail), flush=True)
+                break
+            if not args.quiet and time.monotonic() > next_progress:
+                print(f'  simulated {monitor.latest_stamp * 1e-9:7.1f} s of {args.duration:g} s',
+                      flush=True)
+                next_progress += 10.0
+            time.sleep(0.1)
+        exit_codes = {'motor_sim': sim.stop()}
+        time.sleep(args.drain)
+        for name in ('rukf_estimator', 'controller', 'recorder'):
+            if name in processes:
+                exit_codes[name] = processes[name].stop()
+    finally:
+        for p in processes.values():
+            if p.running():
+                p.stop(timeout=2.0)
+        monitor.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    wall = time.monotonic() - started
+    for name, code in exit_codes.items():
+        if code:
+            tail = processes[name].stderr_text().strip().splitlines()[-3:]
+            print(f'rukf-closed-loop: {name} exited with {code}:', flush=True)
+            print('\n'.join(f'  {line}' for line in tail), flush=True)
+    stats = {name: p.stats for name, p in processes.items()}
+    summary = summarise(stats, monitor.summary(), exit_codes, wall, output, bag_dir if record else None)
+    summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
+    summary['interrupted'] = interrupted.is_set()
+    summary['config_dir'] = str(configs)
+    (output / 'summary.json').write_text(json.dumps(summary, indent=2, default=str) + '\n')
+    return summary

@@ -1,0 +1,117 @@
+"""The runner's summary: message accounting per topic and subscriber, figures from the nodes' stats lines
+and the monitor, the printed report and the verdict.
+
+:func:`summarise` turns the ``RUKF_STATS`` lines of the nodes and the monitor's figures into the summary dict
+(``summary.json``); :func:`print_summary` prints it; :func:`succeeded` is the exit code's verdict.
+"""
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Dict, Optional
+
+from rukf_ros.nodes import topics
+from rukf_ros.runner.monitor import MONITOR
+
+#: Topics whose every message must reach every subscriber (the clock is sampled, not counted).
+COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
+           topics.FRICTION_PARAMETERS, topics.REFERENCE)
+
+
+def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[str, int],
+              wall: float, output: Path, bag_dir: Optional[Path]) -> dict:
+    """Message accounting and figures from the nodes' stats lines and the monitor."""
+    publisher_of = {}
+    for name, s in stats.items():
+        for topic, n in (s or {}).get('published', {}).items():
+            publisher_of[topic] = (name, n)
+    receivers = {name: (s or {}).get('received', {}) for name, s in stats.items()}
+    receivers[MONITOR] = monitor['received']
+    messages = []
+    for topic in COUNTED:
+        source, published = publisher_of.get(topic, (None, 0))
+        for name, received in receivers.items():
+            if topic in received or (name == 'recorder' and stats.get('recorder')):
+                got = received.get(topic, 0)
+                # Counted commands answer an estimate; the controller's watchdog commands are
+                # counted apart (its stats' watchdog_commands), so a subscriber may get more.
+                messages.append({'topic': topic, 'publisher': source, 'published': published,
+                                 'subscriber': name, 'received': got, 'lost': max(0, published - got)})
+    sim = stats.get('motor_sim') or {}
+    truth = (sim.get('truth') or {}).get('alpha')
+    estimator = stats.get('rukf_estimator') or {}
+    final = estimator.get('final') or {}
+    return {
+        'sample_rate_achieved': sim.get('samples', 0) / sim['wall_time'] if sim.get('wall_time')
+        else None,
+        'estimator_latency': estimator.get('latency') or {},
+        'samples_missed_by_estimator': estimator.get('samples_missed'),
+        'duration_sim': sim.get('sim_time'),
+        'wall_time': wall,
+        'real_time_factor_achieved': (sim.get('sim_time') or 0.0) / sim['wall_time']
+        if sim.get('wall_time') else None,
+        'late_commands': sim.get('late_commands'),
+        'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
+        'tracking_rms': monitor['tracking_rms'],
+        'tracking_max': monitor['tracking_max'],
+        'tracking_samples': monitor['tracking_samples'],
+        'monitor_missing': monitor.get('missing_stamps'),
+        'alpha_true': truth,
+        'alpha_initial': final.get('alpha_first'),
+        'alpha_final': final.get('alpha'),
+        'alpha_final_std': final.get('alpha_std'),
+        'messages': messages,
+        'lost_total': sum(max(0, m['lost']) for m in messages),
+        'dropped': {name: (s or {}).get('dropped', {}) for name, s in stats.items()},
+        'exit_codes': exit_codes,
+        'missing_stats': sorted(name for name, s in stats.items() if s is None),
+        'output': str(output),
+        'recording': str(bag_dir) if bag_dir is not None else None,
+    }
+
+
+def _fmt(values, digits=4):
+    return '[' + ', '.join(f'{v:.{digits}g}' for v in values) + ']' if values else 'n/a'
+
+
+def print_summary(s: dict, out=None) -> None:
+    out = out or sys.stdout
+    p = lambda *a: print(*a, file=out)  # noqa: E731
+    rtf = s['real_time_factor_achieved']
+    p(f'\nsimulated {s["duration_sim"] or 0:.3f} s in {s["wall_time"]:.1f} s wall'
+      + (f' (real-time factor {rtf:.2f})' if rtf else ''))
+    latency = s.get('estimator_latency') or {}
+    if latency:
+        p(f'estimator latency (encoder stamp -> estimate published, node clock): '
+          f'p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
+          f'max {latency["max"] * 1e3:.3f} ms')
+    p(f'tracking RMS (theta - theta_r): {s["tracking_rms"]:.5f} rad   max {s["tracking_max"]:.5f} rad')
+    if s['alpha_final']:
+        std = s['alpha_final_std'] or [math.nan] * 3
+        pairs = ', '.join(f'{a:.4g} ± {d:.2g}' for a, d in zip(s['alpha_final'], std))
+        p(f'alpha_hat final: [{pairs}]   truth {_fmt(s["alpha_true"])}   initial '
+          f'{_fmt(s["alpha_initial"])}')
+    p('messages (published -> received by each subscriber):')
+    p(f'  {"topic":28s} {"publisher":15s} {"published":>9s}  {"subscriber":20s} {"received":>9s} {"lost":>5s}')
+    for m in s['messages']:
+        p(f'  {m["topic"]:28s} {str(m["publisher"]):15s} {m["published"]:9d}  '
+          f'{m["subscriber"]:20s} {m["received"]:9d} {m["lost"]:5d}')
+    p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}   '
+      f'watchdog torque commands (not counted above): {s.get("watchdog_commands")}')
+    dropped = {n: d for n, d in s['dropped'].items() if d}
+    if dropped:
+        p(f'dropped (bad input): {json.dumps(dropped)}')
+    samples = round((s['duration_sim'] or 0) * 1000)
+    cpu = {n: c for n, c in (s.get('cpu_seconds') or {}).items() if c is not None}
+    if cpu and samples:
+        p('CPU per 1 ms sample: ' + ', '.join(f'{n} {c / samples * 1e3:.3f} ms' for n, c in cpu.items()))
+    p('exit codes: ' + ', '.join(f'{n} {c}' for n, c in s['exit_codes'].items()))
+    if s['missing_stats']:
+        p(f'no RUKF_STATS line from: {", ".join(s["missing_stats"])}')
+    p(f'recording: {s["recording"] or "none (recorder not started)"}')
+    p(f'run folder: {s["output"]} (summary.json, logs/)')
+
+
+def succeeded(summary: dict) -> bool:
+    return (all(code == 0 for code in summary['exit_codes'].values()) and summary['lost_total'] == 0
+            and not summary['missing_stats'] and not summary['interrupted'])
