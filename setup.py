@@ -1,7 +1,8 @@
 """ament_python build script for rukf_ros.
 
 ``colcon build`` installs the console scripts into ``lib/rukf_ros`` (see setup.cfg) so that
-``ros2 run rukf_ros <node>`` finds them; ``pip install`` puts the same scripts into ``bin/``.
+``ros2 run rukf_ros <node>`` finds them; ``pip install`` puts the same scripts into ``bin/``. The config files
+and ``launch/closed_loop.launch.py`` go to ``share/rukf_ros`` (``ros2 launch rukf_ros closed_loop.launch.py``).
 """
 from glob import glob
 
@@ -17,6 +18,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
