@@ -5,7 +5,8 @@ runner's monitor; no recorder), through ``rukf_ros.runner.closed_loop``, plus wh
    serialize/deserialize of the same JointState, each 1 kHz encode/decode of the graph on its own, and
    the estimator node's whole path per sample
    (decode, pairing, ``FrictionEstimator.step``, encode, publish without subscribers) against
-   ``FrictionEstimator.step`` alone on the same samples: what the node adds to the core.
+   ``FrictionEstimator.step`` alone on the same samples: what the node adds to the core. Timed in CPU
+   time of this process (best of several rounds), which other jobs on a shared machine inflate far less than wall time.
 2. Real time: 1 kHz paced on the wall clock with wall-clock stamps (a live graph), 30 s (quick: 5 s):
    achieved sample rate, estimator latency from encoder stamp to estimate publish (p50/p99/max),
    messages lost, late torque commands. Targets: 1 kHz held, zero lost, p99 < 1 ms.
@@ -68,13 +69,16 @@ def _cpu_line(runs) -> str:
     return ', '.join(f'{n} {_median(v):.2f} ms' for n, v in per_node.items()) or 'n/a'
 
 
-def _per_call_us(fn, n: int) -> float:
+def _per_call_us(fn, n: int, rounds: int = 20) -> float:
+    """CPU us per call: the best of ``rounds`` rounds of ``n // rounds`` calls (short rounds, so a few of
+    them run undisturbed even on a busy machine)."""
+    calls = max(1, n // rounds)
     best = math.inf
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(n):
+    for _ in range(rounds):
+        start = time.process_time()
+        for _ in range(calls):
             fn()
-        best = min(best, (time.perf_counter() - start) / n)
+        best = min(best, (time.process_time() - start) / calls)
     return best * 1e6
 
 
@@ -133,16 +137,16 @@ def _hot_paths(n: int) -> None:
         ('generic decode (bag tools)', lambda: jsc.decode(friction_msg)),
         ('generic encode (bag tools)', lambda: jsc.encode(123_456_789, [joint], [0.1])),
     ]
-    print(f'\n### each hand-coded 1 kHz codec call on its own (best of 3 x {n})')
+    print(f'\n### each hand-coded 1 kHz codec call on its own (CPU time, best of 20 x {n // 20})')
     for label, call in rows:
         print(f'{label:34s} {_per_call_us(call, n):10.2f} us')
     messages = [jsc.encode(k * 1_000_000, [joint, f'{joint}_std'], [0.1, 0.2], [0.3, 0.4], [0.5, 0.6])
                 for k in range(100_000)]
     best = math.inf
     for _ in range(3):
-        start = time.perf_counter()
+        start = time.process_time()
         series_from_messages('/rukf/state_estimate', messages, range(len(messages)))
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     print(f'{"batch decode, 1e5 estimates (bag)":34s} {best / len(messages) * 1e6:10.2f} us per message')
 
 
@@ -172,15 +176,15 @@ def _estimator_node_path(quick: bool) -> None:
         core = FrictionEstimator(node.config)
         node._on_encoder(encoder.encode(0, angles[0]))
         core.step(0.0, angles[0], 0.0)
-        start = time.perf_counter()
+        start = time.process_time()
         for torque_msg, encoder_msg in inputs:
             node._on_torque(torque_msg)
             node._on_encoder(encoder_msg)
-        node_us = (time.perf_counter() - start) / samples * 1e6
-        start = time.perf_counter()
+        node_us = (time.process_time() - start) / samples * 1e6
+        start = time.process_time()
         for k in range(samples):
             core.step((k + 1) * 1e-3, angles[k + 1], torques[k])
-        core_us = (time.perf_counter() - start) / samples * 1e6
+        core_us = (time.process_time() - start) / samples * 1e6
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)

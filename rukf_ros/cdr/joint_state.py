@@ -39,14 +39,14 @@ def _floats(n: int) -> struct.Struct:
 
 
 class JointStateFields(NamedTuple):
-    """One decoded message; the arrays as tuples of floats."""
+    """One decoded message; the arrays as tuples of floats (``frame_id`` last: the nodes take the first six)."""
     sec: int
     nanosec: int
-    frame_id: str
     name: Tuple[str, ...]
     position: Tuple[float, ...]
     velocity: Tuple[float, ...]
     effort: Tuple[float, ...]
+    frame_id: str
 
     @property
     def stamp_ns(self) -> int:
@@ -193,7 +193,7 @@ def decode_tuple(data: bytes) -> tuple:
                 break
         else:
             frame_id, names, offset = _name_section(data, size)
-        fields = [sec, nanosec, frame_id, names]
+        fields = [sec, nanosec, names]
         for _ in range(3):
             offset += (4 - offset) % 4
             (count,) = U32.unpack_from(data, offset)
@@ -208,6 +208,7 @@ def decode_tuple(data: bytes) -> tuple:
                 fields.append(())
     except (struct.error, UnicodeDecodeError) as exc:
         raise CdrError(f'JointState: truncated or garbled ({exc})') from None
+    fields.append(frame_id)
     return tuple(fields)
 
 

@@ -84,16 +84,15 @@ def decode_joint_state(data: bytes) -> tuple:
     """``(sec, nanosec, names, position, velocity, effort)`` of a serialized JointState (the parts
     :func:`check_joint` takes), arrays as tuples; ``BadMessage('malformed')`` on bytes that are not one."""
     try:
-        sec, nanosec, _, names, position, velocity, effort = _decode_cdr(data)
+        return _decode_cdr(data)[:6]
     except CdrError as exc:
         raise BadMessage('malformed', str(exc)) from None
-    return sec, nanosec, names, position, velocity, effort
 
 
 def read_joint_cdr(data: bytes, joint: str, fields: Sequence[str]) -> tuple:
     """:func:`read_joint` on serialized bytes (same checks, same reasons, plus ``malformed``)."""
     try:
-        sec, nanosec, _, names, position, velocity, effort = _decode_cdr(data)
+        sec, nanosec, names, position, velocity, effort, _ = _decode_cdr(data)
     except CdrError as exc:
         raise BadMessage('malformed', str(exc)) from None
     return check_joint(sec, nanosec, names, position, velocity, effort, joint, fields)
