@@ -1,7 +1,7 @@
 """rukf-closed-loop --prefix NODE=COMMAND: parsed into argv words per node; bad input is one clear error."""
 import pytest
 
-from rukf_ros.runner.closed_loop import parse_prefixes
+from rukf_ros.runner.orchestration import parse_prefixes
 
 
 def test_prefixes_split_like_a_shell():
