@@ -1,5 +1,5 @@
 # controller: PD + feed-forward + friction compensation on the estimate, saturated, with a watchdog.
-# Runtime-changeable: gains, torque_limit, compensation switches, timeouts, diagnostics_period.
+# Runtime-changeable: gains, torque_limit, compensation switches, timeouts, input rules, diagnostics_period.
 controller:
   ros__parameters:
     joint_name: motor_joint
@@ -18,5 +18,12 @@ controller:
     zero_torque_timeout: 0.2     # s: zero torque past this
     alpha_wait: 0.02             # wall s an estimate waits for the friction estimate of its stamp
     watchdog_period: 0.01
-    time_jump_threshold: 0.1
+    time_jump_threshold: 0.1     # s: a larger step back (or unexplained step forward) is a jump
+    jump_confirmations: 3        # estimates continuing a jump before the reference restarts on it
+    recovery_time: 0.2           # s fresh before friction compensation comes back (hysteresis)
+    watchdog_log_period: 5.0     # wall s: at most one watchdog transition logged per period
+    max_angle: 10000.0           # rad: larger |theta| estimates are dropped as implausible
+    max_velocity: 1000.0         # rad/s
+    alpha_min: [-1.0, -1.0, -0.1]   # plausible friction estimates [alpha0, alpha1 (N m), alpha2 (N m s/rad)]
+    alpha_max: [10.0, 10.0, 1.0]
     diagnostics_period: 1.0

@@ -9,6 +9,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from node_driver import Published, Warnings, estimate_bytes, friction_bytes, set_clock
 from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.controller import ControllerNode
@@ -186,11 +187,25 @@ def test_watchdog_drops_compensation_then_torque_on_simulated_time(make):
                    for a in h.diagnostics)
 
     assert h.probe.spin_until(lambda: reported('zero_torque'))
-    # A fresh estimate brings the full law back.
+    # A fresh estimate brings feedback back at once, friction compensation only once the estimates
+    # have stayed fresh for recovery_time (0.2 s): hysteresis.
     command = h.send(estimate_msg(base + stamp_of(0.5), 0.1, 0.8))
-    np.testing.assert_allclose(command.effort[0], expected_torque(0.5, 0.1, 0.8), rtol=1e-12)
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.5, 0.1, 0.8, compensation=False),
+                               rtol=1e-12)
+    assert h.node.mode == 'no_compensation'
+    for t in (0.54, 0.58, 0.62, 0.66):
+        h.set_clock(base + stamp_of(t))
+        h.send_alpha(friction_msg(base + stamp_of(t)))
+        command = h.send(estimate_msg(base + stamp_of(t), 0.1, 0.8))
+        np.testing.assert_allclose(command.effort[0],
+                                   expected_torque(t, 0.1, 0.8, compensation=False), rtol=1e-12)
+        assert h.node.mode == 'no_compensation'
+    h.set_clock(base + stamp_of(0.7))
+    h.send_alpha(friction_msg(base + stamp_of(0.7)))
+    command = h.send(estimate_msg(base + stamp_of(0.7), 0.1, 0.8))
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.7, 0.1, 0.8), rtol=1e-12)
     assert h.node.mode == 'normal'
-    assert h.node.mode_engaged == {'no_compensation': 1, 'zero_torque': 1}
+    assert h.node.mode_engaged == {'no_compensation': 2, 'zero_torque': 1}
 
 
 def test_bad_input_is_dropped_and_counted(make):
@@ -229,11 +244,18 @@ def test_backward_jump_restarts_the_reference(make):
     h = make(**PATIENT)
     t0 = h.now()
     h.send(estimate_msg(t0, 0.0, 0.0))
-    h.send(estimate_msg(t0 + stamp_of(0.5), 0.0, 0.0))
-    command = h.send(estimate_msg(t0 - stamp_of(1000.0), 0.0, 0.0))   # a bag restarted
+    h.send(estimate_msg(t0 + stamp_of(0.05), 0.0, 0.0))
+    back = t0 - stamp_of(1000.0)                                      # a bag restarted
+    h.send(estimate_msg(back, 0.0, 0.0), expect_command=False)        # one stray stamp: dropped
+    h.send(estimate_msg(back + 1_000_000, 0.0, 0.0), expect_command=False)
+    assert h.node.restarts == 0
+    command = h.send(estimate_msg(back + 2_000_000, 0.0, 0.0))        # the third continues it
     assert h.node.restarts == 1
-    # t = 0 again at the new origin; the estimate is old on the wall clock, so: zero torque.
-    assert command.effort[0] == 0.0 and h.references[-1].position[0] == 0.0
+    assert h.node.counters.dropped[f'{topics.STATE_ESTIMATE}:stamp_jump'] == 2
+    # t = 0 again at the new origin; the estimate has just arrived, so: the full law (alpha = 0).
+    assert h.references[-1].position[0] == 0.0
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.0, 0.0, 0.0, alpha=(0, 0, 0)),
+                               rtol=1e-12)
 
 
 def test_invalid_start_up_parameters(ros_context):
@@ -265,10 +287,12 @@ def test_burst_and_gap(make):
     # A gap of 5 s of simulated time: the watchdog takes the torque to zero meanwhile...
     h.set_clock(base + stamp_of(5.0))
     assert h.probe.spin_until(lambda: h.node.mode == 'zero_torque' and h.commands[-1].effort[0] == 0.0)
-    # ...and the next estimate is served normally, with the reference 5 s on.
+    # ...and the next estimate gets feedback again (compensation after recovery_time), with the
+    # reference 5 s on.
     command = h.send(estimate_msg(base + stamp_of(5.0), 0.2, 0.3))
-    np.testing.assert_allclose(command.effort[0], expected_torque(5.0, 0.2, 0.3), rtol=1e-12)
-    assert h.node.mode == 'normal'
+    np.testing.assert_allclose(command.effort[0], expected_torque(5.0, 0.2, 0.3, compensation=False),
+                               rtol=1e-12)
+    assert h.node.mode == 'no_compensation'
 
 
 def test_estimate_waits_for_the_friction_estimate_of_its_stamp(make):
@@ -292,3 +316,90 @@ def test_estimate_waits_for_the_friction_estimate_of_its_stamp(make):
     np.testing.assert_allclose(command.effort[0], expected_torque(2e-3, 0.0, 0.5, alpha=new_alpha),
                                rtol=1e-12)
     assert h.node.alpha_unmatched == 1 and not h.node.wait_for_alpha
+
+
+# -- callbacks driven directly (test/node_driver.py): the defects found by adversarial publishers --
+
+@pytest.fixture
+def direct(ros_context):
+    """A controller on simulated time whose callbacks the test calls itself."""
+    made = []
+
+    def factory(**params):
+        node = ControllerNode(context=ros_context,
+                              parameter_overrides=overrides(use_sim_time=True, **params))
+        made.append(node)
+        node.commands = Published(node.command_pub)
+        node.warnings = Warnings(node)
+        return node
+
+    yield factory
+    for node in made:
+        node.destroy_node()
+
+
+def _stream(node, start_ns, count, period_ns=1_000_000, theta=0.0, omega=0.5, friction=True):
+    """``count`` estimates (with their friction estimates), the clock following the stamps."""
+    for k in range(count):
+        stamp = start_ns + k * period_ns
+        set_clock(node, stamp)
+        if friction:
+            node._on_friction(friction_bytes(stamp))
+        node._on_estimate(estimate_bytes(stamp, theta, omega))
+    return start_ns + (count - 1) * period_ns
+
+
+def test_a_far_off_stamp_while_an_estimate_waits_does_not_crash(direct):
+    node = direct()
+    base = stamp_of(10.0)
+    last = _stream(node, base, 5)
+    node._on_estimate(estimate_bytes(last + 1_000_000, 0.0, 0.5))     # waits for its friction estimate
+    assert node.pending is not None
+    for far in (stamp_of(1.0), stamp_of(2_000_000_000.0), last + 2_000_000, stamp_of(3.0)):
+        node._on_estimate(estimate_bytes(far, 0.0, 0.5))              # used to raise TypeError
+    # Two estimators at once (one on other stamps): interleaved, neither crashes the controller.
+    for k in range(50):
+        node._on_estimate(estimate_bytes(last + (10 + k) * 1_000_000, 0.0, 0.5))
+        node._on_estimate(estimate_bytes(stamp_of(500.0) + k * 1_000_000, 0.0, 0.5))
+    assert all(math.isfinite(m[4][0]) and abs(m[4][0]) <= LIMIT for m in node.commands)
+
+
+def test_a_stamp_in_2038_does_not_disable_the_watchdog(direct):
+    node = direct()
+    base = stamp_of(10.0)
+    last = _stream(node, base, 20)
+    count = len(node.commands)
+    node._on_estimate(estimate_bytes(stamp_of(2_147_000_000.0), 0.0, 0.5))   # 2038, then silence
+    assert len(node.commands) == count            # not used: nothing commanded on it
+    for k in range(1, 300):                       # 3 s of silence on the node clock
+        set_clock(node, last + k * 10_000_000)
+        node._on_watchdog()
+    assert node.mode == 'zero_torque'
+    assert node.commands[-1][4] == (0.0,) and node.commands[-1][0] == last + 299 * 10_000_000
+    assert node._report()[2]['estimate_age'] > 2.9
+
+
+def test_absurd_friction_estimates_are_refused(direct):
+    node = direct()
+    base = stamp_of(10.0)
+    last = _stream(node, base, 3)
+    for alpha in ((1e308, 0.2, 0.02), (-1e308, 0.2, 0.02), (0.3, 50.0, 0.02), (0.3, 0.2, -5.0)):
+        node._on_friction(friction_bytes(last, alpha))
+        np.testing.assert_array_equal(node.alpha_hat, ALPHA)
+    assert node.counters.dropped[f'{topics.FRICTION_PARAMETERS}:implausible'] == 4
+
+
+def test_a_flapping_watchdog_logs_a_few_lines_and_does_not_flap(direct):
+    node = direct()
+    base = stamp_of(10.0)
+    stamp = _stream(node, base, 3)
+    for _ in range(500):      # estimates 60 ms apart: each gap is past stale_timeout (50 ms)
+        stamp += 60_000_000
+        set_clock(node, stamp - 1)
+        node._on_watchdog()
+        set_clock(node, stamp)
+        node._on_friction(friction_bytes(stamp))
+        node._on_estimate(estimate_bytes(stamp, 0.0, 0.5))
+    assert len(node.warnings.lines) <= 2, node.warnings.lines[:5]
+    # Hysteresis: compensation comes back only after estimates have stayed fresh for a while.
+    assert node.mode == 'no_compensation' and node.mode_engaged['no_compensation'] == 1

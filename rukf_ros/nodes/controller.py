@@ -16,17 +16,33 @@ one wait, not one per sample).
 The reference time is the estimate stamp minus the stamp of the first estimate (so a live graph
 with wall-clock stamps starts the trajectory at 0 too; on simulated time from 0 the two agree).
 
-Watchdog (on the node clock, i.e. simulated time under ``use_sim_time``): when the newest estimate
-is older than ``stale_timeout`` the controller drops the friction compensation and keeps commanding
-PD + feed-forward on the last estimate; past ``zero_torque_timeout`` it commands zero torque. The mode
-and how often it engaged are on ``/diagnostics``. Until the first friction estimate arrives the
-compensation uses alpha = 0 (none).
+Input rules (:mod:`rukf_ros.control.supervisor`; drops are counted by reason on ``/diagnostics``):
+
+* stamps: a repeated stamp is dropped (``duplicate_stamp``), a step back up to
+  ``time_jump_threshold`` too (``out_of_order``). A larger step back, or a step forward larger by
+  ``time_jump_threshold`` than the node clock's step since the last used estimate, is a jump: it is
+  adopted (the reference restarts at 0) once ``jump_confirmations`` consecutive estimates continue
+  it; until then they are dropped (``stamp_jump``). One stray stamp (0, 2038) or a second estimator
+  on other stamps therefore changes nothing;
+* plausibility: an estimate with ``|theta| > max_angle`` or ``|omega| > max_velocity``, a friction
+  estimate outside ``[alpha_min, alpha_max]``, is dropped (``implausible``); the last plausible
+  friction estimate stays in use.
+
+Watchdog, on the node clock (simulated time under ``use_sim_time``), from the time since the last
+used estimate *arrived* -- never from its stamp: past ``stale_timeout`` the controller drops the
+friction compensation and keeps commanding PD + feed-forward on the last estimate; past
+``zero_torque_timeout`` it commands zero torque. Coming back is one stage at a time: a fresh
+estimate after zero torque gets PD + feed-forward, and compensation returns once estimates have
+stayed fresh for ``recovery_time`` (hysteresis). Transitions are logged at most once per
+``watchdog_log_period`` (wall s; the others are counted). The mode and how often it engaged are on
+``/diagnostics``. Until the first friction estimate arrives the compensation uses alpha = 0 (none).
 """
 import dataclasses
 import math
 import sys
 import time
-from typing import Dict, Optional
+from collections import Counter
+from typing import Dict, Iterable, Optional
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -34,6 +50,9 @@ from sensor_msgs.msg import JointState
 
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
+from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STAGE_NORMAL,
+                                         STAGE_ZERO_TORQUE, Plausibility, StampTimeline,
+                                         ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
 from rukf_ros.nodes.cdr import JointStateWriter, decode_joint_state, read_joint_cdr
@@ -50,9 +69,12 @@ GAIN_PARAMETERS = ('kp', 'kd', 'torque_limit', 'compensation', 'compensation_vel
 #: How often an estimate waiting for its friction estimate is looked at (wall s).
 ALPHA_WAIT_PERIOD = 0.002
 
-MODE_NORMAL = 'normal'
-MODE_NO_COMPENSATION = 'no_compensation'
-MODE_ZERO_TORQUE = 'zero_torque'
+MODE_NORMAL = STAGE_NORMAL
+MODE_NO_COMPENSATION = STAGE_NO_COMPENSATION
+MODE_ZERO_TORQUE = STAGE_ZERO_TORQUE
+WATCHDOG_PARAMETERS = ('stale_timeout', 'zero_torque_timeout', 'recovery_time')
+PLAUSIBILITY_PARAMETERS = ('max_angle', 'max_velocity', 'alpha_min', 'alpha_max')
+TIMELINE_PARAMETERS = ('time_jump_threshold', 'jump_confirmations')
 
 # Gains default to the core law's (the offline experiment's tuned values), so both loops agree.
 _GAINS = ControllerGains()
@@ -91,6 +113,24 @@ PARAMETERS = (
                   maximum=1e6, runtime=True),
     ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
                   maximum=60.0, runtime=True),
+    ParameterSpec('recovery_time', 0.2, 'after the watchdog dropped friction compensation, estimates '
+                  'must stay fresh this long (s of the node clock) before it comes back',
+                  minimum=0.0, maximum=3600.0, runtime=True),
+    ParameterSpec('watchdog_log_period', 5.0, 'at most one watchdog transition is logged per this '
+                  'many wall seconds (the others are counted on /diagnostics)', minimum=0.0,
+                  maximum=3600.0, runtime=True),
+    ParameterSpec('jump_confirmations', 3, 'consecutive estimates that must continue a stamp jump '
+                  'before the reference restarts on it (the ones before are dropped)', minimum=1,
+                  maximum=1000, runtime=True),
+    ParameterSpec('max_angle', 1e4, 'estimates with a larger |theta| (rad) are dropped as '
+                  'implausible', positive=True, maximum=1e12, runtime=True),
+    ParameterSpec('max_velocity', 1e3, 'estimates with a larger |omega| (rad/s) are dropped as '
+                  'implausible', positive=True, maximum=1e9, runtime=True),
+    ParameterSpec('alpha_min', [-1.0, -1.0, -0.1], 'lowest plausible friction estimate [alpha0 '
+                  '(N m), alpha1 (N m), alpha2 (N m s/rad)]; one outside [alpha_min, alpha_max] is '
+                  'dropped', minimum=-1e3, maximum=1e3, length=3, runtime=True),
+    ParameterSpec('alpha_max', [10.0, 10.0, 1.0], 'highest plausible friction estimate (as '
+                  'alpha_min)', minimum=-1e3, maximum=1e3, length=3, runtime=True),
 )
 
 
@@ -98,11 +138,23 @@ def _gains(values) -> ControllerGains:
     return ControllerGains(**{name: values[name] for name in GAIN_PARAMETERS})
 
 
+def _timeouts(values) -> WatchdogTimeouts:
+    return WatchdogTimeouts(*(values[name] for name in WATCHDOG_PARAMETERS))
+
+
+def _plausibility(values) -> Plausibility:
+    return Plausibility(*(values[name] for name in PLAUSIBILITY_PARAMETERS))
+
+
 def _cross_check(values) -> Optional[str]:
     if values['zero_torque_timeout'] < values['stale_timeout']:
         return "'zero_torque_timeout' must be >= 'stale_timeout'"
+    if any(low > high for low, high in zip(values['alpha_min'], values['alpha_max'])):
+        return "'alpha_min' must be <= 'alpha_max', element by element"
     try:
         _gains(values)
+        _timeouts(values)
+        _plausibility(values)
     except ValueError as exc:
         return str(exc)
     return None
@@ -130,14 +182,17 @@ class ControllerNode(GraphNode):
         self.pending = None
         self.wait_for_alpha = True
         self.alpha_unmatched = 0
-        self.last_estimate = None          # (stamp_ns, theta, omega)
-        self.origin_ns: Optional[int] = None
-        self.mode = MODE_NORMAL
-        self.mode_engaged = {MODE_NO_COMPENSATION: 0, MODE_ZERO_TORQUE: 0}
+        # The last used estimate: (stamp_ns, reference time s, theta, omega).
+        self.last_estimate = None
+        self.timeline = StampTimeline(p['time_jump_threshold'], p['jump_confirmations'])
+        self.supervisor = Watchdog(_timeouts(p))
+        self.plausibility = _plausibility(p)
+        self.transition_log = ThrottledLog(p['watchdog_log_period'])
+        self.restart_log = ThrottledLog(p['watchdog_log_period'])
+        self.used = Counter()              # per topic: received = used + dropped
         self.watchdog_commands = 0
         self.saturated = 0
         self.law_errors = 0
-        self.restarts = 0
         self.last_torque = 0.0
         self.wall_last_input: Optional[float] = None
 
@@ -170,8 +225,39 @@ class ControllerNode(GraphNode):
     def _apply(self, changed: Dict[str, object]) -> None:
         if any(name in changed for name in GAIN_PARAMETERS):
             self._build_laws()
+        if any(name in changed for name in WATCHDOG_PARAMETERS):
+            self.supervisor.timeouts = _timeouts(self.params)
+        if any(name in changed for name in PLAUSIBILITY_PARAMETERS):
+            self.plausibility = _plausibility(self.params)
+        if any(name in changed for name in TIMELINE_PARAMETERS):
+            self.timeline.configure(self.params['time_jump_threshold'],
+                                    self.params['jump_confirmations'])
+        if 'watchdog_log_period' in changed:
+            self.transition_log.period_s = self.restart_log.period_s = changed['watchdog_log_period']
         if 'diagnostics_period' in changed:
             self.diagnostics.set_period(changed['diagnostics_period'])
+
+    # -- state the node hands to the supervisor -------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self.supervisor.stage
+
+    @property
+    def mode_engaged(self) -> Dict[str, int]:
+        return dict(self.supervisor.engaged)
+
+    @property
+    def restarts(self) -> int:
+        return self.timeline.restarts
+
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _log_transitions(self, transitions: Iterable[Transition]) -> None:
+        for old, new in transitions:
+            line = self.transition_log.note(f'watchdog: {old} -> {new}', time.monotonic())
+            if line is not None:
+                self.get_logger().warning(line)
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_friction(self, data: bytes) -> None:
@@ -183,6 +269,10 @@ class ControllerNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.FRICTION_PARAMETERS, bad.reason)
             return
+        if self.plausibility.friction(alpha) is not None:
+            self.counters.drop(topics.FRICTION_PARAMETERS, IMPLAUSIBLE)
+            return
+        self.used[topics.FRICTION_PARAMETERS] += 1
         self.alpha_hat = np.array(alpha)
         self.alpha_stamp_ns = stamp
         if self.pending is not None and stamp >= self.pending[0]:
@@ -196,25 +286,25 @@ class ControllerNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.STATE_ESTIMATE, bad.reason)
             return
-        if self.last_estimate is not None:
-            step_ns = stamp - self.last_estimate[0]
-            if step_ns == 0:
-                self.counters.drop(topics.STATE_ESTIMATE, 'duplicate_stamp')
-                return
-            if step_ns < 0:
-                if -step_ns * 1e-9 <= self.params['time_jump_threshold']:
-                    self.counters.drop(topics.STATE_ESTIMATE, 'out_of_order')
-                    return
-                self.origin_ns = None
-                self.restarts += 1
-                self.get_logger().warning(
-                    f'time jumped back by {-step_ns * 1e-9:.3f} s: reference restarted')
+        if self.plausibility.state(theta, omega) is not None:
+            self.counters.drop(topics.STATE_ESTIMATE, IMPLAUSIBLE)
+            return
+        now = self._now()
+        admission = self.timeline.admit(stamp, now)
+        if not admission.used:
+            self.counters.drop(topics.STATE_ESTIMATE, admission.verdict)
+            return
+        self.used[topics.STATE_ESTIMATE] += 1
+        if admission.restarted:
+            line = self.restart_log.note('estimate stamps jumped: reference restarted',
+                                         time.monotonic())
+            if line is not None:
+                self.get_logger().warning(line)
         if self.pending is not None:      # its friction estimate never came: serve it now
             self._serve_pending()
-        if self.origin_ns is None:
-            self.origin_ns = stamp
-        self.last_estimate = (stamp, theta, omega)
-        self.pending = (stamp, theta, omega, time.monotonic())
+        self._log_transitions(self.supervisor.on_estimate(now))
+        self.last_estimate = (stamp, admission.reference_s, theta, omega)
+        self.pending = (stamp, admission.reference_s, theta, omega, time.monotonic())
         if self.alpha_stamp_ns == stamp or not self.wait_for_alpha:
             self._serve_pending()
         elif self.alpha_timer.is_canceled():
@@ -223,45 +313,27 @@ class ControllerNode(GraphNode):
     def _serve_pending(self) -> None:
         """Command the pending estimate with the friction estimate of the same stamp if it is in,
         else with the latest one (counted; waiting stops until stamps match again)."""
-        stamp, theta, omega, _ = self.pending
+        stamp, reference_s, theta, omega, _ = self.pending
         self.pending = None
         self.alpha_timer.cancel()
         matched = self.alpha_stamp_ns == stamp
         self.wait_for_alpha = matched
         self.alpha_unmatched += int(not matched)
-        self._command(stamp, stamp, theta, omega, self._mode_for(self._age(stamp)))
+        self._command(stamp, reference_s, theta, omega, self.supervisor.stage)
 
     def _on_alpha_timer(self) -> None:
-        waited = time.monotonic() - self.pending[3] if self.pending is not None else 0.0
+        waited = time.monotonic() - self.pending[4] if self.pending is not None else 0.0
         if self.pending is not None and waited >= self.params['alpha_wait']:
             self._serve_pending()
 
-    def _age(self, stamp_ns: int) -> float:
-        return max(0.0, (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
-
-    def _mode_for(self, age: float) -> str:
-        if age > self.params['zero_torque_timeout']:
-            return MODE_ZERO_TORQUE
-        if age > self.params['stale_timeout']:
-            return MODE_NO_COMPENSATION
-        return MODE_NORMAL
-
-    def _set_mode(self, mode: str) -> None:
-        if mode != self.mode:
-            if mode != MODE_NORMAL:
-                self.mode_engaged[mode] += 1
-            self.get_logger().warning(f'watchdog: {self.mode} -> {mode}')
-            self.mode = mode
-
-    def _command(self, stamp_ns: int, reference_ns: int, theta: float, omega: float,
+    def _command(self, stamp_ns: int, t: float, theta: float, omega: float,
                  mode: str, answers_estimate: bool = True) -> None:
-        """Compute and publish the command for the estimate ``(theta, omega)``, stamped ``stamp_ns``.
+        """Publish the command for the estimate ``(theta, omega)`` at reference time ``t`` (s),
+        stamped ``stamp_ns``, in watchdog stage ``mode``.
 
         Watchdog commands (``answers_estimate=False``) are counted apart from the commands that answer
         an estimate: after a run they go on to subscribers that have already left, which is no loss.
         """
-        self._set_mode(mode)
-        t = (reference_ns - self.origin_ns) * 1e-9
         ref = self.reference.evaluate(t)
         theta_r, omega_r, alpha_r = float(ref.theta), float(ref.omega), float(ref.alpha)
         if mode == MODE_ZERO_TORQUE:
@@ -288,15 +360,14 @@ class ControllerNode(GraphNode):
         self.counters.published[topics.REFERENCE] += 1
 
     def _on_watchdog(self) -> None:
-        if self.last_estimate is None:
+        now = self._now()
+        self._log_transitions(self.supervisor.check(now))
+        if self.last_estimate is None or not self.supervisor.stale(now):
             return
-        stamp, theta, omega = self.last_estimate
-        mode = self._mode_for(self._age(stamp))
-        if mode == MODE_NORMAL:
-            self._set_mode(mode)
-            return
-        now = self.get_clock().now().nanoseconds
-        self._command(now, now, theta, omega, mode, answers_estimate=False)
+        # Stamped and timed on the node clock: the reference runs on from the last estimate's time.
+        _, reference_s, theta, omega = self.last_estimate
+        self._command(now, reference_s + self.supervisor.age(now), theta, omega,
+                      self.supervisor.stage, answers_estimate=False)
 
     # -- reporting ----------------------------------------------------------------------------
     def _count_diagnostics(self) -> None:
@@ -305,7 +376,7 @@ class ControllerNode(GraphNode):
     def _report(self):
         now = time.monotonic()
         since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf
-        age = self._age(self.last_estimate[0]) if self.last_estimate else math.inf
+        age = self.supervisor.age(self._now())
         level, message = diagnostics.OK, 'tracking'
         if self.last_estimate is None:
             level, message = diagnostics.WARN, 'no estimate yet'
@@ -326,6 +397,9 @@ class ControllerNode(GraphNode):
             'saturated_commands': self.saturated,
             'law_errors': self.law_errors,
             'reference_restarts': self.restarts,
+            'watchdog_log_held_back': self.transition_log.held_back,
+            'estimates_used': self.used[topics.STATE_ESTIMATE],
+            'friction_estimates_used': self.used[topics.FRICTION_PARAMETERS],
             'dropped_total': self.counters.dropped_total(),
         }
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
@@ -334,7 +408,7 @@ class ControllerNode(GraphNode):
     def stats(self) -> dict:
         return self.counters.as_dict(self.get_name(), watchdog_commands=self.watchdog_commands,
                                      alpha_unmatched=self.alpha_unmatched,
-                                     mode_engaged=dict(self.mode_engaged))
+                                     mode_engaged=dict(self.mode_engaged), used=dict(self.used))
 
 
 def main(args=None) -> int:

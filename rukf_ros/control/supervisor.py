@@ -1,0 +1,282 @@
+"""What the controller decides about its inputs before the law runs (plain Python, no rclpy).
+
+Three independent rules, each fed by the node with plain numbers:
+
+* :class:`StampTimeline` -- which state estimates are used, by their stamps: duplicates and small
+  steps back are dropped; a jump (a step back past the threshold, or a step forward the receiving
+  clock did not make too) is adopted as a new timeline -- the reference restarts -- only once
+  ``confirmations`` consecutive estimates continue it, so one stray stamp (or a second estimator on
+  other stamps) is dropped instead of restarting the reference. It also gives each used estimate its
+  reference time (stamp minus the timeline's origin), which is never undefined.
+* :class:`Watchdog` -- the stage (``normal``, ``no_compensation``, ``zero_torque``) from the time since
+  the last used estimate *arrived*, on the receiving node's clock: a sender's stamp is never trusted
+  for staleness. A stage is entered as soon as the age passes its timeout; coming back is one stage
+  at a time and to ``normal`` only after the estimates have stayed fresh for ``recovery_time``
+  (hysteresis), so estimates arriving just slower than ``stale_timeout`` hold ``no_compensation``
+  instead of flapping.
+* :class:`Plausibility` -- ranges the estimates must lie in before they are used (angle, velocity,
+  each friction parameter).
+
+:class:`ThrottledLog` limits how often a repeating event (watchdog transitions) is logged, counting
+what it held back. Times are integer nanoseconds of the caller's clock unless named ``*_s``.
+"""
+import math
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence, Tuple
+
+STAGE_NORMAL = 'normal'
+STAGE_NO_COMPENSATION = 'no_compensation'
+STAGE_ZERO_TORQUE = 'zero_torque'
+STAGES = (STAGE_NORMAL, STAGE_NO_COMPENSATION, STAGE_ZERO_TORQUE)   # in order of severity
+
+USE = 'use'
+DUPLICATE = 'duplicate_stamp'
+OUT_OF_ORDER = 'out_of_order'
+STAMP_JUMP = 'stamp_jump'
+IMPLAUSIBLE = 'implausible'
+
+_NS = 1_000_000_000
+
+
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f'{name} must be finite and {">=" if allow_zero else ">"} 0, got {value!r}')
+    return value
+
+
+# -- stamps ----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Admission:
+    """:meth:`StampTimeline.admit`'s answer: ``verdict`` is :data:`USE` or the drop reason;
+    ``reference_s`` the reference time of a used estimate (s since the timeline's origin);
+    ``restarted`` whether this estimate started a new timeline."""
+
+    verdict: str
+    reference_s: float = 0.0
+    restarted: bool = False
+
+    @property
+    def used(self) -> bool:
+        return self.verdict == USE
+
+
+class StampTimeline:
+    """Admits state estimates by stamp and keeps the origin of the reference time.
+
+    Args:
+        jump_threshold_s: a step back up to this is a reordering (dropped, ``out_of_order``); past it,
+            or a step forward larger by this than the receiving clock's step, is a jump.
+        confirmations: consecutive estimates continuing a jump before it is adopted (1: at once).
+            Until then they are dropped as ``stamp_jump``; an estimate continuing the current
+            timeline cancels the jump.
+
+    The first estimate sets the origin (reference time 0). Stamps and arrival times are integer ns;
+    stamps of the sender's clock, arrivals of the receiving node's.
+    """
+
+    def __init__(self, jump_threshold_s: float, confirmations: int = 3):
+        self.threshold_ns = int(round(_positive('jump_threshold_s', jump_threshold_s) * _NS))
+        if isinstance(confirmations, bool) or int(confirmations) != confirmations or confirmations < 1:
+            raise ValueError(f'confirmations must be an integer >= 1, got {confirmations!r}')
+        self.confirmations = int(confirmations)
+        self.origin_ns: Optional[int] = None
+        self.last: Optional[Tuple[int, int]] = None          # (stamp, arrival) of the last used
+        self._candidate: Optional[Tuple[int, int, int]] = None   # (stamp, arrival, count) of a jump
+        self.restarts = 0
+
+    def configure(self, jump_threshold_s: float, confirmations: int) -> None:
+        fresh = StampTimeline(jump_threshold_s, confirmations)
+        self.threshold_ns, self.confirmations = fresh.threshold_ns, fresh.confirmations
+
+    def _continues(self, previous: Tuple[int, int], stamp: int, arrival: int) -> bool:
+        """A step forward that is small, or not much larger than the receiving clock's step."""
+        step = stamp - previous[0]
+        return step > 0 and (step <= self.threshold_ns
+                             or step - (arrival - previous[1]) <= self.threshold_ns)
+
+    def admit(self, stamp_ns: int, arrival_ns: int) -> Admission:
+        if self.last is None:
+            return self._start(stamp_ns, arrival_ns, restarted=False)
+        step = stamp_ns - self.last[0]
+        if step == 0:
+            return Admission(DUPLICATE)
+        if self._continues(self.last, stamp_ns, arrival_ns):
+            self._candidate = None
+            self.last = (stamp_ns, arrival_ns)
+            return Admission(USE, (stamp_ns - self.origin_ns) / _NS)
+        if -self.threshold_ns <= step < 0:
+            return Admission(OUT_OF_ORDER)
+        candidate = self._candidate
+        if candidate is not None and self._continues(candidate[:2], stamp_ns, arrival_ns):
+            count = candidate[2] + 1
+        else:
+            count = 1
+        if count >= self.confirmations:
+            self.restarts += 1
+            return self._start(stamp_ns, arrival_ns, restarted=True)
+        self._candidate = (stamp_ns, arrival_ns, count)
+        return Admission(STAMP_JUMP)
+
+    def _start(self, stamp_ns: int, arrival_ns: int, restarted: bool) -> Admission:
+        self.origin_ns = stamp_ns
+        self.last = (stamp_ns, arrival_ns)
+        self._candidate = None
+        return Admission(USE, 0.0, restarted)
+
+
+# -- staleness -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WatchdogTimeouts:
+    """``stale_timeout`` (s): age past which friction compensation stops; ``zero_torque_timeout``
+    (s, >= stale_timeout): age past which the command is zero; ``recovery_time`` (s, >= 0): how long
+    the estimates must stay fresh before compensation comes back."""
+
+    stale_timeout: float
+    zero_torque_timeout: float
+    recovery_time: float = 0.0
+
+    def __post_init__(self):
+        _positive('stale_timeout', self.stale_timeout)
+        _positive('zero_torque_timeout', self.zero_torque_timeout)
+        _positive('recovery_time', self.recovery_time, allow_zero=True)
+        if self.zero_torque_timeout < self.stale_timeout:
+            raise ValueError('zero_torque_timeout must be >= stale_timeout')
+
+
+Transition = Tuple[str, str]
+
+
+class Watchdog:
+    """The stage from the arrival times of the used estimates, on the receiving clock.
+
+    ``on_estimate(now)``: a used estimate arrived; ``check(now)``: no estimate, time passes. Both
+    return the list of transitions ``(old, new)`` they made (often empty). The age is ``now`` minus the last
+    arrival; a clock that went back (simulated time restarted) counts as a gap from then on.
+    ``engaged[stage]`` counts the entries into each degraded stage.
+    """
+
+    def __init__(self, timeouts: WatchdogTimeouts):
+        self.timeouts = timeouts
+        self.stage = STAGE_NORMAL
+        self.last_arrival_ns: Optional[int] = None
+        self.fresh_since_ns: Optional[int] = None
+        self.engaged: Dict[str, int] = {STAGE_NO_COMPENSATION: 0, STAGE_ZERO_TORQUE: 0}
+        self.clock_jumps_back = 0
+
+    def _rewind(self, now_ns: int) -> None:
+        if self.last_arrival_ns is not None and now_ns < self.last_arrival_ns:
+            self.clock_jumps_back += 1
+            self.last_arrival_ns = self.fresh_since_ns = now_ns
+
+    def age(self, now_ns: int) -> float:
+        """Seconds since the last used estimate arrived (inf before the first)."""
+        if self.last_arrival_ns is None:
+            return math.inf
+        return max(0, now_ns - self.last_arrival_ns) / _NS
+
+    def stale(self, now_ns: int) -> bool:
+        return self.age(now_ns) > self.timeouts.stale_timeout
+
+    def _by_age(self, age: float) -> str:
+        if age > self.timeouts.zero_torque_timeout:
+            return STAGE_ZERO_TORQUE
+        if age > self.timeouts.stale_timeout:
+            return STAGE_NO_COMPENSATION
+        return STAGE_NORMAL
+
+    def _move(self, stage: str) -> List[Transition]:
+        if stage == self.stage:
+            return []
+        old, self.stage = self.stage, stage
+        if stage != STAGE_NORMAL:
+            self.engaged[stage] += 1
+        return [(old, stage)]
+
+    def check(self, now_ns: int) -> List[Transition]:
+        """Degrade if the last estimate has grown too old by ``now_ns``; never recovers."""
+        self._rewind(now_ns)
+        if self.last_arrival_ns is None:
+            return []
+        by_age = self._by_age(self.age(now_ns))
+        if STAGES.index(by_age) > STAGES.index(self.stage):
+            return self._move(by_age)
+        return []
+
+    def on_estimate(self, now_ns: int) -> List[Transition]:
+        """A used estimate arrived at ``now_ns``; afterwards ``stage`` is the stage for its command."""
+        self._rewind(now_ns)
+        moves: List[Transition] = []
+        if self.last_arrival_ns is None or self.stale(now_ns):     # the first, or after a gap
+            moves += self.check(now_ns)                             # the gap counts first
+            self.fresh_since_ns = now_ns
+        self.last_arrival_ns = now_ns
+        if self.stage == STAGE_ZERO_TORQUE:          # a fresh estimate: feedback on it again
+            moves += self._move(STAGE_NO_COMPENSATION)
+        if self.stage == STAGE_NO_COMPENSATION and \
+                (now_ns - self.fresh_since_ns) / _NS >= self.timeouts.recovery_time:
+            moves += self._move(STAGE_NORMAL)
+        return moves
+
+
+# -- plausibility ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Plausibility:
+    """Ranges an estimate must lie in to be used (inclusive): ``|theta| <= max_angle`` (rad),
+    ``|omega| <= max_velocity`` (rad/s), ``alpha_min[i] <= alpha_hat[i] <= alpha_max[i]`` (N m, N m,
+    N m s/rad). The checks return a one-line reason, or None for a plausible value."""
+
+    max_angle: float
+    max_velocity: float
+    alpha_min: Sequence[float]
+    alpha_max: Sequence[float]
+
+    def __post_init__(self):
+        _positive('max_angle', self.max_angle)
+        _positive('max_velocity', self.max_velocity)
+        low, high = tuple(map(float, self.alpha_min)), tuple(map(float, self.alpha_max))
+        if len(low) != 3 or len(high) != 3:
+            raise ValueError('alpha_min and alpha_max need 3 values each')
+        if not all(math.isfinite(v) for v in low + high) or any(a > b for a, b in zip(low, high)):
+            raise ValueError('alpha_min must be finite and <= alpha_max, element by element')
+        object.__setattr__(self, 'alpha_min', low)
+        object.__setattr__(self, 'alpha_max', high)
+
+    def state(self, theta: float, omega: float) -> Optional[str]:
+        if not abs(theta) <= self.max_angle:
+            return f'angle {theta:g} rad outside +-{self.max_angle:g}'
+        if not abs(omega) <= self.max_velocity:
+            return f'velocity {omega:g} rad/s outside +-{self.max_velocity:g}'
+        return None
+
+    def friction(self, alpha: Sequence[float]) -> Optional[str]:
+        for i, (value, low, high) in enumerate(zip(alpha, self.alpha_min, self.alpha_max)):
+            if not low <= value <= high:
+                return f'alpha{i} = {value:g} outside [{low:g}, {high:g}]'
+        return None
+
+
+# -- logging -------------------------------------------------------------------------------------
+
+class ThrottledLog:
+    """At most one line per ``period_s``: ``note(text, now_s)`` returns the line to log (mentioning
+    how many were held back since the last one) or None; ``held_back`` counts all held back."""
+
+    def __init__(self, period_s: float):
+        self.period_s = _positive('period_s', period_s, allow_zero=True)
+        self._last_s: Optional[float] = None
+        self._pending = 0
+        self.held_back = 0
+
+    def note(self, text: str, now_s: float) -> Optional[str]:
+        if self._last_s is not None and now_s - self._last_s < self.period_s:
+            self._pending += 1
+            self.held_back += 1
+            return None
+        if self._pending:
+            text += f' ({self._pending} similar held back in the last {now_s - self._last_s:.1f} s)'
+        self._last_s, self._pending = now_s, 0
+        return text

@@ -1,0 +1,146 @@
+"""The controller's input rules, table by table: stamps admitted or dropped, watchdog stages on the
+receiving clock with hysteresis, plausible ranges, throttled logging."""
+import math
+
+import pytest
+
+from rukf_ros.control.supervisor import (Plausibility, StampTimeline, ThrottledLog, Watchdog,
+                                         WatchdogTimeouts)
+
+MS = 1_000_000
+S = 1000 * MS
+U, D, R, J = 'use', 'duplicate_stamp', 'out_of_order', 'stamp_jump'
+FAR = 2_147_000_000_000          # ms: a stamp in 2038
+
+# (name, confirmations, [(stamp ms, arrival ms)], [verdict], {index: reference time s}, restarts)
+TIMELINE_CASES = [
+    ('steady stream', 3, [(1000, 0), (1001, 1), (1002, 2)], [U, U, U], {0: 0.0, 2: 0.002}, 0),
+    ('duplicate', 3, [(1000, 0), (1000, 1)], [U, D], {}, 0),
+    ('small step back', 3, [(1000, 0), (1001, 1), (950, 2), (1002, 3)], [U, U, R, U], {3: 0.002}, 0),
+    ('step back = threshold', 3, [(1000, 0), (900, 1)], [U, R], {}, 0),
+    ('bag restarted, confirmed', 3, [(1000, 0), (1001, 1), (0, 2), (1, 3), (2, 4), (3, 5)],
+     [U, U, J, J, U, U], {4: 0.0, 5: 0.001}, 1),
+    ('one stray stamp in 2038', 3, [(1000, 0), (FAR, 1), (1001, 2)], [U, J, U], {2: 0.001}, 0),
+    ('stamp 0 once', 3, [(1000, 0), (0, 1), (1001, 2)], [U, J, U], {2: 0.001}, 0),
+    ('gap the clock made too', 3, [(1000, 0), (6000, 5000), (6001, 5001)], [U, U, U], {2: 5.001}, 0),
+    ('forward jump the clock did not make', 3, [(1000, 0), (6000, 1), (1001, 2)], [U, J, U], {}, 0),
+    ('clock stalled, stamps steady', 3, [(1000, 0), (1001, 2000)], [U, U], {1: 0.001}, 0),
+    ('adopt at once', 1, [(1000, 0), (0, 1), (1, 2)], [U, U, U], {1: 0.0, 2: 0.001}, 1),
+    ('a jump broken by another jump starts counting again', 3,
+     [(1000, 0), (0, 1), (1, 2), (900000, 3), (2, 4), (3, 5), (4, 6)], [U, J, J, J, J, J, U], {6: 0.0}, 1),
+    ('two estimators interleaved: the established one wins', 3,
+     [(1000 + k // 2, k) if k % 2 == 0 else (500000 + k // 2, k) for k in range(20)],
+     [U if k % 2 == 0 else J for k in range(20)], {18: 0.009}, 0),
+]
+
+
+@pytest.mark.parametrize('name, confirmations, events, verdicts, references, restarts', TIMELINE_CASES,
+                         ids=[case[0] for case in TIMELINE_CASES])
+def test_stamp_timeline(name, confirmations, events, verdicts, references, restarts):
+    timeline = StampTimeline(0.1, confirmations)
+    got = [timeline.admit(stamp * MS, arrival * MS) for stamp, arrival in events]
+    assert [a.verdict for a in got] == verdicts
+    for index, t in references.items():
+        assert got[index].reference_s == pytest.approx(t, abs=1e-12)
+    assert timeline.restarts == restarts == sum(a.restarted for a in got)
+
+
+N, C, Z = 'normal', 'no_compensation', 'zero_torque'
+
+# (name, recovery_time s, [('e' estimate | 'c' check, node clock ms)], [stage after each], engaged)
+WATCHDOG_CASES = [
+    ('fresh stream', 0.1, [('e', 0), ('c', 10), ('e', 10), ('c', 50), ('e', 50)], [N] * 5, (0, 0)),
+    ('stale, then zero, then back in stages', 0.1,
+     [('e', 0), ('c', 50), ('c', 51), ('c', 200), ('c', 201), ('e', 250), ('e', 290), ('e', 340),
+      ('e', 350), ('e', 360)],
+     [N, N, C, C, Z, C, C, C, N, N], (2, 1)),
+    ('a gap seen only when the next estimate comes', 0.1,
+     [('e', 0), ('e', 300), ('e', 340), ('e', 380), ('e', 399), ('e', 400)], [N, C, C, C, C, N], (1, 1)),
+    ('a gap during recovery starts it again', 0.1,
+     [('e', 0), ('c', 60), ('e', 60), ('e', 100), ('e', 151), ('e', 200), ('e', 250), ('e', 251)],
+     [N, C, C, C, C, C, C, N], (1, 0)),
+    ('estimates just slower than stale_timeout hold no_compensation', 0.1,
+     [('e', 0)] + [item for k in range(1, 20) for item in (('c', 60 * k - 1), ('e', 60 * k))],
+     [N] + [C] * 38, (1, 0)),
+    ('no hysteresis', 0.0, [('e', 0), ('c', 300), ('e', 300)], [N, Z, N], (1, 1)),
+    ('checks never recover', 0.1, [('e', 0), ('c', 60), ('e', 100), ('c', 300)], [N, C, C, C], (1, 0)),
+    ('node clock went back: age counts from the jump', 0.1,
+     [('e', 1000), ('c', 900), ('c', 950), ('c', 951)], [N, N, N, C], (1, 0)),
+    ('no estimate yet', 0.1, [('c', 0), ('c', 10_000)], [N, N], (0, 0)),
+]
+
+
+@pytest.mark.parametrize('name, recovery, events, stages, engaged', WATCHDOG_CASES,
+                         ids=[case[0] for case in WATCHDOG_CASES])
+def test_watchdog(name, recovery, events, stages, engaged):
+    watchdog = Watchdog(WatchdogTimeouts(0.05, 0.2, recovery))
+    got, moves = [], []
+    for kind, ms in events:
+        moves += (watchdog.on_estimate if kind == 'e' else watchdog.check)(ms * MS)
+        got.append(watchdog.stage)
+    assert got == stages
+    assert (watchdog.engaged[C], watchdog.engaged[Z]) == engaged
+    # The transitions returned chain up from normal to the final stage, each a real change.
+    stage = N
+    for old, new in moves:
+        assert old == stage and new != old
+        stage = new
+    assert stage == watchdog.stage
+
+
+def test_watchdog_age_is_on_the_receiving_clock_only():
+    watchdog = Watchdog(WatchdogTimeouts(0.05, 0.2, 0.1))
+    assert watchdog.age(123) == math.inf and watchdog.check(10**18) == [] and watchdog.stage == N
+    watchdog.on_estimate(5 * S)
+    assert watchdog.age(5 * S + 30 * MS) == pytest.approx(0.03)
+    assert watchdog.stale(5 * S + 51 * MS) and not watchdog.stale(5 * S + 50 * MS)
+
+
+@pytest.mark.parametrize('theta, omega, implausible', [
+    (0.0, 0.0, False), (1e4, -1e3, False), (-1e4, 1e3, False), (1.0001e4, 0.0, True),
+    (0.0, -1000.5, True), (1e308, 0.0, True), (0.0, float('nan'), True), (float('inf'), 0.0, True),
+])
+def test_plausible_state(theta, omega, implausible):
+    rules = Plausibility(1e4, 1e3, (-1.0, -1.0, -0.1), (10.0, 10.0, 1.0))
+    reason = rules.state(theta, omega)
+    assert (reason is not None) == implausible
+    if implausible:
+        assert 'outside' in reason
+
+
+@pytest.mark.parametrize('alpha, bad_index', [
+    ((0.3, 0.2, 0.02), None), ((-1.0, -1.0, -0.1), None), ((10.0, 10.0, 1.0), None),
+    ((1e308, 0.2, 0.02), 0), ((-1e308, 0.2, 0.02), 0), ((0.3, 10.5, 0.02), 1), ((0.3, 0.2, -0.2), 2),
+    ((0.3, float('nan'), 0.02), 1),
+])
+def test_plausible_friction(alpha, bad_index):
+    rules = Plausibility(1e4, 1e3, (-1.0, -1.0, -0.1), (10.0, 10.0, 1.0))
+    reason = rules.friction(alpha)
+    assert reason is None if bad_index is None else reason.startswith(f'alpha{bad_index} = ')
+
+
+def test_throttled_log():
+    log = ThrottledLog(1.0)
+    lines = [log.note(f'event {k}', t) for k, t in enumerate((0.0, 0.1, 0.5, 1.2, 1.3, 5.0))]
+    assert lines[0] == 'event 0' and lines[1] is None and lines[2] is None and lines[4] is None
+    assert lines[3] == 'event 3 (2 similar held back in the last 1.2 s)'
+    assert lines[5] == 'event 5 (1 similar held back in the last 3.8 s)'
+    assert log.held_back == 3
+    unthrottled = ThrottledLog(0.0)
+    assert all(unthrottled.note('x', 0.0) == 'x' for _ in range(3))
+
+
+@pytest.mark.parametrize('make, word', [
+    (lambda: WatchdogTimeouts(0.2, 0.1), 'zero_torque_timeout'),
+    (lambda: WatchdogTimeouts(0.0, 0.1), 'stale_timeout'),
+    (lambda: WatchdogTimeouts(0.05, 0.1, -1.0), 'recovery_time'),
+    (lambda: StampTimeline(0.1, 0), 'confirmations'),
+    (lambda: StampTimeline(float('nan')), 'jump_threshold_s'),
+    (lambda: Plausibility(1.0, 1.0, (0.0, 0.0), (1.0, 1.0, 1.0)), '3 values'),
+    (lambda: Plausibility(1.0, 1.0, (2.0, 0.0, 0.0), (1.0, 1.0, 1.0)), 'alpha_min'),
+    (lambda: Plausibility(0.0, 1.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), 'max_angle'),
+    (lambda: ThrottledLog(-1.0), 'period_s'),
+])
+def test_invalid_settings_name_what_is_wrong(make, word):
+    with pytest.raises(ValueError, match=word):
+        make()
