@@ -8,6 +8,7 @@ of microseconds, so fuzzing with ten thousands of them stays fast.
 
     from node_driver import drive, set_clock   # pytest puts test/ on sys.path
 """
+import struct
 from typing import List
 
 from rclpy.time import Time
@@ -79,3 +80,11 @@ class Warnings:
 
     def debug(self, text, **kwargs):
         pass
+
+
+def joint_state_bytes(sec: int, nanosec: int, names, position=(), velocity=(), effort=()) -> bytes:
+    """A serialized JointState with any stamp fields (also out of range), names and array sizes."""
+    writer = JointStateWriter(list(names), (len(position), len(velocity), len(effort)))
+    data = bytearray(writer.encode(0, *position, *velocity, *effort))
+    struct.pack_into('<iI', data, 4, sec, nanosec)
+    return bytes(data)
