@@ -358,10 +358,18 @@ def test_a_far_off_stamp_while_an_estimate_waits_does_not_crash(direct):
     for far in (stamp_of(1.0), stamp_of(2_000_000_000.0), last + 2_000_000, stamp_of(3.0)):
         node._on_estimate(estimate_bytes(far, 0.0, 0.5))              # used to raise TypeError
     # Two estimators at once (one on other stamps): interleaved, neither crashes the controller.
-    for k in range(50):
-        node._on_estimate(estimate_bytes(last + (10 + k) * 1_000_000, 0.0, 0.5))
+    count = len(node.commands)
+    mine = [last + (10 + k) * 1_000_000 for k in range(50)]
+    for k, stamp in enumerate(mine):
+        set_clock(node, stamp)
+        node._on_estimate(estimate_bytes(stamp, 0.0, 0.5))
         node._on_estimate(estimate_bytes(stamp_of(500.0) + k * 1_000_000, 0.0, 0.5))
+    node._on_alpha_timer()
     assert all(math.isfinite(m[4][0]) and abs(m[4][0]) <= LIMIT for m in node.commands)
+    # The established estimator's stamps are commanded; the other one's are dropped as jumps.
+    assert [m[0] for m in node.commands[count:]] == mine[:len(node.commands) - count]
+    assert len(node.commands) - count >= 49 and node.restarts == 0
+    assert node.counters.dropped[f'{topics.STATE_ESTIMATE}:stamp_jump'] >= 50
 
 
 def test_a_stamp_in_2038_does_not_disable_the_watchdog(direct):
@@ -387,6 +395,40 @@ def test_absurd_friction_estimates_are_refused(direct):
         node._on_friction(friction_bytes(last, alpha))
         np.testing.assert_array_equal(node.alpha_hat, ALPHA)
     assert node.counters.dropped[f'{topics.FRICTION_PARAMETERS}:implausible'] == 4
+    count = len(node.commands)
+    for theta, omega in ((1e10, 0.0), (0.0, -1e308), (1.0001e4, 0.0), (0.0, 1000.5)):
+        node._on_estimate(estimate_bytes(last + 1_000_000, theta, omega))
+    assert len(node.commands) == count and node.pending is None
+    assert node.counters.dropped[f'{topics.STATE_ESTIMATE}:implausible'] == 4
+    # The ranges are parameters (runtime): a wider alpha_max admits what was refused.
+    ok, = node.set_parameters([Parameter('alpha_max', value=[10.0, 60.0, 1.0])])
+    assert ok.successful
+    node._on_friction(friction_bytes(last, (0.3, 50.0, 0.02)))
+    np.testing.assert_array_equal(node.alpha_hat, [0.3, 50.0, 0.02])
+    bad, = node.set_parameters([Parameter('alpha_min', value=[0.0, 70.0, 0.0])])
+    assert not bad.successful and 'alpha_min' in bad.reason
+    bad, = node.set_parameters([Parameter('jump_confirmations', value=0)])
+    assert not bad.successful and 'jump_confirmations' in bad.reason
+
+
+def test_runtime_watchdog_and_timeline_parameters(direct):
+    node = direct()
+    ok = node.set_parameters_atomically([Parameter('recovery_time', value=0.0),
+                                         Parameter('jump_confirmations', value=1),
+                                         Parameter('watchdog_log_period', value=0.0)])
+    assert ok.successful
+    base = stamp_of(10.0)
+    last = _stream(node, base, 3)
+    set_clock(node, last + stamp_of(0.1))
+    node._on_watchdog()
+    assert node.mode == 'no_compensation'
+    _stream(node, last + stamp_of(0.1), 1)            # no hysteresis: straight back
+    assert node.mode == 'normal'
+    _stream(node, stamp_of(1.0), 1)                   # adopted at once
+    assert node.restarts == 1
+    assert node.warnings.lines == ['watchdog: normal -> no_compensation',
+                                   'watchdog: no_compensation -> normal',
+                                   'estimate stamps jumped: reference restarted']
 
 
 def test_a_flapping_watchdog_logs_a_few_lines_and_does_not_flap(direct):
