@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from node_driver import Published, Warnings, estimate_bytes, friction_bytes, set_clock
 from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
 from rukf_ros.nodes import topics
+from rukf_ros.nodes.diagnostics import OK, WARN
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns
 from rukf_ros.nodes.parameters import ParameterError
@@ -395,6 +396,10 @@ def test_absurd_friction_estimates_are_refused(direct):
         node._on_friction(friction_bytes(last, alpha))
         np.testing.assert_array_equal(node.alpha_hat, ALPHA)
     assert node.counters.dropped[f'{topics.FRICTION_PARAMETERS}:implausible'] == 4
+    level, message, _ = node._report()
+    assert level == WARN and 'implausible' in message
+    node._on_friction(friction_bytes(last))
+    assert node._report()[:2] == (OK, 'tracking')
     count = len(node.commands)
     for theta, omega in ((1e10, 0.0), (0.0, -1e308), (1.0001e4, 0.0), (0.0, 1000.5)):
         node._on_estimate(estimate_bytes(last + 1_000_000, theta, omega))
@@ -445,3 +450,6 @@ def test_a_flapping_watchdog_logs_a_few_lines_and_does_not_flap(direct):
     assert len(node.warnings.lines) <= 2, node.warnings.lines[:5]
     # Hysteresis: compensation comes back only after estimates have stayed fresh for a while.
     assert node.mode == 'no_compensation' and node.mode_engaged['no_compensation'] == 1
+    level, message, values = node._report()
+    assert level == WARN and message.startswith('estimates fresh again')
+    assert values['estimate_age'] == 0.0 and values['watchdog_log_held_back'] == 0

@@ -190,6 +190,7 @@ class ControllerNode(GraphNode):
         self.transition_log = ThrottledLog(p['watchdog_log_period'])
         self.restart_log = ThrottledLog(p['watchdog_log_period'])
         self.used = Counter()              # per topic: received = used + dropped
+        self.friction_implausible = False  # the latest friction estimate was out of range
         self.watchdog_commands = 0
         self.saturated = 0
         self.law_errors = 0
@@ -269,7 +270,8 @@ class ControllerNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.FRICTION_PARAMETERS, bad.reason)
             return
-        if self.plausibility.friction(alpha) is not None:
+        self.friction_implausible = self.plausibility.friction(alpha) is not None
+        if self.friction_implausible:
             self.counters.drop(topics.FRICTION_PARAMETERS, IMPLAUSIBLE)
             return
         self.used[topics.FRICTION_PARAMETERS] += 1
@@ -380,10 +382,16 @@ class ControllerNode(GraphNode):
         level, message = diagnostics.OK, 'tracking'
         if self.last_estimate is None:
             level, message = diagnostics.WARN, 'no estimate yet'
+        elif self.mode == MODE_NO_COMPENSATION and not self.supervisor.stale(self._now()):
+            level, message = diagnostics.WARN, 'estimates fresh again: friction compensation ' \
+                'back after recovery_time'
         elif self.mode == MODE_NO_COMPENSATION:
             level, message = diagnostics.WARN, 'estimates stale: friction compensation off'
         elif self.mode == MODE_ZERO_TORQUE:
             level, message = diagnostics.ERROR, 'estimates stale: zero torque'
+        elif self.friction_implausible:
+            level, message = diagnostics.WARN, 'friction estimates implausible: the last ' \
+                'plausible one is used'
         values = {
             'mode': self.mode,
             'estimate_age': age,
