@@ -1,5 +1,6 @@
 """Crash durability: a bag cut off anywhere, or whose writer was SIGKILLed, is rebuilt by recover with
 at most the unflushed chunk lost, and both independent readers accept the result."""
+import io
 import os
 import signal
 import struct
@@ -11,7 +12,11 @@ import time
 import numpy as np
 import pytest
 import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import RecordLengthLimitExceeded
 from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 
@@ -20,6 +25,8 @@ from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.recover import recover
 from rukf_ros.bag.synthetic import write_run
+
+from bag_truth import chunk_layout, read_with_mcap, read_with_rosbags, summary_start
 
 WRITER_SCRIPT = textwrap.dedent('''
     import sys, time
@@ -93,7 +100,7 @@ def test_truncation_anywhere_loses_only_the_cut_chunk(tmp_path, cut_fraction):
     assert _both_readers_count(tmp_path / 'bag') == (kept, kept)
 
 
-def test_corrupted_chunk_ends_the_salvage_there(tmp_path):
+def test_a_corrupted_chunk_loses_that_chunk_only(tmp_path):
     mcap_file = _unclosed_bag(tmp_path / 'bag', 400)
     data = bytearray(mcap_file.read_bytes())
     chunks, offset = [], 8   # walk the records (opcode u8, length u64) to find the chunks
@@ -103,12 +110,18 @@ def test_corrupted_chunk_ends_the_salvage_there(tmp_path):
             chunks.append((offset, length))
         offset += 9 + length
     start, length = chunks[len(chunks) // 2]
+    # the stamps inside that chunk, read by mcap's own chunk parser
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(bytes(data[start + 9:start + 9 + length]))))
+    lost = {r.log_time for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)}
     inside = start + 9 + length - 20     # in the compressed records of the middle chunk
     data[inside:inside + 8] = bytes(8 * [0xAB])
     mcap_file.write_bytes(bytes(data))
     report = recover(tmp_path / 'bag')
     kept = report.topics['/motor/encoder']
-    assert 0 < kept < 400
+    assert 0 < len(lost) and kept == 400 - len(lost)
+    series = BagReader(tmp_path / 'bag').joint_states(['/motor/encoder'])['/motor/encoder']
+    expected = [k * 1_000_000 for k in range(400) if k * 1_000_000 not in lost]
+    np.testing.assert_array_equal(series.stamp_ns, expected)   # the chunks after the damage too
     assert _both_readers_count(tmp_path / 'bag') == (kept, kept)
 
 
@@ -157,3 +170,115 @@ def test_sigkilled_writer_loses_at_most_the_unflushed_chunk(tmp_path):
     series = BagReader(bag).joint_states(['/motor/encoder'])['/motor/encoder']
     np.testing.assert_array_equal(series.stamp_ns, np.arange(kept) * 1_000_000)
     assert _both_readers_count(bag) == (kept, kept)
+
+
+# --- damage in closed bags: the footer and summary (what indexed readers trust) and stretches of bytes --
+
+def _closed_bag(path, samples=300, chunk_size=2048):
+    write_run(path, samples=samples, chunk_size=chunk_size)
+    return path / f'{path.name}_0.mcap'
+
+
+def _ours(bag):
+    return [(topic, log_time, bytes(data)) for topic, log_time, data in BagReader(bag).messages()]
+
+
+def _xor(offset, mask=0x01):
+    def damage(data, footer, summary):
+        data[offset(footer, summary)] ^= mask
+    return damage
+
+
+def _footer_length(data, footer, summary):
+    data[footer + 1:footer + 9] = b'\xff' * 8
+
+
+def _appended(data, footer, summary):
+    data += b'garbage after the end of the file'
+
+
+TAIL_DAMAGE = {   # name: (damage(data, footer offset, summary start), words of the error)
+    'footer length': (_footer_length, 'damaged footer'),
+    'footer opcode': (_xor(lambda f, s: f, 0x80), 'damaged footer'),
+    'footer summary start': (_xor(lambda f, s: f + 9 + 1), 'footer'),
+    'footer summary offset start': (_xor(lambda f, s: f + 17 + 1), 'footer'),
+    'footer summary crc': (_xor(lambda f, s: f + 25), 'summary CRC mismatch'),
+    'summary section byte': (_xor(lambda f, s: (f + s) // 2, 0x40), 'summary CRC mismatch'),
+    'closing magic': (_xor(lambda f, s: f + 29 + 7), 'no closing magic'),
+    'bytes appended': (_appended, 'bytes follow the closing magic'),
+}
+
+
+@pytest.mark.parametrize('name', sorted(TAIL_DAMAGE))
+def test_damaged_footer_or_summary_is_refused_then_repaired(tmp_path, capsys, name):
+    from rukf_ros.bag_tools.cli import main
+    bag = tmp_path / 'bag'
+    mcap_file = _closed_bag(bag)
+    pristine = _ours(bag)
+    data = bytearray(mcap_file.read_bytes())
+    footer = len(data) - 8 - 29
+    damage, words = TAIL_DAMAGE[name]
+    damage(data, footer, summary_start(mcap_file))
+    mcap_file.write_bytes(bytes(data))
+    for command in ('info', 'replay'):
+        assert main([command, str(bag), '-o', str(tmp_path / 'out')] if command == 'replay'
+                    else [command, str(bag)]) == 2
+        err = capsys.readouterr().err
+        assert err.count('\n') == 1 and 'Traceback' not in err, err
+        assert f'{mcap_file}: ' in err and words in err and 'rukf-bag recover' in err, err
+    assert mcap_file.read_bytes() == data and not (tmp_path / 'out').exists()
+    report = recover(bag)
+    outcome = report.files[0]
+    assert not outcome.complete and outcome.rewritten and outcome.bytes_dropped == 0, report.summary()
+    assert _ours(bag) == pristine
+    assert read_with_mcap(bag) == pristine and sorted(read_with_rosbags(bag)) == sorted(pristine)
+    assert recover(bag).files[0].complete    # and the result is whole
+
+
+def test_the_damaged_footer_of_the_issue_is_real_damage_for_both_readers(tmp_path):
+    bag = tmp_path / 'bag'
+    mcap_file = _closed_bag(bag)
+    data = bytearray(mcap_file.read_bytes())
+    _footer_length(data, len(data) - 8 - 29, 0)
+    mcap_file.write_bytes(bytes(data))
+    with pytest.raises(RecordLengthLimitExceeded, match='FOOTER'):
+        read_with_mcap(bag)
+    with pytest.raises(Exception, match='Invalid MCAP footer'):
+        read_with_rosbags(bag)
+    with pytest.raises(BagError, match='damaged footer'):
+        list(BagReader(bag).messages())
+
+
+@pytest.mark.parametrize('closed', [True, False], ids=['closed', 'unclosed'])
+def test_a_zeroed_stretch_loses_only_the_chunks_it_touches(tmp_path, closed):
+    bag = tmp_path / 'bag'
+    mcap_file = _closed_bag(bag, samples=400)
+    layout = chunk_layout(mcap_file)
+    data = bytearray(mcap_file.read_bytes())
+    if not closed:   # no data-end record, summary or footer: what a killed writer leaves
+        data = data[:summary_start(mcap_file) - 13]
+    start, stop = len(data) // 2, len(data) // 2 + 3000
+    data[start:stop] = bytes(stop - start)
+    mcap_file.write_bytes(bytes(data))
+    kept = [c for c in layout if c.offset + c.length <= start or c.offset >= stop]
+    expected = [item for c in kept for item in c.messages]
+    assert len(layout) - len(kept) >= 2 and any(c.offset >= stop for c in kept)
+    report = recover(bag)
+    assert report.files[0].damaged_ranges == 1 and report.message_count == len(expected), report.summary()
+    assert _ours(bag) == expected
+    assert sorted(read_with_mcap(bag)) == sorted(expected) == sorted(read_with_rosbags(bag))
+
+
+def test_channels_of_a_lost_first_chunk_come_from_the_summary(tmp_path):
+    bag = tmp_path / 'bag'
+    mcap_file = _closed_bag(bag, samples=200)
+    layout = chunk_layout(mcap_file)
+    assert layout[0].defines_channels and not any(c.defines_channels for c in layout[1:])
+    data = bytearray(mcap_file.read_bytes())
+    first = layout[0]
+    data[first.offset + first.length - 30] ^= 0xFF    # in its compressed records
+    mcap_file.write_bytes(bytes(data))
+    expected = [item for c in layout[1:] for item in c.messages]
+    recover(bag)
+    assert _ours(bag) == expected
+    assert sorted(read_with_mcap(bag)) == sorted(expected) == sorted(read_with_rosbags(bag))

@@ -2,10 +2,13 @@
 
 A recorder killed with SIGKILL (or a machine that lost power) leaves ``.mcap`` files without summary
 section or footer, possibly ending inside a chunk, and a ``metadata.yaml`` that still has the counts of
-when the bag was opened. Recovery salvages every intact chunk (the writer flushes them at least every
-``flush_interval``), rewrites each damaged file into a complete MCAP (temporary file, fsync, atomic
-rename: interrupted recovery leaves the original), and writes ``metadata.yaml`` from the salvaged
-messages, channels and schemas. Undamaged files are only read.
+when the bag was opened; a disk can also damage bytes anywhere. Recovery salvages every intact chunk
+(the writer flushes them at least every ``flush_interval``): past a damaged stretch the scan
+resynchronises on the next chunk that passes every check, channels defined in a lost chunk are taken
+from the summary when its CRC holds. Each file that is not whole (damaged or cut-off records, a damaged
+footer or summary, bytes after the end) is rewritten into a complete MCAP (temporary file, fsync,
+atomic rename: interrupted recovery leaves the original), and ``metadata.yaml`` is written from the
+salvaged messages, channels and schemas. Whole files are only read.
 """
 import os
 import re
@@ -29,8 +32,9 @@ class FileOutcome:
     messages: int
     complete: bool            # the file was whole already
     rewritten: bool
-    bytes_dropped: int = 0
+    bytes_dropped: int = 0    # bytes of the data section that held nothing intact
     problem: Optional[str] = None
+    damaged_ranges: int = 0
 
 
 @dataclass
@@ -46,8 +50,14 @@ class RecoverReport:
     def summary(self) -> str:
         lines = [f'recovered {self.bag}: {self.message_count} messages on {len(self.topics)} topics']
         for f in self.files:
-            state = 'intact' if f.complete else (
-                f'rewritten, {f.bytes_dropped} trailing bytes dropped ({f.problem})')
+            if f.complete:
+                state = 'intact'
+            elif f.damaged_ranges:
+                places = 'place' if f.damaged_ranges == 1 else 'places'
+                state = (f'rewritten, {f.bytes_dropped} damaged bytes skipped in {f.damaged_ranges} {places} '
+                         f'(first: {f.problem})')
+            else:
+                state = f'rewritten ({f.problem})'
             lines.append(f'  {f.path}: {f.messages} messages, {state}')
         return '\n'.join(lines)
 
@@ -92,7 +102,7 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
         scanner = McapScanner(bag / name, strict=False)
         kept = [(ch, log, pub, bytes(data)) for ch, log, pub, data in scanner.messages()]
         state = scanner.state
-        if state.problem and state.problem.startswith('not an MCAP file'):
+        if state.problem and state.problem.startswith(('not an MCAP file', 'empty or shorter')):
             raise BagError(bag / name, f'cannot be recovered: {state.problem}')
         scans.append((name, scanner, kept))
 
@@ -101,13 +111,12 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
     topics: Dict[str, md.TopicRecord] = {}
     for i, (name, scanner, kept) in enumerate(scans):
         state = scanner.state
-        size = (bag / name).stat().st_size
         outcome = FileOutcome(path=name, messages=len(kept), complete=state.complete, rewritten=False,
-                              problem=state.problem)
+                              problem=state.problem, damaged_ranges=len(state.damage),
+                              bytes_dropped=state.bytes_damaged)
         if not state.complete:
             _rewrite(bag / name, scanner, kept)
             outcome.rewritten = True
-            outcome.bytes_dropped = size - state.good_until
         report.files.append(outcome)
         record = md.FileRecord(path=name, message_count=len(kept))
         if kept:
