@@ -68,6 +68,23 @@ def corrupted(tmp_path):
     return bag, 'good_0.mcap', 'corrupted record'
 
 
+def damaged_footer(tmp_path):
+    bag = _good(tmp_path)
+    mcap = bag / 'good_0.mcap'
+    data = bytearray(mcap.read_bytes())
+    footer = len(data) - 8 - 29   # footer record (opcode, length u64, 20 bytes), then the closing magic
+    data[footer + 1:footer + 9] = b'\xff' * 8
+    mcap.write_bytes(bytes(data))
+    return bag, 'good_0.mcap', 'damaged footer'
+
+
+def bytes_appended(tmp_path):
+    bag = _good(tmp_path)
+    with open(bag / 'good_0.mcap', 'ab') as stream:
+        stream.write(b'\x00' * 100)
+    return bag, 'good_0.mcap', '100 bytes follow the closing magic'
+
+
 def not_mcap(tmp_path):
     bag = _good(tmp_path)
     (bag / 'good_0.mcap').write_bytes(b'GIF89a' + bytes(100))
@@ -118,8 +135,8 @@ def wrong_type(tmp_path):
     return tmp_path / 'wrong', None, 'has type rosgraph_msgs/msg/Clock, expected sensor_msgs/msg/JointState'
 
 
-BROKEN = [truncated, corrupted, not_mcap, missing_metadata, malformed_yaml, metadata_missing_key,
-          metadata_lists_a_missing_file]
+BROKEN = [truncated, corrupted, damaged_footer, bytes_appended, not_mcap, missing_metadata, malformed_yaml,
+          metadata_missing_key, metadata_lists_a_missing_file]
 # Each command, as it is called on a bag (plot/replay get an output outside the bag).
 COMMANDS = {
     'info': lambda bag, out: ['info', bag],

@@ -7,8 +7,9 @@
     rukf-bag recover BAG
 
 Every failure is one line on stderr, ``rukf-bag <command>: <file>: <problem>``, and a non-zero exit
-status (2 for a bad bag or bad arguments); the input bag is never modified (except by ``recover``,
-whose job that is).
+status (2 for a bad bag or bad arguments; a damaged or cut-off file says so and suggests ``recover``);
+the input bag is never modified (except by ``recover``, whose job that is). ``info`` exits 1 when the
+bag reads but its metadata.yaml counts disagree with the files.
 """
 import os
 

@@ -1,7 +1,9 @@
 """``rukf-bag info BAG``: what a bag holds (files, duration, and per topic: type, count, rate, QoS).
 
 The counts and rates come from reading every message, not only from metadata.yaml, so the command
-also checks the bag: a count that disagrees with metadata.yaml is reported as a problem.
+also checks the bag: every record, chunk CRC, the footer and the summary section are validated (a
+damaged one is a :class:`~rukf_ros.bag.errors.BagError`), and a count that disagrees with metadata.yaml
+is reported as a problem (exit status 1).
 """
 from dataclasses import dataclass, field
 from typing import Dict, List
@@ -85,5 +87,5 @@ def summarize(bag_dir, progress=None) -> BagSummary:
             depth=int(qos.get('depth', 0))))
         if counts[record.name] != record.message_count:
             summary.problems.append(f'{record.name}: {counts[record.name]} messages in the files, '
-                                    f'{record.message_count} in metadata.yaml')
+                                    f'{record.message_count} in metadata.yaml (`rukf-bag recover` rebuilds it)')
     return summary
