@@ -215,3 +215,56 @@ def test_writer_refuses_an_existing_bag_and_bad_settings(tmp_path):
     with pytest.raises(ValueError, match='not in the Jazzy typestore'):
         with BagWriter(tmp_path / 'third') as writer:
             writer.add_topic('/x', 'my_pkg/msg/Unknown')
+
+
+# --- the reader's checks accept what other writers write ----------------------------------------------
+
+def _encoder_messages(n):
+    return [(k * 1_000_000, jsc.encode(k * 1_000_000, ['motor_joint'], [0.01 * k])) for k in range(n)]
+
+
+def test_bags_written_by_rosbags_pass_every_check(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    messages = _encoder_messages(3000)
+    writer = Writer(tmp_path / 'bag', version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer:
+        connection = writer.add_connection('/motor/encoder', JOINT_STATE, typestore=typestore())
+        for stamp, data in messages:
+            writer.write(connection, stamp, data)
+    read = [(t, log, bytes(d)) for t, log, d in BagReader(tmp_path / 'bag').messages()]
+    assert read == [('/motor/encoder', stamp, data) for stamp, data in messages]
+
+
+WRITER_OPTIONS = {
+    'defaults': {},
+    'no CRCs': dict(enable_crcs=False),
+    'no chunking': dict(use_chunking=False),
+    'no statistics, no summary offsets': dict(use_statistics=False, use_summary_offsets=False),
+    'no repeated schemas or channels': dict(repeat_schemas=False, repeat_channels=False),
+    'no indexes': dict(index_types=0),
+    'data section CRC': dict(enable_data_crcs=True),
+}
+
+
+@pytest.mark.parametrize('name', sorted(WRITER_OPTIONS))
+def test_mcap_files_of_every_writer_layout_pass_every_check(tmp_path, name):
+    from mcap.writer import CompressionType, IndexType, Writer
+    from rukf_ros.bag.mcap_scan import McapScanner
+    options = dict(WRITER_OPTIONS[name])
+    if 'index_types' in options:
+        options['index_types'] = IndexType.NONE
+    messages = _encoder_messages(2000)
+    path = tmp_path / 'file.mcap'
+    with open(path, 'wb') as stream:
+        writer = Writer(stream, chunk_size=4096, compression=CompressionType.LZ4, **options)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema(name=JOINT_STATE, encoding='ros2msg', data=b'')
+        channel = writer.register_channel(topic='/motor/encoder', message_encoding='cdr', schema_id=schema)
+        for stamp, data in messages:
+            writer.add_message(channel_id=channel, log_time=stamp, data=data, publish_time=stamp)
+        writer.add_metadata('rosbag2', {'serialized_metadata': 'x'})
+        writer.finish()
+    scanner = McapScanner(path, strict=True)
+    read = [(c.topic, log, bytes(d)) for c, log, _, d in scanner.messages()]
+    assert read == [('/motor/encoder', stamp, data) for stamp, data in messages]
+    assert scanner.state.complete

@@ -282,3 +282,22 @@ def test_channels_of_a_lost_first_chunk_come_from_the_summary(tmp_path):
     recover(bag)
     assert _ours(bag) == expected
     assert sorted(read_with_mcap(bag)) == sorted(expected) == sorted(read_with_rosbags(bag))
+
+
+def test_metadata_whose_qos_disagrees_with_the_file_is_refused_then_rebuilt(tmp_path):
+    bag = tmp_path / 'bag'
+    _closed_bag(bag)
+    pristine = _ours(bag)
+    path = bag / 'metadata.yaml'
+    document = yaml.safe_load(path.read_text())
+    for entry in document['rosbag2_bagfile_information']['topics_with_message_count']:
+        if entry['topic_metadata']['name'] == '/motor/encoder':
+            entry['topic_metadata']['offered_qos_profiles'] = [md.qos_profile(depth=7)]
+    path.write_text(yaml.safe_dump(document))
+    assert md.validate(yaml.safe_load(path.read_text())) == []   # valid metadata on its own
+    # rosbags matches metadata topics to the file's channels by QoS too: it silently drops the encoder
+    assert len(read_with_rosbags(bag)) == len(pristine) - 300
+    with pytest.raises(BagError, match='/motor/encoder has other offered QoS profiles'):
+        list(BagReader(bag).messages())
+    recover(bag)
+    assert _ours(bag) == pristine and sorted(read_with_rosbags(bag)) == sorted(pristine)

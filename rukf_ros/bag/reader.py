@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
+import yaml
 
 from . import joint_state_cdr
 from . import metadata as md
@@ -56,6 +57,26 @@ def series_from_messages(topic: str, messages: Sequence[bytes], log_times_ns: Se
                             position=batch.position, velocity=batch.velocity, effort=batch.effort,
                             stamp_ns=batch.stamp_ns, log_time_ns=log_ns,
                             order=np.arange(len(log_ns)) if order is None else np.asarray(order, dtype=np.int64))
+
+
+def _qos_key(profiles) -> Optional[list]:
+    """Offered QoS profiles in one normal form (policy names, durations as pairs) to compare them, the
+    way rosbag2 readers normalise them; None if they are not a list of maps."""
+    if not isinstance(profiles, list) or not all(isinstance(q, dict) for q in profiles):
+        return None
+    out = []
+    for qos in profiles:
+        item = []
+        for policy, names in md.POLICY_NAMES.items():
+            value = qos.get(policy)
+            if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
+                value = names[value]
+            item.append(value.lower() if isinstance(value, str) and value.lower() in names else 'unknown')
+        durations = [qos.get(key) for key in md.QOS_DURATIONS]
+        item += [qos.get('depth'), qos.get('avoid_ros_namespace_conventions')]
+        item += [(d.get('sec'), d.get('nsec')) if isinstance(d, dict) else d for d in durations]
+        out.append(tuple(item))
+    return out
 
 
 class BagReader:
@@ -107,6 +128,8 @@ class BagReader:
                     yield channel.topic, log_time, data
 
     def _check_channel(self, path, scanner, channel, types):
+        """The file's channel must match metadata.yaml in what rosbag2 readers match topics by (topic,
+        type, serialization format, offered QoS profiles): rosbags silently skips a topic that does not."""
         if channel.topic not in types:
             raise BagError(path, f'holds topic {channel.topic} that metadata.yaml does not list '
                                  f'(run `rukf-bag recover`)')
@@ -115,6 +138,18 @@ class BagReader:
         if stored != types[channel.topic]:
             raise BagError(path, f'topic {channel.topic} has type {stored} in the file but '
                                  f'{types[channel.topic]} in metadata.yaml')
+        record = self.metadata.topic(channel.topic)
+        if channel.message_encoding != record.serialization_format:
+            raise BagError(path, f'topic {channel.topic} has serialization format {channel.message_encoding!r} '
+                                 f'in the file but {record.serialization_format!r} in metadata.yaml '
+                                 f'(run `rukf-bag recover` to rebuild metadata.yaml)')
+        try:
+            offered = yaml.safe_load(channel.metadata.get('offered_qos_profiles') or '') or []
+        except yaml.YAMLError:
+            offered = None
+        if offered is None or _qos_key(offered) != _qos_key(record.offered_qos_profiles):
+            raise BagError(path, f'topic {channel.topic} has other offered QoS profiles in the file than in '
+                                 f'metadata.yaml (run `rukf-bag recover` to rebuild metadata.yaml)')
 
     def joint_states(self, topics: Sequence[str]) -> Dict[str, JointStateSeries]:
         """Read the given JointState topics in one pass. A message that does not decode is a
