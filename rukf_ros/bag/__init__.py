@@ -4,7 +4,7 @@
 * ``types``           Jazzy message definitions and RIHS01 type hashes (rosbags typestore)
 * ``joint_state_cdr`` fast CDR codec for sensor_msgs/JointState
 * ``writer``          BagWriter: small flushed chunks, splits, metadata at open/split/close
-* ``mcap_scan``       truncation-tolerant MCAP record scanner
+* ``mcap_scan``       MCAP record scanner: checks records, footer and summary; skips damage when salvaging
 * ``reader``          BagReader: validated reading, JointState topics as numpy arrays
 * ``recover``         salvage of a bag cut short or damaged (``rukf-bag recover``)
 * ``synthetic``       closed-form bags for tests and benchmarks

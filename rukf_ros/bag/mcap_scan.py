@@ -24,6 +24,7 @@ order).
 import re
 import struct
 import zlib
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterator, List, Optional, Tuple
@@ -298,7 +299,11 @@ def _decompress(compression: str, data, size: int) -> bytes:
         return bytes(data)
     if compression == 'zstd':
         import zstandard
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        data = bytes(data)
+        declared = zstandard.frame_content_size(data)   # -1: not stored in the frame
+        if declared not in (-1, size):
+            raise _Cut(f'chunk frame holds {declared} bytes, header says {size}')
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == 'lz4':
         import lz4.frame
         return lz4.frame.decompress(bytes(data))
@@ -678,27 +683,19 @@ class McapScanner:
         """A chunk's messages, parsed entirely before anything is counted or returned, so a chunk is
         delivered entirely or not at all."""
         view, start_time, end_time = self._open_chunk(body)
-        schemas, channels, counts, items = {}, {}, {}, []
-        known = self.state.channels
-        lo, hi = None, None
+        schemas, channels, cids, times, items = {}, {}, [], [], []
+        known = lookup = self.state.channels
         head = _MESSAGE_HEAD
         for opcode, rec, _ in _records(view, 0, len(view), in_chunk=True):
             if opcode == OP_MESSAGE:
                 if len(rec) < head.size:
                     raise _Cut('message record too short inside a chunk')
                 cid, _seq, log_time, publish_time = head.unpack_from(rec, 0)
-                channel = channels.get(cid) or known.get(cid)
+                channel = lookup.get(cid)
                 if channel is None:
                     raise _Cut(f'message on channel {cid}, which no intact record defines')
-                if not start_time <= log_time <= end_time:
-                    raise _Cut(f'message log time {log_time} outside the chunk header times')
-                counts[cid] = counts.get(cid, 0) + 1
-                if lo is None:
-                    lo = hi = log_time
-                elif log_time < lo:
-                    lo = log_time
-                elif log_time > hi:
-                    hi = log_time
+                cids.append(cid)
+                times.append(log_time)
                 if channel_ids is None or cid in channel_ids:
                     items.append((channel, log_time, publish_time, rec[head.size:]))
             elif opcode == OP_SCHEMA:
@@ -707,17 +704,21 @@ class McapScanner:
             elif opcode == OP_CHANNEL:
                 channel = _channel(rec)
                 channels[channel.id] = channel
+                lookup = {**known, **channels}
             else:
                 raise _Cut(f'unexpected record (opcode 0x{opcode:02x}) inside a chunk')
         state = self.state
-        state.schemas.update(schemas)
-        known.update(channels)
-        for cid, count in counts.items():
-            state.channel_counts[cid] = state.channel_counts.get(cid, 0) + count
-            state.messages += count
-        if lo is not None:
+        if times:
+            lo, hi = min(times), max(times)
+            if lo < start_time or hi > end_time:
+                raise _Cut(f'message log times {lo}..{hi} outside the chunk header times {start_time}..{end_time}')
             state.first_time = lo if state.first_time is None else min(state.first_time, lo)
             state.last_time = hi if state.last_time is None else max(state.last_time, hi)
+        state.schemas.update(schemas)
+        known.update(channels)
+        for cid, count in Counter(cids).items():
+            state.channel_counts[cid] = state.channel_counts.get(cid, 0) + count
+        state.messages += len(cids)
         return items
 
     def _next_chunk(self, buf, start: int) -> Optional[int]:
