@@ -3,7 +3,7 @@
 * ``metadata``        the metadata.yaml model, writer and Jazzy's version-9 checks
 * ``types``           Jazzy message definitions and RIHS01 type hashes (rosbags typestore)
 * ``writer``          BagWriter: small flushed chunks, splits, metadata at open/split/close
-* ``mcap_scan``       truncation-tolerant MCAP record scanner
+* ``mcap_scan``       MCAP record scanner: checks records, footer and summary; skips damage when salvaging
 * ``reader``          BagReader: validated reading, JointState topics as numpy arrays
 * ``recover``         salvage of a bag cut short or damaged (``rukf-bag recover``)
 * ``synthetic``       closed-form bags for tests and benchmarks
