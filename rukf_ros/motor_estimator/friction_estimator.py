@@ -19,6 +19,7 @@ import numpy as np
 from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.motor_estimator.settings import setting
 
 ESTIMATORS = ('ukf', 'rukf')
 STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
@@ -41,26 +42,45 @@ class FrictionEstimatorConfig:
     spectral densities, so ``Q(dt)`` grows with the sample interval (the process model's
     ``process_noise(dt)``). ``measurement_variance`` defaults to the encoder quantisation variance
     ``(2 pi / counts_per_rev)^2 / 12``.
+
+    Each field is declared once with its default, description and the range offered to users
+    (:func:`rukf_ros.motor_estimator.settings.setting`); the estimator node's parameters are generated
+    from them.
     """
 
-    estimator: str = 'rukf'
-    horizon: int = 4
-    J: float = 0.01
-    omega_s: float = 2.4
-    dt: float = 1e-3                         # nominal sample time, used for the first sample
-    max_substep: float = 1e-3                # process-model integration step for long intervals
-    counts_per_rev: int = 4096
-    measurement_variance: Optional[float] = None
-    angle_noise_density: float = 1e-8        # rad^2 / s
-    velocity_noise_density: float = 1e-2     # rad^2 / s^3 (white noise on d omega / dt)
-    alpha_noise_density: Tuple[float, float, float] = (1e-4, 1e-4, 1e-6)  # (N m)^2/s, ..., (N m s)^2/s
-    initial_theta: float = 0.0
-    initial_omega: float = 0.0
-    initial_alpha: Tuple[float, float, float] = (0.15, 0.1, 0.01)   # half the true [0.3, 0.2, 0.02]
-    initial_std: Tuple[float, float, float, float, float] = (0.01, 0.1, 0.3, 0.2, 0.02)
-    sigma_alpha: float = 1.0                 # unscented parameters (Merwe scaled set)
-    sigma_beta: float = 2.0
-    sigma_kappa: float = 0.0
+    estimator: str = setting('rukf', 'filter: rukf (receding-horizon UKF over the last horizon samples) or ukf',
+                             choices=ESTIMATORS)
+    horizon: int = setting(4, 'RUKF horizon h (samples in the window)', minimum=1, maximum=200)
+    J: float = setting(0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3)
+    omega_s: float = setting(2.4, "Stribeck velocity of the estimator's friction basis (rad/s): 2.4 unbiased, "
+                             '0.01 biased', positive=True, maximum=1e3)
+    dt: float = setting(1e-3, 'nominal sample time, used for the first sample (s)', positive=True, maximum=1.0)
+    max_substep: float = setting(1e-3, 'process-model integration step over long intervals (s)',
+                                 positive=True, maximum=1.0)
+    counts_per_rev: int = setting(4096, 'encoder counts per revolution (sets the default measurement variance)',
+                                  minimum=1, maximum=1 << 30)
+    measurement_variance: Optional[float] = setting(
+        None, 'angle measurement variance (rad^2); 0 = the encoder quantisation variance '
+        '(2 pi / counts_per_rev)^2 / 12', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
+    angle_noise_density: float = setting(1e-8, 'process noise spectral density of the angle (rad^2/s)',
+                                         minimum=0.0, maximum=1e6, runtime=True)
+    velocity_noise_density: float = setting(1e-2, 'process noise spectral density of the velocity '
+                                            '((rad/s)^2/s, white noise on d omega / dt)',
+                                            minimum=0.0, maximum=1e6, runtime=True)
+    alpha_noise_density: Tuple[float, float, float] = setting(
+        (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '
+        '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
+    initial_theta: float = setting(0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6)
+    initial_omega: float = setting(0.0, 'initial velocity estimate (rad/s)', minimum=-1e4, maximum=1e4)
+    initial_alpha: Tuple[float, float, float] = setting(
+        (0.15, 0.1, 0.01), 'initial friction parameter estimate [alpha0, alpha1, alpha2] (half the true '
+        '[0.3, 0.2, 0.02])', minimum=-1e3, maximum=1e3)
+    initial_std: Tuple[float, float, float, float, float] = setting(
+        (0.01, 0.1, 0.3, 0.2, 0.02), 'initial std of [theta, omega, alpha0, alpha1, alpha2]', positive=True,
+        maximum=1e6)
+    sigma_alpha: float = setting(1.0, 'sigma-point spread alpha (Merwe scaled set)', positive=True, maximum=10.0)
+    sigma_beta: float = setting(2.0, 'sigma-point beta (Merwe scaled set)', minimum=0.0, maximum=10.0)
+    sigma_kappa: float = setting(0.0, 'sigma-point kappa (Merwe scaled set)', minimum=-100.0, maximum=100.0)
 
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
