@@ -1,5 +1,6 @@
 # controller: PD + feed-forward + friction compensation on the estimate, saturated, with a watchdog.
 # Runtime-changeable: gains, torque_limit, compensation switches, timeouts, diagnostics_period.
+# Every parameter, its range and meaning: docs/ros_interface.md.
 controller:
   ros__parameters:
     joint_name: motor_joint

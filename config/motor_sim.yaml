@@ -1,5 +1,6 @@
-# motor_sim: the simulated motor (DESIGN.md section 3 numbers), its encoder and the clock.
+# motor_sim: the simulated motor (the paper-report plant: J, Stribeck friction), its encoder and the clock.
 # `ros2 run rukf_ros motor_sim --ros-args --params-file config/motor_sim.yaml`
+# Every parameter, its range and meaning: docs/ros_interface.md.
 motor_sim:
   ros__parameters:
     joint_name: motor_joint

@@ -1,5 +1,6 @@
 # recorder: records the closed loop into a rosbag2 MCAP bag (metadata.yaml version 9).
 # `ros2 run rukf_ros recorder --ros-args --params-file config/recorder.yaml -p output:=bags/my_run`
+# Every parameter, its range and meaning: docs/ros_interface.md.
 recorder:
   ros__parameters:
     output: ''                  # bag directory to create; empty: rukf_bag_<date>_<time>

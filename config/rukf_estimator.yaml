@@ -1,6 +1,7 @@
 # rukf_estimator: UKF/RUKF on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
 # Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
 # levels, publish_window, time_jump_threshold, torque_wait, max_gap, diagnostics_period.
+# Every parameter, its range and meaning: docs/ros_interface.md.
 rukf_estimator:
   ros__parameters:
     joint_name: motor_joint

@@ -1,6 +1,8 @@
 """Parameter declaration and validation shared by the nodes: descriptors, start-up rejection,
 runtime ``set_parameters`` (direct and through the ROS service), config files."""
+import math
 import subprocess
+import time
 
 import pytest
 import yaml
@@ -10,7 +12,7 @@ from rclpy.parameter import Parameter
 
 from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
 from rukf_ros.runner.processes import child_environment, node_command
-from rukf_ros.nodes import controller, motor_sim, rukf_estimator
+from rukf_ros.nodes import controller, motor_sim, recorder, rukf_estimator
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
 
 SPECS = (
@@ -119,11 +121,14 @@ def test_runtime_change_through_the_parameter_service(ros_context):
     ('motor_sim', motor_sim.PARAMETERS),
     ('rukf_estimator', rukf_estimator.CONFIG_PARAMETERS + rukf_estimator.NODE_PARAMETERS),
     ('controller', controller.PARAMETERS),
+    ('recorder', recorder.PARAMETERS),
 ])
 def test_config_file_matches_the_declared_parameters(module, specs):
-    """Every parameter is in config/<node>.yaml with its declared default and type, and back."""
+    """Every parameter is in config/<node>.yaml with its declared default and type, and back
+    (rclpy's use_sim_time may be there too)."""
     data = yaml.safe_load((CONFIG / f'{module}.yaml').read_text())
     values = data[module]['ros__parameters']
+    values.pop('use_sim_time', None)
     declared = {spec.name: spec.default for spec in specs}
     assert set(values) == set(declared)
     for name, default in declared.items():
@@ -143,3 +148,179 @@ def test_node_process_exits_non_zero_with_one_line_naming_the_parameter(module, 
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and name in lines[0] and lines[0].startswith(module), result.stderr
+
+
+# -- the tables of the four nodes ---------------------------------------------------------------
+NODE_CLASSES = (motor_sim.MotorSimNode, rukf_estimator.EstimatorNode, controller.ControllerNode,
+                recorder.Recorder)
+
+
+def _all_specs():
+    return [(cls.NODE_NAME, spec) for cls in NODE_CLASSES for spec in cls.PARAMETERS]
+
+
+@pytest.mark.parametrize('node, spec', _all_specs(), ids=lambda v: getattr(v, 'name', v))
+def test_descriptor_ranges_are_honest(node, spec):
+    """No ``Min value: -1e+300``: a strictly positive float starts at the smallest positive double
+    (inclusive ranges: that is exactly "> 0"), an unbounded end is infinite, and the ends are the
+    table's."""
+    descriptor = spec.descriptor()
+    for r in descriptor.floating_point_range:
+        assert abs(r.from_value) != 1e300 and abs(r.to_value) != 1e300
+        if spec.positive:
+            assert r.from_value == math.ulp(0.0) == 5e-324 and '> 0' in descriptor.additional_constraints
+        elif spec.minimum is not None:
+            assert r.from_value == spec.minimum
+        assert r.to_value == (math.inf if spec.maximum is None else spec.maximum)
+    for r in descriptor.integer_range:
+        assert r.from_value == (1 if spec.positive and not spec.minimum else spec.minimum)
+
+
+def test_strictly_positive_refuses_zero_and_accepts_the_tiniest_positive(ros_context):
+    spec = ParameterSpec('tau', 1.0, 'a time constant', positive=True, maximum=10.0, runtime=True)
+    node = Node('positive_test', context=ros_context)
+    try:
+        declare_validated(node, [spec])
+        bad, = node.set_parameters([Parameter('tau', value=0.0)])
+        assert not bad.successful and 'tau' in bad.reason
+        ok, = node.set_parameters([Parameter('tau', value=1e-300)])
+        assert ok.successful
+    finally:
+        node.destroy_node()
+
+
+def test_an_integer_is_accepted_where_a_float_is_meant(ros_context):
+    """J:=1, alpha:=[1, 0, 0] and ``ros2 param set ... 1`` as ROS users type them."""
+    from rclpy.parameter_client import AsyncParameterClient
+    node = motor_sim.MotorSimNode(context=ros_context, parameter_overrides=overrides(J=1, alpha=[1, 0, 0]))
+    probe = Probe(ros_context, node)
+    try:
+        assert node.params['J'] == 1.0 and isinstance(node.params['J'], float)
+        assert node.params['alpha'] == [1.0, 0.0, 0.0]
+        assert node.get_parameter('J').type_ == Parameter.Type.DOUBLE
+        assert node.truth.J == 1.0
+        client = AsyncParameterClient(probe.node, 'motor_sim')
+        assert client.wait_for_services(timeout_sec=TIMEOUT)
+        future = client.set_parameters([Parameter('max_torque', value=20)])   # as `ros2 param set` sends it
+        assert probe.spin_until(future.done)
+        assert future.result().results[0].successful, future.result().results[0].reason
+        assert node.params['max_torque'] == 20.0 and node.get_parameter('max_torque').type_ == Parameter.Type.DOUBLE
+        bad = client.set_parameters([Parameter('max_torque', value=-3)])          # still range-checked
+        assert probe.spin_until(bad.done) and not bad.result().results[0].successful
+    finally:
+        probe.close()
+
+
+@pytest.mark.parametrize('node_class, given, closest', [
+    (rukf_estimator.EstimatorNode, {'horizn': 8}, 'horizon'),
+    (controller.ControllerNode, {'torque_limt': 1000.0}, 'torque_limit'),
+    (motor_sim.MotorSimNode, {'samplerate': 10.0}, 'sample_rate'),
+])
+def test_unknown_parameters_are_refused_naming_the_closest(ros_context, node_class, given, closest):
+    with pytest.raises(ParameterError) as info:
+        node_class(context=ros_context, parameter_overrides=overrides(**given))
+    message = str(info.value)
+    (name,) = given
+    assert f"'{name}'" in message and f"'{closest}'" in message and '\n' not in message
+
+
+def test_rclpys_own_parameters_are_not_unknown(ros_context):
+    node = controller.ControllerNode(context=ros_context, parameter_overrides=overrides(**{
+        'use_sim_time': True, 'start_type_description_service': False,
+        'qos_overrides./motor/torque_command.publisher.depth': 10}))
+    try:
+        assert node.get_parameter('use_sim_time').value is True
+    finally:
+        node.destroy_node()
+
+
+# -- the estimator's parameters are its configuration's fields -----------------------------------
+def test_every_configuration_field_is_a_node_parameter_with_its_default():
+    import dataclasses
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
+    from rukf_ros.motor_estimator.settings import to_parameters
+    declared = {spec.name: spec for spec in rukf_estimator.EstimatorNode.PARAMETERS}
+    defaults = to_parameters(FrictionEstimatorConfig())
+    for field in dataclasses.fields(FrictionEstimatorConfig):
+        assert field.name in declared, f'{field.name} is not a parameter of the estimator node'
+        assert declared[field.name].default == defaults[field.name], field.name
+    assert set(rukf_estimator.NOISE_PARAMETERS) <= set(defaults)
+
+
+def test_every_configuration_field_is_described():
+    import dataclasses
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
+    from rukf_ros.motor_estimator.settings import described
+    missing = [f.name for f in dataclasses.fields(FrictionEstimatorConfig) if not described(f)]
+    assert not missing, f'give these fields a setting(...) (description, range): {missing}'
+
+
+def test_a_new_configuration_field_becomes_a_parameter_by_itself():
+    import dataclasses
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
+    from rukf_ros.motor_estimator.settings import setting
+    from rukf_ros.nodes.parameters import specs_from_settings
+    extended = dataclasses.make_dataclass(
+        'Extended', [('iterations', int, setting(3, 'update iterations', minimum=1, maximum=10)),
+                     ('undocumented', float, dataclasses.field(default=0.5))],
+        bases=(FrictionEstimatorConfig,), frozen=True)
+    specs = {spec.name: spec for spec in specs_from_settings(extended)}
+    assert specs['iterations'].default == 3 and specs['iterations'].maximum == 10
+    assert specs['undocumented'].default == 0.5 and 'undocumented' in specs['undocumented'].description
+    assert set(specs) == {f.name for f in dataclasses.fields(extended)}
+
+
+def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
+    """Every value a node accepts (each end of each range) builds a valid configuration; the
+    ``none_as`` value (measurement_variance 0) means None."""
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
+    from rukf_ros.motor_estimator.settings import from_parameters, to_parameters
+    base = to_parameters(FrictionEstimatorConfig())
+    for spec in rukf_estimator.CONFIG_PARAMETERS:
+        values = list(spec.choices)
+        low = math.ulp(0.0) if spec.positive else spec.minimum
+        values += [v for v in (low, spec.maximum) if v is not None]
+        for value in values:
+            if isinstance(spec.default, list):
+                value = [float(value)] * len(spec.default)
+            elif isinstance(spec.default, int):
+                value = int(math.ceil(value))
+            assert spec.check(value) is None, (spec.name, value)
+            config = from_parameters(FrictionEstimatorConfig, {**base, spec.name: value})
+            assert config is not None
+    assert from_parameters(FrictionEstimatorConfig, base).measurement_variance is None
+    assert from_parameters(FrictionEstimatorConfig, {**base, 'measurement_variance': 2e-6}).R == 2e-6
+
+
+# -- process start-up: what rcl cannot parse ----------------------------------------------------
+@pytest.mark.parametrize('module, ros_args, expected', [
+    ('rukf_estimator', ['--params-file', '/nonexistent/rukf_estimator.yaml'], 'params file'),
+    ('rukf_estimator', ['--params-file', '{bad_yaml}'], 'params file'),
+    ('rukf_estimator', ['-p', 'horizon:=[1,'], 'horizon'),
+    ('controller', ['-p', 'kp:=[1, "a"]'], 'kp'),
+    ('rukf_estimator', ['-p', 'horizn:=8'], "'horizon'"),
+    ('controller', ['-p', 'torque_limt:=1000.0'], "'torque_limit'"),
+])
+def test_bad_arguments_end_the_process_with_one_line_and_exit_code_2(tmp_path, module, ros_args, expected):
+    bad_yaml = tmp_path / 'bad.yaml'
+    bad_yaml.write_text('rukf_estimator:\n  ros__parameters:\n    horizon: [\n', encoding='utf-8')
+    ros_args = [a.replace('{bad_yaml}', str(bad_yaml)) for a in ros_args]
+    argv = node_command(module, ros_args=ros_args)
+    result = subprocess.run(argv, capture_output=True, text=True, timeout=TIMEOUT, env=child_environment())
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2, result.stderr
+    assert len(lines) == 1 and lines[0].startswith(module) and expected in lines[0], result.stderr
+
+
+def test_a_started_node_logs_one_info_line_with_what_it_runs(tmp_path):
+    from ros_helpers import start_node
+    node = start_node('rukf_estimator', tmp_path, {'horizon': 6})
+    try:
+        log = tmp_path / 'rukf_estimator.log'
+        deadline = time.monotonic() + TIMEOUT
+        while 'horizon 6' not in log.read_text() and time.monotonic() < deadline and node.process.poll() is None:
+            time.sleep(0.1)
+        info = [line for line in log.read_text().splitlines() if '[INFO]' in line]
+        assert len(info) == 1 and 'rukf, horizon 6' in info[0] and '/motor/encoder' in info[0], info
+    finally:
+        node.stop()

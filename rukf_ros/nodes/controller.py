@@ -35,12 +35,13 @@ from sensor_msgs.msg import JointState
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.nodes import diagnostics, topics
-from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.cdr import JointStateWriter, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.joint_state import BadMessage, check_joint
-from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
+from rukf_ros.nodes.parameters import ParameterSpec
 from rukf_ros.nodes.qos import DATA_QOS
-from rukf_ros.nodes.runtime import GraphNode, run_node
+from rukf_ros.nodes.runtime import run_node
+from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'controller'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2')
@@ -89,8 +90,20 @@ PARAMETERS = (
     ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
                   'restarts the reference; a smaller step back is dropped', positive=True,
                   maximum=1e6, runtime=True),
-    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
-                  maximum=60.0, runtime=True),
+    diagnostics.PERIOD_PARAMETER,
+)
+
+PUBLISHES = (
+    Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
+             'effort [u] (N m), stamped with the estimate\'s stamp (watchdog commands: the node clock)'),
+    Endpoint(topics.REFERENCE, JOINT_STATE, 'DATA_QOS',
+             'position theta_r, velocity omega_r, effort u; same stamp as the command'),
+)
+SUBSCRIBES = (
+    Endpoint(topics.FRICTION_PARAMETERS, JOINT_STATE, 'DATA_QOS',
+             'alpha0..2 (position): the friction compensation'),
+    Endpoint(topics.STATE_ESTIMATE, JOINT_STATE, 'DATA_QOS',
+             'position theta, velocity omega: one command per estimate'),
 )
 
 
@@ -108,15 +121,16 @@ def _cross_check(values) -> Optional[str]:
     return None
 
 
-class ControllerNode(GraphNode):
+class ControllerNode(RukfNode):
     NODE_NAME = NODE_NAME
     EVENTS_EXECUTOR = True
+    PARAMETERS = PARAMETERS
+    PUBLISHES = PUBLISHES
+    SUBSCRIBES = SUBSCRIBES
+    cross_check = staticmethod(_cross_check)
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
-        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
-                         cli_args=cli_args)
-        self.params = declare_validated(self, PARAMETERS, cross_check=_cross_check,
-                                        apply=self._apply)
+        super().__init__(context=context, parameter_overrides=parameter_overrides, cli_args=cli_args)
         p = self.params
         self.joint = p['joint_name']
         self.reference = PaperReference(amplitude=p['amplitude'], envelope_hz=p['envelope_hz'],
@@ -153,8 +167,6 @@ class ControllerNode(GraphNode):
         self.command_pub = self.create_publisher(JointState, topics.TORQUE_COMMAND, DATA_QOS)
         self.reference_pub = self.create_publisher(JointState, topics.REFERENCE, DATA_QOS)
         self.watchdog = self.create_timer(p['watchdog_period'], self._on_watchdog)
-        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
-                                                self._count_diagnostics)
         self.alpha_timer = self.create_timer(ALPHA_WAIT_PERIOD, self._on_alpha_timer,
                                              autostart=False,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -167,11 +179,16 @@ class ControllerNode(GraphNode):
             dataclasses.replace(gains, compensation=False), J=self.params['J'],
             omega_s=self.params['omega_s'])
 
-    def _apply(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: Dict[str, object]) -> None:
         if any(name in changed for name in GAIN_PARAMETERS):
             self._build_laws()
-        if 'diagnostics_period' in changed:
-            self.diagnostics.set_period(changed['diagnostics_period'])
+
+    def startup_summary(self) -> str:
+        p = self.params
+        compensation = f'compensation {"on" if p["compensation"] else "off"}'
+        return (f'PD kp {p["kp"]:g} kd {p["kd"]:g}, torque_limit {p["torque_limit"]:g} N m, {compensation}, '
+                f'watchdog {p["stale_timeout"]:g}/{p["zero_torque_timeout"]:g} s; {self._topic_summary()}; '
+                f'clock: {self.clock_summary()}')
 
     # -- inputs -------------------------------------------------------------------------------
     def _on_friction(self, data: bytes) -> None:
@@ -299,9 +316,6 @@ class ControllerNode(GraphNode):
         self._command(now, now, theta, omega, mode, answers_estimate=False)
 
     # -- reporting ----------------------------------------------------------------------------
-    def _count_diagnostics(self) -> None:
-        self.counters.published[topics.DIAGNOSTICS] += 1
-
     def _report(self):
         now = time.monotonic()
         since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf

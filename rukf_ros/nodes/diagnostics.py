@@ -1,15 +1,18 @@
 """``/diagnostics`` publishing: one DiagnosticStatus per node, on a steady (wall) clock timer.
 
 The timer runs on the steady clock, not ROS time, so a node keeps reporting (e.g. "time since last
-input") while simulated time stands still.
+input") while simulated time stands still. The header stamp is the graph's time: the node clock
+(simulated time under ``use_sim_time``), or what the node passes as ``stamp`` -- motor_sim, the
+clock source, stamps with the simulated time it publishes on ``/clock``.
 """
-from typing import Callable, Mapping, Tuple
+from typing import Callable, Mapping, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from rukf_ros.nodes import topics
+from rukf_ros.nodes.parameters import ParameterSpec
 from rukf_ros.nodes.qos import DIAGNOSTICS_QOS
 
 OK = DiagnosticStatus.OK
@@ -20,6 +23,10 @@ STALE = DiagnosticStatus.STALE
 #: ``(level, message, values)``; values are formatted with ``str`` (floats with 6 significant digits).
 StatusReport = Tuple[bytes, str, Mapping[str, object]]
 
+#: The period parameter of every node that publishes diagnostics.
+PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)',
+                                 positive=True, maximum=60.0, runtime=True)
+
 
 def _text(value: object) -> str:
     if isinstance(value, float):
@@ -28,11 +35,16 @@ def _text(value: object) -> str:
 
 
 class DiagnosticsPublisher:
-    """Publishes ``report()`` every ``period`` seconds of wall time on ``/diagnostics``."""
+    """Publishes ``report()`` every ``period`` seconds of wall time on ``/diagnostics``.
+
+    ``stamp()``: the header stamp in ns (default: the node clock's now).
+    """
 
     def __init__(self, node: Node, report: Callable[[], StatusReport], period: float,
-                 on_publish: Callable[[], None] = lambda: None):
+                 on_publish: Callable[[], None] = lambda: None,
+                 stamp: Optional[Callable[[], int]] = None):
         self._node = node
+        self._stamp = stamp or (lambda: node.get_clock().now().nanoseconds)
         self._report = report
         self._on_publish = on_publish
         self._publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
@@ -49,7 +61,8 @@ class DiagnosticsPublisher:
                                   message=message, hardware_id=self._node.get_fully_qualified_name())
         status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
-        array.header.stamp = self._node.get_clock().now().to_msg()
+        sec, nanosec = divmod(int(self._stamp()), 1_000_000_000)
+        array.header.stamp.sec, array.header.stamp.nanosec = sec, nanosec
         return array
 
     def publish(self) -> None:

@@ -19,6 +19,8 @@ Before the first sample it waits until the subscribers/publishers listed in
 topics counted as subscriptions matched to its writers, for the others as the graph shows them -- so
 nothing is lost to discovery. With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
 command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
+With ``publish_clock`` its ``/diagnostics`` are stamped with the simulated time it publishes (the
+time the rest of the graph runs on), else with its node clock.
 """
 import math
 import sys
@@ -33,12 +35,13 @@ from sensor_msgs.msg import JointState
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
-from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.cdr import JointStateWriter, encode_clock, read_joint_cdr
 from rukf_ros.nodes.joint_state import BadMessage
-from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
+from rukf_ros.nodes.parameters import ParameterSpec
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
-from rukf_ros.nodes.runtime import EXIT_FAILURE, GraphNode, run_node
+from rukf_ros.nodes.runtime import EXIT_FAILURE, run_node
+from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'motor_sim'
 
@@ -80,8 +83,19 @@ PARAMETERS = (
                   '(exit code 1)', positive=True, maximum=3600.0),
     ParameterSpec('settle_time', 0.2, 'wall seconds to wait after the graph is complete, for the '
                   'remaining endpoint matches', minimum=0.0, maximum=60.0),
-    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
-                  maximum=60.0, runtime=True),
+    diagnostics.PERIOD_PARAMETER,
+)
+
+PUBLISHES = (
+    Endpoint(topics.CLOCK, topics.CLOCK_TYPE, 'CLOCK_QOS', 'simulated time of each sample',
+             when='publish_clock true'),
+    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the quantised angle (rad)'),
+    Endpoint(topics.TRUE_STATE, JOINT_STATE, 'DATA_QOS',
+             'position theta (rad), velocity omega (rad/s), effort: true friction torque (N m)'),
+)
+SUBSCRIBES = (
+    Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
+             'effort: the torque to apply (N m), held until the next command'),
 )
 
 
@@ -106,15 +120,16 @@ def _check_graph_entries(values) -> str:
     return None
 
 
-class MotorSimNode(GraphNode):
+class MotorSimNode(RukfNode):
     NODE_NAME = NODE_NAME
     EVENTS_EXECUTOR = True
+    PARAMETERS = PARAMETERS
+    PUBLISHES = PUBLISHES
+    SUBSCRIBES = SUBSCRIBES
+    cross_check = staticmethod(_check_graph_entries)
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
-        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
-                         cli_args=cli_args)
-        self.params = declare_validated(self, PARAMETERS, cross_check=_check_graph_entries,
-                                        apply=self._apply)
+        super().__init__(context=context, parameter_overrides=parameter_overrides, cli_args=cli_args)
         p = self.params
         self.joint = p['joint_name']
         self.period_ns = int(round(1e9 / p['sample_rate']))
@@ -138,8 +153,7 @@ class MotorSimNode(GraphNode):
         self.true_writer = JointStateWriter([self.joint], (1, 1, 1))
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS,
                                  raw=True)
-        self.diagnostics = DiagnosticsPublisher(self, self._report, p['diagnostics_period'],
-                                                self._count_diagnostics)
+        self.start_ns = int(round(p['start_time'] * 1e9))   # with publish_clock; else set by run
 
         self.torque = 0.0               # latest command, held between samples
         self.torque_stamp_ns = None     # its stamp
@@ -154,11 +168,9 @@ class MotorSimNode(GraphNode):
         self.wall_last_sample = None
 
     # -- parameters ---------------------------------------------------------------------------
-    def _apply(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: Dict[str, object]) -> None:
         if 'real_time_factor' in changed:
             self.pacing_changed.set()
-        if 'diagnostics_period' in changed:
-            self.diagnostics.set_period(changed['diagnostics_period'])
 
     # -- messages -----------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
@@ -252,8 +264,9 @@ class MotorSimNode(GraphNode):
             self.done = True
             return
         last = self._last_sample_index()
-        start_ns = (int(round(self.params['start_time'] * 1e9)) if self.clock_pub is not None
-                    else self.get_clock().now().nanoseconds)
+        if self.clock_pub is None:
+            self.start_ns = self.get_clock().now().nanoseconds
+        start_ns = self.start_ns
         self.wall_started = time.monotonic()
         anchor_k, anchor_wall = 0, self.wall_started
         k = 0
@@ -292,8 +305,22 @@ class MotorSimNode(GraphNode):
         self.done = True
 
     # -- reporting ----------------------------------------------------------------------------
-    def _count_diagnostics(self) -> None:
-        self.counters.published[topics.DIAGNOSTICS] += 1
+    def diagnostics_stamp(self) -> int:
+        """The simulated time of the newest sample (before the first: start_time) when this node
+        drives /clock: the graph's time, as the other nodes stamp theirs."""
+        if self.clock_pub is None:
+            return super().diagnostics_stamp()
+        return self.sample_stamp_ns if self.sample_stamp_ns is not None else self.start_ns
+
+    def startup_summary(self) -> str:
+        p = self.params
+        pacing = ('lock-step' if p['real_time_factor'] <= 0
+                  else f'real_time_factor {p["real_time_factor"]:g}')
+        clock = (f'publishes /clock from start_time {p["start_time"]:g} s' if self.clock_pub is not None
+                 else 'stamps with its node clock (no /clock)')
+        duration = f'{p["duration"]:g} s' if p['duration'] > 0 else 'until stopped'
+        return (f'motor sim at {p["sample_rate"]:g} Hz, {pacing}, {duration}; {self._topic_summary()}; '
+                f'clock: {clock}')
 
     def _report(self):
         samples = self.sample + 1

@@ -6,18 +6,33 @@ values given at start-up (``--params-file``/``-p``) and raises :class:`Parameter
 naming the parameter if one is invalid. It then guards runtime ``set_parameters``: a request with an
 invalid value, or one that changes a start-up-only parameter, is rejected with a reason naming the
 parameter; an accepted request is handed to the node's ``apply`` callback.
+
+Conventions (docs/ros_interface.md):
+
+* Ranges are inclusive, as ROS's ``FloatingPointRange``/``IntegerRange`` are. A strictly positive
+  float (``positive=True``) has the range ``[5e-324, max]``: 5e-324 is the smallest positive double,
+  so "at least 5e-324" is exactly "greater than 0"; the descriptor's ``additional_constraints``
+  says ``> 0`` in words. An end without a bound is ``-inf``/``inf``.
+* An integer is accepted where a float is meant (``J:=1``, ``alpha:=[1, 0, 0]``), at start-up and at
+  runtime: it is converted before rclpy checks the type, and the parameter stays a double.
+* An empty list default is declared as a string array *with* the value ``[]`` (without a value rclpy
+  answers ``get_parameters`` -- ``ros2 param get/dump`` -- with nothing for the whole request).
+* :func:`refuse_unknown` refuses a parameter given at start-up that the node does not declare.
 """
+import difflib
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Iterable, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-#: ROS ranges need both ends; this stands for "no upper bound".
-UNBOUNDED = 1e300
+from rukf_ros.motor_estimator.settings import settings
+
+#: The smallest positive double: the inclusive lower end of a strictly positive range.
+POSITIVE_FLOOR = math.ulp(0.0)
 
 
 class ParameterError(ValueError):
@@ -50,20 +65,33 @@ class ParameterSpec:
             text += f' (one of: {", ".join(self.choices)})'
         descriptor = ParameterDescriptor(name=self.name, description=text,
                                          read_only=not self.runtime)
-        has_range = self.minimum is not None or self.maximum is not None
-        low = -UNBOUNDED if self.minimum is None else self.minimum
-        high = UNBOUNDED if self.maximum is None else self.maximum
+        has_range = self.minimum is not None or self.maximum is not None or self.positive
+        low = -math.inf if self.minimum is None else float(self.minimum)
+        if self.positive and low <= 0.0:
+            low = POSITIVE_FLOOR if self.is_float else 1
+        high = math.inf if self.maximum is None else float(self.maximum)
         if has_range and isinstance(self.default, bool):
             raise TypeError(f'{self.name}: a bool parameter has no range')
         if has_range and isinstance(self.default, int):
-            descriptor.integer_range = [IntegerRange(from_value=int(max(low, -2**62)),
-                                                     to_value=int(min(high, 2**62)), step=1)]
+            descriptor.integer_range = [IntegerRange(from_value=int(max(low, -2**63)),
+                                                     to_value=int(min(high, 2**63 - 1)), step=1)]
         elif has_range and isinstance(self.default, float):
-            descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
-                                                                  to_value=float(high), step=0.0)]
-        if self.minimum is not None or self.maximum is not None:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
+                                                                  step=0.0)]
+        if has_range:
             descriptor.additional_constraints = _range_text(self)
         return descriptor
+
+    @property
+    def is_float(self) -> bool:
+        """A float or a list of floats: an integer given for it is converted."""
+        if isinstance(self.default, (list, tuple)):
+            return bool(self.default) and all(isinstance(v, float) for v in self.default)
+        return isinstance(self.default, float)
+
+    @property
+    def is_empty_list(self) -> bool:
+        return isinstance(self.default, (list, tuple)) and not self.default
 
     def check(self, value: Any) -> Optional[str]:
         """Why ``value`` is not allowed, or None if it is."""
@@ -109,10 +137,14 @@ def _range_text(spec: ParameterSpec) -> str:
     low = '>' if spec.positive and (spec.minimum is None or spec.minimum <= 0) else '>='
     parts = []
     if spec.minimum is not None or spec.positive:
-        parts.append(f'{low} {0 if spec.minimum is None else spec.minimum:g}')
+        parts.append(f'{low} {_number(0 if spec.minimum is None or low == ">" else spec.minimum)}')
     if spec.maximum is not None:
-        parts.append(f'<= {spec.maximum:g}')
+        parts.append(f'<= {_number(spec.maximum)}')
     return ' and '.join(parts) if parts else 'any value'
+
+
+def _number(value) -> str:
+    return str(value) if isinstance(value, int) else f'{value:g}'
 
 
 def _plain(value: Any) -> Any:
@@ -128,6 +160,42 @@ CrossCheck = Callable[[Mapping[str, Any]], Optional[str]]
 Apply = Callable[[Dict[str, Any]], None]
 
 
+def _as_float(parameter: Parameter) -> Parameter:
+    """``parameter`` with an integer (array) value as a double (array); anything else unchanged."""
+    if parameter.type_ == Parameter.Type.INTEGER:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    if parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in parameter.value])
+    return parameter
+
+
+def start_up_overrides(node: Node) -> Dict[str, Parameter]:
+    """The parameters given to ``node`` at start-up (``--params-file``, ``-p``, the constructor's
+    ``parameter_overrides``) by name. rclpy keeps them in ``Node._parameter_overrides`` and offers
+    no public accessor; the tests of :func:`declare_validated` and :func:`refuse_unknown` fail if
+    that changes."""
+    return node._parameter_overrides
+
+
+def _declare_empty_list(node: Node, spec: ParameterSpec) -> Parameter:
+    """Declare a string-array parameter whose default is ``[]`` with that value (not NOT_SET).
+
+    rclpy infers no type from ``[]`` (it would say BYTE_ARRAY), so the parameter is declared by type,
+    given ``[]`` unless a non-empty list was passed (``topics:=[]`` arrives NOT_SET, like no value),
+    and only then made read-only."""
+    descriptor = spec.descriptor()
+    descriptor.type = Parameter.Type.STRING_ARRAY.value
+    writable = ParameterDescriptor(name=spec.name, description=descriptor.description,
+                                   read_only=False)
+    parameter = node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, writable)
+    if parameter.type_ == Parameter.Type.NOT_SET:
+        result, = node.set_parameters([Parameter(spec.name, Parameter.Type.STRING_ARRAY, [])])
+        if not result.successful:
+            raise ParameterError(f"invalid parameter '{spec.name}': {result.reason}")
+    node.set_descriptor(spec.name, descriptor)
+    return node.get_parameter(spec.name)
+
+
 def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
                       cross_check: Optional[CrossCheck] = None,
                       apply: Optional[Apply] = None) -> Dict[str, Any]:
@@ -139,18 +207,21 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
     The returned dict stays current: accepted runtime changes are written into it.
     """
     specs = {spec.name: spec for spec in specs}
+    given = start_up_overrides(node)
     values: Dict[str, Any] = {}
     for spec in specs.values():
+        if spec.is_float and spec.name in given:     # J:=1 means 1.0
+            given[spec.name] = _as_float(given[spec.name])
         try:
-            # An empty list does not tell ROS its element type; ours are lists of strings.
-            default = (Parameter.Type.STRING_ARRAY if isinstance(spec.default, (list, tuple))
-                       and not spec.default else spec.default)
-            parameter = node.declare_parameter(spec.name, default, spec.descriptor())
+            if spec.is_empty_list:
+                parameter = _declare_empty_list(node, spec)
+            else:
+                parameter = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except ParameterError:
+            raise
         except Exception as exc:  # rclpy raises several exception types here; all mean "invalid"
             raise ParameterError(f"invalid parameter '{spec.name}': {_one_line(exc)}") from None
         value = _plain(parameter.value)
-        if value is None:  # the empty-list default, not overridden
-            value = []
         reason = spec.check(value)
         if reason:
             raise ParameterError(f"invalid parameter '{spec.name}': {reason}")
@@ -159,6 +230,11 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
         reason = cross_check(values)
         if reason:
             raise ParameterError(f'invalid parameters: {reason}')
+
+    def before_set(parameters: Sequence[Parameter]) -> List[Parameter]:
+        # `ros2 param set /node J 1`: an integer where a float is meant, as at start-up.
+        return [_as_float(p) if p.name in specs and specs[p.name].is_float else p
+                for p in parameters]
 
     def on_set(parameters: Sequence[Parameter]) -> SetParametersResult:
         proposed = dict(values)
@@ -185,10 +261,48 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
         if changed and apply is not None:
             apply(changed)
 
+    node.add_pre_set_parameters_callback(before_set)
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(after_set)
     return values
 
 
+#: Parameters a node may be given without declaring them: rclpy's QoS overrides
+#: (``qos_overrides./topic.publisher.depth``), which apply only to endpoints created with
+#: QoS-overriding options -- the rukf_ros nodes fix their QoS, so these are accepted and ignored.
+IGNORED_PREFIXES = ('qos_overrides.',)
+
+
+def refuse_unknown(node: Node) -> List[str]:
+    """Raise :class:`ParameterError` if ``node`` was given a parameter at start-up that it has not
+    declared (a misspelling would otherwise leave the default running without a word); the message
+    names it and the closest declared one. Call it after declaring. rclpy's own parameters
+    (``use_sim_time``, ``start_type_description_service``) are declared by rclpy and so known.
+    Returns the given names that are accepted and ignored (:data:`IGNORED_PREFIXES`)."""
+    known = [name for name in node.list_parameters([], 0).names]
+    ignored, unknown = [], []
+    for name in start_up_overrides(node):
+        if node.has_parameter(name):
+            continue
+        (ignored if name.startswith(IGNORED_PREFIXES) else unknown).append(name)
+    if unknown:
+        name = sorted(unknown)[0]
+        closest = max(known, key=lambda k: difflib.SequenceMatcher(None, name.lower(), k.lower()).ratio())
+        more = f' (and {len(unknown) - 1} more: {", ".join(sorted(unknown)[1:])})' if len(unknown) > 1 else ''
+        raise ParameterError(f"unknown parameter '{name}' (closest known: '{closest}'){more}")
+    return ignored
+
+
 def _one_line(exc: BaseException) -> str:
     return ' '.join(str(exc).split()) or type(exc).__name__
+
+
+def specs_from_settings(cls) -> tuple:
+    """One :class:`ParameterSpec` per field of the configuration dataclass ``cls``, from the field's
+    default and :class:`rukf_ros.motor_estimator.settings.Setting` (a new field becomes a parameter
+    by itself; lists get the default's length)."""
+    return tuple(
+        ParameterSpec(name, default, info.description, minimum=info.minimum, maximum=info.maximum,
+                      positive=info.positive, choices=tuple(info.choices),
+                      length=len(default) if isinstance(default, list) else None, runtime=info.runtime)
+        for name, default, info in settings(cls))

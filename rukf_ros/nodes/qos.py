@@ -1,4 +1,4 @@
-"""QoS profiles of the rukf_ros graph, chosen on purpose (docs/architecture.md).
+"""QoS profiles of the rukf_ros graph, chosen on purpose (docs/ros_interface.md).
 
 Data topics (encoder, true state, torque command, estimates, reference): RELIABLE, VOLATILE,
 KEEP_LAST depth 1000. Reliable because the estimator must see every encoder sample and the lock-step
@@ -36,3 +36,14 @@ DIAGNOSTICS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
 )
+
+#: The profiles by name (the endpoint tables of the nodes refer to them so).
+PROFILES = {'DATA_QOS': DATA_QOS, 'CLOCK_QOS': CLOCK_QOS, 'DIAGNOSTICS_QOS': DIAGNOSTICS_QOS}
+
+
+def describe(profile: QoSProfile) -> str:
+    """``RELIABLE, VOLATILE, KEEP_LAST 1000``."""
+    history = profile.history.name
+    if profile.history == HistoryPolicy.KEEP_LAST:
+        history += f' {profile.depth}'
+    return f'{profile.reliability.name}, {profile.durability.name}, {history}'

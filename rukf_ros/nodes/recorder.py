@@ -32,8 +32,9 @@ from rukf_ros.bag import metadata as md
 from rukf_ros.bag.types import is_known
 from rukf_ros.bag.writer import COMPRESSIONS, BagWriter
 from rukf_ros.nodes import topics as graph_topics
-from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
-from rukf_ros.nodes.runtime import EXIT_FAILURE, SPIN_PERIOD, GraphNode, run_node
+from rukf_ros.nodes.base import RukfNode
+from rukf_ros.nodes.parameters import ParameterError, ParameterSpec
+from rukf_ros.nodes.runtime import EXIT_FAILURE, SPIN_PERIOD, run_node
 
 NODE_NAME = 'recorder'
 
@@ -91,15 +92,16 @@ def message_class(msgtype: str):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-class Recorder(GraphNode):
+class Recorder(RukfNode):
     NODE_NAME = NODE_NAME
     # rclpy 7.1's EventsExecutor fails on raw subscriptions ("null argument to internal routine"),
     # so the recorder stays on the SingleThreadedExecutor.
     EVENTS_EXECUTOR = False
+    PARAMETERS = PARAMETERS
+    # Subscribes (raw) to each topic of `topics` once it has a publisher; publishes nothing.
 
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        self.params = declare_validated(self, PARAMETERS)
+        super().__init__(**kwargs)
         p = self.params
         wanted = [t for t in p['topics'] if t] or list(graph_topics.RECORDED)
         bad = [t for t in wanted if not t.startswith('/')]
@@ -127,7 +129,10 @@ class Recorder(GraphNode):
                                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._flush_timer = self.create_timer(p['flush_interval'], self.writer.flush_if_due,
                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'recording {len(self.wanted)} topics into {self.output}')
+
+    def startup_summary(self) -> str:
+        return (f'recording {len(self.wanted)} topics ({", ".join(self.wanted)}) into {self.output}, '
+                f'{self.params["compression"]} chunks; clock: {self.clock_summary()} receive times')
 
     def _discover(self):
         for topic in self.wanted:

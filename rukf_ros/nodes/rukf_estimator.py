@@ -28,13 +28,15 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.settings import from_parameters
 from rukf_ros.nodes import diagnostics, topics
-from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
+from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr
 from rukf_ros.nodes.joint_state import BadMessage, all_finite
-from rukf_ros.nodes.parameters import ParameterSpec, declare_validated
+from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
 from rukf_ros.nodes.qos import DATA_QOS
-from rukf_ros.nodes.runtime import GraphNode, run_node
+from rukf_ros.nodes.runtime import run_node
+from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'rukf_estimator'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
@@ -45,41 +47,11 @@ DRAIN_PERIOD = 0.002
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
 LATENCY_SAMPLES = 200_000
 
-#: Parameters that go into FrictionEstimatorConfig under the same name.
-CONFIG_PARAMETERS = (
-    ParameterSpec('estimator', 'rukf', 'filter', choices=('rukf', 'ukf')),
-    ParameterSpec('horizon', 4, 'RUKF horizon h (samples in the window)', minimum=1, maximum=200),
-    ParameterSpec('J', 0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3),
-    ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the estimator\'s friction basis (rad/s): '
-                  '2.4 unbiased, 0.01 biased', positive=True, maximum=1e3),
-    ParameterSpec('dt', 1e-3, 'nominal sample time, used for the first sample (s)', positive=True,
-                  maximum=1.0),
-    ParameterSpec('max_substep', 1e-3, 'process-model integration step over long intervals (s)',
-                  positive=True, maximum=1.0),
-    ParameterSpec('counts_per_rev', 4096, 'encoder counts per revolution (sets the default '
-                  'measurement variance)', minimum=1, maximum=1 << 30),
-    ParameterSpec('measurement_variance', 0.0, 'angle measurement variance (rad^2); 0 = the '
-                  'encoder quantisation variance', minimum=0.0, maximum=1e3, runtime=True),
-    ParameterSpec('angle_noise_density', 1e-8, 'process noise spectral density of the angle '
-                  '(rad^2/s)', minimum=0.0, maximum=1e6, runtime=True),
-    ParameterSpec('velocity_noise_density', 1e-2, 'process noise spectral density of the velocity '
-                  '((rad/s)^2/s)', minimum=0.0, maximum=1e6, runtime=True),
-    ParameterSpec('alpha_noise_density', [1e-4, 1e-4, 1e-6], 'process noise spectral densities '
-                  'of alpha0, alpha1, alpha2', minimum=0.0, maximum=1e6, length=3, runtime=True),
-    ParameterSpec('initial_theta', 0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6),
-    ParameterSpec('initial_omega', 0.0, 'initial velocity estimate (rad/s)', minimum=-1e4,
-                  maximum=1e4),
-    ParameterSpec('initial_alpha', [0.15, 0.1, 0.01], 'initial friction parameter estimate',
-                  minimum=-1e3, maximum=1e3, length=3),
-    ParameterSpec('initial_std', [0.01, 0.1, 0.3, 0.2, 0.02], 'initial std of [theta, omega, '
-                  'alpha0, alpha1, alpha2]', positive=True, maximum=1e6, length=5),
-    ParameterSpec('sigma_alpha', 1.0, 'sigma-point spread alpha (Merwe)', positive=True,
-                  maximum=10.0),
-    ParameterSpec('sigma_beta', 2.0, 'sigma-point beta (Merwe)', minimum=0.0, maximum=10.0),
-    ParameterSpec('sigma_kappa', 0.0, 'sigma-point kappa (Merwe)', minimum=-100.0, maximum=100.0),
-)
-NOISE_PARAMETERS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density',
-                    'alpha_noise_density')
+#: One parameter per FrictionEstimatorConfig field, generated from the field (default, range,
+#: description: rukf_ros.motor_estimator.settings), under the same name.
+CONFIG_PARAMETERS = specs_from_settings(FrictionEstimatorConfig)
+#: Settings that may change while running (a new filter continues from the current estimate).
+NOISE_PARAMETERS = tuple(spec.name for spec in CONFIG_PARAMETERS if spec.runtime)
 
 NODE_PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name expected in the encoder/torque messages'),
@@ -93,17 +65,30 @@ NODE_PARAMETERS = (
                   minimum=0.0, maximum=10.0, runtime=True),
     ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; longer resets',
                   positive=True, maximum=1e6, runtime=True),
-    ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
-                  maximum=60.0, runtime=True),
+    diagnostics.PERIOD_PARAMETER,
+)
+PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
+
+PUBLISHES = (
+    Endpoint(topics.FRICTION_PARAMETERS, JOINT_STATE, 'DATA_QOS',
+             'names alpha0..2, alpha0_std..alpha2_std; values in position'),
+    Endpoint(topics.STATE_ESTIMATE, JOINT_STATE, 'DATA_QOS',
+             'names [<joint>, <joint>_std]: position theta, velocity omega, effort friction torque '
+             '(with their stds)'),
+    Endpoint(topics.SMOOTHED_WINDOW, JOINT_STATE, 'DATA_QOS',
+             'the fixed-lag smoothed window, oldest first, names <joint>@-<lag>: position theta, '
+             'velocity omega', when='publish_window true and estimator rukf'),
+)
+SUBSCRIBES = (
+    Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
+             'effort: the commanded torque, paired with the next encoder sample'),
+    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the encoder angle (rad)'),
 )
 
 
 def estimator_config(values) -> FrictionEstimatorConfig:
     """The core configuration from the node's parameter values (ValueError names the field)."""
-    mapping = {spec.name: values[spec.name] for spec in CONFIG_PARAMETERS}
-    if mapping['measurement_variance'] == 0.0:
-        mapping['measurement_variance'] = None
-    return FrictionEstimatorConfig.from_mapping(mapping)
+    return from_parameters(FrictionEstimatorConfig, values)
 
 
 def _check_config(values) -> Optional[str]:
@@ -114,15 +99,16 @@ def _check_config(values) -> Optional[str]:
     return None
 
 
-class EstimatorNode(GraphNode):
+class EstimatorNode(RukfNode):
     NODE_NAME = NODE_NAME
     EVENTS_EXECUTOR = True
+    PARAMETERS = PARAMETERS
+    PUBLISHES = PUBLISHES
+    SUBSCRIBES = SUBSCRIBES
+    cross_check = staticmethod(_check_config)
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
-        super().__init__(NODE_NAME, context=context, parameter_overrides=parameter_overrides,
-                         cli_args=cli_args)
-        self.params = declare_validated(self, CONFIG_PARAMETERS + NODE_PARAMETERS,
-                                        cross_check=_check_config, apply=self._apply)
+        super().__init__(context=context, parameter_overrides=parameter_overrides, cli_args=cli_args)
         self.joint = self.params['joint_name']
         self.config = estimator_config(self.params)
         self.estimator = FrictionEstimator(self.config)
@@ -160,20 +146,33 @@ class EstimatorNode(GraphNode):
         self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
-        self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
-        self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
-                                                self._count_diagnostics)
+        self.window_pub = None   # advertised only while publish_window is on (and RUKF)
+        self._advertise_window()
         # Runs only while a sample waits for its torque command.
         self.drain_timer = self.create_timer(DRAIN_PERIOD, self._on_drain_timer, autostart=False,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # -- parameters ---------------------------------------------------------------------------
-    def _apply(self, changed: Dict[str, object]) -> None:
-        if 'diagnostics_period' in changed:
-            self.diagnostics.set_period(changed['diagnostics_period'])
+    def apply_parameters(self, changed: Dict[str, object]) -> None:
+        if 'publish_window' in changed:
+            self._advertise_window()
         noise = {k: v for k, v in changed.items() if k in NOISE_PARAMETERS}
         if noise:
             self._reconfigure_noise()
+
+    def _advertise_window(self) -> None:
+        wanted = self.params['publish_window'] and self.config.estimator == 'rukf'
+        if wanted and self.window_pub is None:
+            self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
+        elif not wanted and self.window_pub is not None:
+            self.destroy_publisher(self.window_pub)
+            self.window_pub = None
+
+    def startup_summary(self) -> str:
+        c = self.config
+        filter_text = f'rukf, horizon {c.horizon}' if c.estimator == 'rukf' else c.estimator
+        return (f'{filter_text}, joint {self.joint!r}; {self._topic_summary()}; '
+                f'clock: {self.clock_summary()}')
 
     def _reconfigure_noise(self) -> None:
         """New noise levels without a restart: the filter continues from its current estimate.
@@ -332,9 +331,6 @@ class EstimatorNode(GraphNode):
         self.counters.published[topics.SMOOTHED_WINDOW] += 1
 
     # -- reporting ----------------------------------------------------------------------------
-    def _count_diagnostics(self) -> None:
-        self.counters.published[topics.DIAGNOSTICS] += 1
-
     def _report(self):
         now = time.monotonic()
         mark_time, mark_count = self.rate_mark

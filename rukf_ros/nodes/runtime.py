@@ -1,14 +1,18 @@
 """What every rukf_ros node process shares: the node base class and the ``main`` around it.
 
-:func:`run_node` initialises rclpy on a context of its own, builds the node (an invalid parameter
-ends the process with exit code 2 and one line on stderr naming it), spins until SIGINT/SIGTERM (or
-until the node says it is done), then prints the node's ``RUKF_STATS`` line and shuts down cleanly
-with exit code 0. Signals are handled here rather than by rclpy's handler so that the node is
+:func:`run_node` initialises rclpy on a context of its own, builds the node, logs its start-up
+line, spins until SIGINT/SIGTERM (or until the node says it is done), then prints the node's
+``RUKF_STATS`` line and shuts down cleanly with exit code 0. Bad arguments end the process with exit
+code 2 and one line on stderr naming what was wrong: an invalid or unknown parameter, and anything
+rcl cannot parse (a missing or malformed ``--params-file``, ``-p horizon:=[1,``, a mixed-type array).
+Signals are handled here rather than by rclpy's handler so that the node is
 still alive to report its statistics.
 """
 import os
+import re
 import signal
 import sys
+import tempfile
 import threading
 from typing import Callable, List, Optional, Sequence
 
@@ -81,13 +85,56 @@ def make_executor(context, events: bool = True) -> Executor:
     return EventsExecutor(context=context)
 
 
+class ArgumentError(ValueError):
+    """Command-line arguments rcl could not parse; the message is one line."""
+
+
+def _rcl_reason(exc: BaseException) -> str:
+    """rcl's error text on one line, without its source locations (``, at /.../parse.c:935``)."""
+    text = ' '.join(str(exc).split())
+    text = re.sub(r',? at \S+:\d+', '', text)
+    return re.sub(r'^failed to initialize rcl: ', '', text).rstrip('. ')
+
+
+def init_context(argv: Sequence[str], context) -> None:
+    """``rclpy.init`` on ``context``; arguments rcl cannot parse raise :class:`ArgumentError`.
+
+    rcl logs its own "Failed to parse global arguments" to stderr before failing; stderr (the file
+    descriptor, as rcl writes it) is held back during the call and passed on only if it succeeds,
+    so a failure is one line.
+    """
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        failure = None
+        try:
+            rclpy.init(args=list(argv), context=context, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:   # rclpy's RCLError
+            failure = exc
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        if failure is not None:
+            raise ArgumentError(f'invalid arguments: {_rcl_reason(failure)}') from None
+        held.seek(0)
+        output = held.read()
+        if output:
+            os.write(2, output)
+
+
 def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]] = None) -> int:
     """Run one node process; returns its exit code."""
     argv: List[str] = list(sys.argv if args is None else args)
+    name = getattr(node_class, 'NODE_NAME', node_class.__name__)
     # Small matrices at 1 kHz: BLAS worker threads only add wake-up latency (see blas_threads).
     limit_blas_threads(1)
     context = rclpy.Context()
-    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        init_context(argv, context)
+    except ArgumentError as exc:
+        print(f'{name}: {exc}', file=sys.stderr, flush=True)
+        return EXIT_BAD_PARAMETER
     stop = threading.Event()
 
     def request_stop(signum, frame):
@@ -100,9 +147,11 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
         try:
             node = node_class(context=context)
         except ParameterError as exc:
-            print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}',
-                  file=sys.stderr, flush=True)
+            print(f'{name}: {exc}', file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
+        summary = getattr(node, 'startup_summary', None)
+        if summary is not None:
+            node.get_logger().info(summary())
         executor = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
         executor.add_node(node)
         profile_dir = os.environ.get('RUKF_PROFILE')

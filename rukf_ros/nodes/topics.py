@@ -1,4 +1,10 @@
-"""Default topic names of the rukf_ros graph (docs/architecture.md); remap them with ``-r``."""
+"""Default topic names of the rukf_ros graph (docs/ros_interface.md); remap them with ``-r``.
+
+Each node class lists the endpoints it creates as :class:`Endpoint` rows (``PUBLISHES``,
+``SUBSCRIBES``); docs/ros_interface.md is generated from them and a test compares them with the
+publishers and subscriptions of the running nodes.
+"""
+from dataclasses import dataclass
 
 ENCODER = '/motor/encoder'
 TRUE_STATE = '/motor/true_state'
@@ -13,3 +19,23 @@ CLOCK = '/clock'
 #: What a recording of the closed loop holds by default.
 RECORDED = (ENCODER, TRUE_STATE, TORQUE_COMMAND, STATE_ESTIMATE, FRICTION_PARAMETERS, REFERENCE,
             DIAGNOSTICS, CLOCK)
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A topic a node publishes or subscribes: name, message type, QoS (a profile name of
+    :mod:`rukf_ros.nodes.qos`), when it exists (empty: always) and what it carries."""
+
+    topic: str
+    type: str
+    qos: str
+    content: str
+    when: str = ''
+
+
+DIAGNOSTICS_ENDPOINT = Endpoint(DIAGNOSTICS, DIAGNOSTIC_ARRAY, 'DIAGNOSTICS_QOS',
+                                'one DiagnosticStatus "rukf_ros: <node>" every diagnostics_period')
