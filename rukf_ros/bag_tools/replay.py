@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.settings import read_none
 
 from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag.errors import BagError
@@ -161,9 +162,7 @@ def load_estimator_config(path=None, **overrides) -> FrictionEstimatorConfig:
         if not isinstance(document, dict):
             raise BagError(path, 'expected a mapping of estimator settings')
         known = set(FrictionEstimatorConfig.__dataclass_fields__)
-        mapping = {k: v for k, v in document.items() if k in known}
-        if mapping.get('measurement_variance') == 0.0:
-            mapping['measurement_variance'] = None
+        mapping = read_none(FrictionEstimatorConfig, {k: v for k, v in document.items() if k in known})
     mapping.update({k: v for k, v in overrides.items() if v is not None})
     try:
         return FrictionEstimatorConfig.from_mapping(mapping)

@@ -68,19 +68,27 @@ def settings(cls) -> Iterator[Tuple[str, Any, Setting]]:
         yield field.name, default, info
 
 
+def read_none(cls, values: Mapping[str, Any]) -> Dict[str, Any]:
+    """``values`` (a mapping of written settings) with each field's ``none_as`` value as ``None``;
+    other keys and values unchanged."""
+    out = dict(values)
+    for field in dataclasses.fields(cls):
+        info = field.metadata.get(METADATA_KEY)
+        if (field.name in out and isinstance(info, Setting) and info.none_as is not None
+                and out[field.name] == info.none_as):
+            out[field.name] = None
+    return out
+
+
 def from_parameters(cls, values: Mapping[str, Any]):
     """The dataclass ``cls`` from written values (every field by name; extra keys ignored): the
-    ``none_as`` value of a field becomes ``None``, lists become tuples. Validation (``ValueError``
-    naming the field) is the dataclass's."""
+    ``none_as`` value of a field becomes ``None`` (:func:`read_none`), lists become tuples.
+    Validation (``ValueError`` naming the field) is the dataclass's."""
+    values = read_none(cls, values)
     fields: Dict[str, Any] = {}
     for field in dataclasses.fields(cls):
         value = values[field.name]
-        info = field.metadata.get(METADATA_KEY)
-        if isinstance(info, Setting) and info.none_as is not None and value == info.none_as:
-            value = None
-        elif isinstance(value, list):
-            value = tuple(value)
-        fields[field.name] = value
+        fields[field.name] = tuple(value) if isinstance(value, list) else value
     return cls(**fields)
 
 

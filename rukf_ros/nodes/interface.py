@@ -61,7 +61,8 @@ config/ hold every parameter with its default. Topic names are the defaults; rem
   malformed `--params-file`, or a `-p` value rcl cannot parse ends the node with one line on stderr
   and exit code 2. rclpy's own parameters (`use_sim_time`, `start_type_description_service`) are
   accepted; `{"*, ".join(IGNORED_PREFIXES)}*` is accepted and ignored with a warning (the nodes
-  fix their QoS, below).
+  fix their QoS, below). So a parameter file whose `/**:` section applies to every node
+  may give each node only parameters it has.
 * **Read-only** parameters are fixed at start-up; the others (marked *runtime*) can be changed with
   `ros2 param set`, which refuses an invalid value with a reason naming the parameter.
 * **Ranges are inclusive**, as ROS's `FloatingPointRange` is. A strictly positive float ("> 0") has
@@ -69,8 +70,8 @@ config/ hold every parameter with its default. Topic names are the defaults; rem
   {POSITIVE_FLOOR!r}" is exactly "greater than 0"; the descriptor's constraint text says `> 0`. A
   missing end is `-inf`/`inf`.
 * **An integer is accepted where a float is meant** (`-p J:=1`, `-p alpha:=[1,0,0]`,
-  `ros2 param set /motor_sim J 1`): it is converted before rclpy checks the type, and the parameter
-  stays a double.
+  `ros2 param set /motor_sim max_torque 20`): it is converted before rclpy checks the type, and the
+  parameter stays a double.
 * **Empty lists** are string arrays holding `[]`, so `ros2 param get/dump` show them; every node's
   `ros2 param dump` loads back with `--params-file` and gives the same dump.
 * **Start-up line**: each node logs one INFO line saying what it runs, on which topics and clock.
