@@ -130,7 +130,8 @@ def test_config_file_matches_the_declared_parameters(module, specs):
     values = data[module]['ros__parameters']
     values.pop('use_sim_time', None)
     declared = {spec.name: spec.default for spec in specs}
-    assert set(values) == set(declared)
+    missing, extra = sorted(set(declared) - set(values)), sorted(set(values) - set(declared))
+    assert not missing and not extra, f'config/{module}.yaml lacks {missing}, has extra {extra}'
     for name, default in declared.items():
         assert values[name] == default, name
         assert type(values[name]) is type(default), f'{name}: YAML type differs from the declaration'
