@@ -4,6 +4,6 @@ One module per node -- ``motor_sim``, ``rukf_estimator``, ``controller``, ``reco
 they share: ``base`` (the node prologue: parameters from one table, unknown ones refused,
 ``/diagnostics``, the start-up line), ``runtime`` (process ``main``, signals, stats line on exit),
 ``parameters`` (declared, described, validated parameters), ``qos``, ``topics`` (names and the
-endpoint rows), ``interface`` (docs/ros_interface.md from the tables), ``joint_state``/``cdr``
-(message reading with input checks), ``diagnostics``, ``stats``.
+endpoint rows), ``interface`` (docs/ros_interface.md from the tables), ``joint_state`` (message reading
+with input checks), ``diagnostics``, ``stats``.
 """
