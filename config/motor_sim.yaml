@@ -1,5 +1,6 @@
 # motor_sim: the simulated motor (the project's motor numbers, docs/algorithms.md), its encoder and the clock.
 # `ros2 run rukf_ros motor_sim --ros-args --params-file config/motor_sim.yaml`
+# Every parameter, its range and meaning: docs/ros_interface.md.
 motor_sim:
   ros__parameters:
     joint_name: motor_joint

@@ -13,7 +13,8 @@ from typing import List
 
 from rclpy.time import Time
 
-from rukf_ros.nodes.cdr import JointStateWriter, decode_joint_state
+from rukf_ros.cdr import JointStateWriter
+from rukf_ros.nodes.joint_state import decode_joint_state
 
 ESTIMATE_WRITER = JointStateWriter(['motor_joint', 'motor_joint_std'], (2, 2, 2))
 FRICTION_WRITER = JointStateWriter(['alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std',

@@ -10,9 +10,10 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from rukf_ros.bag import metadata as md
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.synthetic import write_run
-from rukf_ros.bag.types import deserialize, type_hash
+from rukf_ros.bag.types import JOINT_STATE, deserialize, type_hash, typestore
 from rukf_ros.bag.writer import BagWriter
 
 def test_type_hashes_equal_what_live_jazzy_endpoints_advertise():
