@@ -33,6 +33,7 @@ setup(
             'rukf_estimator = rukf_ros.nodes.rukf_estimator:main',
             'controller = rukf_ros.nodes.controller:main',
             'recorder = rukf_ros.nodes.recorder:main',
+            'estimation_container = rukf_ros.nodes.container:main',
             # Tools
             'rukf-closed-loop = rukf_ros.runner.closed_loop:main',
             'rukf-experiment = rukf_ros.experiment.cli:main',

@@ -125,8 +125,22 @@ def init_context(argv: Sequence[str], context) -> None:
 
 def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]] = None) -> int:
     """Run one node process; returns its exit code."""
+    return run_nodes([node_class], args)
+
+
+def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[Sequence[str]] = None,
+              own_thread: Sequence[Callable[..., GraphNode]] = ()) -> int:
+    """Run several nodes in one process (composition): one context, and one executor for all of them, so
+    their messages to each other stay inside the process; returns the worst exit code.
+
+    ``own_thread``: node classes that keep their own spin loop (the recorder's batch taking sleeps
+    between takes, which would stall the others) and run it in a thread of their own, on the same context.
+    Each node reads its own section of a ``--params-file`` and ``-p <node>:<name>:=<value>`` arguments.
+    Each prints its own ``RUKF_STATS`` line on shutdown.
+    """
     argv: List[str] = list(sys.argv if args is None else args)
-    name = getattr(node_class, 'NODE_NAME', node_class.__name__)
+    classes = list(node_classes) + list(own_thread)
+    name = '+'.join(getattr(c, 'NODE_NAME', c.__name__) for c in classes)
     # Small matrices at 1 kHz: BLAS worker threads only add wake-up latency (see blas_threads).
     limit_blas_threads(1)
     context = rclpy.Context()
@@ -141,20 +155,57 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
         stop.set()
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    executor = None
+    nodes: List[GraphNode] = []
+    executors: List[Executor] = []
+    threads: List[threading.Thread] = []
     try:
-        try:
-            node = node_class(context=context)
-        except ParameterError as exc:
-            print(f'{name}: {exc}', file=sys.stderr, flush=True)
-            return EXIT_BAD_PARAMETER
-        summary = getattr(node, 'startup_summary', None)
-        if summary is not None:
-            node.get_logger().info(summary())
-        executor = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
-        executor.add_node(node)
-        profile_dir = os.environ.get('RUKF_PROFILE')
+        for node_class in classes:
+            try:
+                nodes.append(node_class(context=context))
+            except ParameterError as exc:
+                print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}', file=sys.stderr,
+                      flush=True)
+                return EXIT_BAD_PARAMETER
+        for node in nodes:
+            summary = getattr(node, 'startup_summary', None)
+            if summary is not None:
+                node.get_logger().info(summary())
+        shared, separate = nodes[:len(node_classes)], nodes[len(node_classes):]
+        executor = make_executor(context, events=all(getattr(n, 'EVENTS_EXECUTOR', False) for n in shared))
+        executors.append(executor)
+        for node in shared:
+            executor.add_node(node)
+        for node in separate:
+            own = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
+            own.add_node(node)
+            executors.append(own)
+            threads.append(threading.Thread(target=node.run, args=(own, stop), name=node.get_name(), daemon=True))
+            threads[-1].start()
+        _spin(shared, executor, stop)
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=10.0)
+        return max(node.exit_code for node in nodes)
+    finally:
+        stop.set()
+        for node in nodes:
+            flush_publishers(node, FLUSH_TIMEOUT)
+            print(format_stats_line(node.stats()), flush=True)
+        for executor in executors:
+            executor.shutdown(timeout_sec=1.0)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
+    """One node: its own ``run`` (motor_sim drives its sample loop there); several: spin them together until a
+    signal, or until one of them is done."""
+    profile_dir = os.environ.get('RUKF_PROFILE')
+    if len(nodes) == 1:
+        node = nodes[0]
         if profile_dir:   # where the time goes, per node process (benchmarks/ros_pipeline.py)
             import cProfile
             import time
@@ -165,15 +216,6 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
             profile.dump_stats(os.path.join(profile_dir, f'{node.get_name()}.prof'))
         else:
             node.run(executor, stop)
-        return node.exit_code
-    finally:
-        if node is not None:
-            flush_publishers(node, FLUSH_TIMEOUT)
-            print(format_stats_line(node.stats()), flush=True)
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        return
+    while not stop.is_set() and not any(node.done for node in nodes) and nodes[0].context.ok():
+        executor.spin_once(timeout_sec=SPIN_PERIOD)

@@ -46,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='folder with motor_sim.yaml, rukf_estimator.yaml, controller.yaml')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override a node parameter (repeatable), e.g. controller.kp=50.0')
+    parser.add_argument('--compose', action='store_true',
+                        help='run rukf_estimator, controller (and recorder) as nodes of one process '
+                             '(estimation_container): one executor, messages between them stay in the process')
     parser.add_argument('--prefix', action='append', default=[], metavar='NODE=COMMAND',
                         help='start NODE through COMMAND (repeatable), e.g. motor_sim="taskset -c 1" or '
                              'motor_sim="ip netns exec host_a"')

@@ -24,6 +24,8 @@ from rukf_ros.runner.processes import NodeProcess, child_environment, node_comma
 from rukf_ros.runner.summary import summarise
 
 NODES = ('rukf_estimator', 'controller', 'motor_sim')
+#: The process that holds estimator, controller (and recorder) with --compose (rukf_ros.nodes.container).
+CONTAINER = 'estimation_container'
 LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
 
 
@@ -62,9 +64,9 @@ def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
     for item in items:
         node, sep, command = item.partition('=')
         words = shlex.split(command) if sep else []
-        if node not in NODES + ('recorder',) or not words:
+        if node not in NODES + ('recorder', CONTAINER) or not words:
             raise SystemExit(f'rukf-closed-loop: --prefix expects <node>=<command> with node one of '
-                             f'{", ".join(NODES + ("recorder",))} and a command, got {item!r}')
+                             f'{", ".join(NODES + ("recorder", CONTAINER))} and a command, got {item!r}')
         prefixes[node] = words
     return prefixes
 
@@ -171,6 +173,13 @@ def run(args) -> dict:
     def command(name: str, params_files) -> List[str]:
         return prefixes.get(name, []) + node_command(name, params(name, graph[name]), params_files=params_files)
 
+    def container_command(members, params_files) -> List[str]:
+        # One process, each node's parameters addressed to it (-p <node>:<name>:=<value>).
+        targeted = {f'{name}:{key}': value for name in members for key, value in params(name, graph[name]).items()}
+        return prefixes.get(CONTAINER, []) + node_command(
+            'container', targeted, params_files=params_files,
+            program_args=['--record'] if 'recorder' in members else [])
+
     def params(name: str, extra: Dict[str, object]):
         merged = dict(extra)
         merged.update({k: _Raw(as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
@@ -185,12 +194,19 @@ def run(args) -> dict:
     interrupted = threading.Event()
     previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
                                                                            signal.SIGTERM)}
+    compose = getattr(args, 'compose', False)
+    expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
     try:
-        if record:
-            recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
-            processes['recorder'] = NodeProcess('recorder', command('recorder', recorder_config), logs, env)
-        for name in ('rukf_estimator', 'controller'):
-            processes[name] = NodeProcess(name, command(name, [configs / f'{name}.yaml']), logs, env)
+        recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
+        if compose:
+            members = ['rukf_estimator', 'controller'] + (['recorder'] if record else [])
+            files = [configs / 'rukf_estimator.yaml', configs / 'controller.yaml'] + (recorder_config if record else [])
+            processes[CONTAINER] = NodeProcess(CONTAINER, container_command(members, files), logs, env)
+        else:
+            if record:
+                processes['recorder'] = NodeProcess('recorder', command('recorder', recorder_config), logs, env)
+            for name in ('rukf_estimator', 'controller'):
+                processes[name] = NodeProcess(name, command(name, [configs / f'{name}.yaml']), logs, env)
         deadline = time.monotonic() + args.startup_timeout
         while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
             if any(not p.running() for p in processes.values()) or interrupted.is_set():
@@ -219,7 +235,7 @@ def run(args) -> dict:
             time.sleep(0.1)
         exit_codes = {'motor_sim': sim.stop()}
         time.sleep(args.drain)
-        for name in ('rukf_estimator', 'controller', 'recorder'):
+        for name in ('rukf_estimator', 'controller', CONTAINER, 'recorder'):
             if name in processes:
                 exit_codes[name] = processes[name].stop()
     finally:
@@ -235,7 +251,9 @@ def run(args) -> dict:
             tail = processes[name].stderr_text().strip().splitlines()[-3:]
             print(f'rukf-closed-loop: {name} exited with {code}:', flush=True)
             print('\n'.join(f'  {line}' for line in tail), flush=True)
-    stats = {name: p.stats for name, p in processes.items()}
+    stats = {name: None for name in expected_nodes}
+    for process in processes.values():
+        stats.update(process.stats_by_node)
     summary = summarise(stats, monitor.summary(), exit_codes, wall, output, bag_dir if record else None)
     summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
     summary['interrupted'] = interrupted.is_set()

@@ -29,10 +29,10 @@ def ros_value(value) -> str:
 
 
 def node_command(module: str, params: Mapping[str, object] = (), params_files: Sequence[str] = (),
-                 ros_args: Sequence[str] = ()) -> List[str]:
-    """argv starting ``rukf_ros.nodes.<module>:main`` with ROS arguments."""
+                 ros_args: Sequence[str] = (), program_args: Sequence[str] = ()) -> List[str]:
+    """argv starting ``rukf_ros.nodes.<module>:main`` with ``program_args`` and then ROS arguments."""
     code = f'import sys; from rukf_ros.nodes.{module} import main; sys.exit(main())'
-    argv = [sys.executable, '-c', code, '--ros-args']
+    argv = [sys.executable, '-c', code, *program_args, '--ros-args']
     for path in params_files:
         argv += ['--params-file', str(path)]
     for name, value in dict(params).items():
@@ -51,7 +51,8 @@ class NodeProcess:
         self.argv = list(argv)
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.stats: Optional[dict] = None
+        self.stats: Optional[dict] = None                 # the last RUKF_STATS line
+        self.stats_by_node: Dict[str, dict] = {}         # every node's (a container prints several)
         self.lines: List[str] = []
         self.cpu_seconds: Optional[float] = None   # user + system, known once it has exited
         self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
@@ -68,6 +69,7 @@ class NodeProcess:
                 stats = parse_stats_line(line)
                 if stats is not None:
                     self.stats = stats
+                    self.stats_by_node[str(stats.get('node', self.name))] = stats
                 self.lines.append(line)
                 out.write(line)
                 out.flush()

@@ -1,0 +1,63 @@
+"""Composition: rukf_estimator, controller and recorder as nodes of one process (estimation_container, one
+context, one executor for estimator and controller), started by ``rukf-closed-loop --compose``.
+
+Lock-step is deterministic, so the composed graph must give the same estimates and commands, byte for byte,
+as the graph of separate processes; nothing may be lost, and every node still reports its statistics."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from rukf_ros.nodes import topics
+
+RUNNER = 'import sys; from rukf_ros.runner.closed_loop import main; sys.exit(main())'
+SECONDS = 3.0
+
+
+def _run(output: Path, *extra) -> dict:
+    done = subprocess.run([sys.executable, '-c', RUNNER, '--output', str(output), '--quiet',
+                           '--duration', str(SECONDS), *extra], capture_output=True, text=True, timeout=600)
+    assert (output / 'summary.json').is_file(), done.stdout + done.stderr
+    return json.loads((output / 'summary.json').read_text())
+
+
+def _payloads(bag: Path, topic: str):
+    found = []
+    for path in sorted(bag.glob('*.mcap')):
+        with open(path, 'rb') as stream:
+            found += [bytes(m.data) for _, _, m in make_reader(stream).iter_messages(topics=[topic])]
+    return found
+
+
+def test_composed_graph_equals_separate_processes_bit_for_bit(tmp_path):
+    composed = _run(tmp_path / 'composed', '--compose')
+    separate = _run(tmp_path / 'separate')
+    for summary in (composed, separate):
+        assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
+        assert summary['lost_total'] == 0 and not summary['missing_stats'], summary
+    assert set(composed['exit_codes']) == {'motor_sim', 'estimation_container'}
+    assert set(composed['cpu_seconds']) == {'motor_sim', 'estimation_container'}
+    for topic in (topics.STATE_ESTIMATE, topics.FRICTION_PARAMETERS, topics.TORQUE_COMMAND):
+        one, two = _payloads(Path(composed['recording']), topic), _payloads(Path(separate['recording']), topic)
+        assert len(one) == len(two) >= SECONDS * 1000 - 1, topic
+        assert one == two, topic
+
+
+def test_container_refuses_a_bad_parameter_in_one_line(tmp_path):
+    done = subprocess.run([sys.executable, '-c', 'import sys; from rukf_ros.nodes.container import main; '
+                           'sys.exit(main())', '--ros-args', '-p', 'rukf_estimator:horizon:=0'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and 'horizon' in lines[0], done.stderr
+
+
+@pytest.mark.parametrize('item', ['estimation_container=', 'planner=nice'])
+def test_prefix_names_the_container_too(item):
+    from rukf_ros.runner.orchestration import parse_prefixes
+    assert parse_prefixes(['estimation_container=nice -n 1']) == {'estimation_container': ['nice', '-n', '1']}
+    with pytest.raises(SystemExit):
+        parse_prefixes([item])
