@@ -160,6 +160,8 @@ class MotorSimNode(RukfNode):
         self.sample = -1                # index of the last sample published
         self.sample_stamp_ns = None
         self.late_commands = 0
+        self.command_latencies: List[float] = []   # wall s from publishing a sample to its command (paced)
+        self._latency_stamp_ns = None
         self.clamped_commands = 0
         self.overruns = 0
         self.pacing_changed = threading.Event()
@@ -185,6 +187,10 @@ class MotorSimNode(RukfNode):
             self.clamped_commands += 1
             effort = math.copysign(limit, effort)
         self.torque, self.torque_stamp_ns = effort, stamp
+        if stamp == self.sample_stamp_ns and stamp != self._latency_stamp_ns and self.wall_last_sample is not None:
+            # The first command answering the newest sample: the graph's encoder -> command latency.
+            self._latency_stamp_ns = stamp
+            self.command_latencies.append(time.monotonic() - self.wall_last_sample)
 
     def _publish_sample(self, k: int, stamp_ns: int) -> None:
         theta, omega = float(self.plant.theta), float(self.plant.omega)
@@ -352,11 +358,22 @@ class MotorSimNode(RukfNode):
             return 0.0
         return (self.wall_finished or time.monotonic()) - self.wall_started
 
+    def command_latency(self) -> dict:
+        """p50/p99/max (s) of publishing a sample -> receiving its command, when paced; {} in lock-step
+        (each sample waits for its command there: the figure would measure the graph's speed, not a delay)."""
+        if self.params['real_time_factor'] <= 0 or not self.command_latencies:
+            return {}
+        values = np.asarray(self.command_latencies)
+        p50, p99 = np.percentile(values, [50, 99])
+        return {'p50': float(p50), 'p99': float(p99), 'max': float(values.max()), 'count': int(values.size)}
+
     def stats(self) -> dict:
         wall = self._wall_running()
         samples = self.sample + 1
         return self.counters.as_dict(
             self.get_name(), samples=samples, late_commands=self.late_commands,
+            commands_due=max(0, samples - 1), lock_step=self.params['real_time_factor'] <= 0,
+            command_latency=self.command_latency(),
             clamped_commands=self.clamped_commands,
             overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
             truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),

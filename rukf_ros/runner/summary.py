@@ -51,6 +51,10 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'real_time_factor_achieved': (sim.get('sim_time') or 0.0) / sim['wall_time']
         if sim.get('wall_time') else None,
         'late_commands': sim.get('late_commands'),
+        'late_fraction': (sim['late_commands'] / sim['commands_due']) if sim.get('commands_due') else None,
+        'commands_due': sim.get('commands_due'),
+        'lock_step': sim.get('lock_step'),
+        'command_latency': sim.get('command_latency') or {},
         'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
@@ -80,11 +84,17 @@ def print_summary(s: dict, out=None) -> None:
     rtf = s['real_time_factor_achieved']
     p(f'\nsimulated {s["duration_sim"] or 0:.3f} s in {s["wall_time"]:.1f} s wall'
       + (f' (real-time factor {rtf:.2f})' if rtf else ''))
-    latency = s.get('estimator_latency') or {}
-    if latency:
-        p(f'estimator latency (encoder stamp -> estimate published, node clock): '
-          f'p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
-          f'max {latency["max"] * 1e3:.3f} ms')
+    if s.get('lock_step'):
+        p('latency: not applicable in lock-step (every sample waits for its command; stamps are simulated time)')
+    else:
+        for label, latency in (('estimator latency (encoder stamp -> estimate published, node clock)',
+                                s.get('estimator_latency') or {}),
+                               ('encoder -> command latency (motor_sim, wall clock)', s.get('command_latency') or {})):
+            if latency:
+                p(f'{label}: p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
+                  f'max {latency["max"] * 1e3:.3f} ms')
+        if s.get('late_fraction') is not None:
+            p(f'late torque commands: {s["late_commands"]} of {s["commands_due"]} ({s["late_fraction"] * 100:.2f} %)')
     p(f'tracking RMS (theta - theta_r): {s["tracking_rms"]:.5f} rad   max {s["tracking_max"]:.5f} rad')
     if s['alpha_final']:
         std = s['alpha_final_std'] or [math.nan] * 3

@@ -1,0 +1,39 @@
+"""The closed-loop summary's timing lines: late-command fraction and latency percentiles for paced runs; in
+lock-step 'not applicable' instead of latencies of 0.000 ms (there every sample waits for its command)."""
+import io
+import math
+
+from rukf_ros.runner.summary import print_summary, summarise
+
+
+def _stats(lock_step: bool):
+    sim = {'node': 'motor_sim', 'published': {}, 'received': {}, 'dropped': {}, 'samples': 1001,
+           'commands_due': 1000, 'late_commands': 25, 'lock_step': lock_step, 'wall_time': 1.0, 'sim_time': 1.0,
+           'command_latency': {} if lock_step else {'p50': 4e-4, 'p99': 9e-4, 'max': 2e-3, 'count': 975},
+           'truth': {'alpha': [0.3, 0.2, 0.02]}}
+    estimator = {'node': 'rukf_estimator', 'published': {}, 'received': {}, 'dropped': {},
+                 'latency': {'p50': 0.0, 'p99': 0.0, 'max': 0.0, 'count': 1000} if lock_step else
+                 {'p50': 3e-4, 'p99': 8e-4, 'max': 1e-3, 'count': 1000}}
+    return {'motor_sim': sim, 'rukf_estimator': estimator}
+
+
+def _printed(lock_step: bool) -> str:
+    monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 1000, 'received': {}}
+    summary = summarise(_stats(lock_step), monitor, {'motor_sim': 0}, 1.0, '/tmp/out', None)
+    out = io.StringIO()
+    print_summary(summary, out)
+    return out.getvalue(), summary
+
+
+def test_paced_run_reports_late_fraction_and_both_latencies():
+    text, summary = _printed(lock_step=False)
+    assert math.isclose(summary['late_fraction'], 0.025)
+    assert 'late torque commands: 25 of 1000 (2.50 %)' in text
+    assert 'encoder -> command latency (motor_sim, wall clock): p50 0.400 ms, p99 0.900 ms, max 2.000 ms' in text
+    assert 'estimator latency' in text and 'not applicable' not in text
+
+
+def test_lock_step_says_latency_is_not_applicable():
+    text, _ = _printed(lock_step=True)
+    assert 'latency: not applicable in lock-step' in text
+    assert '0.000 ms' not in text
