@@ -321,3 +321,173 @@ def test_two_surfaces_sliding_on_each_and_on_their_corner_match_event_driven_ref
     order = np.polyfit(np.log(steps), np.log(rms), 1)[0]
     assert 0.8 < order < 1.6, (order, rms)
     assert np.all(np.array(worst) < 1.5 * np.array(steps)), worst
+
+
+# ---------------------------------------------------------------------------------------------------
+# A repelling surface: states in its band leave it with the one-sided field
+# ---------------------------------------------------------------------------------------------------
+def repelling_system(dt):
+    """sigma = x0 with both one-sided fields pointing away from it.
+
+    x0' = 0.8 + 0.3 cos t (x0 > 0) or -1 - 0.3 cos t (x0 < 0); x1' = 1 + 0.2 x0 on both sides.
+    """
+    def f_orig(X, t, u):                                         # x0 < 0 side
+        return np.stack([np.full(X.shape[1], -1.0 - 0.3 * math.cos(t)), 1.0 + 0.2 * X[0]])
+
+    def jump(X, t, u):
+        return np.stack([np.full(X.shape[1], 1.8 + 0.6 * math.cos(t)), np.zeros(X.shape[1])])
+
+    def gradient(X):
+        g = np.zeros_like(X)
+        g[0] = 1.0
+        return g
+    surface = DiscontinuitySurface(sigma=lambda X: X[0].copy(), gradient=gradient, jump=jump, name='x0 = 0')
+    return FilippovSystem(f_orig, [surface], dt)
+
+
+def repelling_reference(c, x1_0, t):
+    """The closed-form solution that leaves x0 = 0 on the side of c (x0 = 0 exactly: the x0 < 0 side)."""
+    if c > 0:
+        x0 = c + 0.8 * t + 0.3 * np.sin(t)
+        x1 = x1_0 + t + 0.2 * (c * t + 0.4 * t ** 2 + 0.3 * (1.0 - np.cos(t)))
+    else:
+        x0 = c - t - 0.3 * np.sin(t)
+        x1 = x1_0 + t + 0.2 * (c * t - 0.5 * t ** 2 - 0.3 * (1.0 - np.cos(t)))
+    return np.stack([x0, x1], axis=-1)
+
+
+def test_states_in_the_band_of_a_repelling_surface_leave_it_and_converge_to_the_reference():
+    t_end, errors, steps = 2.0, [], (4e-3, 2e-3, 1e-3)
+    for dt in steps:
+        system = repelling_system(dt)
+        offsets = np.array([0.5, -0.5, 0.0]) * dt                # inside the eq. (6) band (~1.3 dt)
+        x0 = np.stack([offsets, np.full(3, 0.25)])
+        ev = system.evaluate(x0)
+        assert ev.active.all() and not ev.sliding.any(), 'repelling: in the band, never sliding'
+        times, states = integrate_fixed_step(system, x0, 0.0, dt, int(round(t_end / dt)))
+        err = max(np.abs(states[:, :, j] - repelling_reference(c, 0.25, times)).max()
+                  for j, c in enumerate(offsets))
+        errors.append(err)
+    errors = np.array(errors)
+    orders = np.log2(errors[:-1] / errors[1:])
+    # Held on the surface, the error would be O(1) (x0 should reach ~2.3 at t = 2) at every dt.
+    assert np.all(errors < 2.0 * np.array(steps)), errors
+    assert np.all(orders > 0.8) and np.all(orders < 1.3), (orders, errors)
+
+
+def attracting_and_repelling_system(dt):
+    """x0 = 0 attracts (A_00 = -2), x1 = 0 repels (A_11 = +2); the jumps are coupled."""
+    jumps = np.array([[-2.0, 0.3], [0.4, 2.0]])                  # row i: Delta_i
+
+    def f_orig(X, t, u):
+        return np.stack([np.full(X.shape[1], 0.9), np.full(X.shape[1], -1.0 + 0.2 * math.cos(t))])
+
+    def surface(i):
+        def gradient(X):
+            g = np.zeros_like(X)
+            g[i] = 1.0
+            return g
+        return DiscontinuitySurface(sigma=lambda X: X[i].copy(), gradient=gradient,
+                                    jump=lambda X, t, u: np.repeat(jumps[i][:, None], X.shape[1], axis=1))
+    return FilippovSystem(f_orig, [surface(0), surface(1)], dt)
+
+
+def test_corner_of_an_attracting_and_a_repelling_surface_slides_on_one_and_leaves_the_other():
+    """Reference: x0 slides (mu_0 = (0.9 + 0.4 [x1 > 0]) / 2); x1 leaves on the side it starts on:
+    x1' = 1.195 + 0.2 cos t above (mu_0 = 0.65), -0.865 + 0.2 cos t below (mu_0 = 0.45)."""
+    t_end, errors, steps = 2.0, [], (4e-3, 2e-3, 1e-3)
+    for dt in steps:
+        system = attracting_and_repelling_system(dt)
+        x0 = np.array([[0.3 * dt, -0.3 * dt], [0.4 * dt, -0.4 * dt]])
+        ev = system.evaluate(x0)
+        assert ev.active.all() and ev.sliding[0].all() and not ev.sliding[1].any()
+        times, states = integrate_fixed_step(system, x0, 0.0, dt, int(round(t_end / dt)))
+        up = 0.4 * dt + 1.195 * times + 0.2 * np.sin(times)
+        down = -0.4 * dt - 0.865 * times + 0.2 * np.sin(times)
+        err = max(np.abs(states[1:, 0, :]).max(), np.abs(states[:, 1, 0] - up).max(),
+                  np.abs(states[:, 1, 1] - down).max())
+        errors.append(err)
+    assert np.all(np.array(errors) < 2.0 * np.array(steps)), errors
+
+
+# ---------------------------------------------------------------------------------------------------
+# Several surfaces with non-orthogonal gradients: the joint step back onto the intersection
+# ---------------------------------------------------------------------------------------------------
+ANGLE = math.radians(10.0)
+G = np.array([[1.0, math.cos(ANGLE)], [0.0, math.sin(ANGLE)], [0.0, 0.0]])   # columns: the two gradients
+
+
+def narrow_corner_system(dt, **options):
+    """x in R^3, sigma_i = g_i . x with gradients 10 degrees apart, Delta_i = -2 g_i, f_orig = G (1, 1) + v e_2.
+
+    eq. (11): mu = (1/2, 1/2) and the averaged field is v e_2 with v = 0.7 + 0.2 sin t: the state slides along
+    the x2 axis (the intersection) with x2(t) = x2(0) + 0.7 t + 0.2 (1 - cos t).
+    """
+    def f_orig(X, t, u):
+        f = np.repeat((G @ np.ones(2))[:, None], X.shape[1], axis=1)
+        f[2] = 0.7 + 0.2 * math.sin(t)
+        return f
+
+    def surface(i):
+        g = G[:, i]
+        return DiscontinuitySurface(sigma=lambda X: g @ X, gradient=lambda X: np.repeat(g[:, None], X.shape[1], 1),
+                                    jump=lambda X, t, u: np.repeat(-2.0 * g[:, None], X.shape[1], axis=1))
+    return FilippovSystem(f_orig, [surface(0), surface(1)], dt, **options)
+
+
+def narrow_corner_start(dt):
+    sigma0 = np.array([0.3, -0.25]) * dt                         # inside both bands (~2 dt wide)
+    return np.linalg.lstsq(G.T, sigma0, rcond=None)[0] + np.array([0.0, 0.0, 0.1])
+
+
+def test_narrow_corner_is_reached_in_one_step_and_followed_along_the_intersection():
+    dt, steps = 1e-3, 1000
+    system = narrow_corner_system(dt)
+    x0 = narrow_corner_start(dt)
+    assert system.evaluate(x0).sliding.all()
+    times, states = integrate_fixed_step(system, x0, 0.0, dt, steps)
+    sigma = states @ G                                            # (steps + 1, 2)
+    # Per-surface attraction terms would flip the sign of sigma every step and shrink it only x0.985.
+    assert np.abs(sigma[1:]).max() < 1e-12 * np.abs(sigma[0]).max() / dt, sigma[:4]
+    x2 = 0.1 + 0.7 * times + 0.2 * (1.0 - np.cos(times))
+    assert np.abs(states[:, 2] - x2).max() < 2.0 * dt
+
+
+def test_narrow_corner_with_half_gain_halves_both_sigmas_every_step_without_flipping():
+    dt = 1e-3
+    system = narrow_corner_system(dt, attraction_gain=0.5)
+    _, states = integrate_fixed_step(system, narrow_corner_start(dt), 0.0, dt, 8)
+    sigma = states @ G
+    expected = sigma[0] * 0.5 ** np.arange(9)[:, None]
+    np.testing.assert_allclose(sigma, expected, rtol=1e-9, atol=1e-15)
+
+
+def test_curved_surfaces_at_a_narrow_angle_converge_quadratically_onto_their_intersection():
+    """Two cylinders x0 - 0.5 x2^2 ... meeting at ~10 degrees; no tangential drive, so the intersection is
+    reached to rounding within a few steps (the joint step is one Newton step for the pair)."""
+    dt = 1e-3
+    c = math.cos(ANGLE) / math.sin(ANGLE)
+
+    def sigma1(X):
+        return X[0] + 0.5 * X[0] ** 2 + 0.3 * X[1] ** 2
+
+    def sigma2(X):
+        return X[0] + X[1] / c + 0.4 * X[1] ** 2
+
+    def grad1(X):
+        return np.stack([1.0 + X[0], 0.6 * X[1], np.zeros(X.shape[1])])
+
+    def grad2(X):
+        return np.stack([np.ones(X.shape[1]), 1.0 / c + 0.8 * X[1], np.zeros(X.shape[1])])
+
+    def f_orig(X, t, u):
+        return grad1(X) + grad2(X)
+
+    surfaces = [DiscontinuitySurface(sigma1, grad1, lambda X, t, u: -2.0 * grad1(X)),
+                DiscontinuitySurface(sigma2, grad2, lambda X, t, u: -2.0 * grad2(X))]
+    system = FilippovSystem(f_orig, surfaces, dt)
+    x = np.array([0.4 * dt, -0.3 * dt, 0.0])
+    assert system.evaluate(x).sliding.all()
+    _, states = integrate_fixed_step(system, x, 0.0, dt, 6)
+    sig = np.abs(np.stack([sigma1(states.T), sigma2(states.T)]))
+    assert sig[:, 4:].max() < 1e-15, sig

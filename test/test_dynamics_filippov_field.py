@@ -169,5 +169,86 @@ def test_integrator_rejects_a_step_other_than_the_systems():
     system = motor_filippov_system(dt=1e-3)
     with pytest.raises(ValueError, match='differs from the step'):
         integrate_fixed_step(system, [0.0, 0.0], 0.0, 2e-3, 10, u=0.1)
-    with pytest.raises(ValueError, match='x0 must be'):
+    with pytest.raises(ValueError, match='x0 is not finite'):
         integrate_fixed_step(system, [0.0, np.nan], 0.0, 1e-3, 10, u=0.1)
+
+
+# -- vanishing gradients: an error only where the gradient is needed -----------------------------------
+def circle(radius2, jump=(-1.0, 0.0)):
+    """sigma = x0^2 + x1^2 - radius2: the gradient 2x vanishes at the centre."""
+    jump = np.asarray(jump, dtype=float)
+    return DiscontinuitySurface(sigma=lambda X: X[0] ** 2 + X[1] ** 2 - radius2, gradient=lambda X: 2.0 * X,
+                                jump=lambda X, t, u: np.repeat(jump[:, None], X.shape[1], axis=1), name='circle')
+
+
+def constant_field(X, t, u):
+    return np.stack([np.full(X.shape[1], 0.5), np.full(X.shape[1], 0.2)])
+
+
+def test_centre_of_a_circle_far_from_it_takes_the_sign_rule():
+    system = FilippovSystem(constant_field, [circle(1.0)], 1e-3)
+    X = np.array([[0.0, 1.0, 3.0], [0.0, 0.0, 0.0]])            # centre (sigma = -1), on it, outside
+    ev = system.evaluate(X)
+    assert not ev.active[0, 0] and ev.mu[0, 0] == 0.0
+    np.testing.assert_array_equal(ev.field[:, 0], [0.5, 0.2])    # f_orig: the inside
+    np.testing.assert_array_equal(ev.field[:, 2], [-0.5, 0.2])   # f_orig + jump: the outside
+    assert ev.active[0, 1]
+    # The centre alone, and with a fixed band narrower than its distance: the same.
+    np.testing.assert_array_equal(system.field(X[:, :1])[:, 0], [0.5, 0.2])
+    fixed = FilippovSystem(constant_field, [circle(1.0)], 1e-3, eps=[1e-3])
+    np.testing.assert_array_equal(fixed.field(X[:, :1])[:, 0], [0.5, 0.2])
+
+
+def test_vanishing_gradient_inside_the_band_raises_with_local_and_with_fixed_eps():
+    tiny = circle(1e-9)                                           # the centre lies inside the band
+    fixed = FilippovSystem(constant_field, [tiny], 1e-3, eps=[1e-6])
+    with pytest.raises(ValueError, match=r'gradient of circle vanishes at column\(s\) \[1\]'):
+        fixed.field(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    local = FilippovSystem(constant_field, [tiny], 1e-3)
+    with pytest.raises(ValueError, match=r'gradient of circle vanishes at column\(s\) \[0\]'):
+        local.field(np.zeros((2, 1)))
+    cone = DiscontinuitySurface(sigma=lambda X: X[0] ** 2 - X[1] ** 2, gradient=lambda X: 2.0 * X * [[1.0], [-1.0]],
+                                jump=lambda X, t, u: -np.ones_like(X))
+    with pytest.raises(ValueError, match=r'gradient of surface 0 vanishes at column\(s\) \[0\]'):
+        FilippovSystem(constant_field, [cone], 1e-3).field(np.zeros((2, 1)))   # its apex: on the surface
+
+
+def test_labels_name_the_surface_in_every_message():
+    def jump_nan_on_x0_surface(X, t, u):                          # finite at the states, NaN at their projection
+        return np.where(X[0] == 0.0, np.nan, 1.0) * np.ones_like(X)
+    surfaces = [linear_surface(0, [-1.0, 0.0], name=''), linear_surface(1, [0.0, -1.0], name='')]
+    surfaces[1] = DiscontinuitySurface(surfaces[1].sigma, surfaces[1].gradient, jump_nan_on_x0_surface)
+    system = FilippovSystem(constant_field, surfaces, 1e-3)
+    with pytest.raises(ValueError, match=r'^surface 1 jump returned NaN/Inf'):
+        system.field(np.array([[1e-5], [0.3]]))
+
+    def sigma_nan_far_up(X):
+        return np.where(X[1] > 10.0, np.nan, X[0])
+    s = linear_surface(0, [-1.0, 0.0], name='')
+    far = FilippovSystem(lambda X, t, u: np.stack([np.zeros(X.shape[1]), np.full(X.shape[1], 100.0)]),
+                         [DiscontinuitySurface(sigma_nan_far_up, s.gradient, s.jump)], 1e-3)
+    with pytest.raises(ValueError, match=r'^surface 0 sigma returned NaN/Inf'):
+        far.field(np.array([[0.0], [9.99]]))
+
+
+def test_integrator_rejects_non_finite_x0_naming_it_not_its_shape():
+    from rukf_ros.dynamics import integrate_fixed_step
+    system = motor_filippov_system(dt=1e-3)
+    with pytest.raises(ValueError, match=r'x0 is not finite') as info:
+        integrate_fixed_step(system, [0.0, np.nan], 0.0, 1e-3, 10, u=0.1)
+    assert 'shape' not in str(info.value)
+    with pytest.raises(ValueError, match=r'x0 must have shape'):
+        integrate_fixed_step(system, np.zeros((2, 2, 2)), 0.0, 1e-3, 10, u=0.1)
+
+
+def test_integrator_with_a_plain_callable_stops_at_a_non_finite_field():
+    from rukf_ros.dynamics import integrate_fixed_step
+
+    def blows_up(X, t, u):
+        return np.where(t >= 0.0045, np.nan, 1.0) * np.ones_like(X)
+    with pytest.raises(ValueError, match=r'field returned NaN/Inf at step 5 \(t=0\.005\)'):
+        integrate_fixed_step(blows_up, [0.0, 0.0], 0.0, 1e-3, 10)
+    with pytest.raises(ValueError, match=r'field returned shape \(3,\) at step 0'):
+        integrate_fixed_step(lambda X, t, u: np.zeros(3), [0.0, 0.0], 0.0, 1e-3, 10)
+    with pytest.raises(ValueError, match=r'state overflowed at step 0'):
+        integrate_fixed_step(lambda X, t, u: np.full_like(X, 1e308), [1e308, 0.0], 0.0, 1.0, 3)

@@ -14,8 +14,9 @@ numpy operations on whole rows; ``filippov_system(dt)`` builds the same model on
 ``FilippovSystem`` and the tests prove the two equal to rounding.
 
 Sigma points with negative or zero friction parameters: the field stays finite. With ``s_j < 0`` the
-jump points away from the surface (physically meaningless "negative friction"); the formulas are still
-finite and the same rules apply. With ``s_j == 0`` exactly the jump vanishes, eq. (11) is singular and
+jump points away from the surface (physically meaningless "negative friction"): omega = 0 repels, so
+such a column never sticks -- it keeps the field of its own side (omega > 0, or else the omega < 0
+side), like the general system. With ``s_j == 0`` exactly the jump vanishes, eq. (11) is singular and
 the column takes the eq. (8) sign rule -- the same documented fallback as the general system, which for a
 zero jump gives the continuous field ``(u - alpha2 omega) / J``. Non-finite states raise ValueError.
 """
@@ -179,9 +180,13 @@ class MotorProcessModel:
             return omega + (num - jump_part) * h_over_J
         # On the band 2 s mu with mu = num / (2 s) clipped to [0, 1] (eq. (13) sign rule outside),
         # written without the division so that s == 0 (singular, Delta = 0) needs no special case.
-        in_band = np.minimum(np.maximum(num, np.minimum(two_s, zero)), np.maximum(two_s, zero))
+        # s < 0 repels (grad . Delta = -2 s / J > 0): no sliding, the field of the column's own side,
+        # omega > 0 or not -- the off-band value already in jump_part.
+        in_band = np.minimum(np.maximum(num, zero), two_s)
+        repelling = s < zero
+        np.copyto(in_band, jump_part, where=repelling)
         np.copyto(jump_part, in_band, where=band)
-        sliding = band & (in_band == num) & (s != zero)
+        sliding = band & (in_band == num) & (s > zero)
         # Sliding columns: the averaged field is zero and the deadbeat attraction (C = 1/h) takes
         # omega to the surface in this step (omega - omega is exactly 0).
         delta = (num - jump_part) * h_over_J
