@@ -252,3 +252,21 @@ def test_integrator_with_a_plain_callable_stops_at_a_non_finite_field():
         integrate_fixed_step(lambda X, t, u: np.zeros(3), [0.0, 0.0], 0.0, 1e-3, 10)
     with pytest.raises(ValueError, match=r'state overflowed at step 0'):
         integrate_fixed_step(lambda X, t, u: np.full_like(X, 1e308), [1e308, 0.0], 0.0, 1.0, 3)
+
+
+def test_surface_with_a_tangential_jump_is_not_held_by_the_coupling_to_another():
+    """x0 = 0 has a jump tangential to it (A_00 = 0) but coupled into x1 = 0 (A_10 = 1): the joint 2x2
+    system is regular and would 'slide' on both with mu = (0.3, 0.4). Sliding on x1 alone, x0 = 0 repels
+    (x0' = -0.2 + 0.5 mu_1 is 0.175 above, -0.075 below): x0 keeps the sign rule, x1 slides."""
+    def f_orig(X, t, u):
+        return np.stack([np.full(X.shape[1], -0.2), np.full(X.shape[1], 0.5)])
+    surfaces = [linear_surface(0, [0.0, 1.0]), linear_surface(1, [0.5, -2.0])]
+    system = FilippovSystem(f_orig, surfaces, 1e-3)
+    X = np.array([[1e-5, -1e-5], [0.0, 0.0]])
+    ev = system.evaluate(X)
+    assert ev.active.all() and ev.singular.all()
+    assert not ev.sliding[0].any() and ev.sliding[1].all()
+    np.testing.assert_allclose(ev.mu, [[1.0, 0.0], [0.75, 0.25]], rtol=1e-15)
+    np.testing.assert_allclose(ev.field[0], [0.175, -0.075], rtol=1e-14)
+    with pytest.raises(ValueError, match=r'singular at column\(s\) \[0, 1\]'):
+        FilippovSystem(f_orig, surfaces, 1e-3, on_singular='raise').field(X)

@@ -21,7 +21,9 @@ Euler on this field chatters around a sliding surface with amplitude up to eps_m
    field of the side it is on, ``mu_i = 1 if sigma_i > 0 else 0`` -- the exact field there. Exactly on a
    repelling surface (sigma_i = 0) every one-sided field is a Filippov solution; the sigma_i < 0 side
    (``f_orig``'s) is taken. Refinement over the paper, which would slide on a repelling surface too and
-   hold the state there (an O(1) error that does not shrink with dt).
+   hold the state there (an O(1) error that does not shrink with dt). A jump tangential to its surface
+   (``|A_ii| <= singular_tol |grad| |Delta|``, e.g. a zero jump) allows no sliding mode on it: the
+   singular case below. ("<= singular_tol ..." and "> 0" are relative to the largest |grad| |Delta|.)
 3. Joint solve for mu of the attracting surfaces of S from the sliding condition grad(sigma_i) . f = 0,
    eq. (9): ``A mu_S = -b`` with ``A_ij = grad(sigma_i) . Delta_j`` and ``b_i = grad(sigma_i) . f_tilde``.
    NOTE the minus sign: eq. (11) as printed omits it; (9) gives mu = -A^{-1} b. (Check on the motor,
@@ -67,10 +69,11 @@ result as evaluating them one at a time.
 Bad input (all ``ValueError`` with a one-line reason naming the surface, e.g. ``surface 1 jump returned
 NaN/Inf`` or the surface's ``name``): non-finite states or callable outputs, callables returning the
 wrong shape, a surface gradient that vanishes inside its band, a field that overflows to Inf. A
-singular eq. (11) system (e.g. a jump tangential to its surface, or a zero jump) is by default handled
-by the documented fallback ``on_singular='fallback'``: the active surfaces of that column drop to the
-eq. (8) sign rule (no sliding mode is possible there, and for a zero jump mu does not matter);
-``on_singular='raise'`` raises instead. The result is never NaN or Inf.
+singular eq. (11) system is by default handled by the documented fallback ``on_singular='fallback'``
+(flagged in ``evaluate().singular``): an active surface whose jump is tangential to it (or zero) drops
+to the eq. (8) sign rule (no sliding mode is possible on it, and for a zero jump mu does not matter),
+and when the attracting surfaces of a column are jointly singular all of them do; ``on_singular='raise'``
+raises instead. The result is never NaN or Inf.
 """
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
@@ -296,12 +299,21 @@ class FilippovSystem:
             scale = np.sqrt(norm2).max(axis=0) * np.sqrt(self._norm2(jump)).max(axis=0)
         if active.any():
             self._check_finite(active.any(axis=0), (A, scale[None]), 'eq. (11) system')
-        # Step 2: a repelling (or crossed) surface, grad_i . Delta_i > 0, never slides; its own side's field.
+        # Step 2: only attracting surfaces, grad_i . Delta_i < 0, can slide. A repelling one (> 0) takes its
+        # own side's field; a tangential one (0 to rounding) allows no sliding mode: eq. (8), as singular.
         diagonal = np.einsum('iim->im', A)
-        repelling = active & (diagonal > self.singular_tol * scale)
+        tol = self.singular_tol * scale
+        repelling = active & (diagonal > tol)
+        tangential = active & (np.abs(diagonal) <= tol)
         if repelling.any():
             mu = np.where(repelling, (sig > 0.0).astype(float), mu)
-        sliding = active & ~repelling
+        if tangential.any():
+            columns = np.flatnonzero(tangential.any(axis=0))
+            if self.on_singular == 'raise':
+                raise ValueError(f'eq. (11) system is singular at column(s) {columns.tolist()} '
+                                 '(jump tangential to its surface or zero)')
+            singular[columns] = True
+        sliding = active & ~repelling & ~tangential
         eye = np.eye(N)[:, :, None]
         # Each pass either ends or removes at least one surface from the sliding set: terminates.
         while sliding.any():
@@ -362,8 +374,12 @@ class FilippovSystem:
             unit = np.where(sliding[:, cols], norm2[:, cols], 0.0).max(axis=0)  # > 0 (usable gradients)
             gram = np.where(both, gram, np.eye(N)[:, :, None] * unit)
             rhs = np.where(sliding[:, cols], sig[:, cols], 0.0)
-            # pinv: the minimum-norm step also when the sliding gradients are (numerically) dependent.
-            lam[:, cols] = (np.linalg.pinv(np.moveaxis(gram, -1, 0)) @ rhs.T[..., None])[..., 0].T
+            gram = np.moveaxis(gram, -1, 0)                                        # (k, N, N)
+            try:   # (LAPACK per matrix: the same digits whatever the number of columns)
+                lam[:, cols] = np.linalg.solve(gram, rhs.T[..., None])[..., 0].T
+            except np.linalg.LinAlgError:   # gradients dependent to rounding: least squares, column by column
+                for c, j in enumerate(cols):
+                    lam[:, j] = np.linalg.lstsq(gram[c], rhs[:, c], rcond=None)[0]
         correction = grad[0] * (lam[0] * gain)
         for k in range(1, N):
             correction = correction + grad[k] * (lam[k] * gain)
