@@ -270,3 +270,20 @@ def test_surface_with_a_tangential_jump_is_not_held_by_the_coupling_to_another()
     np.testing.assert_allclose(ev.field[0], [0.175, -0.075], rtol=1e-14)
     with pytest.raises(ValueError, match=r'singular at column\(s\) \[0, 1\]'):
         FilippovSystem(f_orig, surfaces, 1e-3, on_singular='raise').field(X)
+
+
+def test_huge_column_off_the_bands_beside_a_sliding_one_raises_no_floating_point_warning():
+    """|Delta|^2 overflows at the far column (1e300): it is off every band, so it is not needed there."""
+    import warnings
+
+    def surface(i):
+        s = linear_surface(i, [0.0, 0.0])
+        e = np.eye(2)[:, i:i + 1]
+        return DiscontinuitySurface(s.sigma, s.gradient, lambda X, t, u: -2.0 * e + 1e-3 * X)
+    system = FilippovSystem(lambda X, t, u: np.full_like(X, 0.5), [surface(0), surface(1)], 1e-3)
+    X = np.array([[1e-5, 1e300], [-1e-5, 1e300]])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        ev = system.evaluate(X)
+    assert ev.sliding[:, 0].all() and not ev.active[:, 1].any()
+    np.testing.assert_allclose(ev.field[:, 1], 0.5 - 2.0 + 2e-3 * 1e300, rtol=1e-12)   # both mu = 1

@@ -28,7 +28,8 @@ DOCUMENTED = [re.compile(p) for p in (
     r'^state X is not finite \(NaN/Inf\) in column\(s\) \[',
     r'^(f_orig|(surface \d|s\d) (sigma|gradient|jump)) returned (NaN/Inf|shape)',
     r'^gradient of (surface \d|s\d) (vanishes|is too small or too large to project) .*at column\(s\) \[',
-    r'^(eq\. \(11\) system|eq\. \(11\) right-hand side|averaged field|discontinuous field) overflows ',
+    r'^(eq\. \(11\) system|eq\. \(11\) right-hand side|attraction \(Gram\) system|averaged field|'
+    r'discontinuous field) overflows ',
     r'^one Euler step of dt=\S+ from the projection onto (surface \d|s\d) overflows$',
     r'^eq\. \(11\) system is singular at column\(s\) \[',
     r'^field returned (NaN/Inf|shape)', r'^state overflowed at step \d+',

@@ -299,6 +299,7 @@ class FilippovSystem:
             scale = np.sqrt(norm2).max(axis=0) * np.sqrt(self._norm2(jump)).max(axis=0)
         if active.any():
             self._check_finite(active.any(axis=0), (A, scale[None]), 'eq. (11) system')
+        scale = np.where(np.isfinite(scale), scale, 0.0)          # (used only where active, and finite there)
         # Step 2: only attracting surfaces, grad_i . Delta_i < 0, can slide. A repelling one (> 0) takes its
         # own side's field; a tangential one (0 to rounding) allows no sliding mode: eq. (8), as singular.
         diagonal = np.einsum('iim->im', A)
@@ -374,6 +375,10 @@ class FilippovSystem:
             unit = np.where(sliding[:, cols], norm2[:, cols], 0.0).max(axis=0)  # > 0 (usable gradients)
             gram = np.where(both, gram, np.eye(N)[:, :, None] * unit)
             rhs = np.where(sliding[:, cols], sig[:, cols], 0.0)
+            bad = ~np.isfinite(gram).all(axis=(0, 1))
+            if bad.any():
+                raise ValueError(f'attraction (Gram) system overflows (Inf/NaN from finite input) at column(s) '
+                                 f'{cols[bad].tolist()}: the state or the fields are too large')
             gram = np.moveaxis(gram, -1, 0)                                        # (k, N, N)
             try:   # (LAPACK per matrix: the same digits whatever the number of columns)
                 lam[:, cols] = np.linalg.solve(gram, rhs.T[..., None])[..., 0].T
