@@ -64,7 +64,8 @@ and always when sigma_i = 0 (a singular point of the surface).
 
 Everything is vectorised over columns: states are (n, m), m columns (e.g. sigma points) at once; the
 user callables take and return column arrays. Evaluating m columns together gives bit-for-bit the same
-result as evaluating them one at a time.
+result as evaluating them one at a time (when the callables compute column by column too: ``K @ X``
+rounds differently for one column than for several).
 
 Bad input (all ``ValueError`` with a one-line reason naming the surface, e.g. ``surface 1 jump returned
 NaN/Inf`` or the surface's ``name``): non-finite states or callable outputs, callables returning the
