@@ -167,33 +167,46 @@ def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_facto
     assert h.node.resets == 0
 
 
-def test_backward_time_jump_resets_and_a_gap_is_bridged(harness_factory):
+def test_backward_time_jump_resets_once_confirmed_and_a_gap_is_bridged(harness_factory):
     h = harness_factory(time_jump_threshold=0.1)
     stamps, angles, torques = _trajectory(20, t0=10.0)
     for k in range(20):
         h.send(encoder_msg(stamps[k], angles[k]),
                torque=torque_msg(stamps[k - 1], torques[k - 1]) if k else None)
-    # Simulation reset: time starts again at 0. The filter restarts from its initial estimate.
-    h.send(encoder_msg(0.0, 0.01), torque=torque_msg(stamps[-1], 0.3))
-    assert h.node.resets == 1
-    fresh = _core()
-    expected = fresh.step(0.0, 0.01, 0.3)
-    np.testing.assert_allclose(h.estimates[-1].position[0], expected.theta, rtol=1e-9)
-    assert stamp_ns(h.estimates[-1].header.stamp) == 0
+    # Simulation reset: time starts again at 0. The first sample back is held until the next one
+    # confirms the new timeline; then the filter restarts once, re-initialised from the two samples.
+    h.send(encoder_msg(0.0, 0.01), torque=torque_msg(stamps[-1], 0.3), expect_estimate=False)
+    assert h.node.resets == 0 and h.node.rules.held == 1
+    h.send(encoder_msg(0.001, 0.012))
+    assert h.node.resets == 1 and h.node.rules.resets['time_jump'] == 1
+    assert [stamp_ns(m.header.stamp) for m in h.estimates[-2:]] == [0, 1_000_000]
+    # Independently: the line through the two samples gives theta at 0 and omega = 2 rad/s.
+    config = FrictionEstimatorConfig()
+    fresh = FrictionEstimator(config)
+    std = np.array(config.initial_std)
+    std[1] = max(std[1], 3.0)
+    fresh.reset(x0=[0.01 - 2.0 * config.dt, 2.0, *config.initial_alpha], P0=np.diag(std ** 2))
+    first = fresh.step(0.0, 0.01, 0.3)
+    second = fresh.step(0.001, 0.012, 0.3)   # no command stamped 0: the latest one (counted)
+    np.testing.assert_allclose([m.position[0] for m in h.estimates[-2:]], [first.theta, second.theta],
+                               rtol=1e-9)
+    np.testing.assert_allclose(h.estimates[-1].velocity[0], second.omega, rtol=1e-9)
     # A gap of 4 s: predicted across (no reset), same as the core over dt = 4 s.
-    h.send(encoder_msg(4.0, 0.02), torque=torque_msg(0.0, 0.2))
-    expected = fresh.step(4.0, 0.02, 0.2)
+    h.send(encoder_msg(4.001, 0.02), torque=torque_msg(0.001, 0.2))
+    expected = fresh.step(4.001, 0.02, 0.2)
     assert h.node.resets == 1 and h.node.samples_missed == 3999
     np.testing.assert_allclose(h.estimates[-1].position[0], expected.theta, rtol=1e-9)
     np.testing.assert_allclose(h.estimates[-1].velocity[1], expected.omega_std, rtol=1e-9)
     assert all(finite_message(m) for m in h.estimates)
 
 
-def test_gap_beyond_max_gap_resets(harness_factory):
+def test_gap_beyond_max_gap_resets_once_the_stream_goes_on(harness_factory):
     h = harness_factory(max_gap=2.0)
     h.send(encoder_msg(1.0, 0.0))
-    h.send(encoder_msg(5.0, 0.0))
-    assert h.node.resets == 1 and len(h.estimates) == 2
+    h.send(encoder_msg(5.0, 0.0), expect_estimate=False)
+    assert h.node.resets == 0
+    h.send(encoder_msg(5.001, 0.0))
+    assert h.node.rules.resets == {'gap': 1} and len(h.estimates) == 3
 
 
 def test_burst_of_1000_messages(harness_factory):

@@ -21,6 +21,10 @@ from .linalg import repair_covariance
 from .sigma_points import MerweScaledSigmaPoints
 
 
+class OutlierRejected(ValueError):
+    """A measurement refused by the NIS gate (``nis_gate``); the filter's state is unchanged."""
+
+
 class UnscentedFilterBase:
     """Common state and checks; subclasses implement ``step``."""
 
@@ -131,7 +135,7 @@ class UnscentedFilterBase:
 
     def _gate(self, nis: float) -> None:
         if self.nis_gate is not None and not nis <= self.nis_gate:
-            raise ValueError(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
+            raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
 
     def _process_cov(self, Q) -> np.ndarray:
         if Q is None:

@@ -195,9 +195,11 @@ class FrictionEstimator:
         self._last_Q = None
         self.steps = 0
 
-    def reset(self) -> None:
-        """Back to the configured initial estimate; the next sample is treated as the first."""
-        self.filter.reset(x0=self._x0, P0=self._P0)
+    def reset(self, x0=None, P0=None) -> None:
+        """Back to the configured initial estimate, or to ``x0`` (5,), ``P0`` (5, 5) if given (a
+        re-initialisation from the data, :mod:`rukf_ros.motor_estimator.input_rules`); the next sample
+        is treated as the first (predicted over the nominal ``dt`` from it)."""
+        self.filter.reset(x0=self._x0 if x0 is None else x0, P0=self._P0 if P0 is None else P0)
         self._last_stamp = None
         self.steps = 0
 

@@ -1,8 +1,8 @@
 """Reading and writing the ``sensor_msgs/JointState`` messages of the graph, with input checks.
 
 Readers raise :class:`BadMessage` with a short machine-readable reason (``empty``,
-``mismatched_arrays``, ``unknown_joint``, ``non_finite``, ``bad_stamp``); nodes drop the message and
-count the reason.
+``mismatched_arrays``, ``unknown_joint``, ``duplicate_joint``, ``non_finite``, ``bad_stamp``); nodes drop
+the message and count the reason.
 """
 import math
 from typing import Sequence
@@ -69,6 +69,8 @@ def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence
         index = names.index(joint)
     except ValueError:
         raise BadMessage('unknown_joint', f'{list(names)} has no {joint!r}') from None
+    if joint in names[index + 1:]:
+        raise BadMessage('duplicate_joint', f'{joint!r} is named more than once')
     values = []
     for field in fields:
         array = arrays[_FIELDS.index(field)]

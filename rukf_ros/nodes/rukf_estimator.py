@@ -11,16 +11,17 @@ previous sample, and publishes, stamped with the encoder sample's stamp:
 * optionally (``publish_window``, RUKF only) ``/rukf/smoothed_window``: the fixed-lag smoothed
   window, oldest first, names ``<joint>@-<lag>`` (lag in samples), position theta, velocity omega.
 
-Input policy: malformed messages (NaN/Inf, empty or mismatched arrays, unknown joint) and duplicated
-or slightly reordered stamps are dropped and counted by reason on ``/diagnostics`` and in the stats
-line. A stamp more than ``time_jump_threshold`` before the previous one (bag restarted, simulation
-reset) resets the filter, logged and counted. A gap is bridged by prediction (the process model
-sub-steps it), up to ``max_gap``; longer gaps reset the filter.
+Input policy: malformed messages (NaN/Inf, empty or mismatched arrays, unknown or twice-named joint)
+are dropped and counted by reason on ``/diagnostics`` and in the stats line; everything after that
+(stamp classes, stray stamps, time jumps and gaps, torque pairing, the NIS gate, resets and the
+re-initialisation from the data) is :mod:`rukf_ros.motor_estimator.input_rules`, the same code
+``rukf-bag replay`` runs. The diagnostics level follows the filter's health (ERROR while it rejects
+samples, WARN when its NIS leaves the chi-square band for long).
 """
 import math
 import sys
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from typing import Dict, Optional
 
 import numpy as np
@@ -28,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher
 from rukf_ros.nodes.cdr import JointStateWriter, read_joint_cdr
@@ -38,8 +40,6 @@ from rukf_ros.nodes.runtime import GraphNode, run_node
 
 NODE_NAME = 'rukf_estimator'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
-#: Torque commands remembered to pair each encoder sample with the command of the sample before it.
-TORQUE_HISTORY = 256
 #: How often samples waiting for their torque command are looked at (wall s).
 DRAIN_PERIOD = 0.002
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
@@ -86,13 +86,14 @@ NODE_PARAMETERS = (
     ParameterSpec('publish_window', False, 'also publish the smoothed window (RUKF only)',
                   runtime=True),
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
-                  'resets the filter; a smaller step back is dropped as reordered', positive=True,
-                  maximum=1e6, runtime=True),
+                  'is held and resets the filter if the next sample confirms it; a smaller step back '
+                  'is dropped as reordered', positive=True, maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
-    ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; longer resets',
-                  positive=True, maximum=1e6, runtime=True),
+    ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; a longer one is held and '
+                  'resets the filter if the next sample confirms it', positive=True, maximum=MAX_GAP_LIMIT,
+                  runtime=True),
     ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)', positive=True,
                   maximum=60.0, runtime=True),
 )
@@ -127,21 +128,14 @@ class EstimatorNode(GraphNode):
         self.config = estimator_config(self.params)
         self.estimator = FrictionEstimator(self.config)
 
-        self.torques: "OrderedDict[int, float]" = OrderedDict()
+        self.rules = InputRules(self.estimator, self._rule_settings(), on_drop=self._on_rule_drop,
+                                on_reset=self._on_rule_reset)
         self.pending: deque = deque()       # (stamp_ns, angle, wall arrival) not yet processed
-        self.wait_for_torque = True
-        self.latest_torque = 0.0
-        self.last_stamp_ns: Optional[int] = None
-        self.epoch_ns: Optional[int] = None   # core stamps are relative to it (float precision)
-        self.resets = 0
         self.reconfigurations = 0
-        self.torque_unmatched = 0
-        self.samples_missed = 0   # by the stamps: intervals longer than the nominal dt
         self.estimates = 0
         self.first_alpha = None      # for the stats line: where the estimate started and ended
         self.last_estimate = None
-        self.last_nis = math.nan
-        self.nis_window = deque(maxlen=1000)
+        self.last_nis = 0.0     # NIS of the last published estimate
         # Encoder stamp -> estimate publish, on the node clock (meaningful with wall-clock stamps).
         self.latencies = deque(maxlen=LATENCY_SAMPLES)
         self.wall_last_input: Optional[float] = None
@@ -169,6 +163,9 @@ class EstimatorNode(GraphNode):
 
     # -- parameters ---------------------------------------------------------------------------
     def _apply(self, changed: Dict[str, object]) -> None:
+        if 'time_jump_threshold' in changed or 'max_gap' in changed:
+            self.rules.configure(time_jump_threshold=self.params['time_jump_threshold'],
+                                 max_gap=self.params['max_gap'])
         if 'diagnostics_period' in changed:
             self.diagnostics.set_period(changed['diagnostics_period'])
         noise = {k: v for k, v in changed.items() if k in NOISE_PARAMETERS}
@@ -190,10 +187,34 @@ class EstimatorNode(GraphNode):
                                     initial_alpha=tuple(mean[2:5]), initial_std=tuple(std))
         self.config = config
         self.estimator = FrictionEstimator(config)
+        self.rules.use_estimator(self.estimator)
         self.reconfigurations += 1
         self.get_logger().info('noise levels changed; filter continues from its current estimate')
 
     # -- inputs -------------------------------------------------------------------------------
+    def _rule_settings(self) -> InputRuleSettings:
+        return InputRuleSettings(time_jump_threshold=self.params['time_jump_threshold'],
+                                 max_gap=self.params['max_gap'])
+
+    def _on_rule_drop(self, reason: str) -> None:
+        self.counters.drop(topics.ENCODER, reason)
+
+    def _on_rule_reset(self, cause: str) -> None:
+        detail = f' ({self.rules.last_error})' if cause == 'filter_error' else ''
+        self.get_logger().warning(f'filter reset: {cause}{detail}', throttle_duration_sec=1.0)
+
+    @property
+    def resets(self) -> int:
+        return sum(self.rules.resets.values())
+
+    @property
+    def torque_unmatched(self) -> int:
+        return self.rules.torque_unmatched
+
+    @property
+    def samples_missed(self) -> int:
+        return self.rules.samples_missed
+
     def _on_torque(self, data: bytes) -> None:
         self.counters.received[topics.TORQUE_COMMAND] += 1
         try:
@@ -201,20 +222,11 @@ class EstimatorNode(GraphNode):
         except BadMessage as bad:
             self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
             return
-        self.torques[stamp] = effort
-        self.latest_torque = effort
-        while len(self.torques) > TORQUE_HISTORY:
-            self.torques.popitem(last=False)
-        if self.pending:
+        refused = self.rules.torque(stamp, effort)
+        if refused is not None:
+            self.counters.drop(topics.TORQUE_COMMAND, refused)
+        elif self.pending:
             self._drain()
-
-    def _reset(self, why: str) -> None:
-        self.estimator.reset()
-        self.wait_for_torque = True
-        self.last_stamp_ns = None
-        self.epoch_ns = None
-        self.resets += 1
-        self.get_logger().warning(f'filter reset: {why}')
 
     def _on_encoder(self, data: bytes) -> None:
         self.counters.received[topics.ENCODER] += 1
@@ -234,9 +246,7 @@ class EstimatorNode(GraphNode):
         again (a controller that is not there costs one wait, not one per sample)."""
         while self.pending:
             stamp, angle, arrived = self.pending[0]
-            previous = self.last_stamp_ns
-            if (previous is not None and previous not in self.torques and self.wait_for_torque
-                    and stamp > previous
+            if (self.rules.awaiting_torque(stamp)
                     and time.monotonic() - arrived < self.params['torque_wait']):
                 if self.drain_timer.is_canceled():
                     self.drain_timer.reset()
@@ -249,71 +259,24 @@ class EstimatorNode(GraphNode):
         self._drain()
 
     def _process(self, stamp: int, angle: float) -> None:
-        previous = self.last_stamp_ns
-        if previous is not None:
-            step_ns = stamp - previous
-            if step_ns == 0:
-                self.counters.drop(topics.ENCODER, 'duplicate_stamp')
-                return
-            if step_ns < 0:
-                if -step_ns * 1e-9 <= self.params['time_jump_threshold']:
-                    self.counters.drop(topics.ENCODER, 'out_of_order')
-                    return
-                self._reset(f'time jumped back by {-step_ns * 1e-9:.3f} s')
-                previous = None
-            elif step_ns * 1e-9 > self.params['max_gap']:
-                self._reset(f'gap of {step_ns * 1e-9:.3f} s exceeds max_gap')
-                previous = None
-            else:
-                self.samples_missed += max(0, round(step_ns * 1e-9 / self.config.dt) - 1)
-        torque = self.latest_torque
-        if previous is not None:
-            matched = self.torques.get(previous)
-            if matched is None:
-                self.torque_unmatched += 1
-                self.wait_for_torque = False
-            else:
-                torque = matched
-                self.wait_for_torque = True
-        if self.epoch_ns is None:
-            self.epoch_ns = stamp
-        try:
-            with np.errstate(all='ignore'):   # overflow shows up as a non-finite estimate below
-                estimate = self.estimator.step((stamp - self.epoch_ns) * 1e-9, angle, torque)
-        except ValueError:
-            self.counters.drop(topics.ENCODER, 'rejected_by_filter')
-            return
-        except Exception as exc:  # a message must never take the node down
-            self.counters.drop(topics.ENCODER, 'filter_error')
-            self._reset(f'filter error ({type(exc).__name__}: {exc})')
-            return
-        # In the order they go on the wire (state estimate, then friction parameters).
-        values = (estimate.theta, estimate.theta_std, estimate.omega, estimate.omega_std,
-                  estimate.friction_torque, estimate.friction_std, *estimate.alpha,
-                  *estimate.alpha_std)
-        if not all_finite(values):
-            # Never publish NaN: the filter diverged on this sample; start over.
-            self.counters.drop(topics.ENCODER, 'non_finite_estimate')
-            self._reset('non-finite estimate')
-            return
-        self.last_stamp_ns = stamp
-        self._publish(stamp, estimate, values)
+        for estimate in self.rules.sample(stamp, angle):
+            self._publish(estimate)
 
     # -- outputs ------------------------------------------------------------------------------
-    def _publish(self, stamp: int, e, values) -> None:
-        """``values``: theta, sigma, omega, sigma, friction torque, sigma, alpha (3), alpha stds (3)."""
-        self.friction_pub.publish(self.friction_writer.encode(stamp, *values[6:]))
+    def _publish(self, e) -> None:
+        """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (values in
+        ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
+        stamp, v = e.stamp_ns, e.values
+        self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
         self.counters.published[topics.FRICTION_PARAMETERS] += 1
-        self.estimate_pub.publish(self.estimate_writer.encode(stamp, *values[:6]))
+        self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
         self.counters.published[topics.STATE_ESTIMATE] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         if self.first_alpha is None:
-            self.first_alpha = [float(a) for a in e.alpha]
+            self.first_alpha = list(v[6:9])
         self.last_estimate = e
         self.estimates += 1
         self.last_nis = e.nis
-        if math.isfinite(e.nis):
-            self.nis_window.append(e.nis)
         if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
             self._publish_window(stamp)
 
@@ -342,14 +305,18 @@ class EstimatorNode(GraphNode):
             self.rate = (self.estimates - mark_count) / (now - mark_time)
         self.rate_mark = (now, self.estimates)
         since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf
-        nis_mean = (sum(self.nis_window) / len(self.nis_window)) if self.nis_window else math.nan
-        self.nis_window.clear()
+        nis_mean = self.rules.nis_mean
         dropped = self.counters.dropped_total()
+        health, problem = self.rules.health()
         level, message = diagnostics.OK, f'{self.config.estimator} running'
-        if self.wall_last_input is None:
+        if health == 'error':
+            level, message = diagnostics.ERROR, problem
+        elif self.wall_last_input is None:
             level, message = diagnostics.WARN, 'no encoder input yet'
         elif since > 1.0:
             level, message = diagnostics.WARN, f'no encoder input for {since:.1f} s'
+        elif health == 'warn':
+            level, message = diagnostics.WARN, problem
         elif dropped:
             level, message = diagnostics.WARN, f'{dropped} input messages dropped'
         values = {
@@ -359,7 +326,10 @@ class EstimatorNode(GraphNode):
             'estimates': self.estimates,
             'innovation': self._last_innovation(),
             'nis': self.last_nis,
-            'nis_mean': nis_mean,
+            'nis_mean': 0.0 if nis_mean is None else nis_mean,   # over the last nis_samples
+            'nis_samples': self.rules.nis_samples,
+            'outliers_in_row': self.rules.streak,
+            'held': self.rules.held,
             'covariance_repairs': int(self.estimator.filter.repair_count),
             'resets': self.resets,
             'reconfigurations': self.reconfigurations,
@@ -369,6 +339,7 @@ class EstimatorNode(GraphNode):
             'dropped_total': dropped,
         }
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
+        values.update({f'resets {cause}': n for cause, n in sorted(self.rules.resets.items())})
         return level, message, values
 
     def latency_percentiles(self) -> dict:
@@ -388,15 +359,16 @@ class EstimatorNode(GraphNode):
     def stats(self) -> dict:
         final = {}
         if self.last_estimate is not None:
-            final = {'stamp': self.last_estimate.stamp + (self.epoch_ns or 0) * 1e-9,
-                     'alpha': [float(a) for a in self.last_estimate.alpha],
-                     'alpha_std': [float(a) for a in self.last_estimate.alpha_std],
+            final = {'stamp': self.last_estimate.stamp_ns * 1e-9,
+                     'alpha': list(self.last_estimate.values[6:9]),
+                     'alpha_std': list(self.last_estimate.values[9:12]),
                      'alpha_first': self.first_alpha}
         return self.counters.as_dict(self.get_name(), resets=self.resets,
                                      estimates=self.estimates, final=final,
                                      latency=self.latency_percentiles(),
                                      torque_unmatched=self.torque_unmatched,
                                      samples_missed=self.samples_missed,
+                                     reset_causes=dict(self.rules.resets),
                                      covariance_repairs=int(self.estimator.filter.repair_count))
 
 

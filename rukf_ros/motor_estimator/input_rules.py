@@ -1,0 +1,521 @@
+"""The estimator's input rules: which encoder samples reach the filter, paired with which torque, from which state.
+
+ONE object, :class:`InputRules`, used by the ``rukf_estimator`` node, ``rukf-bag replay`` and (its stamp
+part, :class:`StampRules`) ``rukf-bag play --lock-step``: a replay reproduces a recording because the
+rules are the same code, not because copies are kept in sync by hand. numpy only, no rclpy.
+
+Stamps (integer ns) are classed against the last stamp of the *stream* (the last sample taken into the
+current timeline, whether the filter then used it or gated it), ``step = stamp - last``:
+
+================  =====================================  ==============================================
+class             condition                              decision
+================  =====================================  ==============================================
+first             no timeline yet                        starts the timeline (and the time origin)
+next              ``0 < step <= max_gap``                estimated; ``round(step / dt) - 1`` missed
+duplicate         ``step == 0``                          dropped ``duplicate_stamp``
+out of order      ``-time_jump_threshold <= step < 0``   dropped ``out_of_order``
+suspect           ``step > max_gap`` or further back     held: the next sample decides
+================  =====================================  ==============================================
+
+A held (suspect) sample is decided by the sample after it. If that one continues the current timeline,
+the held stamp was a stray (``ros2 topic pub`` stamps 0, a publisher with a wrong clock, two publishers by
+mistake): it is dropped ``stamp_outlier`` and nothing is reset. If it continues the held one
+(``0 < step <= max_gap`` from it), time really jumped back (simulation reset, bag loop: ``time_jump``) or
+the stream resumed after a silence (``gap``): the filter is reset ONCE and both samples are estimated in
+the new timeline. Otherwise the held sample is dropped ``stamp_outlier`` and the new one is held instead.
+Missed samples are counted from the stream, at the nominal rate (``dt`` of the estimator's config), so
+messages lost in a burst (a DDS history overflow) are visible, and a filter that rejects does not make
+the count grow with the square of the time.
+
+Time origin: the core estimator gets seconds since the first sample of the filter's run (ns stamps as
+floats lose precision). Torque pairing: sample k is estimated with the torque command stamped with the
+previous sample the filter used (the command applied over the interval); without one, the latest command
+received (counted ``torque_unmatched``). Commands: non-finite or ``|u| > TORQUE_LIMIT`` are refused.
+
+Filter decisions:
+
+* angle not finite: dropped ``non_finite``; ``|angle| > ANGLE_LIMIT``: dropped ``implausible_value``;
+* NIS above ``nis_gate`` (default :data:`NIS_GATE` = 1e5, a 316-sigma innovation): dropped ``outlier``,
+  the filter unchanged (the next sample is predicted across the interval). The gate is for gross errors
+  (a wild angle, a torque that throws the prediction off): the reference run's largest NIS is 26, but a
+  model that does not fit the data (a wrong J, a torque the estimator is not told of, a synthetic signal)
+  gives NIS of 1e3-1e4 for long stretches, which the health check reports instead of the gate refusing;
+* ``lost_after`` (default 5) samples gated in a row: the filter no longer explains the data: reset
+  ``lost``, re-initialised from the data, and the sample is estimated by the fresh filter;
+* the filter raises (``LinAlgError`` is a ``ValueError``; anything else too): dropped ``filter_error``,
+  reset ``filter_error`` at once;
+* the estimate is not finite, or not plausible (:func:`plausible`): dropped ``non_finite_estimate`` /
+  ``implausible_estimate``, reset.
+
+Re-initialisation from the data, after every reset: theta and omega from a robust straight line (Theil-Sen:
+the median of the pairwise slopes, unmoved by a few wild samples) through the recent samples of the
+timeline (the last :data:`VELOCITY_SAMPLES` within :data:`VELOCITY_SPAN` s), evaluated at the sample; the
+prior's omega std is :data:`REINIT_OMEGA_STD` around the fitted value (or, from one sample alone, the
+configured initial omega with :data:`WIDE_OMEGA_STD`); theta std and the friction prior as configured. The
+very first start uses the configured prior unchanged (the user's statement of the start state, e.g. at
+rest); if the data contradict it, the start check re-initialises: after :data:`START_CHECK_SAMPLES`
+samples the filter's mean velocity over them must agree with the robust slope through them within
+:data:`START_TOLERANCE` (else reset ``start_mismatch``); a prior far off in angle is gated and "lost"
+re-initialises within ``lost_after`` samples. Proven in test/test_input_rules.py: started at any
+``|omega| <= 50`` rad/s, every estimate from sample :data:`SETTLE_SAMPLES` on is within :data:`SPEC`
+(measured: from sample 12 on).
+
+Filter health (:meth:`InputRules.health`): ``error`` while samples are being rejected, ``warn`` when the
+mean NIS of the last :data:`NIS_WINDOW` samples has stayed outside its chi-square band
+(:func:`nis_band`) for :data:`NIS_WINDOW` samples in a row, else ``ok``.
+"""
+import math
+from collections import Counter, OrderedDict, deque
+from dataclasses import dataclass, replace
+from typing import Callable, List, NamedTuple, Optional, Tuple
+
+import numpy as np
+
+from rukf_ros.estimation.filter_base import OutlierRejected
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
+
+#: Default NIS gate (1 measurement dimension): gross errors only (module docstring).
+NIS_GATE = 1e5
+#: Samples gated in a row after which the filter counts as lost (reset and re-initialised).
+LOST_AFTER = 5
+#: Upper bound of ``max_gap`` (s): prediction sub-steps every ``max_substep``, so a gap costs
+#: ``gap / max_substep`` model steps; beyond a minute the motor's state is unknown anyway.
+MAX_GAP_LIMIT = 60.0
+#: Largest plausible magnitudes: an encoder angle (rad, 1.6e8 turns), a torque command (N m), a velocity
+#: estimate (rad/s, 95 000 rpm), a friction parameter, a standard deviation; and the largest distance of
+#: the angle estimate from the angle it was just updated with (rad).
+ANGLE_LIMIT = 1e9
+TORQUE_LIMIT = 1e4
+OMEGA_LIMIT = 1e4
+ALPHA_LIMIT = 1e3
+STD_LIMIT = 1e6
+THETA_RESIDUAL_LIMIT = 1.0
+#: Re-initialisation: samples and time span (s) the velocity is fitted from; prior std of omega (rad/s)
+#: around a fitted velocity and without one.
+VELOCITY_SAMPLES = 10
+VELOCITY_SPAN = 0.02
+REINIT_OMEGA_STD = 3.0
+WIDE_OMEGA_STD = 50.0
+#: The cold-start guarantee (test/test_input_rules.py): from sample SETTLE_SAMPLES after the start on,
+#: |theta error| <= SPEC['theta'] rad and |omega error| <= SPEC['omega'] rad/s, for |omega| <= 50 rad/s.
+SETTLE_SAMPLES = 100
+SPEC = {'theta': 5e-3, 'omega': 1.0}
+#: Start check: this many samples after a start from the configured prior, the filter's mean velocity over
+#: them must agree with the robust slope through them within START_TOLERANCE rad/s, else it re-initialises.
+START_CHECK_SAMPLES = 10
+START_TOLERANCE = 0.5
+#: Samples in the NIS mean of the health check (and the patience before it warns).
+NIS_WINDOW = 1000
+
+# Actions of StampRules.offer.
+USE, DROP, RESET = 'use', 'drop', 'reset'
+
+
+def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> Tuple[float, float]:
+    """Two-sided band of the mean of ``samples`` independent chi-square(1) values (a consistent filter's
+    NIS), each side holding probability ``tail``: ``chi2.ppf(q, N) / N`` by the Wilson-Hilferty cube
+    approximation (within 1e-3 of the exact quantile for N >= 100)."""
+    z = _normal_quantile(1.0 - tail)
+    k = float(samples)
+    width = math.sqrt(2.0 / (9.0 * k))
+    return tuple((1.0 - 2.0 / (9.0 * k) + sign * z * width) ** 3 for sign in (-1.0, 1.0))
+
+
+def _normal_quantile(p: float) -> float:
+    """Standard normal quantile by bisection on erfc (p in (0.5, 1))."""
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * math.erfc(mid / math.sqrt(2.0)) > 1.0 - p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class InputRuleSettings:
+    """The rules' settings (SI units); validated, ``ValueError`` names the field."""
+
+    time_jump_threshold: float = 0.1     # s: a smaller step back is dropped as reordered, a larger one held
+    max_gap: float = 30.0                # s: a longer forward step is held (<= MAX_GAP_LIMIT)
+    nis_gate: Optional[float] = NIS_GATE  # None: no gate
+    lost_after: int = LOST_AFTER
+    torque_history: Optional[int] = 256  # commands remembered for pairing (None: all)
+
+    def __post_init__(self):
+        for name, upper in (('time_jump_threshold', MAX_GAP_LIMIT), ('max_gap', MAX_GAP_LIMIT)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not 0.0 < value <= upper:
+                raise ValueError(f'{name} must be in (0, {upper:g}] s, got {value!r}')
+        if self.nis_gate is not None and not (isinstance(self.nis_gate, (int, float)) and self.nis_gate > 0
+                                              and math.isfinite(self.nis_gate)):
+            raise ValueError(f'nis_gate must be a finite number > 0 or None, got {self.nis_gate!r}')
+        if not isinstance(self.lost_after, int) or self.lost_after < 1:
+            raise ValueError(f'lost_after must be an integer >= 1, got {self.lost_after!r}')
+        if self.torque_history is not None and (not isinstance(self.torque_history, int) or self.torque_history < 1):
+            raise ValueError(f'torque_history must be an integer >= 1 or None, got {self.torque_history!r}')
+
+    def replace(self, **changes) -> 'InputRuleSettings':
+        return replace(self, **changes)
+
+
+class StampRules:
+    """The stamp classes of the module docstring, on integer ns stamps; nothing else (no filter).
+
+    :meth:`offer` returns the actions a sample causes, in order: ``(USE, stamp, payload, missed)``,
+    ``(DROP, payload, reason)``, ``(RESET, cause, stamps)`` (``stamps``: the samples the new timeline
+    starts with). ``last`` is the stream's last stamp, ``held`` the held ``(stamp, payload)`` or None.
+    """
+
+    def __init__(self, time_jump_threshold: float, max_gap: float, dt: float):
+        self.configure(time_jump_threshold, max_gap, dt)
+        self.last: Optional[int] = None
+        self.held: Optional[tuple] = None
+
+    def configure(self, time_jump_threshold: float, max_gap: float, dt: float) -> None:
+        self._back_ns = time_jump_threshold * 1e9
+        self._gap_ns = max_gap * 1e9
+        self._dt_ns = dt * 1e9
+
+    def _missed(self, step: int) -> int:
+        return max(0, round(step / self._dt_ns) - 1) if step > 1.5 * self._dt_ns else 0
+
+    def _reason(self, step: int) -> Optional[str]:
+        """None for a next sample, 'suspect', or the drop reason."""
+        if 0 < step <= self._gap_ns:
+            return None
+        if step == 0:
+            return 'duplicate_stamp'
+        if step < 0 and -step <= self._back_ns:
+            return 'out_of_order'
+        return 'suspect'
+
+    def offer(self, stamp: int, payload=None) -> list:
+        last = self.last
+        if last is None:
+            self.last = stamp
+            return [(USE, stamp, payload, 0)]
+        step = stamp - last
+        reason = self._reason(step)
+        held = self.held
+        if held is None:
+            if reason is None:
+                self.last = stamp
+                return [(USE, stamp, payload, self._missed(step))]
+            if reason == 'suspect':
+                self.held = (stamp, payload)
+                return []
+            return [(DROP, payload, reason)]
+        held_stamp, held_payload = held
+        if reason is None:                       # the stream goes on: the held stamp was a stray
+            self.held = None
+            self.last = stamp
+            return [(DROP, held_payload, 'stamp_outlier'), (USE, stamp, payload, self._missed(step))]
+        held_step = stamp - held_stamp
+        held_reason = self._reason(held_step)
+        if held_reason is None:                  # confirmed: a new timeline from the held sample on
+            self.held = None
+            self.last = stamp
+            cause = 'time_jump' if held_stamp < last else 'gap'
+            return [(RESET, cause, (held_stamp, stamp)), (USE, held_stamp, held_payload, 0),
+                    (USE, stamp, payload, self._missed(held_step))]
+        if reason != 'suspect':
+            return [(DROP, payload, reason)]
+        if held_reason != 'suspect':
+            return [(DROP, payload, held_reason)]
+        self.held = (stamp, payload)             # far from both: the older stray goes
+        return [(DROP, held_payload, 'stamp_outlier')]
+
+
+class Estimated(NamedTuple):
+    """One estimate: the sample's stamp (ns), the 12 numbers in ``ESTIMATE_COLUMNS`` order
+    (friction_estimator), the caller's tag of the sample, and the NIS of its update."""
+    stamp_ns: int
+    values: tuple
+    tag: object
+    nis: float
+
+
+def plausible(values: tuple, angle: float) -> bool:
+    """Whether an estimate row (``ESTIMATE_COLUMNS`` order) is finite and within the plausible limits."""
+    theta, omega, friction, theta_std, omega_std, friction_std, a0, a1, a2, s0, s1, s2 = values
+    return (abs(theta - angle) <= THETA_RESIDUAL_LIMIT and abs(omega) <= OMEGA_LIMIT
+            and abs(a0) <= ALPHA_LIMIT and abs(a1) <= ALPHA_LIMIT and abs(a2) <= ALPHA_LIMIT
+            and all(0.0 <= s <= STD_LIMIT for s in (theta_std, omega_std, friction_std, s0, s1, s2))
+            and math.isfinite(friction))
+
+
+def robust_line(stamps_ns, angles, at_ns: int) -> Tuple[float, float]:
+    """Theil-Sen line through (stamps (m,), angles (m,)), m >= 2: ``(angle at at_ns, slope rad/s)``."""
+    t = (np.asarray(stamps_ns, dtype=np.int64) - at_ns) * 1e-9
+    y = np.asarray(angles, dtype=float)
+    i, j = np.triu_indices(len(t), k=1)
+    slope = float(np.median((y[j] - y[i]) / (t[j] - t[i])))
+    return float(np.median(y - slope * t)), slope
+
+
+class InputRules:
+    """The rules of the module docstring around one :class:`FrictionEstimator`.
+
+    ``sample(stamp_ns, angle, tag)`` -> list of :class:`Estimated` (none, one, or two when a held sample is
+    confirmed); ``torque(stamp_ns, effort)`` records a command. ``on_drop(reason)`` and
+    ``on_reset(cause)`` are told of each drop and reset. Counters: ``received`` = ``used`` +
+    ``sum(dropped.values())`` + ``held`` at all times; ``resets`` by cause, ``samples_missed``,
+    ``torque_unmatched``.
+    """
+
+    def __init__(self, estimator: FrictionEstimator, settings: InputRuleSettings = InputRuleSettings(), *,
+                 on_drop: Optional[Callable[[str], None]] = None,
+                 on_reset: Optional[Callable[[str], None]] = None):
+        self.settings = settings
+        self.use_estimator(estimator)
+        self._stamps = StampRules(settings.time_jump_threshold, settings.max_gap, estimator.config.dt)
+        self._on_drop, self._on_reset = on_drop, on_reset
+        self._torques: 'OrderedDict[int, float]' = OrderedDict()
+        self.latest_torque = 0.0
+        self.previous_ns: Optional[int] = None   # last sample the filter used (its command is paired next)
+        self.epoch_ns: Optional[int] = None      # time origin of the filter's run
+        self.wait_for_torque = True              # False after an unmatched sample, until one matches again
+        self._recent: deque = deque(maxlen=VELOCITY_SAMPLES)   # (stamp_ns, angle) of the timeline
+        self._reinitialise_next = False
+        self._start_omegas: Optional[list] = []   # filter velocities since a configured-prior start
+        self.streak = 0                          # samples gated in a row
+        self.received = self.used = 0
+        self.dropped: Counter = Counter()
+        self.resets: Counter = Counter()
+        self.samples_missed = 0
+        self.torque_unmatched = 0
+        self.last_error = ''
+        self._nis: deque = deque()
+        self._nis_sum = 0.0
+        self._out_of_band = 0
+        self._band = nis_band()
+
+    # -- configuration ---------------------------------------------------------------------------
+    def use_estimator(self, estimator: FrictionEstimator) -> None:
+        """Continue with another estimator (e.g. rebuilt with new noise levels), gated as configured."""
+        self.estimator = estimator
+        estimator.filter.nis_gate = self.settings.nis_gate
+
+    def configure(self, **changes) -> None:
+        """Change settings (validated) without losing the state."""
+        self.settings = self.settings.replace(**changes)
+        self.estimator.filter.nis_gate = self.settings.nis_gate
+        self._stamps.configure(self.settings.time_jump_threshold, self.settings.max_gap, self.estimator.config.dt)
+
+    # -- torque commands -------------------------------------------------------------------------
+    def torque(self, stamp_ns: int, effort: float, *, latest: bool = True, store: bool = True) -> Optional[str]:
+        """Take the command stamped ``stamp_ns``: ``store`` it for pairing, make it the ``latest``; returns
+        the reason it is refused, or None."""
+        if not math.isfinite(effort):
+            return 'non_finite'
+        if abs(effort) > TORQUE_LIMIT:
+            return 'implausible_value'
+        if latest:
+            self.latest_torque = effort
+        if not store:
+            return None
+        torques = self._torques
+        torques[stamp_ns] = effort
+        limit = self.settings.torque_history
+        if limit is not None:
+            while len(torques) > limit:
+                torques.popitem(last=False)
+        return None
+
+    def awaiting_torque(self, stamp_ns: int) -> bool:
+        """Whether a sample stamped ``stamp_ns`` would be paired with a command not received yet (worth a
+        bounded wait, as the command travels on another topic)."""
+        previous = self.previous_ns
+        return (previous is not None and self.wait_for_torque and stamp_ns > previous
+                and previous not in self._torques)
+
+    # -- samples ---------------------------------------------------------------------------------
+    @property
+    def held(self) -> int:
+        """1 while a suspect sample waits for the next one to decide it, else 0."""
+        return 0 if self._stamps.held is None else 1
+
+    @property
+    def held_tag(self):
+        """The tag of the held sample, or None."""
+        return None if self._stamps.held is None else self._stamps.held[1][1]
+
+    def sample(self, stamp_ns: int, angle: float, tag=None) -> List[Estimated]:
+        """Apply the rules to one encoder sample; the estimates it produces (module docstring)."""
+        self.received += 1
+        if not math.isfinite(angle):
+            self._drop('non_finite')
+            return []
+        if abs(angle) > ANGLE_LIMIT:
+            self._drop('implausible_value')
+            return []
+        out = []
+        actions = self._stamps.offer(stamp_ns, (angle, tag))
+        for n, action in enumerate(actions):
+            kind = action[0]
+            if kind is USE:
+                _, stamp, (value, item_tag), missed = action
+                self.samples_missed += missed
+                estimate = self._use(stamp, value, item_tag)
+                if estimate is not None:
+                    out.append(estimate)
+            elif kind is DROP:
+                self._drop(action[2])
+            else:
+                self._reset(action[1])
+                # A new timeline: its velocity comes from the samples that start it (held and confirming).
+                self._recent.clear()
+                self._recent.extend((later[1], later[2][0]) for later in actions[n + 1:] if later[0] is USE)
+        return out
+
+    def _use(self, stamp: int, angle: float, tag) -> Optional[Estimated]:
+        recent = self._recent
+        if not recent or recent[-1][0] < stamp:
+            recent.append((stamp, angle))
+        previous = self.previous_ns
+        torque = self.latest_torque
+        if previous is not None:
+            matched = self._torques.get(previous)
+            if matched is None:
+                self.torque_unmatched += 1
+                self.wait_for_torque = False
+            else:
+                torque = matched
+                self.wait_for_torque = True
+        values = self._filter(stamp, angle, torque)
+        if values is OutlierRejected:
+            self.streak += 1
+            if self.streak < self.settings.lost_after:
+                self._drop('outlier')
+                return None
+            self._reset('lost')
+            values = self._filter(stamp, angle, torque)
+            if values is OutlierRejected:
+                self._drop('outlier')
+                return None
+        if values is None:
+            return None
+        self.streak = 0
+        self.previous_ns = stamp
+        self.used += 1
+        nis = float(self.estimator.filter.last_nis)
+        self._track_nis(nis)
+        if self._start_omegas is not None:
+            self._check_start(stamp, values[1])
+        return Estimated(stamp, values, tag, nis)
+
+    def _check_start(self, stamp: int, omega: float) -> None:
+        """The start check of the module docstring (after a start from the configured prior)."""
+        omegas = self._start_omegas
+        omegas.append(omega)
+        if len(omegas) < START_CHECK_SAMPLES:
+            return
+        self._start_omegas = None
+        points = list(self._recent)[-START_CHECK_SAMPLES:]
+        if len(points) < 2 or stamp - points[0][0] > VELOCITY_SPAN * 1e9:
+            return
+        _, slope = robust_line([p[0] for p in points], [p[1] for p in points], stamp)
+        if abs(sum(omegas) / len(omegas) - slope) > START_TOLERANCE:
+            self._reset('start_mismatch')
+
+    def _filter(self, stamp: int, angle: float, torque: float):
+        """The estimator's row for the sample, OutlierRejected (the class) if gated, None if it failed
+        (dropped and reset)."""
+        if self._reinitialise_next:
+            self._reinitialise(stamp, angle)
+        if self.epoch_ns is None:
+            self.epoch_ns = stamp
+        try:
+            with np.errstate(all='ignore'):   # overflow shows up as a non-finite estimate below
+                values = self.estimator.step_values((stamp - self.epoch_ns) * 1e-9, angle, torque)
+        except OutlierRejected:
+            return OutlierRejected
+        except Exception as exc:  # noqa: BLE001 -- a sample must never take the caller down
+            self.last_error = f'{type(exc).__name__}: {exc}'
+            self._drop('filter_error')
+            self._reset('filter_error')
+            return None
+        if not plausible(values, angle):
+            finite = all(math.isfinite(v) for v in values)
+            self._drop('implausible_estimate' if finite else 'non_finite_estimate')
+            self._reset('implausible_estimate' if finite else 'non_finite_estimate')
+            return None
+        return values
+
+    def _reinitialise(self, stamp: int, angle: float) -> None:
+        config = self.estimator.config
+        span = VELOCITY_SPAN * 1e9
+        points = [(s, a) for s, a in self._recent if abs(stamp - s) <= span]
+        if len(points) >= 2:
+            theta, omega = robust_line([s for s, _ in points], [a for _, a in points], stamp)
+            omega_std = REINIT_OMEGA_STD
+            if not (math.isfinite(theta) and math.isfinite(omega)) or abs(omega) > OMEGA_LIMIT:
+                theta, omega, omega_std = angle, config.initial_omega, WIDE_OMEGA_STD
+        else:
+            theta, omega, omega_std = angle, config.initial_omega, WIDE_OMEGA_STD
+        std = np.array(config.initial_std)
+        std[1] = max(std[1], omega_std)
+        # The state one nominal step before the sample: the first step predicts over dt from it.
+        x0 = np.array([theta - omega * config.dt, omega, *config.initial_alpha])
+        self.estimator.reset(x0=x0, P0=np.diag(std ** 2))
+        self._reinitialise_next = False
+        self._start_omegas = None
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] += 1
+        if self._on_drop is not None:
+            self._on_drop(reason)
+
+    def _reset(self, cause: str) -> None:
+        self.estimator.reset()
+        self._reinitialise_next = True
+        self.previous_ns = self.epoch_ns = None
+        self.wait_for_torque = True
+        self.streak = 0
+        self._nis.clear()
+        self._nis_sum = 0.0
+        self._out_of_band = 0
+        self.resets[cause] += 1
+        if self._on_reset is not None:
+            self._on_reset(cause)
+
+    # -- health ----------------------------------------------------------------------------------
+    def _track_nis(self, nis: float) -> None:
+        window = self._nis
+        window.append(nis)
+        self._nis_sum += nis
+        if len(window) > NIS_WINDOW:
+            self._nis_sum -= window.popleft()
+            if self.used % NIS_WINDOW == 0:
+                self._nis_sum = math.fsum(window)   # no drift of the running sum
+            lo, hi = self._band
+            self._out_of_band = self._out_of_band + 1 if not lo <= self._nis_sum / NIS_WINDOW <= hi else 0
+
+    @property
+    def nis_samples(self) -> int:
+        """Samples in :attr:`nis_mean`."""
+        return len(self._nis)
+
+    @property
+    def nis_mean(self) -> Optional[float]:
+        """Mean NIS of the filter's last (up to NIS_WINDOW) samples since the last reset, or None."""
+        return self._nis_sum / len(self._nis) if self._nis else None
+
+    def health(self) -> Tuple[str, str]:
+        """``(level, message)``: level ``ok``, ``warn`` or ``error`` (module docstring)."""
+        if self.streak:
+            return 'error', (f'rejecting samples: {self.streak} in a row above the NIS gate '
+                             f'{self.settings.nis_gate:g}')
+        if self._out_of_band >= NIS_WINDOW:
+            lo, hi = self._band
+            return 'warn', (f'NIS mean {self.nis_mean:.3g} outside its chi-square band [{lo:.3g}, {hi:.3g}] '
+                            f'for {self._out_of_band} samples')
+        return 'ok', ''
+
+    def counts(self) -> dict:
+        """Every counter, for stats and diagnostics."""
+        return {'received': self.received, 'used': self.used, 'dropped': dict(self.dropped), 'held': self.held,
+                'resets': dict(self.resets), 'samples_missed': self.samples_missed,
+                'torque_unmatched': self.torque_unmatched}
