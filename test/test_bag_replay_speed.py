@@ -12,7 +12,7 @@ from rukf_ros.bag import joint_state_cdr as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools import replay as replay_module
+from rukf_ros.bag_tools import replay_writer
 from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS, clock_bytes
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
@@ -63,7 +63,9 @@ def test_parallel_writer_gives_the_same_bag(bag, tmp_path, copy_inputs):
     serial = replay(bag, tmp_path / 'serial', copy_inputs=copy_inputs, parallel=False)
     parallel = replay(bag, tmp_path / 'parallel', copy_inputs=copy_inputs, parallel=True)
     e = serial.estimates
-    assert e.resets == 2 and sum(e.dropped.values()) >= 3 and e.torque_unmatched > 0   # the path is exercised
+    # the path is exercised (the synthetic signal is no motor: the filter also gets lost and re-initialises)
+    assert e.reset_causes['time_jump'] == 1 and e.reset_causes['gap'] == 1
+    assert sum(e.dropped.values()) >= 3 and e.torque_unmatched > 0
     def text(report, name):
         return report.text().replace(str(tmp_path / name), '<out>')
     assert text(serial, 'serial') == text(parallel, 'parallel')
@@ -117,7 +119,7 @@ def _dying_write(reader, output, *args, **kwargs):
                                             (_dying_write, 'writer process ended without finishing '
                                                            r'\(exit code 3\)')])
 def test_a_failing_writer_process_is_one_error_and_no_partial_bag(bag, tmp_path, monkeypatch, write, problem):
-    monkeypatch.setattr(replay_module, '_write_bag', write)   # inherited by the forked writer
+    monkeypatch.setattr(replay_writer, '_write_bag', write)   # inherited by the forked writer
     with pytest.raises(BagError, match=problem) as caught:
         replay(bag, tmp_path / 'out', parallel=True)
     assert '\n' not in str(caught.value)

@@ -177,7 +177,9 @@ def test_backward_time_jump_resets_once_confirmed_and_a_gap_is_bridged(harness_f
     # confirms the new timeline; then the filter restarts once, re-initialised from the two samples.
     h.send(encoder_msg(0.0, 0.01), torque=torque_msg(stamps[-1], 0.3), expect_estimate=False)
     assert h.node.resets == 0 and h.node.rules.held == 1
+    count = len(h.estimates)
     h.send(encoder_msg(0.001, 0.012))
+    assert h.probe.spin_until(lambda: len(h.estimates) == count + 2 and len(h.friction) == count + 2)
     assert h.node.resets == 1 and h.node.rules.resets['time_jump'] == 1
     assert [stamp_ns(m.header.stamp) for m in h.estimates[-2:]] == [0, 1_000_000]
     # Independently: the line through the two samples gives theta at 0 and omega = 2 rad/s.
@@ -206,7 +208,8 @@ def test_gap_beyond_max_gap_resets_once_the_stream_goes_on(harness_factory):
     h.send(encoder_msg(5.0, 0.0), expect_estimate=False)
     assert h.node.resets == 0
     h.send(encoder_msg(5.001, 0.0))
-    assert h.node.rules.resets == {'gap': 1} and len(h.estimates) == 3
+    assert h.probe.spin_until(lambda: len(h.estimates) == 3)
+    assert h.node.rules.resets == {'gap': 1}
 
 
 def test_burst_of_1000_messages(harness_factory):
@@ -295,5 +298,11 @@ def test_absurd_but_finite_values_never_leak_non_finite_output(harness_factory):
     h.send(encoder_msg(0.0, 0.0))
     h.send(encoder_msg(0.001, 1e300), torque=torque_msg(0.0, 1e300), expect_estimate=False)
     h.send(encoder_msg(0.002, 0.0), torque=torque_msg(0.001, 0.0))
+    h.send(encoder_msg(0.003, 1e8), torque=torque_msg(0.002, 0.0), expect_estimate=False)   # gated
+    h.send(encoder_msg(0.004, 0.0), torque=torque_msg(0.003, 0.0))
     assert all(finite_message(m) for m in h.estimates + h.friction)
-    assert h.node.counters.dropped_total() >= 1 and h.node.resets >= 1
+    assert all(abs(m.position[0]) < 1.0 for m in h.estimates)
+    # Refused up front (implausible), gated (an outlier): no reset needed, the filter goes on.
+    assert dict(h.node.counters.dropped) == {ENCODER_DROP + 'implausible_value': 1, ENCODER_DROP + 'outlier': 1,
+                                             topics.TORQUE_COMMAND + ':implausible_value': 1}
+    assert h.node.resets == 0

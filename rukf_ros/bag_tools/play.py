@@ -10,8 +10,10 @@ durability its recording publisher offered, KEEP_LAST 100.
 out in the closed loop's order (sample k, command k, sample k+1, ...; the recorder's receive order may
 differ); after each sample the player waits for the estimate stamped with it, and before the next
 sample it gives the command (sent after the answer, as in the loop) ``lock_step_settle`` seconds to be
-taken by the idle estimator. A sample unanswered within ``lock_step_timeout`` is counted; ten in a
-row end the run.
+taken by the idle estimator. Which sample the estimator pairs a command with, and which samples it answers
+(a duplicate or reordered stamp none, a held suspect stamp only with the sample after it) is decided by the
+estimator's own stamp rules (:class:`~rukf_ros.motor_estimator.input_rules.StampRules`, run here on the
+same stamps). A sample unanswered within ``lock_step_timeout`` is counted; ten in a row end the run.
 The estimator's own output topics are then not replayed; the live estimates are compared with the
 ones recorded in the bag (and can be recorded with ``--record-estimates``).
 """
@@ -23,8 +25,11 @@ from typing import Dict, List, Optional, Sequence
 
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader, series_from_messages
-from .replay import ESTIMATOR_OUTPUTS, compare, difference_table, recorded_quantities
 from rukf_ros.bag.types import JOINT_STATE
+from rukf_ros.motor_estimator.input_rules import USE, StampRules
+
+from .comparison import compare, difference_table, recorded_quantities
+from .replay_writer import ESTIMATOR_OUTPUTS
 
 DEFAULT_DEPTH = 100
 
@@ -47,6 +52,10 @@ class PlaySettings:
     lock_step_timeout: float = 2.0
     lock_step_settle: float = 0.002
     joint: str = 'motor_joint'
+    # The live estimator's stamp rules (its parameters time_jump_threshold, max_gap, dt).
+    time_jump_threshold: float = 0.1
+    max_gap: float = 30.0
+    dt: float = 1e-3
 
     def __post_init__(self):
         if not self.rate > 0:
@@ -117,10 +126,12 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
     command stamped k, then sample k+1. ``commanded``/``sampled`` are the command and sample stamps in
     the bag. The recorder's receive order need not be this one (it may get a command after the next
     sample, or, after a stall, a run of commands ahead of their samples), and the estimator must see
-    each command before the next sample and keeps only the last 256 commands."""
+    each command before the next sample and keeps only the last 256 commands. The sample a command is
+    paired with is the last one the estimator's stamp rules take (not a dropped or held one)."""
     from collections import deque
     from rukf_ros.bag import joint_state_cdr as jsc
-    last_sample = None       # stamp of the last sample let out
+    rules = stamp_rules(settings)
+    last_sample = None       # stamp of the last sample let out that the estimator takes
     sent_commands = set()
     held_samples = deque()
     held_commands = {}
@@ -133,7 +144,9 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
         while True:
             if held_samples and sample_ready():
                 item = held_samples.popleft()
-                last_sample = item[3]
+                used = [action[1] for action in rules.offer(item[3]) if action[0] is USE]
+                if used:
+                    last_sample = used[-1]
                 yield item[:3]
                 continue
             if last_sample in held_commands:
@@ -162,6 +175,11 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
         yield item[:3]
     for stamp in sorted(held_commands):
         yield held_commands[stamp][:3]
+
+
+def stamp_rules(settings: PlaySettings) -> StampRules:
+    """The live estimator's stamp rules, for deciding what it pairs and answers."""
+    return StampRules(settings.time_jump_threshold, settings.max_gap, settings.dt)
 
 
 def _qos(record, depth=DEFAULT_DEPTH):
@@ -244,6 +262,7 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
         started = time.monotonic()
         done = 0
         unanswered_in_row = 0
+        answers = stamp_rules(settings)   # which samples the estimator answers, and when
 
         def wait_for_answer(stamp):
             nonlocal unanswered_in_row
@@ -300,7 +319,9 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
                 result.published[topic] += 1
                 done += 1
                 if is_sample:
-                    wait_for_answer(jsc.decode(data).stamp_ns)
+                    for action in answers.offer(jsc.decode(data).stamp_ns):
+                        if action[0] is USE:
+                            wait_for_answer(action[1])
                 elif settings.lock_step:
                     pending.add(topic)
                 if progress is not None and done % 1000 == 0:

@@ -114,7 +114,7 @@ USE, DROP, RESET = 'use', 'drop', 'reset'
 def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> Tuple[float, float]:
     """Two-sided band of the mean of ``samples`` independent chi-square(1) values (a consistent filter's
     NIS), each side holding probability ``tail``: ``chi2.ppf(q, N) / N`` by the Wilson-Hilferty cube
-    approximation (within 1e-3 of the exact quantile for N >= 100)."""
+    approximation (within 0.2 % of the exact quantile for N >= 100)."""
     z = _normal_quantile(1.0 - tail)
     k = float(samples)
     width = math.sqrt(2.0 / (9.0 * k))
