@@ -53,6 +53,8 @@ STAMP_TABLE = [
      {'time_jump': 1}, 0),
     ('held stamp never confirmed', [1000, 1001, 0], [[1000], [1001], []], {}, {}, 0),
     ('first sample of a stream at stamp 0', [0, 1, 2], [[0], [1], [2]], {}, {}, 0),
+    ('ros2 topic pub stamp 0, then a wall-clock stream: one reset', [0, 1_765_000_000_000, 1_765_000_000_001],
+     [[0], [], [1_765_000_000_000, 1_765_000_000_001]], {}, {'gap': 1}, 0),
 ]
 
 

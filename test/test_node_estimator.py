@@ -137,6 +137,7 @@ def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_facto
         (joint_state(stamp_of(t1), ['motor_joint', 'b'], position=[0.1, 0.2], velocity=[1.0]),
          'mismatched_arrays'),
         (joint_state(stamp_of(t1), ['wheel'], position=[0.1]), 'unknown_joint'),
+        (joint_state(stamp_of(t1), ['motor_joint', 'motor_joint'], position=[0.1, 0.2]), 'duplicate_joint'),
         (joint_state(stamp_of(stamps[0]), ['motor_joint'], position=[0.0]), 'duplicate_stamp'),
         (joint_state(stamp_of(stamps[0] - 0.0005), ['motor_joint'], position=[0.0]),
          'out_of_order'),
@@ -210,6 +211,12 @@ def test_gap_beyond_max_gap_resets_once_the_stream_goes_on(harness_factory):
     h.send(encoder_msg(5.001, 0.0))
     assert h.probe.spin_until(lambda: len(h.estimates) == 3)
     assert h.node.rules.resets == {'gap': 1}
+
+
+def test_max_gap_and_time_jump_threshold_are_bounded(ros_context):
+    for name in ('max_gap', 'time_jump_threshold'):
+        with pytest.raises(ParameterError, match=name):
+            EstimatorNode(context=ros_context, parameter_overrides=overrides(**{name: 1e6}))
 
 
 def test_burst_of_1000_messages(harness_factory):

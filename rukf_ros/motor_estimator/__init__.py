@@ -2,6 +2,9 @@
 
 * ``friction_estimator``  FrictionEstimatorConfig and FrictionEstimator: filter, process model and noise
   settings assembled in one place; one encoder sample (and the torque applied before it) per step.
+* ``input_rules``         InputRules: which samples reach the estimator, paired with which torque, from which
+  state (stamp classes, torque pairing, NIS gate, resets re-initialised from the data, filter health);
+  the estimator node, ``rukf-bag replay`` and lock-step ``play`` all run it.
 
 numpy/scipy only, no rclpy: it sits above the numerical core (estimation, dynamics, control) and below
 everything that runs it.
