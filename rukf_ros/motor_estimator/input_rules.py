@@ -242,8 +242,9 @@ def plausible(values: tuple, angle: float) -> bool:
     theta, omega, friction, theta_std, omega_std, friction_std, a0, a1, a2, s0, s1, s2 = values
     return (abs(theta - angle) <= THETA_RESIDUAL_LIMIT and abs(omega) <= OMEGA_LIMIT
             and abs(a0) <= ALPHA_LIMIT and abs(a1) <= ALPHA_LIMIT and abs(a2) <= ALPHA_LIMIT
-            and all(0.0 <= s <= STD_LIMIT for s in (theta_std, omega_std, friction_std, s0, s1, s2))
-            and math.isfinite(friction))
+            and 0.0 <= theta_std <= STD_LIMIT and 0.0 <= omega_std <= STD_LIMIT
+            and 0.0 <= friction_std <= STD_LIMIT and 0.0 <= s0 <= STD_LIMIT and 0.0 <= s1 <= STD_LIMIT
+            and 0.0 <= s2 <= STD_LIMIT and math.isfinite(friction))   # (NaN fails every comparison)
 
 
 def robust_line(stamps_ns, angles, at_ns: int) -> Tuple[float, float]:
