@@ -203,4 +203,5 @@ def test_the_estimator_node_survives_fuzzed_input_and_recovers(ros_context, traj
             node.destroy_node()
 
     fuzz()
+    print(f'fuzzed the estimator node: {total}')
     assert total['examples'] >= EXAMPLES and total['messages'] >= MIN_MESSAGES, total
