@@ -12,7 +12,7 @@ differ); after each sample the player waits for the estimate stamped with it, an
 sample it gives the command (sent after the answer, as in the loop) ``lock_step_settle`` seconds to be
 taken by the idle estimator. Which sample the estimator pairs a command with, and which samples it answers
 (a duplicate or reordered stamp none, a held suspect stamp only with the sample after it) is decided by the
-estimator's own stamp rules (:class:`~rukf_ros.motor_estimator.input_rules.StampRules`, run here on the
+estimator's own stamp rules (:class:`~rukf_ros.motor_estimator.stamp_rules.StampRules`, run here on the
 same stamps). A sample unanswered within ``lock_step_timeout`` is counted; ten in a row end the run.
 The estimator's own output topics are then not replayed; the live estimates are compared with the
 ones recorded in the bag (and can be recorded with ``--record-estimates``).
@@ -26,7 +26,7 @@ from typing import Dict, List, Optional, Sequence
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader, series_from_messages
 from rukf_ros.bag.types import JOINT_STATE
-from rukf_ros.motor_estimator.input_rules import USE, StampRules
+from rukf_ros.motor_estimator.stamp_rules import USE, StampRules
 
 from .comparison import compare, difference_table, recorded_quantities
 from .replay_writer import ESTIMATOR_OUTPUTS

@@ -73,6 +73,8 @@ import numpy as np
 
 from rukf_ros.estimation.filter_base import OutlierRejected
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
+from rukf_ros.motor_estimator.nis_monitor import NIS_WINDOW, NisMonitor, nis_band  # noqa: F401 (re-exported)
+from rukf_ros.motor_estimator.stamp_rules import DROP, RESET, USE, StampRules  # noqa: F401 (re-exported)
 
 #: Default NIS gate (1 measurement dimension): gross errors only (module docstring).
 NIS_GATE = 1e5
@@ -104,33 +106,7 @@ SPEC = {'theta': 5e-3, 'omega': 1.0}
 #: them must agree with the robust slope through them within START_TOLERANCE rad/s, else it re-initialises.
 START_CHECK_SAMPLES = 10
 START_TOLERANCE = 0.5
-#: Samples in the NIS mean of the health check (and the patience before it warns).
-NIS_WINDOW = 1000
 
-# Actions of StampRules.offer.
-USE, DROP, RESET = 'use', 'drop', 'reset'
-
-
-def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> Tuple[float, float]:
-    """Two-sided band of the mean of ``samples`` independent chi-square(1) values (a consistent filter's
-    NIS), each side holding probability ``tail``: ``chi2.ppf(q, N) / N`` by the Wilson-Hilferty cube
-    approximation (within 0.2 % of the exact quantile for N >= 100)."""
-    z = _normal_quantile(1.0 - tail)
-    k = float(samples)
-    width = math.sqrt(2.0 / (9.0 * k))
-    return tuple((1.0 - 2.0 / (9.0 * k) + sign * z * width) ** 3 for sign in (-1.0, 1.0))
-
-
-def _normal_quantile(p: float) -> float:
-    """Standard normal quantile by bisection on erfc (p in (0.5, 1))."""
-    lo, hi = 0.0, 40.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if 0.5 * math.erfc(mid / math.sqrt(2.0)) > 1.0 - p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True)
@@ -158,74 +134,6 @@ class InputRuleSettings:
 
     def replace(self, **changes) -> 'InputRuleSettings':
         return replace(self, **changes)
-
-
-class StampRules:
-    """The stamp classes of the module docstring, on integer ns stamps; nothing else (no filter).
-
-    :meth:`offer` returns the actions a sample causes, in order: ``(USE, stamp, payload, missed)``,
-    ``(DROP, payload, reason)``, ``(RESET, cause, stamps)`` (``stamps``: the samples the new timeline
-    starts with). ``last`` is the stream's last stamp, ``held`` the held ``(stamp, payload)`` or None.
-    """
-
-    def __init__(self, time_jump_threshold: float, max_gap: float, dt: float):
-        self.configure(time_jump_threshold, max_gap, dt)
-        self.last: Optional[int] = None
-        self.held: Optional[tuple] = None
-
-    def configure(self, time_jump_threshold: float, max_gap: float, dt: float) -> None:
-        self._back_ns = time_jump_threshold * 1e9
-        self._gap_ns = max_gap * 1e9
-        self._dt_ns = dt * 1e9
-
-    def _missed(self, step: int) -> int:
-        return max(0, round(step / self._dt_ns) - 1) if step > 1.5 * self._dt_ns else 0
-
-    def _reason(self, step: int) -> Optional[str]:
-        """None for a next sample, 'suspect', or the drop reason."""
-        if 0 < step <= self._gap_ns:
-            return None
-        if step == 0:
-            return 'duplicate_stamp'
-        if step < 0 and -step <= self._back_ns:
-            return 'out_of_order'
-        return 'suspect'
-
-    def offer(self, stamp: int, payload=None) -> list:
-        last = self.last
-        if last is None:
-            self.last = stamp
-            return [(USE, stamp, payload, 0)]
-        step = stamp - last
-        reason = self._reason(step)
-        held = self.held
-        if held is None:
-            if reason is None:
-                self.last = stamp
-                return [(USE, stamp, payload, self._missed(step))]
-            if reason == 'suspect':
-                self.held = (stamp, payload)
-                return []
-            return [(DROP, payload, reason)]
-        held_stamp, held_payload = held
-        if reason is None:                       # the stream goes on: the held stamp was a stray
-            self.held = None
-            self.last = stamp
-            return [(DROP, held_payload, 'stamp_outlier'), (USE, stamp, payload, self._missed(step))]
-        held_step = stamp - held_stamp
-        held_reason = self._reason(held_step)
-        if held_reason is None:                  # confirmed: a new timeline from the held sample on
-            self.held = None
-            self.last = stamp
-            cause = 'time_jump' if held_stamp < last else 'gap'
-            return [(RESET, cause, (held_stamp, stamp)), (USE, held_stamp, held_payload, 0),
-                    (USE, stamp, payload, self._missed(held_step))]
-        if reason != 'suspect':
-            return [(DROP, payload, reason)]
-        if held_reason != 'suspect':
-            return [(DROP, payload, held_reason)]
-        self.held = (stamp, payload)             # far from both: the older stray goes
-        return [(DROP, held_payload, 'stamp_outlier')]
 
 
 class Estimated(NamedTuple):
@@ -288,10 +196,7 @@ class InputRules:
         self.samples_missed = 0
         self.torque_unmatched = 0
         self.last_error = ''
-        self._nis: deque = deque()
-        self._nis_sum = 0.0
-        self._out_of_band = 0
-        self._band = nis_band()
+        self.nis = NisMonitor()
 
     # -- configuration ---------------------------------------------------------------------------
     def use_estimator(self, estimator: FrictionEstimator) -> None:
@@ -402,7 +307,7 @@ class InputRules:
         self.previous_ns = stamp
         self.used += 1
         nis = float(self.estimator.filter.last_nis)
-        self._track_nis(nis)
+        self.nis.add(nis)
         if self._start_omegas is not None:
             self._check_start(stamp, values[1])
         return Estimated(stamp, values, tag, nis)
@@ -475,45 +380,29 @@ class InputRules:
         self.previous_ns = self.epoch_ns = None
         self.wait_for_torque = True
         self.streak = 0
-        self._nis.clear()
-        self._nis_sum = 0.0
-        self._out_of_band = 0
+        self.nis.clear()
         self.resets[cause] += 1
         if self._on_reset is not None:
             self._on_reset(cause)
 
     # -- health ----------------------------------------------------------------------------------
-    def _track_nis(self, nis: float) -> None:
-        window = self._nis
-        window.append(nis)
-        self._nis_sum += nis
-        if len(window) > NIS_WINDOW:
-            self._nis_sum -= window.popleft()
-            if self.used % NIS_WINDOW == 0:
-                self._nis_sum = math.fsum(window)   # no drift of the running sum
-            lo, hi = self._band
-            self._out_of_band = self._out_of_band + 1 if not lo <= self._nis_sum / NIS_WINDOW <= hi else 0
-
     @property
     def nis_samples(self) -> int:
         """Samples in :attr:`nis_mean`."""
-        return len(self._nis)
+        return self.nis.samples
 
     @property
     def nis_mean(self) -> Optional[float]:
         """Mean NIS of the filter's last (up to NIS_WINDOW) samples since the last reset, or None."""
-        return self._nis_sum / len(self._nis) if self._nis else None
+        return self.nis.mean
 
     def health(self) -> Tuple[str, str]:
         """``(level, message)``: level ``ok``, ``warn`` or ``error`` (module docstring)."""
         if self.streak:
             return 'error', (f'rejecting samples: {self.streak} in a row above the NIS gate '
                              f'{self.settings.nis_gate:g}')
-        if self._out_of_band >= NIS_WINDOW:
-            lo, hi = self._band
-            return 'warn', (f'NIS mean {self.nis_mean:.3g} outside its chi-square band [{lo:.3g}, {hi:.3g}] '
-                            f'for {self._out_of_band} samples')
-        return 'ok', ''
+        problem = self.nis.problem()
+        return ('warn', problem) if problem else ('ok', '')
 
     def counts(self) -> dict:
         """Every counter, for stats and diagnostics."""

@@ -1,0 +1,77 @@
+"""The stamp part of the estimator's input rules (the table in :mod:`rukf_ros.motor_estimator.input_rules`):
+integer ns stamps classed against the stream's last stamp, suspect stamps held until the next sample
+decides them. No filter: ``rukf-bag play --lock-step`` runs it alone to know which samples the estimator
+answers and which command it pairs with the next one.
+"""
+from typing import Optional
+
+# Actions of StampRules.offer.
+USE, DROP, RESET = 'use', 'drop', 'reset'
+
+
+class StampRules:
+    """The stamp classes of the module docstring, on integer ns stamps; nothing else (no filter).
+
+    :meth:`offer` returns the actions a sample causes, in order: ``(USE, stamp, payload, missed)``,
+    ``(DROP, payload, reason)``, ``(RESET, cause, stamps)`` (``stamps``: the samples the new timeline
+    starts with). ``last`` is the stream's last stamp, ``held`` the held ``(stamp, payload)`` or None.
+    """
+
+    def __init__(self, time_jump_threshold: float, max_gap: float, dt: float):
+        self.configure(time_jump_threshold, max_gap, dt)
+        self.last: Optional[int] = None
+        self.held: Optional[tuple] = None
+
+    def configure(self, time_jump_threshold: float, max_gap: float, dt: float) -> None:
+        self._back_ns = time_jump_threshold * 1e9
+        self._gap_ns = max_gap * 1e9
+        self._dt_ns = dt * 1e9
+
+    def _missed(self, step: int) -> int:
+        return max(0, round(step / self._dt_ns) - 1) if step > 1.5 * self._dt_ns else 0
+
+    def _reason(self, step: int) -> Optional[str]:
+        """None for a next sample, 'suspect', or the drop reason."""
+        if 0 < step <= self._gap_ns:
+            return None
+        if step == 0:
+            return 'duplicate_stamp'
+        if step < 0 and -step <= self._back_ns:
+            return 'out_of_order'
+        return 'suspect'
+
+    def offer(self, stamp: int, payload=None) -> list:
+        last = self.last
+        if last is None:
+            self.last = stamp
+            return [(USE, stamp, payload, 0)]
+        step = stamp - last
+        reason = self._reason(step)
+        held = self.held
+        if held is None:
+            if reason is None:
+                self.last = stamp
+                return [(USE, stamp, payload, self._missed(step))]
+            if reason == 'suspect':
+                self.held = (stamp, payload)
+                return []
+            return [(DROP, payload, reason)]
+        held_stamp, held_payload = held
+        if reason is None:                       # the stream goes on: the held stamp was a stray
+            self.held = None
+            self.last = stamp
+            return [(DROP, held_payload, 'stamp_outlier'), (USE, stamp, payload, self._missed(step))]
+        held_step = stamp - held_stamp
+        held_reason = self._reason(held_step)
+        if held_reason is None:                  # confirmed: a new timeline from the held sample on
+            self.held = None
+            self.last = stamp
+            cause = 'time_jump' if held_stamp < last else 'gap'
+            return [(RESET, cause, (held_stamp, stamp)), (USE, held_stamp, held_payload, 0),
+                    (USE, stamp, payload, self._missed(held_step))]
+        if reason != 'suspect':
+            return [(DROP, payload, reason)]
+        if held_reason != 'suspect':
+            return [(DROP, payload, held_reason)]
+        self.held = (stamp, payload)             # far from both: the older stray goes
+        return [(DROP, held_payload, 'stamp_outlier')]
