@@ -3,7 +3,8 @@ allowed by the table below (imports point down only), the packages' import graph
 numerical core and the storage never import ROS (rclpy or message packages).
 
 Layers, lowest first: the numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
-bag (storage; the recorder node writes with it) -> nodes -> runner -> bag_tools (play, replay, plot and
+cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner -> bag_tools
+(play, replay, plot and
 the CLI may use the nodes and the motor estimator)."""
 import ast
 from pathlib import Path
@@ -20,13 +21,14 @@ ALLOWED = {
     'control': {'estimation', 'dynamics'},
     'motor_estimator': CORE,
     'experiment': CORE | {'motor_estimator'},
-    'bag': set(),
-    'nodes': CORE | {'motor_estimator', 'bag'},
-    'runner': CORE | {'motor_estimator', 'experiment', 'bag', 'nodes'},
-    'bag_tools': CORE | {'motor_estimator', 'experiment', 'bag', 'nodes'},
+    'cdr': set(),
+    'bag': {'cdr'},
+    'nodes': CORE | {'motor_estimator', 'cdr', 'bag'},
+    'runner': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
+    'bag_tools': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
 }
 #: Packages that must run without ROS installed.
-ROS_FREE = CORE | {'motor_estimator', 'experiment', 'bag'}
+ROS_FREE = CORE | {'motor_estimator', 'experiment', 'cdr', 'bag'}
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'sensor_msgs', 'std_msgs', 'builtin_interfaces',
                'rosgraph_msgs', 'diagnostic_msgs', 'launch', 'launch_ros', 'rosbag2_py'}
 
