@@ -3,9 +3,8 @@ allowed by the table below (imports point down only), the packages' import graph
 numerical core and the storage never import ROS (rclpy or message packages).
 
 Layers, lowest first: the numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
-cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner -> bag_tools
-(play, replay, plot and
-the CLI may use the nodes and the motor estimator)."""
+cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner ->
+bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator)."""
 import ast
 from pathlib import Path
 
