@@ -35,6 +35,7 @@ class ReplaySettings:
     joint: str = 'motor_joint'
     time_jump_threshold: float = 0.1    # s, as the node's parameter
     max_gap: float = 30.0               # s, as the node's parameter
+    torque_source: str = 'auto'         # as the node's parameter: effort, command, or effort where recorded
 
     def rules(self) -> InputRuleSettings:
         """The input rules' settings (every recorded command is kept for pairing)."""
@@ -120,6 +121,21 @@ def _joint_column(series: JointStateSeries, field_name: str, joint: str, path) -
     return values[:, index]
 
 
+def _applied_torques(encoder: JointStateSeries, settings: ReplaySettings, path) -> list:
+    """Per encoder sample, the torque its drive reported applying (effort), or None to pair with a command."""
+    if settings.torque_source == 'command':
+        return [None] * len(encoder)
+    index = encoder.name.index(settings.joint)
+    has_effort = encoder.effort.shape[1] > index
+    if settings.torque_source == 'effort':
+        if not has_effort:
+            raise BagError(path, f'topic {encoder.topic} carries no effort values (torque_source effort)')
+        return encoder.effort[:, index].tolist()
+    if not has_effort:
+        return [None] * len(encoder)
+    return [None if v != v else v for v in encoder.effort[:, index].tolist()]   # NaN: that message had none
+
+
 def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: FrictionEstimatorConfig,
                   settings: ReplaySettings = ReplaySettings(), progress=None, *, path='<bag>',
                   sink=None) -> ReplayEstimates:
@@ -130,6 +146,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     been estimated (a row) or dropped (none). Row layout: ``ESTIMATE_COLUMNS`` (theta, omega,
     friction_torque, theta_std, omega_std, friction_std, alpha0..2, alpha0..2 std)."""
     angles = _joint_column(encoder, 'position', settings.joint, path)
+    applied_list = _applied_torques(encoder, settings, path)
     efforts = (_joint_column(torque, 'effort', settings.joint, path) if len(torque)
                else np.zeros(0))
     rules = InputRules(FrictionEstimator(config), settings.rules())
@@ -166,7 +183,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
             if refused is not None:
                 torque_dropped[refused] += 1
             continue
-        for estimate in sample(enc_stamps[i], angle_list[i], i):
+        for estimate in sample(enc_stamps[i], angle_list[i], i, applied_list[i]):
             rows.append(estimate.values)
             kept.append(estimate.tag)
         held = rules.held_tag

@@ -30,7 +30,9 @@ the count grow with the square of the time.
 Time origin: the core estimator gets seconds since the first sample of the filter's run (ns stamps as
 floats lose precision). Torque pairing: sample k is estimated with the torque command stamped with the
 previous sample the filter used (the command applied over the interval); without one, the latest command
-received (counted ``torque_unmatched``). Commands: non-finite or ``|u| > TORQUE_LIMIT`` are refused.
+received (counted ``torque_unmatched``). Commands: non-finite or ``|u| > TORQUE_LIMIT`` are refused. A sample that
+carries the torque its drive applied (``sample(..., applied=u)``, the effort field of the encoder message) uses
+that instead: no pairing, no wait.
 
 Filter decisions:
 
@@ -248,23 +250,28 @@ class InputRules:
         """The tag of the held sample, or None."""
         return None if self._stamps.held is None else self._stamps.held[1][1]
 
-    def sample(self, stamp_ns: int, angle: float, tag=None) -> List[Estimated]:
-        """Apply the rules to one encoder sample; the estimates it produces (module docstring)."""
+    def sample(self, stamp_ns: int, angle: float, tag=None, applied: Optional[float] = None) -> List[Estimated]:
+        """Apply the rules to one encoder sample; the estimates it produces (module docstring).
+
+        ``applied``: the torque the drive reports it applied over the interval that ends at this sample (the
+        effort field of the encoder JointState). Given, it is used as it is, with no pairing and no wait: a
+        command that arrived late was not applied, and the drive's report says so.
+        """
         self.received += 1
-        if not math.isfinite(angle):
+        if not math.isfinite(angle) or (applied is not None and not math.isfinite(applied)):
             self._drop('non_finite')
             return []
-        if abs(angle) > ANGLE_LIMIT:
+        if abs(angle) > ANGLE_LIMIT or (applied is not None and abs(applied) > TORQUE_LIMIT):
             self._drop('implausible_value')
             return []
         out = []
-        actions = self._stamps.offer(stamp_ns, (angle, tag))
+        actions = self._stamps.offer(stamp_ns, (angle, tag, applied))
         for n, action in enumerate(actions):
             kind = action[0]
             if kind is USE:
-                _, stamp, (value, item_tag), missed = action
+                _, stamp, (value, item_tag, item_applied), missed = action
                 self.samples_missed += missed
-                estimate = self._use(stamp, value, item_tag)
+                estimate = self._use(stamp, value, item_tag, item_applied)
                 if estimate is not None:
                     out.append(estimate)
             elif kind is DROP:
@@ -276,13 +283,15 @@ class InputRules:
                 self._recent.extend((later[1], later[2][0]) for later in actions[n + 1:] if later[0] is USE)
         return out
 
-    def _use(self, stamp: int, angle: float, tag) -> Optional[Estimated]:
+    def _use(self, stamp: int, angle: float, tag, applied: Optional[float] = None) -> Optional[Estimated]:
         recent = self._recent
         if not recent or recent[-1][0] < stamp:
             recent.append((stamp, angle))
         previous = self.previous_ns
         torque = self.latest_torque
-        if previous is not None:
+        if applied is not None:
+            torque = applied
+        elif previous is not None:
             matched = self._torques.get(previous)
             if matched is None:
                 self.torque_unmatched += 1

@@ -89,7 +89,8 @@ PARAMETERS = (
 PUBLISHES = (
     Endpoint(topics.CLOCK, topics.CLOCK_TYPE, 'CLOCK_QOS', 'simulated time of each sample',
              when='publish_clock true'),
-    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the quantised angle (rad)'),
+    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the quantised angle (rad); effort: the torque '
+             'applied over the interval before the sample (the clamped command in force; N m)'),
     Endpoint(topics.TRUE_STATE, JOINT_STATE, 'DATA_QOS',
              'position theta (rad), velocity omega (rad/s), effort: true friction torque (N m)'),
 )
@@ -149,7 +150,9 @@ class MotorSimNode(RukfNode):
                           if p['publish_clock'] else None)
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
         # of a message at 1 kHz (rukf_ros.cdr).
-        self.encoder_writer = JointStateWriter([self.joint], (1, 0, 0))
+        # The encoder reports, as a drive does, the torque it applied over the interval before the sample
+        # (effort): the clamped command that was in force, not the disturbance.
+        self.encoder_writer = JointStateWriter([self.joint], (1, 0, 1))
         self.true_writer = JointStateWriter([self.joint], (1, 1, 1))
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS,
                                  raw=True)
@@ -192,13 +195,13 @@ class MotorSimNode(RukfNode):
             self._latency_stamp_ns = stamp
             self.command_latencies.append(time.monotonic() - self.wall_last_sample)
 
-    def _publish_sample(self, k: int, stamp_ns: int) -> None:
+    def _publish_sample(self, k: int, stamp_ns: int, applied: float = 0.0) -> None:
         theta, omega = float(self.plant.theta), float(self.plant.omega)
         angle = float(self.encoder.measure(theta + self.grid_offset)) - self.grid_offset
         if self.clock_pub is not None:
             self.clock_pub.publish(encode_clock(stamp_ns))
             self.counters.published[topics.CLOCK] += 1
-        self.encoder_pub.publish(self.encoder_writer.encode(stamp_ns, angle))
+        self.encoder_pub.publish(self.encoder_writer.encode(stamp_ns, angle, applied))
         self.counters.published[topics.ENCODER] += 1
         self.true_pub.publish(self.true_writer.encode(stamp_ns, theta, omega,
                                                       float(self.plant.friction_torque())))
@@ -304,9 +307,10 @@ class MotorSimNode(RukfNode):
                 self.late_commands += 1
             disturbance = (float(self.rng.normal(0.0, self.params['disturbance_std']))
                            if self.params['disturbance_std'] > 0 else 0.0)
-            self.plant.advance(self.torque + disturbance, self.dt)
+            applied = self.torque
+            self.plant.advance(applied + disturbance, self.dt)
             k += 1
-            self._publish_sample(k, start_ns + k * self.period_ns)
+            self._publish_sample(k, start_ns + k * self.period_ns, applied)
         self.wall_finished = time.monotonic()
         self.done = True
 

@@ -34,13 +34,14 @@ from rukf_ros.motor_estimator.settings import from_parameters
 from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
-from rukf_ros.nodes.joint_state import BadMessage, all_finite, read_joint_cdr
+from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'rukf_estimator'
+TORQUE_SOURCES = ('auto', 'effort', 'command')
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 #: How often samples waiting for their torque command are looked at (wall s).
 DRAIN_PERIOD = 0.002
@@ -60,6 +61,10 @@ NODE_PARAMETERS = (
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
                   'is held and resets the filter if the next sample confirms it; a smaller step back '
                   'is dropped as reordered', positive=True, maximum=MAX_GAP_LIMIT, runtime=True),
+    ParameterSpec('torque_source', 'auto', 'where the torque applied before each sample comes from: effort = the '
+                  'effort field of the encoder message (what the drive applied over the interval), command = '
+                  'the torque command topic, paired by stamp with the previous sample; auto = effort when the '
+                  'encoder message has one for the joint, else command', choices=TORQUE_SOURCES),
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
@@ -83,7 +88,8 @@ PUBLISHES = (
 SUBSCRIBES = (
     Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
              'effort: the commanded torque, paired with the next encoder sample'),
-    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the encoder angle (rad)'),
+    Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the encoder angle (rad); effort (optional): '
+             'the torque applied over the interval before the sample (N m), see torque_source'),
 )
 
 
@@ -116,7 +122,7 @@ class EstimatorNode(RukfNode):
 
         self.rules = InputRules(self.estimator, self._rule_settings(), on_drop=self._on_rule_drop,
                                 on_reset=self._on_rule_reset)
-        self.pending: deque = deque()       # (stamp_ns, angle, wall arrival) not yet processed
+        self.pending: deque = deque()       # (stamp_ns, angle, applied torque or None, wall arrival)
         self.reconfigurations = 0
         self.estimates = 0
         self.first_alpha = None      # for the stats line: where the estimate started and ended
@@ -231,11 +237,16 @@ class EstimatorNode(RukfNode):
         self.counters.received[topics.ENCODER] += 1
         self.wall_last_input = time.monotonic()
         try:
-            stamp, angle = read_joint_cdr(data, self.joint, ('position',))
+            parts = decode_joint_state(data)
+            stamp, angle = check_joint(*parts, self.joint, ('position',))
+            applied = None
+            source = self.params['torque_source']
+            if source == 'effort' or (source == 'auto' and parts[5]):
+                applied = check_joint(*parts, self.joint, ('effort',))[1]
         except BadMessage as bad:
             self.counters.drop(topics.ENCODER, bad.reason)
             return
-        self.pending.append((stamp, angle, self.wall_last_input))
+        self.pending.append((stamp, angle, applied, self.wall_last_input))
         self._drain()
 
     def _drain(self) -> None:
@@ -244,21 +255,21 @@ class EstimatorNode(RukfNode):
         arrive second; once a wait has timed out, samples stop waiting until a command matches
         again (a controller that is not there costs one wait, not one per sample)."""
         while self.pending:
-            stamp, angle, arrived = self.pending[0]
-            if (self.rules.awaiting_torque(stamp)
+            stamp, angle, applied, arrived = self.pending[0]
+            if (applied is None and self.rules.awaiting_torque(stamp)
                     and time.monotonic() - arrived < self.params['torque_wait']):
                 if self.drain_timer.is_canceled():
                     self.drain_timer.reset()
                 return
             self.pending.popleft()
-            self._process(stamp, angle)
+            self._process(stamp, angle, applied)
         self.drain_timer.cancel()
 
     def _on_drain_timer(self) -> None:
         self._drain()
 
-    def _process(self, stamp: int, angle: float) -> None:
-        for estimate in self.rules.sample(stamp, angle):
+    def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
+        for estimate in self.rules.sample(stamp, angle, applied=applied):
             self._publish(estimate)
 
     # -- outputs ------------------------------------------------------------------------------
