@@ -97,6 +97,20 @@ class UnscentedFilterBase:
         cov = self._P0 if P0 is None else validation.covariance('P0', P0, self.n, definite=True)
         self._set_state(mean, cov)
 
+    def set_noise(self, *, Q=None, R=None, dQ=None) -> None:
+        """Replace the process covariance ``Q`` (n, n), the extra ``dQ`` (n, n) and/or the measurement
+        covariance ``R`` (p, p) from the next step on, validated as in the constructor. The filter's state
+        (estimate, window, counters) is kept: nothing already computed is redone with the new values."""
+        new_Q = self._Q if Q is None else validation.covariance('Q', Q, self.n, definite=False)
+        new_dQ = self._dQ if dQ is None else validation.covariance('dQ', dQ, self.n, definite=False)
+        new_R = self._R if R is None else validation.covariance('R', R, self.p, definite=True)
+        self._Q, self._dQ, self._R = new_Q, new_dQ, new_R
+        self._Q_total = new_Q + new_dQ
+        self._noise_changed()
+
+    def _noise_changed(self) -> None:
+        """Hook: rebuild whatever a subclass derived from ``_R`` (the base needs nothing)."""
+
     def _set_state(self, mean, cov) -> None:
         self._commit(np.array(mean, dtype=float), np.array(cov, dtype=float), math.nan, np.full(self.p, math.nan))
 

@@ -35,14 +35,6 @@ class WindowEstimate(NamedTuple):
     means: np.ndarray
     cov: np.ndarray
 
-    def block(self, i: int, j: int | None = None) -> np.ndarray:
-        """Covariance block (i, j) (default j = i), shape (n, n); negative indices count from the newest."""
-        n = self.means.shape[1]
-        length = self.means.shape[0]
-        i = i % length
-        j = i if j is None else j % length
-        return self.cov[i * n:(i + 1) * n, j * n:(j + 1) * n]
-
 
 class FilterResult(NamedTuple):
     """Filtered estimates of a whole sequence: ``means`` (T, n), ``covs`` (T, n, n)."""

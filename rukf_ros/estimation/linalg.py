@@ -1,6 +1,6 @@
 """Small dense linear algebra for the filters: Cholesky with repair, triangular solves, symmetrising.
 
-The hot paths call LAPACK directly (``dpotrf``/``dtrtrs``/``dpotrs``): for the 5x5 .. 80x80 matrices
+The hot paths call LAPACK directly (``dpotrf``/``dtrtrs``): for the 5x5 .. 80x80 matrices
 of the filters the argument checking of ``scipy.linalg``/``numpy.linalg`` costs more than the
 factorisation itself.
 """
@@ -51,10 +51,4 @@ def repair_covariance(matrix: np.ndarray, reference_scale: float = 1.0) -> tuple
 def solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve ``L X = rhs`` for lower-triangular ``L`` (d, d); ``rhs`` (d,) or (d, k)."""
     solution, _ = lapack.dtrtrs(factor, rhs, lower=1)
-    return solution
-
-
-def cholesky_solve(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``(L L^T) X = rhs`` given the lower Cholesky factor ``L`` (d, d); ``rhs`` (d,) or (d, k)."""
-    solution, _ = lapack.dpotrs(factor, rhs, lower=1)
     return solution

@@ -72,6 +72,9 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             else [slice(int(picked[0]), None, n)] * h if p == 1
             else [(np.arange(length)[:, None] * n + picked).reshape(-1) for length in range(1, h + 1)])
 
+    def _noise_changed(self) -> None:
+        self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, self.horizon + 1)]
+
     def _set_state(self, mean, cov) -> None:
         super()._set_state(mean, cov)
         n, h = self.n, self.horizon

@@ -1,16 +1,22 @@
 """``rukf-experiment``: the paper's Section 4 closed loop, offline (no ROS).
 
-    rukf-experiment run   [--estimator rukf|ukf] [--horizon 4] [--omega-s 2.4] [--duration 400]
-                          [--seed 0] [--output runs] [--no-compensation] [--decimate 1]
-    rukf-experiment paper [--seeds 5] [--duration 400] [--horizon 4] [--jobs 2]
+    rukf-experiment run   [--estimator ukf|rukf|irukf] [--horizon 4] [--iterations 2] [--omega-s 2.4]
+                          [--alpha-noise-scale 1] [--duration 400] [--seed 0] [--output runs]
+                          [--no-compensation] [--decimate 1]
+    rukf-experiment paper [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf] [--horizon 4]
+                          [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
                           [--output runs/paper] [--report-dir docs/paper_report]
     rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report]
 
-``run`` simulates one configuration and writes ``<output>/<label>.npz`` (the trace, 1-D columns: load
-with ``dict(np.load(path))`` or ``pandas.DataFrame(dict(np.load(path)))``) and ``<label>.json`` (settings
-and summary). ``paper`` runs UKF and RUKF, unbiased (``omega_s = 2.4``) and biased (``0.01``), over the
-given seeds in parallel, and writes the markdown report with its figures. ``report`` rebuilds the report
-from the runs a previous ``paper`` saved. Bad options exit with status 2 and a one-line message.
+Estimators: ``ukf`` the UKF; ``rukf`` the paper's receding-horizon UKF (window k restarts from the
+filtered estimate of k - h: h interleaved recursions); ``irukf`` the single-chain iterated window UKF
+(``--iterations`` passes per step; 1 is the UKF). ``run`` simulates one configuration and writes
+``<output>/<label>.npz`` (the trace, 1-D columns: load with ``dict(np.load(path))`` or
+``pandas.DataFrame(dict(np.load(path)))``) and ``<label>.json`` (settings and summary). ``paper`` runs the
+estimators, unbiased (``omega_s = 2.4``) and biased (``0.01``), over the given seeds in parallel, plus
+(``--sensitivity-seeds N``) the same on seeds 0..N-1 with the alpha process noise x10 and x0.1, and writes
+the markdown report with its figures. ``report`` rebuilds the report from the runs a previous ``paper``
+saved. Bad options exit with status 2 and a one-line message.
 """
 import os
 
@@ -70,6 +76,14 @@ def _non_negative_int(text):
     return value
 
 
+def _estimator_list(text):
+    names = tuple(name.strip().lower() for name in text.split(',') if name.strip())
+    unknown = [name for name in names if name not in ESTIMATORS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f'expected a comma-separated subset of {",".join(ESTIMATORS)}, got {text!r}')
+    return tuple(dict.fromkeys(names))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(prog='rukf-experiment', description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -78,7 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser('run', help='one closed-loop run')
     run.add_argument('--estimator', choices=ESTIMATORS, default='rukf', help='filter (default rukf)')
-    run.add_argument('--horizon', type=_positive_int, default=4, help='RUKF window length h (default 4)')
+    run.add_argument('--horizon', type=_positive_int, default=4, help='window length h (default 4)')
+    run.add_argument('--iterations', type=_positive_int, default=2,
+                     help='irukf passes per step M (default 2)')
+    run.add_argument('--alpha-noise-scale', type=_positive_float, default=1.0,
+                     help='multiply the alpha process noise densities (default 1)')
     run.add_argument('--omega-s', type=_positive_float, default=UNBIASED_OMEGA_S,
                      help=f"estimator's Stribeck velocity: {UNBIASED_OMEGA_S} unbiased, "
                           f'{BIASED_OMEGA_S} biased (default {UNBIASED_OMEGA_S})')
@@ -93,7 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     paper = sub.add_parser('paper', help='UKF vs RUKF, unbiased and biased, over seeds; writes the report')
     paper.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
     paper.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
-    paper.add_argument('--horizon', type=_positive_int, default=4, help='RUKF window length (default 4)')
+    paper.add_argument('--estimators', type=_estimator_list, default=ESTIMATORS,
+                       help=f'comma-separated filters (default {",".join(ESTIMATORS)})')
+    paper.add_argument('--horizon', type=_positive_int, default=4, help='window length h (default 4)')
+    paper.add_argument('--iterations', type=_positive_int, default=2, help='irukf passes per step (default 2)')
+    paper.add_argument('--sensitivity-seeds', type=_non_negative_int, default=0,
+                       help='also run seeds 0..N-1 with the alpha process noise x10 and x0.1 (default 0: none)')
     paper.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
     paper.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
     paper.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
@@ -111,14 +134,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
-                compensation=True):
-    """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else)."""
+                compensation=True, iterations=2, alpha_noise_scale=1.0):
+    """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
+    ``alpha_noise_scale`` multiplies the default alpha process noise densities."""
     from rukf_ros.control.law import ControllerGains
     from rukf_ros.experiment.closed_loop import ClosedLoopConfig
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     base = ClosedLoopConfig()
-    return base.replace(duration=duration, seed=seed,
-                        estimator=FrictionEstimatorConfig(estimator=estimator, horizon=horizon, omega_s=omega_s),
+    density = tuple(alpha_noise_scale * q for q in FrictionEstimatorConfig().alpha_noise_density)
+    estimator_config = FrictionEstimatorConfig(estimator=estimator, horizon=horizon, iterations=iterations,
+                                               omega_s=omega_s, alpha_noise_density=density)
+    return base.replace(duration=duration, seed=seed, estimator=estimator_config,
                         gains=ControllerGains(compensation=compensation))
 
 
@@ -151,7 +177,8 @@ def _print_summary(record: dict, out=None):
 
 def _cmd_run(args) -> int:
     config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
-                         compensation=not args.no_compensation)
+                         compensation=not args.no_compensation, iterations=args.iterations,
+                         alpha_noise_scale=args.alpha_noise_scale)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -165,13 +192,22 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def paper_configs(seeds: int, duration: float, horizon: int):
-    """The report's grid: (UKF, RUKF h) x (unbiased, biased) x seeds 0..seeds-1."""
+#: Factors of the alpha process noise in the sensitivity runs of ``paper``.
+SENSITIVITY_SCALES = (10.0, 0.1)
+
+
+def paper_configs(seeds: int, duration: float, horizon: int, estimators=ESTIMATORS, iterations: int = 2,
+                  sensitivity_seeds: int = 0):
+    """The report's grid: estimators x (unbiased, biased) x seeds 0..seeds-1, then the sensitivity runs
+    (alpha process noise x10 and x0.1) on seeds 0..sensitivity_seeds-1. Seed-major, so that the runs an
+    interrupted ``paper`` finished are complete sets of paired runs."""
     configs = []
-    for omega_s in (UNBIASED_OMEGA_S, BIASED_OMEGA_S):
-        for estimator in ('ukf', 'rukf'):
-            for seed in range(seeds):
-                configs.append(make_config(estimator, horizon, omega_s, duration, seed))
+    for scale, count in ((1.0, seeds), *((s, sensitivity_seeds) for s in SENSITIVITY_SCALES)):
+        for seed in range(count):
+            for omega_s in (UNBIASED_OMEGA_S, BIASED_OMEGA_S):
+                for estimator in estimators:
+                    configs.append(make_config(estimator, horizon, omega_s, duration, seed, iterations=iterations,
+                                               alpha_noise_scale=scale))
     return configs
 
 
@@ -193,7 +229,8 @@ def _paper_worker(job):
 
 def _cmd_paper(args) -> int:
     from rukf_ros.experiment.report import write_report
-    configs = paper_configs(args.seeds, args.duration, args.horizon)
+    configs = paper_configs(args.seeds, args.duration, args.horizon, args.estimators, args.iterations,
+                            args.sensitivity_seeds)
     jobs = [(c, args.output, args.decimate) for c in configs]
     total = sum(c.steps for c in configs)
     bar = None

@@ -3,7 +3,7 @@
 Per 1 ms sample ``k`` (time ``t_k = k dt``)::
 
     y_k   = encoder(theta(t_k))                         quantised angle
-    x_hat = estimator.step(t_k, y_k, u_{k-1})           UKF or RUKF, fed the torque applied since t_{k-1}
+    x_hat = estimator.step(t_k, y_k, u_{k-1})           UKF / RUKF / IRUKF, fed the torque applied since t_{k-1}
     u_k   = controller(reference(t_k), x_hat)           PD + F_f(omega_hat; alpha_hat), saturated
     plant.advance(u_k + d_k, dt)                        Filippov integration on a finer internal step
 
@@ -149,8 +149,19 @@ def run_closed_loop(config: ClosedLoopConfig,
 
 
 def run_label(config: ClosedLoopConfig) -> str:
-    """File-name friendly label, e.g. ``rukf_h4_ws2.4_seed0``."""
+    """File-name friendly label, e.g. ``rukf_h4_ws2.4_seed0``, ``irukf_h4_M2_ws0.01_qa10_seed3``."""
     est = config.estimator
-    name = f'rukf_h{est.horizon}' if est.estimator == 'rukf' else 'ukf'
+    names = {'rukf': f'rukf_h{est.horizon}', 'irukf': f'irukf_h{est.horizon}_M{est.iterations}'}
+    name = names.get(est.estimator, 'ukf')
     comp = '' if config.gains.compensation else '_nocomp'
-    return f'{name}_ws{est.omega_s:g}{comp}_seed{config.seed}'
+    scale = alpha_noise_scale(est)
+    noise = '' if scale == 1.0 else f'_qa{scale:g}'
+    return f'{name}_ws{est.omega_s:g}{noise}{comp}_seed{config.seed}'
+
+
+def alpha_noise_scale(estimator: FrictionEstimatorConfig) -> float:
+    """The factor by which the alpha process noise differs from the default (1.0 when it does not, or when
+    the three densities are not scaled alike), rounded to 6 significant digits."""
+    default = FrictionEstimatorConfig().alpha_noise_density
+    ratios = {float(f'{q / d:.6g}') for q, d in zip(estimator.alpha_noise_density, default) if d > 0}
+    return ratios.pop() if len(ratios) == 1 else 1.0

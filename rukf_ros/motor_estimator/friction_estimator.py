@@ -18,9 +18,14 @@ import numpy as np
 
 from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
-from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 
-ESTIMATORS = ('ukf', 'rukf')
+#: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
+#: estimate of k - h: h interleaved recursions); 'irukf' the single-chain iterated window UKF (one
+#: recursion; the window relinearises, ``iterations`` passes; iterations = 1 is the UKF).
+ESTIMATORS = ('ukf', 'rukf', 'irukf')
+#: Settings :meth:`FrictionEstimator.retune` may change at runtime (noise levels only).
+NOISE_SETTINGS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density', 'alpha_noise_density')
 STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
 #: Columns of :meth:`FrictionEstimator.step_values` / :meth:`FrictionEstimator.run` (FrictionEstimate's
 #: numbers, ``alpha``/``alpha_std`` spread over three columns each).
@@ -44,7 +49,8 @@ class FrictionEstimatorConfig:
     """
 
     estimator: str = 'rukf'
-    horizon: int = 4
+    horizon: int = 4                         # window length h (rukf, irukf)
+    iterations: int = 2                      # passes M per step (irukf; 1 = the UKF)
     J: float = 0.01
     omega_s: float = 2.4
     dt: float = 1e-3                         # nominal sample time, used for the first sample
@@ -67,6 +73,9 @@ class FrictionEstimatorConfig:
             raise ValueError(f'estimator must be one of {ESTIMATORS}, got {self.estimator!r}')
         if not isinstance(self.horizon, (int, np.integer)) or isinstance(self.horizon, bool) or self.horizon < 1:
             raise ValueError(f'horizon must be an integer >= 1, got {self.horizon!r}')
+        if (not isinstance(self.iterations, (int, np.integer)) or isinstance(self.iterations, bool)
+                or self.iterations < 1):
+            raise ValueError(f'iterations must be an integer >= 1, got {self.iterations!r}')
         if not isinstance(self.counts_per_rev, (int, np.integer)) or self.counts_per_rev < 1:
             raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
         positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha')
@@ -162,7 +171,8 @@ class FrictionEstimate:
 
 
 class FrictionEstimator:
-    """UKF or RUKF on the motor-with-friction process model, fed encoder angle and applied torque.
+    """UKF, paper RUKF or iterated window UKF on the motor-with-friction process model, fed encoder angle
+    and applied torque.
 
     Usage::
 
@@ -178,16 +188,22 @@ class FrictionEstimator:
         self.process_model = MotorProcessModel(
             J=c.J, omega_s=c.omega_s, dt=c.dt, max_substep=c.max_substep, layout='theta_omega_alpha',
             **_noise_kwargs(c))
+        # The model Q(dt) is computed from (a process model with the current noise densities; retune()
+        # replaces it, the dynamics stay the filter's fx).
+        self._noise_model = self.process_model
         self._R = np.array([[c.R]])
         self._x0 = np.array([c.initial_theta, c.initial_omega, *c.initial_alpha])
         self._P0 = np.diag(np.square(c.initial_std))
-        self._Q_nominal = self.process_model.process_noise(c.dt)
+        self._Q_nominal = self._noise_model.process_noise(c.dt)
         # The encoder measurement is linear (the angle): the filters' closed-form update, exact.
         common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
                       Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0,
                       alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
         if c.estimator == 'rukf':
             self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
+        elif c.estimator == 'irukf':
+            self.filter = IteratedWindowUKF(horizon=c.horizon, iterations=c.iterations,
+                                            input_batch=batch_motor_inputs, **common)
         else:
             self.filter = UnscentedKalmanFilter(**common)
         self._last_stamp = None
@@ -201,6 +217,32 @@ class FrictionEstimator:
         self._last_stamp = None
         self.steps = 0
 
+    def retune(self, config: FrictionEstimatorConfig) -> None:
+        """New noise levels at runtime, keeping the filter's whole state (mean, covariance, window,
+        counters, last stamp): only the Q of later transitions and the R of later updates change.
+
+        ``config`` may differ from the current one only in :data:`NOISE_SETTINGS`; anything else needs a
+        new estimator (``ValueError`` naming the settings, nothing changed).
+        """
+        if not isinstance(config, FrictionEstimatorConfig):
+            raise ValueError(f'config must be a FrictionEstimatorConfig, got {type(config).__name__}')
+        old = self.config
+        fixed = [f.name for f in dataclasses.fields(config)
+                 if f.name not in NOISE_SETTINGS and getattr(config, f.name) != getattr(old, f.name)]
+        if fixed:
+            raise ValueError(f'retune changes noise settings only ({", ".join(NOISE_SETTINGS)}); '
+                             f'these need a new estimator: {", ".join(fixed)}')
+        noise_model = MotorProcessModel(J=config.J, omega_s=config.omega_s, dt=config.dt,
+                                        max_substep=config.max_substep, layout='theta_omega_alpha',
+                                        **_noise_kwargs(config))
+        Q_nominal = noise_model.process_noise(config.dt)
+        R = np.array([[config.R]])
+        self.filter.set_noise(Q=Q_nominal, R=R)
+        self.config = config
+        self._noise_model, self._Q_nominal, self._R = noise_model, Q_nominal, R
+        self._last_dt = None
+        self._last_Q = None
+
     @property
     def last_stamp(self) -> Optional[float]:
         return self._last_stamp
@@ -212,7 +254,7 @@ class FrictionEstimator:
             return None
         if dt != self._last_dt:   # a stream at another constant rate computes Q once
             self._last_dt = dt
-            self._last_Q = self.process_model.process_noise(dt)
+            self._last_Q = self._noise_model.process_noise(dt)
         return self._last_Q
 
     def step(self, stamp: float, angle: float, torque: float) -> FrictionEstimate:
@@ -309,6 +351,17 @@ def friction_torque_std(mean: np.ndarray, cov: np.ndarray, omega_s: float) -> fl
         p_wrong = 0.5 * math.erfc(abs(omega) / math.sqrt(2.0 * var_omega))
         var += p_wrong * (1.0 - p_wrong) * (2.0 * (a0 + a1)) ** 2
     return math.sqrt(max(var, 0.0))
+
+
+def batch_motor_inputs(us, m: int):
+    """One process-model input for K sigma sets of m columns each, set i under ``us[i] = (torque, dt)``:
+    ``(torques repeated per column (K m,), dt)``, or None when the intervals differ (the model takes one dt
+    per call). Intervals equal up to stamp round-off (1e-9 relative) count as equal and the newest is used:
+    the substeps then differ by ~1e-16 relative, far below anything the filter resolves."""
+    dt = us[-1][1]
+    if any(abs(u[1] - dt) > 1e-9 * dt for u in us):
+        return None
+    return np.repeat(np.array([u[0] for u in us], dtype=float), m), dt
 
 
 def _finite(name: str, value) -> float:

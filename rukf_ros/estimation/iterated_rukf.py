@@ -1,0 +1,372 @@
+"""Single-chain, iterated receding-horizon UKF: iterated posterior-linearisation smoothing over a sliding window.
+
+Why (measured in the friction experiment): the paper's RUKF (``rukf.py``) starts window k from the filtered
+estimate of k - h, so h interleaved recursions run side by side and, in a direction the data do not
+determine, the published estimate alternates between them from sample to sample. This filter keeps the
+window but runs ONE chain, and uses the window to relinearise instead (the iterated posterior linearisation
+smoother of Garcia-Fernandez, Svensson and Sarkka, IEEE TAC 2017, run over a sliding window).
+
+State between steps (window of L <= h samples x[s+1..k], s = k - L):
+- the arrival prior N(m_s, P_s) = p(x[s] | y[1..s]);
+- per transition j-1 -> j its statistical linear regression (SLR, ``unscented.py``)
+  x[j] ~ A_j x[j-1] + b_j + e_j, e_j ~ N(0, Lambda_j + Q_j), with the step's own Q_j and u_j kept;
+- per measurement its SLR y[j] ~ H_j x[j] + c_j + v_j, v_j ~ N(0, Omega_j + R) (a linear measurement
+  ``measurement_matrix=H`` is exact and needs none).
+
+Step k (y[k], u and Q of the transition into sample k):
+1. slide (the window held h samples): one Kalman step of the arrival prior with the oldest transition's
+   and measurement's current SLR and y[s+1]; they are dropped, s += 1;
+2. new sample: SLR of fx at the current estimate of x[k-1] (the newest smoothed block = the published
+   filtered estimate, or the arrival prior on an empty window), SLR of hx at the predicted marginal of
+   x[k]; with these, one Kalman step gives the first pass's filtered estimate of x[k] -- exactly the UKF's
+   step -- and the innovation (``last_innovation``, ``last_nis``, the ``nis_gate``);
+3. M = ``iterations`` passes: condition the window on its measurements with the current SLRs, then, unless
+   it is the last pass, recompute every transition's SLR at the smoothed marginal of x[j-1] and every
+   measurement's at the smoothed marginal of x[j] (one fx and one hx call for the whole window);
+4. output: the newest block is the filtered estimate (published); ``window()`` the smoothed window.
+
+Only the linearisation POINTS use later measurements; the arrival prior is conditioned on y[1..s] only,
+so nothing is counted twice. "Condition the window" is the Kalman filter from N(m_s, P_s) through the
+window followed by the RTS smoother back to x[s]; it is computed in its batch form, which is the same
+Gaussian: the joint prior of x[s..k] under the linearised chain (cross-covariances by S[:, i] = S[:, i-1]
+A_i^T), conditioned on the stacked measurements with one Cholesky factor of P_yy. Consequences (proved in
+the test suite): for a linear-Gaussian model this filter is the Kalman filter and the RTS smoother for any
+h and M (SLR is exact there); with M = 1 nothing is relinearised, so the published estimates are the UKF's
+for any model and any h; and the published estimates form one recursion.
+
+Cost per step: one fx call on 2n + 1 sigma points (and one hx call with ``hx``), one Kalman step (two at a
+full window), and for each further pass a window conditioning of dimension n(L + 1) plus one fx call on
+L(2n + 1) columns (and one hx call). A window's inputs u_j differ from sample to sample: to pass all L
+sigma sets through fx in ONE call, give ``input_batch(us, m)``, which returns the single u under which
+``fx`` maps column block i (m columns) with us[i] (or None when these inputs cannot be combined). Without
+it (or when it returns None), runs of identical inputs share a call.
+"""
+import numpy as np
+from scipy.linalg import lapack
+
+from . import validation
+from .filter_base import UnscentedFilterBase
+from .gaussian import GaussianEstimate, WindowEstimate
+from .linalg import solve_lower
+from .rukf import _diagonal_blocks
+from .unscented import statistical_linear_regression
+
+
+class IteratedWindowUKF(UnscentedFilterBase):
+    """Single-chain iterated window UKF with horizon ``h`` and ``iterations`` M (passes per step).
+
+    Keywords as ``UnscentedKalmanFilter`` plus ``horizon`` (int >= 1, samples in the window),
+    ``iterations`` (int >= 1; M = 1 publishes exactly the UKF's estimates) and ``input_batch`` (see the
+    module docstring). ``window()`` gives the smoothed window after each step.
+    """
+
+    def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, horizon=4, iterations=2,
+                 input_batch=None, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None, nis_gate=None):
+        self.horizon = validation.positive_int('horizon', horizon, 1)
+        self.iterations = validation.positive_int('iterations', iterations, 1)
+        if input_batch is not None and not callable(input_batch):
+            raise ValueError(f'input_batch must be callable input_batch(us, m) -> u, got '
+                             f'{type(input_batch).__name__}')
+        self._input_batch = input_batch
+        super().__init__(fx=fx, hx=hx, measurement_matrix=measurement_matrix, Q=Q, R=R, x0=x0, P0=P0,
+                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate)
+        n, h = self.n, self.horizon
+        picked = self._picked_states
+        # Rows of the measured states in a joint vector of L + 1 blocks x[s..k] (block 0, x[s], unmeasured).
+        self._joint_measured = (None if picked is None else
+                                [(np.arange(1, length + 1)[:, None] * n + picked).reshape(-1)
+                                 for length in range(1, h + 1)])
+        self._noise_changed()
+
+    def _noise_changed(self) -> None:
+        h = self.horizon
+        self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
+        self._joint_H = None if self._H is None else [np.kron(np.eye(length), self._H) for length in range(1, h + 1)]
+
+    # ---- state ---------------------------------------------------------------------------------------
+    def _set_state(self, mean, cov) -> None:
+        super()._set_state(mean, cov)
+        n, p = self.n, self.p
+        self._prior = (self._mean, self._cov)          # arrival prior N(m_s, P_s)
+        self._length = 0
+        # Per window sample, oldest first, (L, ...): transition SLR slope A, image mean z, linearisation point
+        # (the mean of x[j-1] it was taken at), transition noise Lambda + Q, the step's Q and u; the
+        # measurement; with hx also the measurement SLR (slope, image mean, point = mean of x[j], Omega).
+        empty = np.empty
+        self._transitions = (empty((0, n, n)), empty((0, n)), empty((0, n)), empty((0, n, n)), empty((0, n, n)))
+        self._inputs = []
+        self._measurements = empty((0, p))
+        self._observations = (empty((0, p, n)), empty((0, p)), empty((0, n)), empty((0, p, p)))
+        self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
+
+    def window(self) -> WindowEstimate:
+        """The window after the last step, oldest first: means (L, n) of x[k-L+1..k] given y[1..k] and their
+        joint covariance (nL, nL). L = min(k, h) after k steps (0 before the first). Read-only arrays;
+        conditioned on demand from the stored state and cached (steps whose window nobody reads skip it)."""
+        if self._window is None:
+            means, cov = self._condition(self._prior, self._transitions, self._observations, self._measurements,
+                                         'joint')
+            n = self.n
+            means = means[1:]
+            cov = cov[n:, n:]
+            means.flags.writeable = False
+            cov.flags.writeable = False
+            self._window = WindowEstimate(means, cov)
+        return self._window
+
+    # ---- step ----------------------------------------------------------------------------------------
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
+        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
+
+        Returns the filtered estimate (newest window block); also sets ``last_innovation`` (p,) and
+        ``last_nis``: the innovation of y against its prediction from the previous estimate (the first
+        pass, as in the UKF) and its normalised square. Raises ``ValueError`` (state unchanged) on bad
+        input or non-finite model output.
+        """
+        y = self._measurement(y)
+        self._check_input(u)
+        process_cov = self._process_cov(Q)
+        h = self.horizon
+        points = self._points
+        wc = points.wc
+
+        # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
+        prior = self._prior
+        transitions, observations = self._transitions, self._observations
+        inputs, measurements = self._inputs, self._measurements
+        if self._length == h:
+            oldest_observation = None if self._H is not None else tuple(a[0] for a in observations)
+            prior = self._kalman_step(prior, tuple(a[0] for a in transitions), oldest_observation, measurements[0])
+            transitions = tuple(a[1:] for a in transitions)
+            observations = tuple(a[1:] for a in observations)
+            inputs, measurements = inputs[1:], measurements[1:]
+
+        # 2. The new sample: SLR of fx at the current estimate of x[k-1] (the UKF's prediction) ...
+        _, factor = self._factor(self._cov)
+        images = self._propagate(self._mean[:, None] + points.spread(factor), u)
+        slope, image_mean, residual = statistical_linear_regression(images[None], factor, points)
+        dev = images - image_mean[0][:, None]
+        mean_pred = image_mean[0]
+        cov_pred = (dev * wc) @ dev.T + process_cov
+        new_transition = (slope[0], mean_pred, self._mean, residual[0] + process_cov, process_cov)
+        # ... SLR of hx at the predicted marginal of x[k], and the first pass's Kalman step (the UKF's update).
+        new_observation = None
+        if self._H is None:
+            cov_pred, factor_pred = self._factor(cov_pred)
+            spread = points.spread(factor_pred)
+            obs = self._observe(mean_pred[:, None] + spread)
+            h_slope, y_mean, h_residual = statistical_linear_regression(obs[None], factor_pred, points)
+            new_observation = (h_slope[0], y_mean[0], mean_pred, h_residual[0])
+            y_pred = y_mean[0]
+            dev_y_weighted = (obs - y_pred[:, None]) * wc
+            cov_yx = dev_y_weighted @ spread.T                                  # P_yx, (p, n)
+            cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
+        elif self._measured is None:
+            y_pred = self._H @ mean_pred
+            cov_yx = self._H @ cov_pred
+            cov_yy = cov_yx @ self._H.T + self._R
+        else:
+            picked = self._measured
+            y_pred = mean_pred[picked]
+            cov_yx = cov_pred[picked]
+            cov_yy = cov_yx[:, picked] + self._R
+        _, factor_yy = self._factor(cov_yy)
+        innovation = y - y_pred
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
+        nis = float(white_innovation @ white_innovation)
+        self._gate(nis)
+        mean = mean_pred + gain_root.T @ white_innovation
+        cov = cov_pred - gain_root.T @ gain_root
+
+        transitions = tuple(np.concatenate((a, b[None])) for a, b in zip(transitions, new_transition))
+        if new_observation is not None:
+            observations = tuple(np.concatenate((a, b[None])) for a, b in zip(observations, new_observation))
+        inputs = inputs + [u]
+        measurements = np.concatenate((measurements, y[None]))
+
+        # 3. Further passes: condition the window, relinearise at the smoothed marginals, condition again.
+        if self.iterations > 1:
+            for _ in range(self.iterations - 1):
+                means, covs = self._condition(prior, transitions, observations, measurements, 'marginals')
+                transitions, observations = self._relinearise(means, covs, transitions, observations, inputs)
+            mean, cov = self._condition(prior, transitions, observations, measurements, 'newest')
+        cov = 0.5 * (cov + cov.T)
+
+        # 4. Commit (nothing above changed the filter's state).
+        self._commit(mean, cov, nis, innovation)
+        self._prior = prior
+        self._transitions, self._observations = transitions, observations
+        self._inputs, self._measurements = inputs, measurements
+        self._length = measurements.shape[0]
+        self._window = None
+        return GaussianEstimate(self._mean, self._cov)
+
+    # ---- pieces --------------------------------------------------------------------------------------
+    def _kalman_step(self, prior, transition, observation, y):
+        """One Kalman step of ``prior`` (mean (n,), cov (n, n)) through one linearised transition and
+        measurement; returns the filtered (mean, cov)."""
+        mean, cov = prior
+        slope, image_mean, point, noise, _ = transition
+        mean_pred = image_mean + slope @ (mean - point)
+        cov_pred = slope @ cov @ slope.T + noise
+        if self._H is None:
+            h_slope, y_mean, y_point, h_residual = observation
+            y_pred = y_mean + h_slope @ (mean_pred - y_point)
+            cov_yx = h_slope @ cov_pred
+            cov_yy = cov_yx @ h_slope.T + h_residual + self._R
+        elif self._measured is None:
+            y_pred = self._H @ mean_pred
+            cov_yx = self._H @ cov_pred
+            cov_yy = cov_yx @ self._H.T + self._R
+        else:
+            picked = self._measured
+            y_pred = mean_pred[picked]
+            cov_yx = cov_pred[picked]
+            cov_yy = cov_yx[:, picked] + self._R
+        _, factor_yy = self._factor(cov_yy)
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, (y - y_pred)[:, None]), axis=1))
+        gain_root, white = solved[:, :-1], solved[:, -1]
+        cov = cov_pred - gain_root.T @ gain_root
+        return mean_pred + gain_root.T @ white, 0.5 * (cov + cov.T)
+
+    def _condition(self, prior, transitions, observations, measurements, what):
+        """Gaussian of x[s..k] (L + 1 blocks) given the arrival prior, the window's linearised transitions
+        and its measurements: the batch form of Kalman filter + RTS smoother.
+
+        ``what``: 'marginals' -> means (L+1, n), covariances (L+1, n, n); 'newest' -> mean (n,), cov (n, n)
+        of x[k]; 'joint' -> means (L+1, n), joint covariance (n(L+1), n(L+1)).
+        """
+        n, p = self.n, self.p
+        slopes, image_means, points, noises, _ = transitions
+        length = slopes.shape[0]
+        d = n * (length + 1)
+        # Joint prior of the linearised chain x[j] = A_j x[j-1] + b_j + e_j (b_j = z_j - A_j point_j): with
+        # U = I - (A_j on the block subdiagonal), U X = [m_s; b] + [x[s] - m_s; e], so the mean is
+        # U^-1 [m_s; b] and the covariance U^-1 D U^-T, D = blockdiag(P_s, Lambda_j + Q_j). Two unit-
+        # triangular solves for any L (no Python loop over the window).
+        chain = np.eye(d)
+        _block_view(chain, length, n, n)[...] = -slopes
+        rhs = np.zeros((d, d + 1))
+        blocks = _block_view(rhs, length + 1, n, 0)
+        blocks[0] = prior[1]
+        blocks[1:] = noises
+        rhs[:n, d] = prior[0]
+        rhs[n:, d] = (image_means[:, :, None] - slopes @ points[:, :, None]).reshape(-1)
+        solved, _ = lapack.dtrtrs(chain, rhs, lower=1, unitdiag=1)
+        prior_mean = solved[:, d]
+        # U^-1 (U^-1 D)^T = S; LAPACK returns it in Fortran order, so its transpose (also S) is C-ordered.
+        prior_cov = lapack.dtrtrs(chain, solved[:, :d].T, lower=1, unitdiag=1)[0].T
+        # Stacked measurement of blocks 1..L.
+        R_joint = self._joint_R[length - 1]
+        if self._H is None:
+            h_slopes, y_means, y_points, h_residuals = observations
+            rows = prior_cov[n:].reshape(length, n, d)
+            cov_yx = (h_slopes @ rows).reshape(length * p, d)                  # blockdiag(H_j) S, (pL, d)
+            y_pred = (y_means + (h_slopes @ (prior_mean[n:].reshape(length, n) - y_points)[:, :, None])[:, :, 0]
+                      ).reshape(-1)
+            cov_yy = np.einsum('ajn,jqn->ajq', cov_yx[:, n:].reshape(length * p, length, n),
+                               h_slopes).reshape(length * p, length * p) + R_joint
+            _diagonal_blocks(cov_yy, length, p)[...] += h_residuals
+        elif self._joint_measured is None:
+            H_joint = self._joint_H[length - 1]
+            cov_yx = H_joint @ prior_cov[n:]
+            y_pred = H_joint @ prior_mean[n:]
+            cov_yy = cov_yx[:, n:] @ H_joint.T + R_joint
+        else:
+            picked = self._joint_measured[length - 1]
+            cov_yx = prior_cov[picked]
+            y_pred = prior_mean[picked]
+            cov_yy = cov_yx[:, picked] + R_joint
+        _, factor_yy = self._factor(cov_yy)
+        innovation = measurements.reshape(-1) - y_pred
+        if what == 'newest':
+            solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
+            gain_root, white = solved[:, :-1], solved[:, -1]
+            return prior_mean[-n:] + white @ gain_root, prior_cov[-n:, -n:] - gain_root.T @ gain_root
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white = solved[:, :-1], solved[:, -1]
+        means = (prior_mean + white @ gain_root).reshape(length + 1, n)
+        if what == 'joint':
+            cov = prior_cov - gain_root.T @ gain_root
+            return means, 0.5 * (cov + cov.T)
+        blocks = gain_root.reshape(length * p, length + 1, n).transpose(1, 0, 2)   # (L+1, pL, n)
+        covs = _diagonal_blocks(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
+        return means, 0.5 * (covs + covs.transpose(0, 2, 1))
+
+    def _block_factor(self, covs):
+        """Lower Cholesky factors of the stack ``covs`` (K, n, n): (covs as used, factors (K, n, n),
+        blockdiag(factors) (Kn, Kn)); any block that is not positive definite is repaired and counted."""
+        count, n = covs.shape[0], self.n
+        blocks = np.zeros((count * n, count * n))
+        _diagonal_blocks(blocks, count, n)[...] = covs
+        block_factor, info = lapack.dpotrf(blocks, lower=1, clean=1)
+        if info != 0:
+            covs = covs.copy()
+            block_factor = np.zeros_like(blocks)
+            factors = _diagonal_blocks(block_factor, count, n)
+            for c in range(count):
+                covs[c], factors[c] = self._factor(covs[c])
+        return covs, _diagonal_blocks(block_factor, count, n), block_factor
+
+    def _relinearise(self, means, covs, transitions, observations, inputs):
+        """Every transition's SLR at the smoothed marginal of x[j-1] and (with hx) every measurement's at
+        that of x[j]; ``means`` (L+1, n), ``covs`` (L+1, n, n) of x[s..k]. One fx (and one hx) call."""
+        n = self.n
+        points = self._points
+        m = points.num_points
+        length = means.shape[0] - 1
+        covs, factors, block_factor = self._block_factor(covs)
+        sigma = means[:, :, None] + points.spread(factors)                      # (L+1, n, m)
+        images = self._propagate_stack(sigma[:-1], inputs)                     # (L, n, m)
+        slope, image_mean, residual = statistical_linear_regression(images, block_factor[:-n, :-n], points)
+        step_covs = transitions[4]
+        transitions = (slope, image_mean, means[:-1], residual + step_covs, step_covs)
+        if self._H is None:
+            stacked = sigma[1:].transpose(1, 0, 2).reshape(n, length * m)
+            obs = self._observe(stacked).reshape(self.p, length, m).transpose(1, 0, 2)
+            h_slope, y_mean, h_residual = statistical_linear_regression(obs, block_factor[n:, n:], points)
+            observations = (h_slope, y_mean, means[1:], h_residual)
+        return transitions, observations
+
+    def _propagate_stack(self, sigma, inputs):
+        """fx of K sigma sets (K, n, m), set i under inputs[i]: (K, n, m), in as few fx calls as possible."""
+        count, n, m = sigma.shape
+        groups = _runs(inputs)
+        if len(groups) > 1 and self._input_batch is not None:
+            batched = self._input_batch(inputs, m)
+            if batched is not None:
+                groups = [(0, count, batched)]
+        out = np.empty_like(sigma)
+        for start, stop, u in groups:
+            columns = sigma[start:stop].transpose(1, 0, 2).reshape(n, (stop - start) * m)
+            out[start:stop] = self._propagate(columns, u).reshape(n, stop - start, m).transpose(1, 0, 2)
+        return out
+
+
+def _block_view(matrix: np.ndarray, count: int, size: int, row_offset: int) -> np.ndarray:
+    """View (count, size, size) of the blocks (row_offset + i size, i size) of a C-contiguous 2-D matrix:
+    the diagonal blocks for row_offset 0, the blocks below them for row_offset = size."""
+    row, column = matrix.strides
+    return np.ndarray((count, size, size), dtype=matrix.dtype, buffer=matrix, offset=row_offset * row,
+                      strides=(size * (row + column), row, column))
+
+
+def _runs(inputs):
+    """[(start, stop, u)]: maximal runs of identical (the same object, or equal floats) inputs."""
+    runs = []
+    for i, u in enumerate(inputs):
+        if runs and _same_input(runs[-1][2], u):
+            runs[-1] = (runs[-1][0], i + 1, runs[-1][2])
+        else:
+            runs.append((i, i + 1, u))
+    return runs
+
+
+def _same_input(a, b) -> bool:
+    if a is b:
+        return True
+    if type(a) is float and type(b) is float:
+        return a == b
+    return False
