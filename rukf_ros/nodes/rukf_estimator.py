@@ -178,18 +178,11 @@ class EstimatorNode(GraphNode):
     def _reconfigure_noise(self) -> None:
         """New noise levels without a restart: the filter continues from its current estimate.
 
-        The core estimator fixes its noise at construction, so a new one is built with the new
-        levels, initialised at the current mean and marginal standard deviations.
+        The estimator is retuned in place: mean, covariance (with its correlations) and window are kept.
         """
         config = estimator_config(self.params)
-        f = self.estimator.filter
-        if self.estimator.steps > 0:
-            std = [max(math.sqrt(max(float(f.cov[i, i]), 0.0)), 1e-12) for i in range(5)]
-            mean = [float(v) for v in f.mean]
-            config = config.replace(initial_theta=mean[0], initial_omega=mean[1],
-                                    initial_alpha=tuple(mean[2:5]), initial_std=tuple(std))
+        self.estimator.retune(config)   # keeps the whole filter state (mean, covariance, window)
         self.config = config
-        self.estimator = FrictionEstimator(config)
         self.reconfigurations += 1
         self.get_logger().info('noise levels changed; filter continues from its current estimate')
 
