@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from rukf_ros.experiment.cli import main
+from rukf_ros.experiment.cli import SENSITIVITY_SCALES, main, paper_configs
+from rukf_ros.experiment.closed_loop import run_label
 from rukf_ros.experiment.traces import COLUMNS
 
 
@@ -20,6 +21,10 @@ from rukf_ros.experiment.traces import COLUMNS
     (['run', '--omega-s', '0'], '--omega-s'),
     (['run', '--seed', '-3'], '--seed'),
     (['paper', '--seeds', '0'], '--seeds'),
+    (['run', '--iterations', '0'], '--iterations'),
+    (['run', '--alpha-noise-scale', '-2'], '--alpha-noise-scale'),
+    (['paper', '--estimators', 'ukf,kalman'], '--estimators'),
+    (['paper', '--sensitivity-seeds', '-1'], '--sensitivity-seeds'),
     (['fly'], 'invalid choice'),
     ([], 'required'),
 ])
@@ -60,10 +65,11 @@ def test_tiny_paper_run_writes_report(tmp_path):
                           capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
     text = (report / 'report.md').read_text()
-    for needle in ('UKF, unbiased', 'RUKF (h = 2), biased', '1. Unbiased basis', '3. Biased basis',
-                   'fig_main_tracking.png'):
+    for needle in ('UKF, unbiased', 'paper RUKF (h = 2), biased', 'iterated RUKF (h = 2, M = 2), unbiased',
+                   '1. paper RUKF (h = 2), unbiased basis', '3. iterated RUKF (h = 2, M = 2), biased basis',
+                   'Paired ratios against the UKF', 'seed 1', 'fig_main_tracking.png'):
         assert needle in text
-    assert len(list(out.glob('*.npz'))) == 8
+    assert len(list(out.glob('*.npz'))) == 12
     pngs = list(report.glob('*.png'))
     assert len(pngs) >= 6 and all(p.stat().st_size > 1000 for p in pngs)
     # `report` rebuilds from the saved runs.
@@ -72,5 +78,16 @@ def test_tiny_paper_run_writes_report(tmp_path):
     # ... also without the index an interrupted `paper` never writes: from the runs' own JSON files.
     (out / 'paper_runs.json').unlink()
     assert main(['report', '--output', str(out), '--report-dir', str(tmp_path / 'third')]) == 0
-    assert 'RUKF (h = 2), biased' in (tmp_path / 'third' / 'report.md').read_text()
+    assert 'paper RUKF (h = 2), biased' in (tmp_path / 'third' / 'report.md').read_text()
     assert main(['report', '--output', str(tmp_path / 'empty'), '--report-dir', str(tmp_path / 'x')]) == 2
+
+
+def test_paper_grid_is_seed_major_with_sensitivity_runs_of_their_own_labels():
+    configs = paper_configs(3, 10.0, 4, ('ukf', 'irukf'), iterations=3, sensitivity_seeds=2)
+    assert len(configs) == 3 * 2 * 2 + len(SENSITIVITY_SCALES) * 2 * 2 * 2
+    labels = [run_label(c) for c in configs]
+    assert len(set(labels)) == len(labels)
+    assert labels[:4] == ['ukf_ws2.4_seed0', 'irukf_h4_M3_ws2.4_seed0', 'ukf_ws0.01_seed0', 'irukf_h4_M3_ws0.01_seed0']
+    assert 'irukf_h4_M3_ws2.4_qa10_seed1' in labels and 'ukf_ws0.01_qa0.1_seed0' in labels
+    scaled = [c for c in configs if run_label(c) == 'ukf_ws2.4_qa10_seed0'][0]
+    assert scaled.estimator.alpha_noise_density == pytest.approx((1e-3, 1e-3, 1e-5))

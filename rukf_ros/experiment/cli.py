@@ -6,7 +6,7 @@
     rukf-experiment paper [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf] [--horizon 4]
                           [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
                           [--output runs/paper] [--report-dir docs/paper_report]
-    rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report]
+    rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report] [--notes FILE]
 
 Estimators: ``ukf`` the UKF; ``rukf`` the paper's receding-horizon UKF (window k restarts from the
 filtered estimate of k - h: h interleaved recursions); ``irukf`` the single-chain iterated window UKF
@@ -130,6 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
     report.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
                         help='report folder (default docs/paper_report)')
+    report.add_argument('--notes', type=Path, default=None,
+                        help='markdown file put at the top of the report (scope and closing notes)')
     return parser
 
 
@@ -304,7 +306,14 @@ def _cmd_report(args) -> int:
               file=sys.stderr)
         return 2
     records = [_resummarize(r) for r in records]
-    path = write_report(records, args.report_dir, elapsed=elapsed, jobs=jobs)
+    notes = None
+    if args.notes is not None:
+        try:
+            notes = args.notes.read_text()
+        except OSError as exc:
+            print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
+            return 2
+    path = write_report(records, args.report_dir, elapsed=elapsed, jobs=jobs, notes=notes)
     print(f'report: {path}')
     return 0
 
