@@ -3,9 +3,10 @@
     python -m benchmarks.run closed_loop          # 20 s simulated per configuration
     python -m benchmarks.run closed_loop --quick  # 3 s
 
-Part 1 runs the whole loop (plant, encoder, estimator, controller) for UKF and RUKF h = 1, 2, 4 and
-prints the real-time factor; the target is RUKF h = 4 at >= 5x real time (<= 200 us per sample), which
-is what a 400 s run in under 80 s needs. Part 2 replays the RUKF h = 4 run's own inputs through each
+Part 1 runs the whole loop (plant, encoder, estimator, controller) for UKF, the paper's RUKF h = 1, 2, 4
+and the iterated RUKF h = 4 (M = 2, the report's choice) and prints the real-time factor; the target is
+RUKF h = 4 and IRUKF h = 4 at >= 5x real time (<= 200 us per sample), which is what a 400 s run in under
+80 s needs. Part 2 replays the RUKF h = 4 run's own inputs through each
 component alone, so the shares add up to the loop and show whose code the time is spent in.
 """
 import time
@@ -21,6 +22,7 @@ from rukf_ros.experiment.closed_loop import run_closed_loop
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
 
 TARGET_FACTOR = 5.0
+IRUKF_ITERATIONS = 2
 
 
 def _per_sample_us(seconds, steps):
@@ -46,16 +48,16 @@ def run(quick: bool) -> None:
     print(f'{"configuration":<16}{"wall (s)":>10}{"x real time":>13}{"us/sample":>11}{"target":>9}'
           f'{"worst x rt":>12}')
     traces = {}
-    for estimator, horizon in (('ukf', 1), ('rukf', 1), ('rukf', 2), ('rukf', 4)):
-        config = make_config(estimator, horizon, 2.4, duration, seed=0)
+    for estimator, horizon in (('ukf', 1), ('rukf', 1), ('rukf', 2), ('rukf', 4), ('irukf', 4)):
+        config = make_config(estimator, horizon, 2.4, duration, seed=0, iterations=IRUKF_ITERATIONS)
         runs = [run_closed_loop(config) for _ in range(repeats)]
         walls = [r.meta['wall_time'] for r in runs]
         trace = runs[int(np.argmin(walls))]
         wall = min(walls)
         traces[(estimator, horizon)] = (config, trace)
-        label = 'UKF' if estimator == 'ukf' else f'RUKF h={horizon}'
+        label = {'ukf': 'UKF', 'rukf': f'RUKF h={horizon}'}.get(estimator, f'IRUKF h={horizon} M={IRUKF_ITERATIONS}')
         verdict = ''
-        if (estimator, horizon) == ('rukf', 4):
+        if horizon == 4:
             verdict = 'met' if duration / wall >= TARGET_FACTOR else 'MISSED'
         print(f'{label:<16}{wall:>10.2f}{duration / wall:>13.2f}{_per_sample_us(wall, config.steps):>11.0f}'
               f'{verdict:>9}{duration / max(walls):>12.2f}')

@@ -1,4 +1,5 @@
-"""Per-step cost of this UKF, this RUKF and filterpy's UKF on the same nonlinear n = 5 model and data.
+"""Per-step cost of this UKF, the paper's RUKF, the iterated RUKF and filterpy's UKF on the same nonlinear
+n = 5 model and data.
 
     python -m benchmarks.run estimation          # full run
     python -m benchmarks.run estimation --quick  # smoke run
@@ -10,7 +11,9 @@ The same vectorised ``fx``/``hx`` serve all three filters; filterpy calls them o
 a thin wrapper, which is how filterpy is used and part of its cost. The implementations run interleaved,
 best of several repeats, so that load from other processes hits them alike; BLAS is limited to one thread
 (``limit_blas_threads``), as the nodes and the experiment runner do. Prints microseconds per step and the
-target ratios: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms. Rows ending in ", H" run
+target ratios: RUKF(h=4)/filterpy <= 1, UKF/filterpy <= 0.2, RUKF(h=16) < 2 ms; iterated RUKF (IRUKF, the
+window's inputs batched into one fx call per pass) h=4: M=1 <= 1.5x and M=3 <= 3x the paper RUKF h=4,
+h=16 M=3 < 2 ms. Rows ending in ", H" run
 the same filter with ``measurement_matrix=H`` (the angle row) instead of ``hx`` (closed-form linear
 measurement update); "H / hx" is their ratio to the row with ``hx``, measured in the same run.
 """
@@ -18,7 +21,7 @@ import time
 
 import numpy as np
 
-from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.blas_threads import limit_blas_threads
 
 DT = 1e-3
@@ -30,6 +33,13 @@ HORIZONS = (1, 2, 4, 8, 16)
 # Both models measure the angle, y = H x: the filters' closed-form linear update gets this H.
 ANGLE_ROW = np.array([[1.0, 0.0, 0.0, 0.0, 0.0]])
 LINEAR_HORIZONS = (4,)
+# (h, M) of the iterated RUKF rows.
+ITERATED = ((4, 1), (4, 2), (4, 3), (16, 3))
+
+
+def batch_torques(us, m):
+    """The window's torques (floats) as one per-column array: both models broadcast a torque array."""
+    return np.repeat(np.asarray(us, dtype=float), m)
 
 
 def motor_fx(X, torque):
@@ -109,6 +119,11 @@ def _measure(fx, hx, ys, torques, repeats):
     runs['rukf_ros UKF, H'] = lambda: _ours(UnscentedKalmanFilter, fx, None, ys, torques)
     for h in LINEAR_HORIZONS:
         runs[f'rukf_ros RUKF h={h}, H'] = (lambda h=h: _ours(RecedingHorizonUKF, fx, None, ys, torques, horizon=h))
+    for h, M in ITERATED:
+        runs[f'rukf_ros IRUKF h={h} M={M}'] = (lambda h=h, M=M: _ours(
+            IteratedWindowUKF, fx, hx, ys, torques, horizon=h, iterations=M, input_batch=batch_torques))
+    runs['rukf_ros IRUKF h=4 M=2, H'] = lambda: _ours(IteratedWindowUKF, fx, None, ys, torques, horizon=4,
+                                                      iterations=2, input_batch=batch_torques)
     best = {name: float('inf') for name in runs}
     for _ in range(repeats):
         for name, run_once in runs.items():
@@ -124,6 +139,10 @@ def _print_table(title, best):
         with_hx = best.get(name[:-len(', H')]) if name.endswith(', H') else None
         versus_hx = f'{cost / with_hx:>10.3f}' if with_hx else ''
         print(f'{name:<28}{cost * 1e6:>10.1f}{cost / base:>12.3f}{versus_hx}')
+    paper = best['rukf_ros RUKF h=4']
+    print(f'IRUKF targets: h=4 M=1 / RUKF h=4 = {best["rukf_ros IRUKF h=4 M=1"] / paper:.2f} (<= 1.5); '
+          f'M=3 / RUKF h=4 = {best["rukf_ros IRUKF h=4 M=3"] / paper:.2f} (<= 3); '
+          f'h=16 M=3 = {best["rukf_ros IRUKF h=16 M=3"] * 1e6:.0f} us (< 2000)')
 
 
 def _process_model():
