@@ -73,6 +73,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
         n, h = self.n, self.horizon
         picked = self._picked_states
         # Rows of the measured states in a joint vector of L + 1 blocks x[s..k] (block 0, x[s], unmeasured).
+        self._buffers = {}
         self._joint_measured = (None if picked is None else
                                 [(np.arange(1, length + 1)[:, None] * n + picked).reshape(-1)
                                  for length in range(1, h + 1)])
@@ -246,12 +247,10 @@ class IteratedWindowUKF(UnscentedFilterBase):
         # U = I - (A_j on the block subdiagonal), U X = [m_s; b] + [x[s] - m_s; e], so the mean is
         # U^-1 [m_s; b] and the covariance U^-1 D U^-T, D = blockdiag(P_s, Lambda_j + Q_j). Two unit-
         # triangular solves for any L (no Python loop over the window).
-        chain = np.eye(d)
-        _block_view(chain, length, n, n)[...] = -slopes
-        rhs = np.zeros((d, d + 1))
-        blocks = _block_view(rhs, length + 1, n, 0)
-        blocks[0] = prior[1]
-        blocks[1:] = noises
+        chain, subdiagonal, rhs, diagonal = self._chain_buffers(length)
+        subdiagonal[...] = -slopes
+        diagonal[0] = prior[1]
+        diagonal[1:] = noises
         rhs[:n, d] = prior[0]
         rhs[n:, d] = (image_means[:, :, None] - slopes @ points[:, :, None]).reshape(-1)
         solved, _ = lapack.dtrtrs(chain, rhs, lower=1, unitdiag=1)
@@ -292,8 +291,22 @@ class IteratedWindowUKF(UnscentedFilterBase):
             cov = prior_cov - gain_root.T @ gain_root
             return means, 0.5 * (cov + cov.T)
         blocks = gain_root.reshape(length * p, length + 1, n).transpose(1, 0, 2)   # (L+1, pL, n)
-        covs = _diagonal_blocks(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
-        return means, 0.5 * (covs + covs.transpose(0, 2, 1))
+        # (Not symmetrised: they are only factored, and LAPACK reads one triangle.)
+        return means, _diagonal_blocks(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
+
+    def _chain_buffers(self, length):
+        """Reused work arrays of the joint prior for a window of ``length``: U = I with a block subdiagonal
+        (d, d) and a view of that subdiagonal (L, n, n); the right-hand side (d, d + 1) and a view of its
+        diagonal blocks (L + 1, n, n). Only the views (and the last column) are ever written, so the rest
+        keeps its identity / zeros; LAPACK copies its inputs, so reuse is safe."""
+        buffers = self._buffers.get(length)
+        if buffers is None:
+            n = self.n
+            d = n * (length + 1)
+            chain, rhs = np.eye(d), np.zeros((d, d + 1))
+            buffers = (chain, _block_view(chain, length, n, n), rhs, _block_view(rhs, length + 1, n, 0))
+            self._buffers[length] = buffers
+        return buffers
 
     def _block_factor(self, covs):
         """Lower Cholesky factors of the stack ``covs`` (K, n, n): (covs as used, factors (K, n, n),
@@ -333,11 +346,11 @@ class IteratedWindowUKF(UnscentedFilterBase):
     def _propagate_stack(self, sigma, inputs):
         """fx of K sigma sets (K, n, m), set i under inputs[i]: (K, n, m), in as few fx calls as possible."""
         count, n, m = sigma.shape
+        batched = None if self._input_batch is None or count == 1 else self._input_batch(inputs, m)
+        if batched is not None:
+            columns = sigma.transpose(1, 0, 2).reshape(n, count * m)
+            return self._propagate(columns, batched).reshape(n, count, m).transpose(1, 0, 2)
         groups = _runs(inputs)
-        if len(groups) > 1 and self._input_batch is not None:
-            batched = self._input_batch(inputs, m)
-            if batched is not None:
-                groups = [(0, count, batched)]
         out = np.empty_like(sigma)
         for start, stop, u in groups:
             columns = sigma[start:stop].transpose(1, 0, 2).reshape(n, (stop - start) * m)
