@@ -40,6 +40,8 @@ def write_figures(groups, folder: Path) -> dict:
         if abs(key.alpha_scale - 1.0) > 1e-9:
             continue
         ws, est, name = key.omega_s, key.estimator, key.name
+        if (ws, est) in traces:   # one configuration per filter kind: the first (e.g. the smallest h, M)
+            continue
         tr = _load_first(recs)
         if tr is not None:
             step = max(1, int(round(PLOT_SAMPLE / float(tr['t'][1] - tr['t'][0])))) if len(tr) > 1 else 1
