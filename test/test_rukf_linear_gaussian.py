@@ -1,4 +1,4 @@
-"""The RUKF is exact for linear-Gaussian models (DESIGN.md section 2).
+"""The RUKF is exact for linear-Gaussian models (receding-horizon window, start-up included).
 
 With linear fx, hx the newest window block must equal the Kalman filter and every block (and every
 cross-covariance) of the window must equal the Rauch-Tung-Striebel smoother p(x[s+1..k] | y[1..k]),

@@ -1,6 +1,6 @@
 """What the UKF and the RUKF share: model and noise arguments, input checks, state, batch filtering.
 
-Model (DESIGN.md section 2): ``x[k] = fx(x[k-1], u) + v``, ``v ~ N(0, Q + dQ)``; ``y[k] = hx(x[k]) + w``,
+Model: ``x[k] = fx(x[k-1], u) + v``, ``v ~ N(0, Q + dQ)``; ``y[k] = hx(x[k]) + w``,
 ``w ~ N(0, R)``, with ``fx(X (n, m), u) -> (n, m)`` and ``hx(X (n, m)) -> (p, m)`` vectorised over the
 columns (sigma points). A linear measurement ``y[k] = H x[k] + w`` may be given as ``measurement_matrix=H``
 (p, n) instead of ``hx``: the unscented transform reproduces a linear map exactly, so the measurement update

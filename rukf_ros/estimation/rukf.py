@@ -1,4 +1,4 @@
-"""The receding-horizon unscented Kalman filter (RUKF) of Srang & Yamakita, as DESIGN.md section 2 states it.
+"""The receding-horizon UKF (RUKF) of Srang & Yamakita, stated so that it is exact for linear-Gaussian models.
 
 At measurement k the window is x[s+1..k], s = max(0, k - h) (shorter windows at start-up). Its prior is
 the *filtered* estimate (m[s|s], P[s|s]) this filter produced h steps earlier ((x0, P0) for s = 0). The

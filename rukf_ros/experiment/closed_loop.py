@@ -31,7 +31,7 @@ PROGRESS_EVERY = 1000   # samples between progress callbacks
 
 @dataclass(frozen=True)
 class ClosedLoopConfig:
-    """One closed-loop run. Plant numbers are DESIGN.md section 3's (the paper's [16] is unavailable)."""
+    """One closed-loop run. Plant numbers are the project's motor (the paper's [16] values are unavailable)."""
 
     duration: float = 400.0                      # s
     dt: float = 1e-3                             # sample time (s)

@@ -7,7 +7,7 @@ long gaps), with the process noise ``Q(dt)`` of that interval, and updates with 
 
 The offline closed loop (``closed_loop.py``), the ROS estimator node and ``rukf-bag replay`` all build
 their estimator from a :class:`FrictionEstimatorConfig`; its defaults are the settings used in the paper
-report (docs/paper_report/report.md), the same for UKF and RUKF.
+report (docs/paper_report/report.md), the same for every filter.
 """
 import dataclasses
 import math
