@@ -1,12 +1,13 @@
-# rukf_estimator: UKF/RUKF on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
+# rukf_estimator: iterated window UKF (or the paper's RUKF, or the UKF) on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
 # Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
 # levels, publish_window, time_jump_threshold, torque_wait, max_gap, diagnostics_period.
 # Every parameter, its range and meaning: docs/ros_interface.md.
 rukf_estimator:
   ros__parameters:
     joint_name: motor_joint
-    estimator: rukf              # rukf | ukf
+    estimator: irukf             # irukf (iterated window UKF) | rukf (the paper's) | ukf
     horizon: 4
+    iterations: 2                # irukf passes per sample (1 = the UKF)
     J: 0.01
     omega_s: 2.4                 # 2.4 unbiased basis, 0.01 biased
     dt: 0.001

@@ -23,7 +23,7 @@ STARTUP_TIMEOUT = 60.0
 
 #: (name, default, description, choices or None)
 ARGUMENTS = (
-    ('estimator', 'rukf', 'filter of rukf_estimator', ('rukf', 'ukf')),
+    ('estimator', 'irukf', 'filter of rukf_estimator', ('irukf', 'rukf', 'ukf')),
     ('horizon', '4', 'RUKF horizon in samples (rukf_estimator horizon)', None),
     ('use_sim_time', 'true', 'true: motor_sim publishes /clock and every node runs on simulated time; '
                              'false: wall-clock stamps (needs real_time_factor 1.0)', ('true', 'false')),

@@ -86,11 +86,11 @@ def harness_factory(ros_context):
         h.close()
 
 
-def _core(estimator='rukf'):
+def _core(estimator=FrictionEstimatorConfig().estimator):
     return FrictionEstimator(FrictionEstimatorConfig(estimator=estimator))
 
 
-@pytest.mark.parametrize('estimator', ['rukf', 'ukf'])
+@pytest.mark.parametrize('estimator', ['irukf', 'rukf', 'ukf'])
 def test_publishes_what_the_core_estimator_computes(harness_factory, estimator):
     h = harness_factory(estimator=estimator)
     stamps, angles, torques = _trajectory(120, t0=2.0)
@@ -257,7 +257,7 @@ def test_diagnostics_report_rate_nis_drops_repairs_staleness(harness_factory):
     for key in ('rate_hz', 'nis', 'nis_mean', 'covariance_repairs', 'resets',
                 'time_since_last_input', 'dropped_total', 'estimator', 'horizon'):
         assert key in values, key
-    assert values['estimator'] == 'rukf' and values['horizon'] == '4'
+    assert values['estimator'] == FrictionEstimatorConfig().estimator and values['horizon'] == '4'
     assert float(values['time_since_last_input']) >= 0.0
     assert math.isfinite(float(values['nis']))
 

@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--config', help='estimator settings: a ROS parameter file such as '
                    'config/rukf_estimator.yaml, or a plain mapping of FrictionEstimatorConfig fields '
                    '(default: the FrictionEstimatorConfig defaults, which that file repeats)')
-    p.add_argument('--estimator', choices=('rukf', 'ukf'), help='override the filter')
+    p.add_argument('--estimator', choices=('irukf', 'rukf', 'ukf'), help='override the filter')
     p.add_argument('--horizon', type=int, help='override the RUKF horizon h')
     p.add_argument('--omega-s', type=float, dest='omega_s', help="override the estimator's Stribeck velocity")
     p.add_argument('--estimates-only', action='store_true',

@@ -43,7 +43,8 @@ class ReplayReport:
         e = self.estimates
         c = self.config
         lines = [f'replayed {self.bag}: {len(e)} estimates ({c.estimator}'
-                 + (f', h = {c.horizon}' if c.estimator == 'rukf' else '') + f', omega_s = {c.omega_s})',
+                 + (f', h = {c.horizon}' if c.estimator in ('rukf', 'irukf') else '')
+                 + (f', M = {c.iterations}' if c.estimator == 'irukf' else '') + f', omega_s = {c.omega_s})',
                  f'  dropped: {dict(e.dropped) or "none"}, resets: {e.resets}, '
                  f'samples without the command of the previous stamp: {e.torque_unmatched}']
         if self.output:

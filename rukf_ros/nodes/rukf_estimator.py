@@ -42,6 +42,8 @@ from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'rukf_estimator'
 TORQUE_SOURCES = ('auto', 'effort', 'command')
+#: Filters with a smoothed window (publish_window).
+WINDOW_ESTIMATORS = ('rukf', 'irukf')
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
 #: How often samples waiting for their torque command are looked at (wall s).
 DRAIN_PERIOD = 0.002
@@ -56,7 +58,7 @@ NOISE_PARAMETERS = tuple(spec.name for spec in CONFIG_PARAMETERS if spec.runtime
 
 NODE_PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name expected in the encoder/torque messages'),
-    ParameterSpec('publish_window', False, 'also publish the smoothed window (RUKF only)',
+    ParameterSpec('publish_window', False, 'also publish the smoothed window (irukf and rukf)',
                   runtime=True),
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
                   'is held and resets the filter if the next sample confirms it; a smaller step back '
@@ -83,7 +85,7 @@ PUBLISHES = (
              '(with their stds)'),
     Endpoint(topics.SMOOTHED_WINDOW, JOINT_STATE, 'DATA_QOS',
              'the fixed-lag smoothed window, oldest first, names <joint>@-<lag>: position theta, '
-             'velocity omega', when='publish_window true and estimator rukf'),
+             'velocity omega', when='publish_window true and estimator irukf or rukf'),
 )
 SUBSCRIBES = (
     Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
@@ -164,7 +166,7 @@ class EstimatorNode(RukfNode):
             self._reconfigure_noise()
 
     def _advertise_window(self) -> None:
-        wanted = self.params['publish_window'] and self.config.estimator == 'rukf'
+        wanted = self.params['publish_window'] and self.config.estimator in WINDOW_ESTIMATORS
         if wanted and self.window_pub is None:
             self.window_pub = self.create_publisher(JointState, topics.SMOOTHED_WINDOW, DATA_QOS)
         elif not wanted and self.window_pub is not None:
@@ -173,7 +175,11 @@ class EstimatorNode(RukfNode):
 
     def startup_summary(self) -> str:
         c = self.config
-        filter_text = f'rukf, horizon {c.horizon}' if c.estimator == 'rukf' else c.estimator
+        filter_text = c.estimator
+        if c.estimator in WINDOW_ESTIMATORS:
+            filter_text += f', horizon {c.horizon}'
+        if c.estimator == 'irukf':
+            filter_text += f', {c.iterations} iterations'
         return (f'{filter_text}, joint {self.joint!r}; {self._topic_summary()}; '
                 f'clock: {self.clock_summary()}')
 
@@ -321,7 +327,7 @@ class EstimatorNode(RukfNode):
             level, message = diagnostics.WARN, f'{dropped} input messages dropped'
         values = {
             'estimator': self.config.estimator,
-            'horizon': self.config.horizon if self.config.estimator == 'rukf' else 1,
+            'horizon': self.config.horizon if self.config.estimator in WINDOW_ESTIMATORS else 1,
             'rate_hz': self.rate,
             'estimates': self.estimates,
             'innovation': self._last_innovation(),

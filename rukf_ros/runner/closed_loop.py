@@ -19,6 +19,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
 from rukf_ros.runner.orchestration import run
 from rukf_ros.runner.summary import print_summary, succeeded
 
@@ -36,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='sim: motor_sim drives /clock and every node uses simulated time '
                              '(default); wall: stamps from the system clock, as with a live graph '
                              '(needs --real-time-factor 1)')
-    parser.add_argument('--estimator', choices=('rukf', 'ukf'), default=None,
+    parser.add_argument('--estimator', choices=ESTIMATORS, default=None,
                         help='filter (default: config/rukf_estimator.yaml, rukf)')
     parser.add_argument('--horizon', type=int, default=None, help='RUKF horizon (default: config, 4)')
     parser.add_argument('--output', type=Path, default=None,
