@@ -225,8 +225,9 @@ def test_info_lists_topics_counts_and_rates(tmp_path, capsys):
 
 def _closed_loop_like_bag(path, samples=300):
     """Encoder, torque and estimates where the estimates come from FrictionEstimator run directly,
-    pairing sample k with the command stamped k-1 (what the node does) - an independent loop."""
-    config = FrictionEstimatorConfig()
+    pairing sample k with the command stamped k-1 (what the node does) - an independent loop. The paper's
+    RUKF: these synthetic angles fit the model too poorly for the iterated filter's start check (it resets)."""
+    config = FrictionEstimatorConfig(estimator='rukf')
     estimator = FrictionEstimator(config)
     rng = np.random.default_rng(3)
     torque = 0.6 * np.sin(np.arange(samples) * 2e-2) + 0.05 * rng.standard_normal(samples)
@@ -263,7 +264,7 @@ def _closed_loop_like_bag(path, samples=300):
 def test_replay_reproduces_an_independent_estimator_loop_and_says_so(tmp_path, capsys):
     expected = _closed_loop_like_bag(tmp_path / 'run')
     before = digest(tmp_path / 'run')
-    code, out, err = run_cli(capsys, 'replay', tmp_path / 'run', '-o', tmp_path / 'new')
+    code, out, err = run_cli(capsys, 'replay', tmp_path / 'run', '-o', tmp_path / 'new', '--estimator', 'rukf')
     assert code == 0, err
     assert digest(tmp_path / 'run') == before
     table = {line.split()[0]: line.split() for line in out.splitlines() if line.startswith('    ')}
@@ -296,7 +297,8 @@ def test_replay_with_other_settings_reports_a_difference(tmp_path, capsys):
 def test_replay_reads_a_ros_parameter_file(tmp_path, capsys):
     _closed_loop_like_bag(tmp_path / 'run', samples=100)
     params = Path(__file__).resolve().parents[1] / 'config' / 'rukf_estimator.yaml'
-    code, out, err = run_cli(capsys, 'replay', tmp_path / 'run', '-o', tmp_path / 'new', '--config', params)
+    code, out, err = run_cli(capsys, 'replay', tmp_path / 'run', '-o', tmp_path / 'new', '--config', params,
+                             '--estimator', 'rukf')
     assert code == 0, err
     table = {line.split()[0]: line.split() for line in out.splitlines() if line.startswith('    ')}
     assert float(table['theta'][3]) <= 1e-12   # the file repeats the defaults the bag was made with

@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 19999000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 140169
+  message_count: 140137
   topics_with_message_count:
   - topic_metadata:
       name: /motor/torque_command
@@ -131,7 +131,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 169
+    message_count: 137
   - topic_metadata:
       name: /motor/encoder
       type: sensor_msgs/msg/JointState
@@ -208,7 +208,7 @@ rosbag2_bagfile_information:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 19999000000
-    message_count: 140169
+    message_count: 140137
   custom_data:
     recorded_by: rukf_ros recorder
   ros_distro: jazzy
