@@ -204,3 +204,17 @@ def test_mcap_files_of_every_writer_layout_pass_every_check(tmp_path, name):
     read = [(c.topic, log, bytes(d)) for c, log, _, d in scanner.messages()]
     assert read == [('/motor/encoder', stamp, data) for stamp, data in messages]
     assert scanner.state.complete
+
+
+def test_writer_takes_a_bad_sender_time_and_refuses_a_bad_log_time(tmp_path):
+    # Found by the recorder fuzz: a publish time outside MCAP's unsigned range made mcap raise struct.error
+    # inside the recorder, which then stopped recording.
+    with BagWriter(tmp_path / 'bag') as writer:
+        topic = writer.add_topic('/motor/encoder', JOINT_STATE, [md.qos_profile(depth=10)])
+        writer.write(topic, 5, jsc.encode(5, ['motor_joint'], [0.1]), publish_time_ns=-1)
+        with pytest.raises(ValueError, match='outside the MCAP time range'):
+            writer.write(topic, -1, jsc.encode(6, ['motor_joint'], [0.2]))
+        writer.write(topic, 7, jsc.encode(7, ['motor_joint'], [0.3]), publish_time_ns=1 << 64)
+    with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as stream:
+        times = [(m.log_time, m.publish_time) for _, _, m in make_reader(stream).iter_messages()]
+    assert times == [(5, 5), (7, 7)]

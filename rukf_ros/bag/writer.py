@@ -82,6 +82,10 @@ class _Topic:
     sequence: int = 0
 
 
+#: MCAP stores times as unsigned 64-bit nanoseconds.
+_TIME_LIMIT = 1 << 64
+
+
 class BagWriter:
     """Create a new bag directory and write serialized messages into it.
 
@@ -152,10 +156,18 @@ class BagWriter:
         return self._by_name[name]
 
     def write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int] = None):
-        """Append one serialized message (``log_time_ns`` = receive time)."""
+        """Append one serialized message (``log_time_ns`` = receive time).
+
+        MCAP times are unsigned 64-bit: a ``log_time_ns`` outside that range is a ``ValueError`` (nothing is
+        written); a ``publish_time_ns`` outside it (a sender's clock, not ours to trust) is replaced by the log time.
+        """
         self._check_open()
         topic = self._topics[topic_id]
         log_time_ns = int(log_time_ns)
+        if not 0 <= log_time_ns < _TIME_LIMIT:
+            raise ValueError(f'log time {log_time_ns} ns is outside the MCAP time range [0, 2^64)')
+        if publish_time_ns is not None and not 0 <= int(publish_time_ns) < _TIME_LIMIT:
+            publish_time_ns = None
         if (self._max_file_duration_ns and self._file.message_count
                 and log_time_ns - self._file.starting_time >= self._max_file_duration_ns):
             self._split()

@@ -215,8 +215,11 @@ class Recorder(RukfNode):
                 log_time = self._sim_now if clock_id is not None else now
             else:
                 log_time = received_ns or time.time_ns()
-            write(topic_id, log_time, data, source_ns)
             received[topic] += 1
+            try:
+                write(topic_id, log_time, data, source_ns)
+            except ValueError:   # a time the bag cannot hold: counted, the recording goes on
+                self.counters.drop(topic, 'bad_time')
 
     def run(self, executor, stop):
         try:
