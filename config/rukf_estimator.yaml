@@ -9,7 +9,10 @@ rukf_estimator:
     horizon: 4
     iterations: 2                # irukf passes per sample (1 = the UKF)
     J: 0.01
-    omega_s: 2.4                 # 2.4 unbiased basis, 0.01 biased
+    omega_s: 2.4                 # 2.4 unbiased basis, 0.01 biased; the initial value with estimate_omega_s
+    estimate_omega_s: false      # true: omega_s is estimated too (state log omega_s)
+    log_omega_s_std: 2.75        # prior std of log omega_s (2.4 from 0.01 is 2 std)
+    log_omega_s_noise_density: 1.0e-3   # random-walk rate of log omega_s (1/s)
     dt: 0.001
     max_substep: 0.001
     counts_per_rev: 4096

@@ -1,9 +1,11 @@
 """Online friction estimator: the ONE place where filter, process model and noise settings meet.
 
 State ``x = [theta, omega, alpha0, alpha1, alpha2]`` (rad, rad/s, N m, N m, N m s/rad), measured by the
-encoder angle. Each :meth:`FrictionEstimator.step` takes one encoder sample and the torque applied since
-the previous sample (zero-order hold), predicts over the stamp difference (the process model sub-steps
-long gaps), with the process noise ``Q(dt)`` of that interval, and updates with the angle.
+encoder angle; with ``estimate_omega_s`` also ``log omega_s`` (the Stribeck velocity, estimated as its
+logarithm so that it stays positive; ``omega_s`` is then its initial value). Each
+:meth:`FrictionEstimator.step` takes one encoder sample and the torque applied since the previous sample
+(zero-order hold), predicts over the stamp difference (the process model sub-steps long gaps), with the
+process noise ``Q(dt)`` of that interval, and updates with the angle.
 
 The offline closed loop (``closed_loop.py``), the ROS estimator node and ``rukf-bag replay`` all build
 their estimator from a :class:`FrictionEstimatorConfig`; its defaults are the settings used in the paper
@@ -17,7 +19,7 @@ from typing import Mapping, Optional, Tuple
 import numpy as np
 
 from rukf_ros.control.law import stribeck_torque
-from rukf_ros.dynamics.process_model import MotorProcessModel
+from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.motor_estimator.settings import setting
 
@@ -26,7 +28,8 @@ from rukf_ros.motor_estimator.settings import setting
 #: recursion; the window relinearises, ``iterations`` passes; iterations = 1 is the UKF).
 ESTIMATORS = ('ukf', 'rukf', 'irukf')
 #: Settings :meth:`FrictionEstimator.retune` may change at runtime (noise levels only).
-NOISE_SETTINGS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density', 'alpha_noise_density')
+NOISE_SETTINGS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density', 'alpha_noise_density',
+                  'log_omega_s_noise_density')
 STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
 #: Columns of :meth:`FrictionEstimator.step_values` / :meth:`FrictionEstimator.run` (FrictionEstimate's
 #: numbers, ``alpha``/``alpha_std`` spread over three columns each).
@@ -60,7 +63,14 @@ class FrictionEstimatorConfig:
     iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=20)
     J: float = setting(0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3)
     omega_s: float = setting(2.4, "Stribeck velocity of the estimator's friction basis (rad/s): 2.4 unbiased, "
-                             '0.01 biased', positive=True, maximum=1e3)
+                             '0.01 biased; with estimate_omega_s the initial estimate', positive=True, maximum=1e3)
+    estimate_omega_s: bool = setting(False, 'estimate the Stribeck velocity too (state log omega_s); false: omega_s '
+                                     'is held fixed')
+    # ln(2.4 / 0.01) = 5.5: a prior std of 2.75 puts the true 2.4 two standard deviations from the biased start.
+    log_omega_s_std: float = setting(2.75, 'initial std of log omega_s (estimate_omega_s; 2.75 puts a 240-fold '
+                                     'error at 2 std)', positive=True, maximum=20.0)
+    log_omega_s_noise_density: float = setting(1e-3, 'random-walk rate of log omega_s (1/s; estimate_omega_s)',
+                                               minimum=0.0, maximum=1e3, runtime=True)
     dt: float = setting(1e-3, 'nominal sample time, used for the first sample (s)', positive=True, maximum=1.0)
     max_substep: float = setting(1e-3, 'process-model integration step over long intervals (s)',
                                  positive=True, maximum=1.0)
@@ -99,8 +109,10 @@ class FrictionEstimatorConfig:
             raise ValueError(f'iterations must be an integer >= 1, got {self.iterations!r}')
         if not isinstance(self.counts_per_rev, (int, np.integer)) or self.counts_per_rev < 1:
             raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
-        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha')
-        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta')
+        if not isinstance(self.estimate_omega_s, (bool, np.bool_)):
+            raise ValueError(f'estimate_omega_s must be true or false, got {self.estimate_omega_s!r}')
+        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std')
+        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density')
         finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
         for name in positive + non_negative + finite:
             value = getattr(self, name)
@@ -168,6 +180,11 @@ class FrictionEstimatorConfig:
     def replace(self, **changes) -> 'FrictionEstimatorConfig':
         return dataclasses.replace(self, **changes)
 
+    @property
+    def layout(self) -> str:
+        """The process model's state layout: 5 states, or 6 with log omega_s."""
+        return 'theta_omega_alpha_log_omega_s' if self.estimate_omega_s else 'theta_omega_alpha'
+
 
 @dataclass(frozen=True)
 class FrictionEstimate:
@@ -175,7 +192,9 @@ class FrictionEstimate:
 
     ``friction_torque`` is ``F_f(omega_hat; alpha_hat)`` with the estimator's Stribeck velocity (what the
     controller compensates); ``friction_std`` its spread under the posterior of ``[omega, alpha]``
-    (see :func:`friction_torque_std`). ``alpha``/``alpha_std`` have shape (3,).
+    (see :func:`friction_torque_std`). ``alpha``/``alpha_std`` have shape (3,). ``omega_s`` is the Stribeck
+    velocity used (the fixed setting, or the estimate ``exp(log omega_s mean)``), ``omega_s_std`` its first-order
+    std (0 when fixed); ``None`` in estimates built without them.
     """
 
     stamp: float
@@ -189,6 +208,8 @@ class FrictionEstimate:
     alpha_std: np.ndarray
     nis: float
     repair_count: int
+    omega_s: Optional[float] = None
+    omega_s_std: Optional[float] = None
 
 
 class FrictionEstimator:
@@ -207,14 +228,15 @@ class FrictionEstimator:
             raise ValueError(f'config must be a FrictionEstimatorConfig, got {type(self.config).__name__}')
         c = self.config
         self.process_model = MotorProcessModel(
-            J=c.J, omega_s=c.omega_s, dt=c.dt, max_substep=c.max_substep, layout='theta_omega_alpha',
-            **_noise_kwargs(c))
+            J=c.J, omega_s=c.omega_s, dt=c.dt, max_substep=c.max_substep, layout=c.layout, **_noise_kwargs(c))
         # The model Q(dt) is computed from (a process model with the current noise densities; retune()
         # replaces it, the dynamics stay the filter's fx).
         self._noise_model = self.process_model
         self._R = np.array([[c.R]])
         self._x0 = np.array([c.initial_theta, c.initial_omega, *c.initial_alpha])
         self._P0 = np.diag(np.square(c.initial_std))
+        if c.estimate_omega_s:
+            self._x0, self._P0 = _with_log_omega_s(self._x0, self._P0, c)
         self._Q_nominal = self._noise_model.process_noise(c.dt)
         # The encoder measurement is linear (the angle): the filters' closed-form update, exact.
         common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
@@ -235,7 +257,10 @@ class FrictionEstimator:
     def reset(self, x0=None, P0=None) -> None:
         """Back to the configured initial estimate, or to ``x0`` (5,), ``P0`` (5, 5) if given (a
         re-initialisation from the data, :mod:`rukf_ros.motor_estimator.input_rules`); the next sample
-        is treated as the first (predicted over the nominal ``dt`` from it)."""
+        is treated as the first (predicted over the nominal ``dt`` from it). With ``estimate_omega_s`` a 5-state
+        ``x0``/``P0`` gets the configured initial log omega_s and its prior appended (or give 6, 6 x 6)."""
+        if self.config.estimate_omega_s and x0 is not None and P0 is not None and np.shape(x0) == (5,):
+            x0, P0 = _with_log_omega_s(np.asarray(x0, dtype=float), np.asarray(P0, dtype=float), self.config)
         self.filter.reset(x0=self._x0 if x0 is None else x0, P0=self._P0 if P0 is None else P0)
         self._last_stamp = None
         self.steps = 0
@@ -256,7 +281,7 @@ class FrictionEstimator:
             raise ValueError(f'retune changes noise settings only ({", ".join(NOISE_SETTINGS)}); '
                              f'these need a new estimator: {", ".join(fixed)}')
         noise_model = MotorProcessModel(J=config.J, omega_s=config.omega_s, dt=config.dt,
-                                        max_substep=config.max_substep, layout='theta_omega_alpha',
+                                        max_substep=config.max_substep, layout=config.layout,
                                         **_noise_kwargs(config))
         Q_nominal = noise_model.process_noise(config.dt)
         R = np.array([[config.R]])
@@ -269,6 +294,11 @@ class FrictionEstimator:
     @property
     def last_stamp(self) -> Optional[float]:
         return self._last_stamp
+
+    def omega_s_estimate(self) -> Tuple[float, float]:
+        """``(omega_s, std)`` of the current estimate (rad/s): ``exp`` of the log omega_s mean (its median) and
+        the first-order std ``omega_s * std(log omega_s)``; ``(config.omega_s, 0.0)`` when omega_s is fixed."""
+        return _omega_s_of(self.filter.mean, self.filter.cov, self.config)
 
     def _process_noise(self, dt: float) -> Optional[np.ndarray]:
         """Q for an interval of ``dt``; ``None`` (the filter's own, already validated, nominal Q) when
@@ -301,9 +331,10 @@ class FrictionEstimator:
         est = self._advance(stamp, angle, torque)
         mean, cov = est.mean, est.cov
         std = np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist()
-        theta, omega, a0, a1, a2 = mean.tolist()
-        return (theta, omega, stribeck_torque(omega, a0, a1, a2, self.config.omega_s), std[0], std[1],
-                friction_torque_std(mean, cov, self.config.omega_s), a0, a1, a2, std[2], std[3], std[4])
+        theta, omega, a0, a1, a2 = mean[:5].tolist()
+        omega_s = _omega_s_of(mean, cov, self.config)[0] if self.config.estimate_omega_s else self.config.omega_s
+        return (theta, omega, stribeck_torque(omega, a0, a1, a2, omega_s), std[0], std[1],
+                friction_torque_std(mean, cov, omega_s), a0, a1, a2, std[2], std[3], std[4])
 
     def run(self, stamps, angles, torques, out: Optional[np.ndarray] = None) -> np.ndarray:
         """:meth:`step_values` over many samples: stamps, angles, torques (T,) -> rows (T, 12) in
@@ -348,16 +379,19 @@ class FrictionEstimator:
     def _package(self, stamp, mean, cov) -> FrictionEstimate:
         std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         omega, alpha = float(mean[1]), mean[2:5]
-        point = stribeck_torque(omega, float(alpha[0]), float(alpha[1]), float(alpha[2]), self.config.omega_s)
+        omega_s, omega_s_std = _omega_s_of(mean, cov, self.config)
+        point = stribeck_torque(omega, float(alpha[0]), float(alpha[1]), float(alpha[2]), omega_s)
         return FrictionEstimate(
             stamp=float(stamp), theta=float(mean[0]), omega=omega, friction_torque=point,
             alpha=np.array(alpha, dtype=float), theta_std=float(std[0]), omega_std=float(std[1]),
-            friction_std=friction_torque_std(mean, cov, self.config.omega_s), alpha_std=std[2:5].copy(),
-            nis=float(self.filter.last_nis), repair_count=int(self.filter.repair_count))
+            friction_std=friction_torque_std(mean, cov, omega_s), alpha_std=std[2:5].copy(),
+            nis=float(self.filter.last_nis), repair_count=int(self.filter.repair_count), omega_s=omega_s,
+            omega_s_std=omega_s_std)
 
 
 def friction_torque_std(mean: np.ndarray, cov: np.ndarray, omega_s: float) -> float:
-    """Std of ``F_f(omega; alpha)`` under ``N(mean, cov)`` of ``[theta, omega, alpha0..2]`` (5,), (5, 5).
+    """Std of ``F_f(omega; alpha)`` under ``N(mean, cov)`` of ``[theta, omega, alpha0..2]`` (5,), (5, 5) (a 6th
+    state, log omega_s, is ignored: ``omega_s`` is taken as given).
 
     Away from ``omega = 0``: first order, ``g^T P g`` with ``g = dF/d[omega, alpha]``. Near zero the
     dominant term is the chance ``p = Phi(-|omega| / sigma_omega)`` that the sign is wrong, a jump of
@@ -387,6 +421,22 @@ def batch_motor_inputs(us, m: int):
     return np.repeat(np.array([u[0] for u in us], dtype=float), m), dt
 
 
+def _with_log_omega_s(x0: np.ndarray, P0: np.ndarray, config: FrictionEstimatorConfig):
+    """x0 (5,), P0 (5, 5) -> (6,), (6, 6) with the initial log omega_s and its prior variance appended."""
+    P = np.zeros((6, 6))
+    P[:5, :5] = P0
+    P[5, 5] = config.log_omega_s_std ** 2
+    return np.append(x0, math.log(config.omega_s)), P
+
+
+def _omega_s_of(mean: np.ndarray, cov: np.ndarray, config: FrictionEstimatorConfig) -> Tuple[float, float]:
+    """(omega_s, first-order std) of an estimate (see :meth:`FrictionEstimator.omega_s_estimate`)."""
+    if not config.estimate_omega_s:
+        return config.omega_s, 0.0
+    value = math.exp(min(max(float(mean[5]), -LOG_OMEGA_S_LIMIT), LOG_OMEGA_S_LIMIT))   # as F reads it
+    return value, value * math.sqrt(max(float(cov[5, 5]), 0.0))
+
+
 def _finite(name: str, value) -> float:
     try:
         value = float(value)
@@ -400,4 +450,4 @@ def _finite(name: str, value) -> float:
 def _noise_kwargs(config: FrictionEstimatorConfig) -> dict:
     """Spectral densities in the process model's keyword names."""
     return dict(q_theta=config.angle_noise_density, q_omega=config.velocity_noise_density,
-                q_alpha=config.alpha_noise_density)
+                q_alpha=config.alpha_noise_density, q_log_omega_s=config.log_omega_s_noise_density)
