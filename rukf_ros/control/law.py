@@ -98,13 +98,15 @@ class FrictionCompensatingPD:
         self.J = float(J)
         self.omega_s = float(omega_s)
 
-    def torque(self, theta_r, omega_r, alpha_r, theta_hat, omega_hat, alpha_hat) -> ControlOutput:
+    def torque(self, theta_r, omega_r, alpha_r, theta_hat, omega_hat, alpha_hat, omega_s=None) -> ControlOutput:
         """Control torque for one sample.
 
         Args:
             theta_r, omega_r, alpha_r: reference angle (rad), velocity (rad/s), acceleration (rad/s^2).
             theta_hat, omega_hat: estimated angle and velocity.
             alpha_hat: estimated friction parameters ``[alpha0, alpha1, alpha2]``, shape (3,).
+            omega_s: Stribeck velocity of the compensation for this sample (an estimated one); default the
+                constructor's.
         Raises:
             ValueError: if any input is not finite or ``alpha_hat`` is not of shape (3,).
         """
@@ -120,7 +122,7 @@ class FrictionCompensatingPD:
         if g.compensation:
             omega_c = omega_hat if g.compensation_velocity == 'estimate' else omega_r
             compensation = stribeck_torque(float(omega_c), float(alpha_hat[0]), float(alpha_hat[1]),
-                                           float(alpha_hat[2]), self.omega_s)
+                                           float(alpha_hat[2]), self.omega_s if omega_s is None else omega_s)
         else:
             compensation = 0.0
         demanded = feedforward + feedback + compensation

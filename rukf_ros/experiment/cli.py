@@ -1,7 +1,7 @@
 """``rukf-experiment``: the paper's Section 4 closed loop, offline (no ROS).
 
     rukf-experiment run   [--estimator ukf|rukf|irukf] [--horizon 4] [--iterations 2] [--omega-s 2.4]
-                          [--alpha-noise-scale 1] [--duration 400] [--seed 0] [--output runs]
+                          [--alpha-noise-scale 1] [--estimate-omega-s] [--duration 400] [--seed 0] [--output runs]
                           [--no-compensation] [--decimate 1]
     rukf-experiment paper [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf] [--horizon 4]
                           [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--omega-s', type=_positive_float, default=UNBIASED_OMEGA_S,
                      help=f"estimator's Stribeck velocity: {UNBIASED_OMEGA_S} unbiased, "
                           f'{BIASED_OMEGA_S} biased (default {UNBIASED_OMEGA_S})')
+    run.add_argument('--estimate-omega-s', action='store_true',
+                     help='estimate the Stribeck velocity too, starting from --omega-s (trace column omega_s_hat)')
     run.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
     run.add_argument('--seed', type=_non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
     run.add_argument('--output', type=Path, default=Path('runs'), help='output folder (default runs/)')
@@ -136,16 +138,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
-                compensation=True, iterations=2, alpha_noise_scale=1.0):
+                compensation=True, iterations=2, alpha_noise_scale=1.0, estimate_omega_s=False):
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
-    ``alpha_noise_scale`` multiplies the default alpha process noise densities."""
+    ``alpha_noise_scale`` multiplies the default alpha process noise densities; with ``estimate_omega_s``
+    ``omega_s`` is the initial value of the estimated Stribeck velocity."""
     from rukf_ros.control.law import ControllerGains
     from rukf_ros.experiment.closed_loop import ClosedLoopConfig
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     base = ClosedLoopConfig()
     density = tuple(alpha_noise_scale * q for q in FrictionEstimatorConfig().alpha_noise_density)
     estimator_config = FrictionEstimatorConfig(estimator=estimator, horizon=horizon, iterations=iterations,
-                                               omega_s=omega_s, alpha_noise_density=density)
+                                               omega_s=omega_s, alpha_noise_density=density,
+                                               estimate_omega_s=estimate_omega_s)
     return base.replace(duration=duration, seed=seed, estimator=estimator_config,
                         gains=ControllerGains(compensation=compensation))
 
@@ -180,7 +184,7 @@ def _print_summary(record: dict, out=None):
 def _cmd_run(args) -> int:
     config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
                          compensation=not args.no_compensation, iterations=args.iterations,
-                         alpha_noise_scale=args.alpha_noise_scale)
+                         alpha_noise_scale=args.alpha_noise_scale, estimate_omega_s=args.estimate_omega_s)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm

@@ -108,9 +108,11 @@ def run_closed_loop(config: ClosedLoopConfig,
     cols = [out[name] for name in ('theta', 'omega', 'angle_measured', 'theta_hat', 'omega_hat',
                                    'alpha0_hat', 'alpha1_hat', 'alpha2_hat', 'alpha0_std', 'alpha1_std',
                                    'alpha2_std', 'friction_true', 'friction_hat', 'friction_std', 'torque',
-                                   'compensation', 'nis')]
+                                   'compensation', 'nis', 'omega_s_hat', 'omega_s_std')]
     (c_theta, c_omega, c_meas, c_th, c_wh, c_a0, c_a1, c_a2, c_s0, c_s1, c_s2, c_ft, c_fh, c_fs, c_u,
-     c_comp, c_nis) = cols
+     c_comp, c_nis, c_ws, c_wss) = cols
+    # With an estimated omega_s the compensation uses the current estimate (else the fixed setting).
+    estimated = config.estimator.estimate_omega_s
 
     torque_prev = 0.0
     wall_start = time.perf_counter()
@@ -119,7 +121,8 @@ def run_closed_loop(config: ClosedLoopConfig,
         friction_true = plant.friction_torque()
         angle = float(encoder.measure(theta + grid_offset)) - grid_offset
         est = estimator.step(t[k], angle, torque_prev)
-        ctrl = law.torque(theta_ref[k], omega_ref[k], alpha_ref[k], est.theta, est.omega, est.alpha)
+        ctrl = law.torque(theta_ref[k], omega_ref[k], alpha_ref[k], est.theta, est.omega, est.alpha,
+                          omega_s=est.omega_s if estimated else None)
         plant.advance(ctrl.torque + disturbance[k], config.dt)
         torque_prev = ctrl.torque
 
@@ -129,6 +132,7 @@ def run_closed_loop(config: ClosedLoopConfig,
         c_s0[k], c_s1[k], c_s2[k] = est.alpha_std
         c_ft[k], c_fh[k], c_fs[k] = friction_true, est.friction_torque, est.friction_std
         c_u[k], c_comp[k], c_nis[k] = ctrl.torque, ctrl.compensation, est.nis
+        c_ws[k], c_wss[k] = est.omega_s, est.omega_s_std
         if progress is not None and (k + 1) % PROGRESS_EVERY == 0:
             progress(PROGRESS_EVERY)
     wall = time.perf_counter() - wall_start
@@ -156,7 +160,8 @@ def run_label(config: ClosedLoopConfig) -> str:
     comp = '' if config.gains.compensation else '_nocomp'
     scale = alpha_noise_scale(est)
     noise = '' if scale == 1.0 else f'_qa{scale:g}'
-    return f'{name}_ws{est.omega_s:g}{noise}{comp}_seed{config.seed}'
+    estimated = '_est' if est.estimate_omega_s else ''
+    return f'{name}_ws{est.omega_s:g}{estimated}{noise}{comp}_seed{config.seed}'
 
 
 def alpha_noise_scale(estimator: FrictionEstimatorConfig) -> float:

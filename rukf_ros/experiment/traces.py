@@ -36,6 +36,8 @@ COLUMNS = {
     'torque': 'applied torque command (N m, after saturation)',
     'compensation': 'friction compensation part of the command (N m)',
     'nis': 'normalised innovation squared of the encoder sample',
+    'omega_s_hat': "estimator's Stribeck velocity (rad/s): the estimate, or the fixed setting",
+    'omega_s_std': 'first-order posterior std of omega_s (rad/s; 0 when fixed)',
 }
 
 
