@@ -97,6 +97,7 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
     held = (x != m)                                    # the components clipped to a bound
     at_upper = held & (x == upper)
     limit = max_iterations or 10 * d + 10
+    released = -1                                      # the bound released by the previous iteration
     for _ in range(limit):
         S = np.flatnonzero(held)
         F = np.flatnonzero(~held)
@@ -122,6 +123,12 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
                 r = (upper[i] - x[i]) / step[i]
                 if r < ratio:
                     ratio, blocking, blocking_upper = r, i, True
+        if blocking >= 0 and blocking == released and ratio <= 0.0:
+            # The bound just released blocks at once: in exact arithmetic a released bound's wrong-signed
+            # multiplier makes the step leave it inward, so its sign was rounding (a weakly active bound,
+            # multiplier ~ 0) and x already satisfies the optimality conditions. Holding it again would cycle.
+            return x
+        released = -1
         x = x + max(ratio, 0.0) * step
         if blocking >= 0:                              # a bound stopped the step: hold it
             x[blocking] = upper[blocking] if blocking_upper else lower[blocking]
@@ -133,6 +140,7 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
         if wrong.size == 0 or wrong.max() <= 1e-14 * (1.0 + np.abs(nu).max()):
             return x
         release = S[int(np.argmax(wrong))]
+        released = int(release)
         held[release] = False
         at_upper[release] = False
     raise ValueError(f'bound projection did not converge in {limit} iterations')
