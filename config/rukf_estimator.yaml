@@ -8,6 +8,7 @@ rukf_estimator:
     estimator: irukf             # irukf (iterated window UKF) | rukf (the paper's) | ukf
     horizon: 4
     iterations: 2                # irukf passes per sample (1 = the UKF)
+    constrain_alpha: false       # true: alpha0..2 >= 0 (the bound-constrained estimate)
     J: 0.01
     omega_s: 2.4                 # 2.4 unbiased basis, 0.01 biased
     dt: 0.001

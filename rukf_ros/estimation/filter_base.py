@@ -9,6 +9,12 @@ identical to the unscented update up to rounding (a predicted covariance that lo
 repaired at the next step's factorisation instead of before the update). ``step(y, u, Q)`` consumes the
 measurement ``y`` of sample k; ``u`` (and ``Q``) belong to the transition from sample k-1 to sample k, so
 the first step predicts from ``(x0, P0)``.
+
+Bounds (optional ``bounds=``, a :class:`~rukf_ros.estimation.constraints.Bounds` of dimension n): each filter
+publishes a mean inside them, the most probable bound-feasible point of its posterior
+(:func:`~rukf_ros.estimation.constraints.project_mean`); how each filter applies them is in its class. The
+covariance is left as it is (the projection moves the mean only). Without bounds (``None``) nothing is
+computed for them and the filters are exactly as without the option.
 """
 import math
 
@@ -16,6 +22,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import validation
+from .constraints import Bounds, project_mean
 from .gaussian import FilterResult, GaussianEstimate
 from .linalg import repair_covariance
 from .sigma_points import MerweScaledSigmaPoints
@@ -29,7 +36,7 @@ class UnscentedFilterBase:
     """Common state and checks; subclasses implement ``step``."""
 
     def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0,
-                 dQ=None, u_shape=None, nis_gate=None):
+                 dQ=None, u_shape=None, nis_gate=None, bounds=None):
         if not callable(fx):
             raise ValueError(f'fx must be callable fx(X (n, m), u) -> (n, m), got {type(fx).__name__}')
         if (hx is None) == (measurement_matrix is None):
@@ -71,6 +78,16 @@ class UnscentedFilterBase:
         # Optional outlier gate: a measurement whose NIS exceeds it is rejected (ValueError, state unchanged).
         self.nis_gate = None if nis_gate is None else validation.finite_real('nis_gate', nis_gate, 0.0, strict=True)
         self._points = MerweScaledSigmaPoints(n, alpha, beta, kappa)
+        if bounds is not None and not isinstance(bounds, Bounds):
+            raise ValueError(f'bounds must be a Bounds (rukf_ros.estimation.constraints) or None, '
+                             f'got {type(bounds).__name__}')
+        if bounds is not None and bounds.dimension != n:
+            raise ValueError(f'bounds must have the state dimension n = {n}, got {bounds.dimension}')
+        self.bounds = bounds
+        # Per window length L (1..horizon; the UKF uses L = 1 only): the bounds tiled over L blocks, and the
+        # columns (n, 1) of the bounds for clipping sigma points. Built once: a step only compares.
+        self._tiled_bounds = {}
+        self._bound_columns = None if bounds is None else (bounds.lower[:, None], bounds.upper[:, None])
         # Typical variance: keeps the eigenvalue floor of a repair meaningful even for a zero matrix.
         self._reference_variance = float(np.mean(np.diagonal(self._P0)))
         self.repair_count = 0
@@ -124,6 +141,27 @@ class UnscentedFilterBase:
         self._mean, self._cov = mean, cov
         self.last_nis = nis
         self.last_innovation = innovation
+
+    def _window_bounds(self, length: int) -> Bounds:
+        """``self.bounds`` tiled over ``length`` blocks (cached)."""
+        tiled = self._tiled_bounds.get(length)
+        if tiled is None:
+            tiled = self.bounds if length == 1 else self.bounds.tiled(length)
+            self._tiled_bounds[length] = tiled
+        return tiled
+
+    def _project(self, mean: np.ndarray, cov: np.ndarray, bounds: Bounds) -> np.ndarray:
+        """``mean`` (d,) projected onto ``bounds`` in the metric ``cov^-1`` (d, d), then clipped onto them (a
+        rounding-sized move). A ``cov`` the projection cannot factor (no longer positive definite after
+        rounding) is repaired and counted, as elsewhere."""
+        try:
+            projected = project_mean(mean, cov, bounds)
+        except np.linalg.LinAlgError:
+            repaired, _ = repair_covariance(cov, self._reference_variance)
+            self.repair_count += 1
+            projected = project_mean(mean, repaired, bounds)
+        # A free component the conditional mean puts on a bound can land a rounding error outside it.
+        return np.minimum(np.maximum(projected, bounds.lower, out=projected), bounds.upper, out=projected)
 
     # ---- checks used on every step -------------------------------------------------------------------
     def _measurement(self, y) -> np.ndarray:
@@ -213,6 +251,11 @@ class UnscentedFilterBase:
             means[k] = estimate.mean
             covs[k] = estimate.cov
         return FilterResult(means, covs)
+
+
+def feasible(x: np.ndarray, bounds: Bounds) -> bool:
+    """Whether ``x`` (d,) lies within ``bounds`` (dimension d); a cheap test for every step."""
+    return bool((x >= bounds.lower).all() and (x <= bounds.upper).all())
 
 
 def _picked_states(H: np.ndarray):

@@ -45,7 +45,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import validation
-from .filter_base import UnscentedFilterBase
+from .filter_base import UnscentedFilterBase, feasible
 from .gaussian import GaussianEstimate, WindowEstimate
 from .linalg import solve_lower
 from .rukf import _diagonal_blocks
@@ -58,10 +58,21 @@ class IteratedWindowUKF(UnscentedFilterBase):
     Keywords as ``UnscentedKalmanFilter`` plus ``horizon`` (int >= 1, samples in the window),
     ``iterations`` (int >= 1; M = 1 publishes exactly the UKF's estimates) and ``input_batch`` (see the
     module docstring). ``window()`` gives the smoothed window after each step.
+
+    ``bounds`` (a ``Bounds`` of dimension n, or None): after the last pass the window's stacked mean (nL,) is
+    projected onto ``bounds.tiled(L)`` in the metric of the window's joint posterior covariance (nL, nL),
+    the receding-horizon way; the published estimate is the projected newest block (its covariance is the
+    unprojected posterior's, left as it is) and ``window()`` returns the projected means. The projected
+    newest block is where the next transition is linearised; the arrival prior stays the unconstrained
+    conditional (nothing else in the window's state changes). With bounds the last pass conditions the
+    whole window jointly, for M = 1 too: then the published estimate is the window's (projected) newest
+    block, which equals the UKF's step only up to rounding while no bound has been active, and differs from
+    it once one was (the UKF step would start from the projected point, the window from the arrival prior).
     """
 
     def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, horizon=4, iterations=2,
-                 input_batch=None, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None, nis_gate=None):
+                 input_batch=None, alpha=1.0, beta=2.0, kappa=0.0, dQ=None, u_shape=None, nis_gate=None,
+                 bounds=None):
         self.horizon = validation.positive_int('horizon', horizon, 1)
         self.iterations = validation.positive_int('iterations', iterations, 1)
         if input_batch is not None and not callable(input_batch):
@@ -69,7 +80,8 @@ class IteratedWindowUKF(UnscentedFilterBase):
                              f'{type(input_batch).__name__}')
         self._input_batch = input_batch
         super().__init__(fx=fx, hx=hx, measurement_matrix=measurement_matrix, Q=Q, R=R, x0=x0, P0=P0,
-                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate)
+                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate,
+                         bounds=bounds)
         n, h = self.n, self.horizon
         picked = self._picked_states
         # Rows of the measured states in a joint vector of L + 1 blocks x[s..k] (block 0, x[s], unmeasured).
@@ -188,11 +200,16 @@ class IteratedWindowUKF(UnscentedFilterBase):
         measurements = np.concatenate((measurements, y[None]))
 
         # 3. Further passes: condition the window, relinearise at the smoothed marginals, condition again.
+        bounds = self.bounds
         if self.iterations > 1:
             for _ in range(self.iterations - 1):
                 means, covs = self._condition(prior, transitions, observations, measurements, 'marginals')
                 transitions, observations = self._relinearise(means, covs, transitions, observations, inputs)
-            mean, cov = self._condition(prior, transitions, observations, measurements, 'newest')
+            if bounds is None:
+                mean, cov = self._condition(prior, transitions, observations, measurements, 'newest')
+        window = None
+        if bounds is not None:
+            mean, cov, window = self._bounded_window(prior, transitions, observations, measurements)
         cov = 0.5 * (cov + cov.T)
 
         # 4. Commit (nothing above changed the filter's state).
@@ -201,10 +218,30 @@ class IteratedWindowUKF(UnscentedFilterBase):
         self._transitions, self._observations = transitions, observations
         self._inputs, self._measurements = inputs, measurements
         self._length = measurements.shape[0]
-        self._window = None
+        self._window = window                   # None: conditioned on demand by window()
         return GaussianEstimate(self._mean, self._cov)
 
     # ---- pieces --------------------------------------------------------------------------------------
+    def _bounded_window(self, prior, transitions, observations, measurements):
+        """The window's means conditioned jointly and, when they violate the bounds, projected onto
+        ``bounds.tiled(L)`` in the window's joint covariance's metric. Returns (the newest block's mean (n,),
+        its covariance (n, n), the projected window as a read-only WindowEstimate or None when no bound was
+        active -- window() then conditions it on demand, as without bounds)."""
+        n = self.n
+        means, newest_cov, joint = self._condition(prior, transitions, observations, measurements, 'window')
+        window_mean = means[n:]                                                  # blocks 1..L, (nL,)
+        length = window_mean.size // n
+        window_bounds = self._window_bounds(length)
+        if feasible(window_mean, window_bounds):
+            return window_mean[-n:].copy(), newest_cov, None
+        prior_cov, gain_root = joint
+        cov = prior_cov[n:, n:] - gain_root[:, n:].T @ gain_root[:, n:]
+        cov = 0.5 * (cov + cov.T)
+        projected = self._project(window_mean, cov, window_bounds).reshape(length, n)
+        projected.flags.writeable = False
+        cov.flags.writeable = False
+        return projected[-1].copy(), newest_cov, WindowEstimate(projected, cov)
+
     def _kalman_step(self, prior, transition, observation, y):
         """One Kalman step of ``prior`` (mean (n,), cov (n, n)) through one linearised transition and
         measurement; returns the filtered (mean, cov)."""
@@ -237,7 +274,8 @@ class IteratedWindowUKF(UnscentedFilterBase):
         and its measurements: the batch form of Kalman filter + RTS smoother.
 
         ``what``: 'marginals' -> means (L+1, n), covariances (L+1, n, n); 'newest' -> mean (n,), cov (n, n)
-        of x[k]; 'joint' -> means (L+1, n), joint covariance (n(L+1), n(L+1)).
+        of x[k]; 'joint' -> means (L+1, n), joint covariance (n(L+1), n(L+1)); 'window' -> stacked means
+        (n(L+1),), the cov (n, n) of x[k], and (prior covariance, L_yy^-1 P_yx) to form the joint one.
         """
         n, p = self.n, self.p
         slopes, image_means, points, noises, _ = transitions
@@ -286,6 +324,10 @@ class IteratedWindowUKF(UnscentedFilterBase):
             return prior_mean[-n:] + white @ gain_root, prior_cov[-n:, -n:] - gain_root.T @ gain_root
         solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
         gain_root, white = solved[:, :-1], solved[:, -1]
+        if what == 'window':
+            newest = gain_root[:, -n:]
+            return (prior_mean + white @ gain_root, prior_cov[-n:, -n:] - newest.T @ newest,
+                    (prior_cov, gain_root))
         means = (prior_mean + white @ gain_root).reshape(length + 1, n)
         if what == 'joint':
             cov = prior_cov - gain_root.T @ gain_root

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import validation
-from .filter_base import UnscentedFilterBase
+from .filter_base import UnscentedFilterBase, feasible
 from .gaussian import GaussianEstimate, WindowEstimate
 from .linalg import solve_lower
 from .sigma_points import MerweScaledSigmaPoints
@@ -41,13 +41,21 @@ class RecedingHorizonUKF(UnscentedFilterBase):
     per step: one ``fx`` call on the sigma points of the (at most h) open chains, h(2n+1) columns; one
     joint measurement update of dimension nh (with ``hx``: 2nh + 1 sigma points, an nh x nh Cholesky
     factor and one ``hx`` call; with ``measurement_matrix``: two small matrix products).
+
+    ``bounds`` (a ``Bounds`` of dimension n, or None): after the window update the window's stacked mean
+    (nL,) is projected onto ``bounds.tiled(L)`` in the metric of the window's joint posterior covariance
+    (nL, nL), the receding-horizon way; the published (filtered) estimate is the projected newest block and
+    ``window()`` returns the projected means. Covariances are left as they are. The projected newest block
+    is the filter's state (later chains start from it). With bounds each step conditions the whole window's
+    mean (the window covariance only when a bound is active).
     """
 
     def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, horizon=4, alpha=1.0, beta=2.0,
-                 kappa=0.0, dQ=None, u_shape=None, nis_gate=None):
+                 kappa=0.0, dQ=None, u_shape=None, nis_gate=None, bounds=None):
         self.horizon = validation.positive_int('horizon', horizon, 1)
         super().__init__(fx=fx, hx=hx, measurement_matrix=measurement_matrix, Q=Q, R=R, x0=x0, P0=P0,
-                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate)
+                         alpha=alpha, beta=beta, kappa=kappa, dQ=dQ, u_shape=u_shape, nis_gate=nis_gate,
+                         bounds=bounds)
         n, p, h = self.n, self.p, self.horizon
         # Joint sigma sets, one per window length (weights depend on the dimension nL).
         self._joint_points = [MerweScaledSigmaPoints(n * length, self.alpha, self.beta, self.kappa)
@@ -226,12 +234,31 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # The filtered estimate is the newest block, so only the newest n columns of the gain root are
         # needed here; the whole window is conditioned when window() asks for it. One triangular solve
         # gives both L_yy^-1 P_yx[:, newest] (pL, n) and the whitened window innovation L_yy^-1 e (pL,).
-        solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
+        bounds = self.bounds
+        if bounds is None:
+            solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
+        else:  # the whole window's mean is needed to test it against the bounds
+            solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
         gain_root, white_innovation = solved[:, :-1], solved[:, -1]
         newest = white_innovation[-p:]
         nis = float(newest @ newest)
         self._gate(nis)
-        filtered_mean = M[-n:] + white_innovation @ gain_root
+        window = None
+        if bounds is None:
+            filtered_mean = M[-n:] + white_innovation @ gain_root
+        else:
+            window_mean = M + white_innovation @ gain_root
+            window_bounds = self._window_bounds(length)
+            if not feasible(window_mean, window_bounds):
+                window_cov = S - gain_root.T @ gain_root
+                window_cov = 0.5 * (window_cov + window_cov.T)
+                window_mean = self._project(window_mean, window_cov, window_bounds)
+                window_means = window_mean.reshape(length, n)
+                window_means.flags.writeable = False
+                window_cov.flags.writeable = False
+                window = WindowEstimate(window_means, window_cov)
+            filtered_mean = window_mean[-n:].copy()
+            gain_root = gain_root[:, -n:]
         filtered_cov = S[-n:, -n:] - gain_root.T @ gain_root
         filtered_cov = 0.5 * (filtered_cov + filtered_cov.T)
 
@@ -243,7 +270,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._chain_covs = chain_covs[first:]
         self._measurements = measurements
         self._length = length
-        self._window = None
+        self._window = window                   # None: conditioned on demand by window()
         self._window_update = (M, S, cov_yx, factor_yy, white_innovation)
         return GaussianEstimate(self._mean, self._cov)
 

@@ -5,7 +5,7 @@ process noise ``Q`` enters the innovation covariance; this is the UKF the RUKF r
 """
 import numpy as np
 
-from .filter_base import UnscentedFilterBase
+from .filter_base import UnscentedFilterBase, feasible
 from .gaussian import GaussianEstimate
 from .linalg import solve_lower
 
@@ -18,7 +18,15 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
     ``Q`` (n, n), ``R`` (p, p), ``x0`` (n,), ``P0`` (n, n); optional ``alpha``,
     ``beta``, ``kappa`` (sigma-point scaling), ``dQ`` (extra process covariance added to every Q),
     ``u_shape`` (declared shape of a numeric ``u``, checked on every step), ``nis_gate`` (reject a
-    measurement whose NIS exceeds it: ``ValueError`` naming ``y``, state unchanged).
+    measurement whose NIS exceeds it: ``ValueError`` naming ``y``, state unchanged), ``bounds`` (a
+    ``Bounds`` of dimension n, or None).
+
+    With ``bounds``: (1) the sigma points of the time update that lie outside the bounds are clipped onto them
+    componentwise before ``fx`` (so ``fx`` is never evaluated where the physics cannot be, e.g. at a negative
+    friction coefficient; the weights are kept, so the predicted moments are those of the clipped set);
+    (2) after each measurement update the filtered mean is projected onto the bounds in the metric of the
+    filtered covariance (``project_mean``), and the covariance is left as it is. The projected mean is the
+    filter's state: the next step predicts from it.
     """
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
@@ -36,7 +44,12 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
 
         # Time update.
         _, factor = self._factor(self._cov)
-        images = self._propagate(self._mean[:, None] + points.spread(factor), u)
+        sigma = self._mean[:, None] + points.spread(factor)
+        bounds = self.bounds
+        if bounds is not None:
+            lower, upper = self._bound_columns
+            np.minimum(np.maximum(sigma, lower, out=sigma), upper, out=sigma)   # clip onto the bounds
+        images = self._propagate(sigma, u)
         mean_pred = images @ wm
         dev = images - mean_pred[:, None]
         cov_pred = (dev * wc) @ dev.T + process_cov  # LAPACK reads one triangle: no symmetrising here
@@ -73,5 +86,7 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         mean = mean_pred + gain_root.T @ white_innovation
         cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
         cov = 0.5 * (cov + cov.T)
+        if bounds is not None and not feasible(mean, bounds):
+            mean = self._project(mean, cov, bounds)
         self._commit(mean, cov, nis, innovation)
         return GaussianEstimate(self._mean, self._cov)

@@ -19,6 +19,7 @@ import numpy as np
 from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.settings import setting
 
 #: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
@@ -58,6 +59,9 @@ class FrictionEstimatorConfig:
                              'horizon interleaved recursions) or ukf', choices=ESTIMATORS)
     horizon: int = setting(4, 'window length h in samples (rukf, irukf)', minimum=1, maximum=200)
     iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=20)
+    constrain_alpha: bool = setting(False, 'keep the friction estimates alpha0, alpha1, alpha2 >= 0: the published '
+                                    'estimate is the most probable non-negative point of the posterior (rukf, '
+                                    'irukf: of the whole window; ukf: also clips sigma points before the model)')
     J: float = setting(0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3)
     omega_s: float = setting(2.4, "Stribeck velocity of the estimator's friction basis (rad/s): 2.4 unbiased, "
                              '0.01 biased', positive=True, maximum=1e3)
@@ -97,6 +101,8 @@ class FrictionEstimatorConfig:
         if (not isinstance(self.iterations, (int, np.integer)) or isinstance(self.iterations, bool)
                 or self.iterations < 1):
             raise ValueError(f'iterations must be an integer >= 1, got {self.iterations!r}')
+        if not isinstance(self.constrain_alpha, (bool, np.bool_)):
+            raise ValueError(f'constrain_alpha must be true or false, got {self.constrain_alpha!r}')
         if not isinstance(self.counts_per_rev, (int, np.integer)) or self.counts_per_rev < 1:
             raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
         positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha')
@@ -219,7 +225,8 @@ class FrictionEstimator:
         # The encoder measurement is linear (the angle): the filters' closed-form update, exact.
         common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
                       Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0,
-                      alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa)
+                      alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa,
+                      bounds=Bounds.on(5, lower={2: 0.0, 3: 0.0, 4: 0.0}) if c.constrain_alpha else None)
         if c.estimator == 'rukf':
             self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
         elif c.estimator == 'irukf':
