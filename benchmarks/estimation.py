@@ -16,6 +16,9 @@ window's inputs batched into one fx call per pass) h=4: M=1 <= 1.5x and M=3 <= 3
 h=16 M=3 < 2 ms. Rows ending in ", H" run
 the same filter with ``measurement_matrix=H`` (the angle row) instead of ``hx`` (closed-form linear
 measurement update); "H / hx" is their ratio to the row with ``hx``, measured in the same run.
+The bounds rows run each filter (linear measurement, as the friction estimator uses it) with and without
+``bounds`` alpha0..2 >= -10, which no estimate reaches: the cost of the bound handling when no bound is
+active (target <= 1.2x).
 """
 import time
 
@@ -23,6 +26,7 @@ import numpy as np
 
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.blas_threads import limit_blas_threads
+from rukf_ros.estimation.constraints import Bounds
 
 DT = 1e-3
 INERTIA = 0.01
@@ -131,6 +135,34 @@ def _measure(fx, hx, ys, torques, repeats):
     return best
 
 
+def _measure_bounds(fx, ys, torques, repeats):
+    """Best per-step time (s) of each filter with (inactive) bounds and without, run interleaved."""
+    inactive = Bounds.on(5, lower={2: -10.0, 3: -10.0, 4: -10.0})
+    filters = {'UKF': (UnscentedKalmanFilter, {}),
+               'RUKF h=4': (RecedingHorizonUKF, dict(horizon=4)),
+               'IRUKF h=4 M=2': (IteratedWindowUKF, dict(horizon=4, iterations=2, input_batch=batch_torques))}
+    runs = {}
+    for name, (cls, extra) in filters.items():
+        runs[(name, False)] = lambda cls=cls, extra=extra: _ours(cls, fx, None, ys, torques, **extra)
+        runs[(name, True)] = lambda cls=cls, extra=extra: _ours(cls, fx, None, ys, torques, bounds=inactive,
+                                                                **extra)
+    best = {key: float('inf') for key in runs}
+    for _ in range(repeats):
+        for key, run_once in runs.items():
+            best[key] = min(best[key], run_once())
+    return filters, best
+
+
+def _print_bounds(fx, ys, torques, repeats):
+    filters, best = _measure_bounds(fx, ys, torques, repeats)
+    print('\nbounds alpha >= -10 (never active), linear measurement H')
+    print(f'{"filter":<28}{"us/step":>10}{"bounds us":>11}{"ratio":>8}')
+    for name in filters:
+        plain, bounded = best[(name, False)], best[(name, True)]
+        print(f'{name:<28}{plain * 1e6:>10.1f}{bounded * 1e6:>11.1f}{bounded / plain:>8.3f}')
+    print('target: ratio <= 1.2')
+
+
 def _print_table(title, best):
     base = best['filterpy UKF']
     print(f'\n{title}')
@@ -166,6 +198,7 @@ def run(quick: bool) -> None:
     print(f'targets: RUKF(h=4)/filterpy = {best["rukf_ros RUKF h=4"] / fp:.3f} (<= 1.0); '
           f'UKF/filterpy = {best["rukf_ros UKF"] / fp:.3f} (<= 0.2); '
           f'RUKF(h=16) = {best["rukf_ros RUKF h=16"] * 1e6:.0f} us (< 2000)')
+    _print_bounds(motor_fx, ys, torques, repeats)
 
     model = _process_model()
     if model is None:
