@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from rukf_ros.dynamics.motor import MotorParameters
 from rukf_ros.experiment.late_commands import TRUE_ALPHA, run_late_commands
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import InputRules
@@ -42,7 +43,6 @@ def _rules():
 def test_a_reported_torque_is_used_without_pairing_or_waiting():
     rules = _rules()
     rules.sample(0, 0.0, applied=0.0)
-    assert not rules.awaiting_torque(1_000_000) or True   # (awaiting concerns commands only)
     out = rules.sample(1_000_000, 0.0, applied=0.4)
     assert out and rules.torque_unmatched == 0
     paired = _rules()
@@ -59,5 +59,5 @@ def test_a_bad_reported_torque_drops_the_sample(applied, reason):
     assert rules.dropped[reason] == 1
 
 
-def test_truth_is_the_plant_default():
-    assert TRUE_ALPHA == (0.3, 0.2, 0.02)
+def test_the_simulated_truth_is_the_motor_the_nodes_simulate():
+    assert TRUE_ALPHA == tuple(MotorParameters().alpha)
