@@ -185,6 +185,18 @@ class UnscentedFilterBase:
                 return
         validation.finite_input('u', u, self._u_shape)
 
+    def _linear_measurement(self, mean_pred, cov_pred):
+        """``(y_pred (p,), P_yx (p, n), P_yy (p, p))`` of the linear measurement ``H`` (``measurement_matrix``) at the
+        prediction ``N(mean_pred, cov_pred)``: closed form, what sigma points would give exactly; an ``H`` of identity
+        rows picks states by indexing (the same products)."""
+        if self._measured is None:
+            H = self._H
+            cov_yx = H @ cov_pred                                         # P_yx = H P
+            return H @ mean_pred, cov_yx, cov_yx @ H.T + self._R          # H P H^T + R
+        picked = self._measured
+        cov_yx = cov_pred[picked]
+        return mean_pred[picked], cov_yx, cov_yx[:, picked] + self._R
+
     def _gate(self, nis: float) -> None:
         if self.nis_gate is not None and not nis <= self.nis_gate:
             raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')

@@ -175,15 +175,8 @@ class IteratedWindowUKF(UnscentedFilterBase):
             dev_y_weighted = (obs - y_pred[:, None]) * wc
             cov_yx = dev_y_weighted @ spread.T                                  # P_yx, (p, n)
             cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
-        elif self._measured is None:
-            y_pred = self._H @ mean_pred
-            cov_yx = self._H @ cov_pred
-            cov_yy = cov_yx @ self._H.T + self._R
         else:
-            picked = self._measured
-            y_pred = mean_pred[picked]
-            cov_yx = cov_pred[picked]
-            cov_yy = cov_yx[:, picked] + self._R
+            y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
         _, factor_yy = self._factor(cov_yy)
         innovation = y - y_pred
         solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
@@ -254,15 +247,8 @@ class IteratedWindowUKF(UnscentedFilterBase):
             y_pred = y_mean + h_slope @ (mean_pred - y_point)
             cov_yx = h_slope @ cov_pred
             cov_yy = cov_yx @ h_slope.T + h_residual + self._R
-        elif self._measured is None:
-            y_pred = self._H @ mean_pred
-            cov_yx = self._H @ cov_pred
-            cov_yy = cov_yx @ self._H.T + self._R
         else:
-            picked = self._measured
-            y_pred = mean_pred[picked]
-            cov_yx = cov_pred[picked]
-            cov_yy = cov_yx[:, picked] + self._R
+            y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
         _, factor_yy = self._factor(cov_yy)
         solved = solve_lower(factor_yy, np.concatenate((cov_yx, (y - y_pred)[:, None]), axis=1))
         gain_root, white = solved[:, :-1], solved[:, -1]

@@ -65,17 +65,8 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
             dev_y_weighted = dev_y * wc
             cov_yx = dev_y_weighted @ spread.T                            # P_yx, (p, n)
             cov_yy = dev_y_weighted @ dev_y.T + self._R
-        elif self._measured is None:
-            # Linear measurement: what the sigma points would give exactly, in closed form.
-            y_pred = H @ mean_pred
-            cov_yx = H @ cov_pred                                         # P_yx = H P, (p, n)
-            cov_yy = cov_yx @ H.T + self._R                               # H P H^T + R
         else:
-            # H picks states: the same products, as indexing.
-            picked = self._measured
-            y_pred = mean_pred[picked]
-            cov_yx = cov_pred[picked]
-            cov_yy = cov_yx[:, picked] + self._R
+            y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
         _, factor_yy = self._factor(cov_yy)
         innovation = y - y_pred
         # One triangular solve gives both the gain root L_yy^-1 P_yx (p, n) and L_yy^-1 e (p,).
