@@ -24,7 +24,7 @@ from scipy.linalg import lapack
 from . import validation
 from .constraints import Bounds, project_mean
 from .gaussian import FilterResult, GaussianEstimate
-from .linalg import repair_covariance
+from .linalg import repair_covariance, solve_lower
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -196,6 +196,22 @@ class UnscentedFilterBase:
         picked = self._measured
         cov_yx = cov_pred[picked]
         return mean_pred[picked], cov_yx, cov_yx[:, picked] + self._R
+
+    def _gain_update(self, mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy):
+        """The Kalman update of ``N(mean_pred, cov_pred)`` by ``y`` given the predicted measurement moments;
+        ``(mean (n,), cov (n, n), nis, innovation (p,))``, the NIS gated (``_gate``) before anything is returned.
+
+        One triangular solve gives both the gain root ``L_yy^-1 P_yx`` (p, n) and ``L_yy^-1 e`` (p,).
+        """
+        _, factor_yy = self._factor(cov_yy)
+        innovation = y - y_pred
+        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
+        nis = float(white_innovation @ white_innovation)
+        self._gate(nis)
+        mean = mean_pred + gain_root.T @ white_innovation
+        cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
+        return mean, cov, nis, innovation
 
     def _gate(self, nis: float) -> None:
         if self.nis_gate is not None and not nis <= self.nis_gate:

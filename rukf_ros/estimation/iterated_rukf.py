@@ -177,14 +177,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
             cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
-        _, factor_yy = self._factor(cov_yy)
-        innovation = y - y_pred
-        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
-        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
-        nis = float(white_innovation @ white_innovation)
-        self._gate(nis)
-        mean = mean_pred + gain_root.T @ white_innovation
-        cov = cov_pred - gain_root.T @ gain_root
+        mean, cov, nis, innovation = self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
 
         transitions = tuple(np.concatenate((a, b[None])) for a, b in zip(transitions, new_transition))
         if new_observation is not None:

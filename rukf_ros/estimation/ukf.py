@@ -7,7 +7,6 @@ import numpy as np
 
 from .filter_base import UnscentedFilterBase, feasible
 from .gaussian import GaussianEstimate
-from .linalg import solve_lower
 
 
 class UnscentedKalmanFilter(UnscentedFilterBase):
@@ -67,15 +66,7 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
             cov_yy = dev_y_weighted @ dev_y.T + self._R
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
-        _, factor_yy = self._factor(cov_yy)
-        innovation = y - y_pred
-        # One triangular solve gives both the gain root L_yy^-1 P_yx (p, n) and L_yy^-1 e (p,).
-        solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
-        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
-        nis = float(white_innovation @ white_innovation)
-        self._gate(nis)
-        mean = mean_pred + gain_root.T @ white_innovation
-        cov = cov_pred - gain_root.T @ gain_root                          # P - K P_yy K^T
+        mean, cov, nis, innovation = self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
         cov = 0.5 * (cov + cov.T)
         if bounds is not None and not feasible(mean, bounds):
             mean = self._project(mean, cov, bounds)
