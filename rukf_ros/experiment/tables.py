@@ -40,29 +40,9 @@ def results_table(groups, scale=1.0) -> str:
     return _table(head, rows)
 
 
-def paired_table(groups, scale=1.0) -> str:
-    """Mean per-seed ratio window filter / UKF with its 95 % t interval, and in how many seeds it is < 1."""
-    head = ('filter / UKF', 'basis', *[label for label, _, _ in PAIRED_COLUMNS])
-    rows = []
-    for omega_s in (UNBIASED, BIASED):
-        ukf = select(groups, omega_s, 'ukf', scale)
-        if not ukf:
-            continue
-        for kind, name in window_estimators(groups, scale):
-            for key, recs in select(groups, omega_s, kind, scale):
-                if key.name != name:
-                    continue
-                cells = []
-                for _, metric, index in PAIRED_COLUMNS:
-                    ratio = paired_ratio(ukf[0][1], recs, metric, index)
-                    cells.append(f'{ratio.text()} ({ratio.wins}/{ratio.n})')
-                rows.append([name, basis_label(omega_s), *cells])
-    return _table(head, rows)
-
-
-def per_seed_table(groups, metric='rms_tracking', scale=1.0) -> str:
-    """Per-seed ratio window filter / UKF of one metric: one row per filter and basis, one column per seed."""
-    rows, seeds = [], set()
+def _against_ukf(groups, scale=1.0):
+    """``(omega_s, name, ukf_records, records)`` for each window filter of each basis that has a UKF run of the same
+    tuning, in report order."""
     for omega_s in (UNBIASED, BIASED):
         ukf = select(groups, omega_s, 'ukf', scale)
         if not ukf:
@@ -70,9 +50,29 @@ def per_seed_table(groups, metric='rms_tracking', scale=1.0) -> str:
         for kind, name in window_estimators(groups, scale):
             for key, recs in select(groups, omega_s, kind, scale):
                 if key.name == name:
-                    ratio = paired_ratio(ukf[0][1], recs, metric)
-                    seeds |= set(ratio.per_seed)
-                    rows.append((name, omega_s, ratio.per_seed))
+                    yield omega_s, name, ukf[0][1], recs
+
+
+def paired_table(groups, scale=1.0) -> str:
+    """Mean per-seed ratio window filter / UKF with its 95 % t interval, and in how many seeds it is < 1."""
+    head = ('filter / UKF', 'basis', *[label for label, _, _ in PAIRED_COLUMNS])
+    rows = []
+    for omega_s, name, ukf, recs in _against_ukf(groups, scale):
+        cells = []
+        for _, metric, index in PAIRED_COLUMNS:
+            ratio = paired_ratio(ukf, recs, metric, index)
+            cells.append(f'{ratio.text()} ({ratio.wins}/{ratio.n})')
+        rows.append([name, basis_label(omega_s), *cells])
+    return _table(head, rows)
+
+
+def per_seed_table(groups, metric='rms_tracking', scale=1.0) -> str:
+    """Per-seed ratio window filter / UKF of one metric: one row per filter and basis, one column per seed."""
+    rows, seeds = [], set()
+    for omega_s, name, ukf, recs in _against_ukf(groups, scale):
+        ratio = paired_ratio(ukf, recs, metric)
+        seeds |= set(ratio.per_seed)
+        rows.append((name, omega_s, ratio.per_seed))
     seeds = sorted(seeds)
     head = ('filter / UKF', 'basis', *[f'seed {s}' for s in seeds])
     return _table(head, [[name, basis_label(ws), *[f'{per.get(s, float("nan")):.3f}' for s in seeds]]
@@ -94,17 +94,10 @@ def sensitivity_table(groups) -> str:
             'seeds')
     rows = []
     for scale in scales:
-        for omega_s in (UNBIASED, BIASED):
-            ukf = select(groups, omega_s, 'ukf', scale)
-            if not ukf:
-                continue
-            for kind, name in window_estimators(groups, scale):
-                for key, recs in select(groups, omega_s, kind, scale):
-                    if key.name != name:
-                        continue
-                    track = paired_ratio(ukf[0][1], recs, 'rms_tracking')
-                    low = paired_ratio(ukf[0][1], recs, 'rms_tracking_low_velocity')
-                    jitter = paired_ratio(ukf[0][1], recs, 'alpha_jitter_last_period', 1)
-                    rows.append([f'× {scale:g}', name, basis_label(omega_s), track.text(), low.text(), jitter.text(),
-                                 ', '.join(str(s) for s in track.per_seed)])
+        for omega_s, name, ukf, recs in _against_ukf(groups, scale):
+            track = paired_ratio(ukf, recs, 'rms_tracking')
+            low = paired_ratio(ukf, recs, 'rms_tracking_low_velocity')
+            jitter = paired_ratio(ukf, recs, 'alpha_jitter_last_period', 1)
+            rows.append([f'× {scale:g}', name, basis_label(omega_s), track.text(), low.text(), jitter.text(),
+                         ', '.join(str(s) for s in track.per_seed)])
     return _table(head, rows) if rows else ''
