@@ -14,6 +14,8 @@ rukf_estimator:
     estimate_omega_s: false      # true: omega_s is estimated too (state log omega_s)
     log_omega_s_std: 2.75        # prior std of log omega_s (2.4 from 0.01 is 2 std)
     log_omega_s_noise_density: 1.0e-3   # random-walk rate of log omega_s (1/s)
+    omega_s_min: 1.0e-3          # bounds of the estimated omega_s (rad/s; estimate_omega_s)
+    omega_s_max: 100.0
     dt: 0.001
     max_substep: 0.001
     counts_per_rev: 4096

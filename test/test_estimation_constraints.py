@@ -102,3 +102,4 @@ def test_bad_shapes_and_values_are_refused():
         project_mean(np.zeros(2), np.eye(3), bounds)
     with pytest.raises(ValueError, match='finite'):
         project_mean(np.array([-1.0, np.inf]), np.eye(2), bounds)
+

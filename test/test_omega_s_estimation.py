@@ -144,3 +144,47 @@ def test_the_experiment_cli_runs_with_omega_s_estimated(tmp_path):
     assert meta['config']['estimator']['estimate_omega_s'] is True
     assert columns['omega_s_hat'].shape == (500,) and columns['omega_s_hat'][0] != 0.01   # it is estimated
     assert np.all(columns['omega_s_std'] > 0)
+
+
+# ---- omega_s bounds, and omega_s estimated together with constrain_alpha -----------------------------------------
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_constrain_alpha_works_with_omega_s_estimated(estimator):
+    # Before the bounds knew of the sixth state this configuration could not be built (bounds of dimension 5
+    # for a 6-state filter): a ValueError at start-up.
+    config = FrictionEstimatorConfig(estimator=estimator, estimate_omega_s=True, omega_s=BIASED_OMEGA_S,
+                                     constrain_alpha=True)
+    bounds = FrictionEstimator(config).filter.bounds
+    np.testing.assert_array_equal(bounds.lower, [-np.inf, -np.inf, 0.0, 0.0, 0.0, math.log(config.omega_s_min)])
+    np.testing.assert_array_equal(bounds.upper, [np.inf] * 5 + [math.log(config.omega_s_max)])
+
+
+def _omega_s_track(estimator, stamps, angles, torques):
+    return [estimator.step(t, angle, torque).omega_s for t, angle, torque in zip(stamps, angles, torques)]
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'irukf'])
+def test_the_omega_s_estimate_stays_within_its_bounds(estimator):
+    # A narrow band around the biased start and data from the true 2.4: the unbounded estimate leaves the band
+    # (it moves toward 2.4, the test above), the bounded one is held at omega_s_max, never beyond, and the other
+    # states stay finite.
+    stamps, angles, torques = _recorded_data(seconds=1.5)
+    bounded = FrictionEstimatorConfig(estimator=estimator, estimate_omega_s=True, omega_s=0.5, log_omega_s_std=1.0,
+                                      omega_s_min=0.2, omega_s_max=0.6)
+    free = bounded.replace(omega_s_min=1e-3, omega_s_max=1e2)
+    omega_free, omega_bounded = (_omega_s_track(FrictionEstimator(c), stamps, angles, torques) for c in (free, bounded))
+    print(f'{estimator}: omega_s_hat max free {max(omega_free):.4g}, bounded {max(omega_bounded):.4g}')
+    assert max(omega_free) > 0.6 * 1.05                           # the bound matters in this run
+    assert min(omega_bounded) >= 0.2 * (1 - 1e-12) and max(omega_bounded) <= 0.6 * (1 + 1e-12)
+    assert max(omega_bounded) > 0.59                              # held at the bound, not short of it
+
+
+@pytest.mark.parametrize('settings, message', [
+    (dict(omega_s_min=0.0), 'omega_s_min'), (dict(omega_s_max=-1.0), 'omega_s_max'),
+    (dict(omega_s_min=math.nan), 'omega_s_min'), (dict(omega_s_min=5.0, omega_s_max=1.0), 'omega_s_min'),
+    (dict(estimate_omega_s=True, omega_s=200.0), r'omega_s \(the initial estimate'),
+    (dict(estimate_omega_s=True, omega_s=0.01, omega_s_min=0.1), r'omega_s \(the initial estimate'),
+])
+def test_bad_omega_s_bounds_are_refused_naming_them(settings, message):
+    with pytest.raises(ValueError, match=message):
+        FrictionEstimatorConfig(**settings)

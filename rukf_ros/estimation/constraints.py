@@ -98,7 +98,16 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
     at_upper = held & (x == upper)
     limit = max_iterations or 10 * d + 10
     released = -1                                      # the bound released by the previous iteration
+    seen = set()                                       # working sets met so far
     for _ in range(limit):
+        key = (held.tobytes(), at_upper.tobytes())
+        if key in seen:
+            # In exact arithmetic the objective falls strictly, so a working set never repeats. It does when the
+            # held components are almost perfectly correlated (one parameter repeated over a window's blocks):
+            # their multipliers are then rounding noise and any of the equivalent working sets is optimal to
+            # that precision. x is feasible and no worse than when the set was first met: stop there.
+            return x
+        seen.add(key)
         S = np.flatnonzero(held)
         F = np.flatnonzero(~held)
         target = np.where(at_upper, upper, lower)

@@ -138,7 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
-                compensation=True, iterations=2, alpha_noise_scale=1.0, estimate_omega_s=False):
+                compensation=True, iterations=2, alpha_noise_scale=1.0, estimate_omega_s=False,
+                constrain_alpha=False):
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
     ``alpha_noise_scale`` multiplies the default alpha process noise densities; with ``estimate_omega_s``
     ``omega_s`` is the initial value of the estimated Stribeck velocity."""
@@ -149,7 +150,7 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
     density = tuple(alpha_noise_scale * q for q in FrictionEstimatorConfig().alpha_noise_density)
     estimator_config = FrictionEstimatorConfig(estimator=estimator, horizon=horizon, iterations=iterations,
                                                omega_s=omega_s, alpha_noise_density=density,
-                                               estimate_omega_s=estimate_omega_s)
+                                               estimate_omega_s=estimate_omega_s, constrain_alpha=constrain_alpha)
     return base.replace(duration=duration, seed=seed, estimator=estimator_config,
                         gains=ControllerGains(compensation=compensation))
 

@@ -75,6 +75,13 @@ class FrictionEstimatorConfig:
                                      'error at 2 std)', positive=True, maximum=20.0)
     log_omega_s_noise_density: float = setting(1e-3, 'random-walk rate of log omega_s (1/s; estimate_omega_s)',
                                                minimum=0.0, maximum=1e3, runtime=True)
+    # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
+    # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
+    # (The offered ranges do not overlap the other bound's default, so that each can be set on its own.)
+    omega_s_min: float = setting(1e-3, 'lower bound of the estimated Stribeck velocity (rad/s; estimate_omega_s)',
+                                 positive=True, maximum=1e2)
+    omega_s_max: float = setting(1e2, 'upper bound of the estimated Stribeck velocity (rad/s; estimate_omega_s)',
+                                 minimum=1e-3, maximum=1e3)
     dt: float = setting(1e-3, 'nominal sample time, used for the first sample (s)', positive=True, maximum=1.0)
     max_substep: float = setting(1e-3, 'process-model integration step over long intervals (s)',
                                  positive=True, maximum=1.0)
@@ -117,7 +124,8 @@ class FrictionEstimatorConfig:
             raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
         if not isinstance(self.estimate_omega_s, (bool, np.bool_)):
             raise ValueError(f'estimate_omega_s must be true or false, got {self.estimate_omega_s!r}')
-        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std')
+        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std', 'omega_s_min',
+                    'omega_s_max')
         non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density')
         finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
         for name in positive + non_negative + finite:
@@ -134,6 +142,11 @@ class FrictionEstimatorConfig:
             v = self.measurement_variance
             if not _is_number(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f'measurement_variance must be a finite number > 0 (or None), got {v!r}')
+        if self.omega_s_min > self.omega_s_max:
+            raise ValueError(f'omega_s_min ({self.omega_s_min!r}) must not exceed omega_s_max ({self.omega_s_max!r})')
+        if self.estimate_omega_s and not self.omega_s_min <= self.omega_s <= self.omega_s_max:
+            raise ValueError(f'omega_s (the initial estimate, {self.omega_s!r}) must lie within [omega_s_min, '
+                             f'omega_s_max] = [{self.omega_s_min!r}, {self.omega_s_max!r}]')
         for name, size, lower in (('alpha_noise_density', 3, 0.0), ('initial_alpha', 3, None),
                                   ('initial_std', 5, 0.0)):
             value = getattr(self, name)
@@ -248,7 +261,7 @@ class FrictionEstimator:
         common = dict(fx=self.process_model, measurement_matrix=self.process_model.measurement_matrix,
                       Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0,
                       alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa,
-                      bounds=Bounds.on(5, lower={2: 0.0, 3: 0.0, 4: 0.0}) if c.constrain_alpha else None)
+                      bounds=state_bounds(c))
         if c.estimator == 'rukf':
             self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
         elif c.estimator == 'irukf':
@@ -426,6 +439,20 @@ def batch_motor_inputs(us, m: int):
     if any(abs(u[1] - dt) > 1e-9 * dt for u in us):
         return None
     return np.repeat(np.array([u[0] for u in us], dtype=float), m), dt
+
+
+def state_bounds(config: FrictionEstimatorConfig) -> Optional[Bounds]:
+    """The filter's bounds for ``config``: alpha0..2 >= 0 with ``constrain_alpha``, and log omega_s within
+    ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None when neither applies."""
+    if not (config.constrain_alpha or config.estimate_omega_s):
+        return None
+    lower, upper = {}, {}
+    if config.constrain_alpha:
+        lower.update({2: 0.0, 3: 0.0, 4: 0.0})
+    if config.estimate_omega_s:
+        lower[5] = math.log(config.omega_s_min)
+        upper[5] = math.log(config.omega_s_max)
+    return Bounds.on(6 if config.estimate_omega_s else 5, lower=lower, upper=upper)
 
 
 def _with_log_omega_s(x0: np.ndarray, P0: np.ndarray, config: FrictionEstimatorConfig):
