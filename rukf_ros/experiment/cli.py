@@ -7,6 +7,9 @@
                           [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
                           [--output runs/paper] [--report-dir docs/paper_report]
     rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report] [--notes FILE]
+    rukf-experiment omega-s [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf]
+                          [--constrained ukf,irukf] [--jobs 2] [--output runs/omega_s]
+                          [--report-dir docs/paper_report] [--notes FILE] [--report-only]
 
 Estimators: ``ukf`` the UKF; ``rukf`` the paper's receding-horizon UKF (window k restarts from the
 filtered estimate of k - h: h interleaved recursions); ``irukf`` the single-chain iterated window UKF
@@ -16,7 +19,10 @@ filtered estimate of k - h: h interleaved recursions); ``irukf`` the single-chai
 estimators, unbiased (``omega_s = 2.4``) and biased (``0.01``), over the given seeds in parallel, plus
 (``--sensitivity-seeds N``) the same on seeds 0..N-1 with the alpha process noise x10 and x0.1, and writes
 the markdown report with its figures. ``report`` rebuilds the report from the runs a previous ``paper``
-saved. Bad options exit with status 2 and a one-line message.
+saved. ``omega-s`` is the study beyond the paper: omega_s estimated from the biased 0.01 against the two fixed
+bases, and the same with ``constrain_alpha``; it reuses the runs already in its output folder (so an interrupted
+study resumes) and writes ``omega_s.md`` beside the paper report. Bad options exit with status 2 and a one-line
+message.
 """
 import os
 
@@ -88,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(prog='rukf-experiment', description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_OneLineParser,
-                                metavar='{run,paper,report}')
+                                metavar='{run,paper,report,omega-s}')
 
     run = sub.add_parser('run', help='one closed-loop run')
     run.add_argument('--estimator', choices=ESTIMATORS, default='rukf', help='filter (default rukf)')
@@ -134,6 +140,23 @@ def build_parser() -> argparse.ArgumentParser:
                         help='report folder (default docs/paper_report)')
     report.add_argument('--notes', type=Path, default=None,
                         help='markdown file put at the top of the report (scope and closing notes)')
+    study = sub.add_parser('omega-s', help='omega_s estimated online and alpha constrained, against the fixed '
+                                           'bases; writes omega_s.md')
+    study.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
+    study.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
+    study.add_argument('--estimators', type=_estimator_list, default=ESTIMATORS,
+                       help=f'comma-separated filters (default {",".join(ESTIMATORS)})')
+    study.add_argument('--constrained', type=_estimator_list, default=('ukf', 'irukf'),
+                       help='filters also run with constrain_alpha (default ukf,irukf)')
+    study.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
+    study.add_argument('--output', type=Path, default=Path('runs/omega_s'), help='trace folder (default runs/omega_s)')
+    study.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
+                       help='report folder (default docs/paper_report)')
+    study.add_argument('--notes', type=Path, default=None, help='markdown file put at the top of the report')
+    study.add_argument('--decimate', type=_positive_int, default=10,
+                       help='keep every N-th sample in saved traces (default 10: the report needs 10 ms)')
+    study.add_argument('--report-only', action='store_true', help='no new runs: report on the saved ones')
+    study.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 
 
@@ -234,22 +257,19 @@ def _paper_worker(job):
                              progress=(lambda n: queue.put(n)) if queue is not None else None)
 
 
-def _cmd_paper(args) -> int:
-    from rukf_ros.experiment.report import write_report
-    configs = paper_configs(args.seeds, args.duration, args.horizon, args.estimators, args.iterations,
-                            args.sensitivity_seeds)
-    jobs = [(c, args.output, args.decimate) for c in configs]
+def _run_parallel(configs, output: Path, decimate: int, jobs: int, progress: bool):
+    """Simulate ``configs`` on ``jobs`` processes with one progress bar; their records, in order."""
+    work = [(c, output, decimate) for c in configs]
     total = sum(c.steps for c in configs)
     bar = None
-    if not args.no_progress:
+    if progress:
         from tqdm import tqdm
         bar = tqdm(total=total, unit='sample', unit_scale=True, desc=f'{len(configs)} runs', file=sys.stderr,
                    mininterval=5.0)
     ctx = multiprocessing.get_context('spawn')   # no forked numpy/BLAS state
     queue = ctx.Queue()
-    started = time.perf_counter()
-    with ctx.Pool(args.jobs, initializer=_worker_init, initargs=(queue,)) as pool:
-        result = pool.map_async(_paper_worker, jobs, chunksize=1)
+    with ctx.Pool(jobs, initializer=_worker_init, initargs=(queue,)) as pool:
+        result = pool.map_async(_paper_worker, work, chunksize=1)
         while not result.ready():
             result.wait(0.5)
             while not queue.empty():
@@ -259,6 +279,15 @@ def _cmd_paper(args) -> int:
         records = result.get()
     if bar is not None:
         bar.close()
+    return records
+
+
+def _cmd_paper(args) -> int:
+    from rukf_ros.experiment.report import write_report
+    configs = paper_configs(args.seeds, args.duration, args.horizon, args.estimators, args.iterations,
+                            args.sensitivity_seeds)
+    started = time.perf_counter()
+    records = _run_parallel(configs, args.output, args.decimate, args.jobs, not args.no_progress)
     elapsed = time.perf_counter() - started
     for record in records:
         _print_summary(record)
@@ -323,11 +352,51 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _read_notes(path):
+    """The text of ``--notes`` (None without it); OSError names the file."""
+    return None if path is None else path.read_text()
+
+
+def _cmd_omega_s(args) -> int:
+    from rukf_ros.experiment.closed_loop import run_label
+    from rukf_ros.experiment.omega_s_report import write_omega_s_report
+    from rukf_ros.experiment.omega_s_study import study_configs
+    try:
+        notes = _read_notes(args.notes)
+    except OSError as exc:
+        print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
+        return 2
+    configs = study_configs(args.seeds, args.duration, args.estimators, args.constrained)
+    saved = {r['label']: r for r in _collect_records(args.output)[0]}
+    wanted = [run_label(c) for c in configs]
+    todo = [c for c, label in zip(configs, wanted) if label not in saved]
+    started = time.perf_counter()
+    if todo and not args.report_only:
+        print(f'{len(configs) - len(todo)} of {len(configs)} runs already in {args.output}; running {len(todo)}',
+              file=sys.stderr)
+        for record in _run_parallel(todo, args.output, args.decimate, args.jobs, not args.no_progress):
+            saved[record['label']] = record
+            _print_summary(record)
+    records = [saved[label] for label in wanted if label in saved]
+    if not records:
+        print(f'rukf-experiment: error: no runs of the study in {args.output}', file=sys.stderr)
+        return 2
+    if len(records) < len(wanted):
+        print(f'rukf-experiment: note: reporting on {len(records)} of {len(wanted)} runs (--report-only)',
+              file=sys.stderr)
+    elapsed = time.perf_counter() - started if todo and not args.report_only else None
+    path = write_omega_s_report(records, args.report_dir, elapsed=elapsed, jobs=args.jobs if elapsed else None,
+                                notes=notes)
+    print(f'report: {path}')
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     limit_blas_threads(1)
     try:
-        return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report}[args.command](args)
+        return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report,
+                'omega-s': _cmd_omega_s}[args.command](args)
     except ValueError as exc:   # a configuration the dataclasses rejected
         print(f'rukf-experiment: error: {exc}', file=sys.stderr)
         return 2
