@@ -1,0 +1,97 @@
+"""Real time: the live graph at 1 kHz on the wall clock, on a quiet machine and with one core kept busy.
+
+Runs ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes, and composed with
+``--compose``) for 60 s (quick: 10 s), default estimator, no recorder, first with nothing else started by the
+benchmark, then with a CPU hog: a process of this benchmark that spins on one core for the whole run (started
+before the graph, stopped after). Printed per run: the sample rate held, messages lost, the fraction of torque
+commands that reached motor_sim after their sample (late), the encoder -> command latency (p50 / p99 / max),
+the tracking RMS, the largest |alpha_hat - alpha| / alpha after the run, and whether the run diverged (tracking
+error above 0.1 rad or alpha_hat off by more than 50 %); then the hog / quiet ratio of the tracking RMS.
+
+Targets (issue 14): quiet: 0 lost, late <= 0.1 %, latency p99 < 1 ms; hog: no divergence, tracking within 2x
+the quiet run, alpha_hat within 10 % after 60 s. The load average before each run is printed: "quiet" only
+means the benchmark added nothing; other jobs on the machine count too.
+"""
+import math
+import multiprocessing
+import os
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chosen)
+
+DIVERGED_TRACKING = 0.1      # rad: the reference spans +-2.8 rad, a working loop stays below 1e-3
+DIVERGED_ALPHA = 0.5         # relative error of any alpha_hat component
+
+
+def _spin():
+    while True:
+        pass
+
+
+class CpuHog:
+    """One process spinning on a core while the ``with`` block runs."""
+
+    def __enter__(self):
+        self._process = multiprocessing.get_context('spawn').Process(target=_spin, daemon=True)
+        self._process.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._process.terminate()
+        self._process.join(5.0)
+        return False
+
+
+def _run(output: Path, seconds: float, extra) -> dict:
+    parsed = closed_loop.build_parser().parse_args(
+        ['--no-record', '--quiet', '--output', str(output), '--duration', str(seconds), '--real-time-factor', '1.0',
+         '--clock', 'wall', *extra])
+    load = os.getloadavg()[0]
+    summary = closed_loop.run(parsed)
+    summary['load_before'] = load
+    return summary
+
+
+def alpha_error(summary: dict) -> float:
+    """The largest relative error of the final alpha_hat (NaN without estimates)."""
+    final, truth = summary.get('alpha_final'), summary.get('alpha_true')
+    if not final or not truth:
+        return math.nan
+    return max(abs(f - t) / abs(t) for f, t in zip(final, truth))
+
+
+def diverged(summary: dict) -> bool:
+    tracking = summary.get('tracking_max')
+    return (tracking is None or not math.isfinite(tracking) or tracking > DIVERGED_TRACKING
+            or not alpha_error(summary) <= DIVERGED_ALPHA)
+
+
+def _row(label: str, s: dict) -> str:
+    latency = s.get('command_latency') or {}
+    late = s.get('late_fraction')
+    return (f'{label:24s} {s["load_before"]:5.1f} {s["sample_rate_achieved"] or 0:8.1f} {s["lost_total"]:6d} '
+            f'{(late if late is not None else math.nan) * 100:7.2f} '
+            f'{latency.get("p50", math.nan) * 1e3:6.3f} {latency.get("p99", math.nan) * 1e3:6.3f} '
+            f'{latency.get("max", math.nan) * 1e3:7.2f} {s["tracking_rms"] * 1e3:9.4f} '
+            f'{alpha_error(s) * 100:7.1f} {"yes" if diverged(s) else "no":>8s}')
+
+
+def run(quick: bool) -> None:
+    seconds = 10.0 if quick else 60.0
+    print(f'1 kHz on the wall clock for {seconds:g} s, default estimator, no recorder')
+    print(f'{"run":24s} {"load":>5s} {"rate Hz":>8s} {"lost":>6s} {"late %":>7s} {"p50 ms":>6s} {"p99 ms":>6s} '
+          f'{"max ms":>7s} {"track mrad":>9s} {"α err %":>7s} {"diverged":>8s}')
+    with tempfile.TemporaryDirectory(prefix='rukf_bench_rt_') as tmp:
+        tmp = Path(tmp)
+        for name, extra in (('separate', []), ('composed', ['--compose'])):
+            quiet = _run(tmp / f'{name}_quiet', seconds, extra)
+            print(_row(f'{name}, quiet', quiet), flush=True)
+            with CpuHog():
+                busy = _run(tmp / f'{name}_hog', seconds, extra)
+            print(_row(f'{name}, one core busy', busy), flush=True)
+            ratio = busy['tracking_rms'] / quiet['tracking_rms'] if quiet['tracking_rms'] else math.nan
+            print(f'{"":24s} tracking RMS one core busy / quiet: {ratio:.2f} (target <= 2)', flush=True)
