@@ -65,6 +65,13 @@ def _settings_section(record) -> str:
     ])
 
 
+BEYOND_THE_PAPER = (
+    '## Beyond the paper: ω_s estimated online, α kept non-negative\n\n'
+    'The Stribeck velocity estimated with the other parameters from the biased start 0.01 rad/s, against the two '
+    'fixed bases, and the friction parameters constrained to be non-negative: its own report, '
+    '[omega_s.md](omega_s.md) (`rukf-experiment omega-s`).')
+
+
 def write_report(records, folder, elapsed=None, jobs=None, notes=None) -> Path:
     """Write ``report.md`` and its figures into ``folder``; ``notes`` (markdown text) goes first, as the
     scope and closing notes of this run. Returns the report path."""
@@ -121,6 +128,8 @@ def write_report(records, folder, elapsed=None, jobs=None, notes=None) -> Path:
     lines += ['## Figures', '']
     for key, (name, caption) in figures.items():
         lines += [f'![{key}]({name})', '', f'*{caption}*', '']
+    if (folder / 'omega_s.md').exists():
+        lines += [BEYOND_THE_PAPER, '']
     path = folder / 'report.md'
     path.write_text('\n'.join(lines) + '\n')
     return path
