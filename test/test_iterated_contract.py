@@ -145,3 +145,21 @@ def test_collapsed_covariance_is_repaired_and_counted_never_nan():
         assert np.isfinite(est.mean).all() and np.isfinite(est.cov).all()
     assert filt.repair_count > 0
     assert np.isfinite(filt.window().cov).all()
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+@pytest.mark.parametrize('how', ['deepcopy', 'pickle'])
+def test_a_copied_filter_continues_exactly_as_the_original(estimator, how):
+    # The window filters keep work matrices with views into them; numpy copies a view as an array of its own,
+    # so a plain deep copy (or a pickle round trip, e.g. to a worker process) used to step differently from the
+    # original (by 1e-3 rad in theta after 40 samples).
+    import copy
+    import pickle
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+    original = FrictionEstimator(FrictionEstimatorConfig(estimator=estimator))
+    for k in range(20):
+        original.step(k * 1e-3, 1e-4 * k * k, 0.3)
+    clone = copy.deepcopy(original) if how == 'deepcopy' else pickle.loads(pickle.dumps(original))
+    for k in range(20, 60):
+        a, b = original.step(k * 1e-3, 1e-4 * k * k, 0.3), clone.step(k * 1e-3, 1e-4 * k * k, 0.3)
+        assert (a.theta, a.omega, *a.alpha) == (b.theta, b.omega, *b.alpha), k

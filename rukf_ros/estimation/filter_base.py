@@ -35,6 +35,20 @@ class OutlierRejected(ValueError):
 class UnscentedFilterBase:
     """Common state and checks; subclasses implement ``step``."""
 
+    #: Attributes holding reusable work arrays with views into them (rebuilt, not copied, by copy and pickle:
+    #: numpy copies a view as an array of its own, which would cut the view from the matrix it belongs to).
+    _SCRATCH = ()
+
+    def __getstate__(self):
+        return {name: value for name, value in self.__dict__.items() if name not in self._SCRATCH}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._allocate_scratch()
+
+    def _allocate_scratch(self) -> None:
+        """(Re)build the attributes named in ``_SCRATCH``; nothing in this class."""
+
     def __init__(self, *, fx, hx=None, measurement_matrix=None, Q, R, x0, P0, alpha=1.0, beta=2.0, kappa=0.0,
                  dQ=None, u_shape=None, nis_gate=None, bounds=None):
         if not callable(fx):

@@ -85,7 +85,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
         n, h = self.n, self.horizon
         picked = self._picked_states
         # Rows of the measured states in a joint vector of L + 1 blocks x[s..k] (block 0, x[s], unmeasured).
-        self._buffers = {}
+        self._allocate_scratch()
         self._joint_measured = (None if picked is None else
                                 [(np.arange(1, length + 1)[:, None] * n + picked).reshape(-1)
                                  for length in range(1, h + 1)])
@@ -314,6 +314,11 @@ class IteratedWindowUKF(UnscentedFilterBase):
         blocks = gain_root.reshape(length * p, length + 1, n).transpose(1, 0, 2)   # (L+1, pL, n)
         # (Not symmetrised: they are only factored, and LAPACK reads one triangle.)
         return means, _diagonal_blocks(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
+
+    _SCRATCH = ('_buffers',)
+
+    def _allocate_scratch(self) -> None:
+        self._buffers = {}                             # window length -> its work arrays, made when first needed
 
     def _chain_buffers(self, length):
         """Reused work arrays of the joint prior for a window of ``length``: U = I with a block subdiagonal

@@ -62,12 +62,8 @@ class RecedingHorizonUKF(UnscentedFilterBase):
                               for length in range(1, h + 1)]
         # R^a = blockdiag(R) for each window length L, (pL, pL).
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
-        # Block-diagonal matrices of the chain heads, one per chain count C: (Cn, Cn) and a view (C, n, n) of
-        # its diagonal blocks; and 1 / (2s) of the regression (see step()).
-        self._head_blocks = []
-        for chains in range(1, h + 1):
-            blocks = np.zeros((chains * n, chains * n))
-            self._head_blocks.append((blocks, _diagonal_blocks(blocks, chains, n)))
+        self._allocate_scratch()
+        # 1 / (2s) of the regression (see step()).
         self._regression_scale = 0.5 / self._points.scale
         # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
         self._joint_H = (None if self._H is None
@@ -79,6 +75,17 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             None if picked is None
             else [slice(int(picked[0]), None, n)] * h if p == 1
             else [(np.arange(length)[:, None] * n + picked).reshape(-1) for length in range(1, h + 1)])
+
+    _SCRATCH = ('_head_blocks',)
+
+    def _allocate_scratch(self) -> None:
+        # Block-diagonal matrices of the chain heads, one per chain count C: (Cn, Cn) and a view (C, n, n) of
+        # its diagonal blocks.
+        n = self.n
+        self._head_blocks = []
+        for chains in range(1, self.horizon + 1):
+            blocks = np.zeros((chains * n, chains * n))
+            self._head_blocks.append((blocks, _diagonal_blocks(blocks, chains, n)))
 
     def _noise_changed(self) -> None:
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, self.horizon + 1)]
