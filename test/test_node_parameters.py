@@ -325,3 +325,16 @@ def test_a_started_node_logs_one_info_line_with_what_it_runs(tmp_path):
         assert len(info) == 1 and 'rukf, horizon 6' in info[0] and '/motor/encoder' in info[0], info
     finally:
         node.stop()
+
+
+def test_the_robot_example_sets_declared_parameters_to_values_the_estimator_accepts():
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+    values = yaml.safe_load((CONFIG / 'rukf_estimator_robot.yaml').read_text())['rukf_estimator']['ros__parameters']
+    values.pop('use_sim_time', None)
+    specs = {spec.name: spec for spec in rukf_estimator.CONFIG_PARAMETERS + rukf_estimator.NODE_PARAMETERS}
+    assert set(values) <= set(specs), sorted(set(values) - set(specs))
+    for name, value in values.items():
+        assert specs[name].check(value) is None, (name, value)
+    config_fields = {k: v for k, v in values.items() if k in FrictionEstimatorConfig.__dataclass_fields__}
+    estimator = FrictionEstimator(FrictionEstimatorConfig.from_mapping(config_fields))
+    assert estimator.config.estimate_omega_s and estimator.filter.mean.shape == (6,)

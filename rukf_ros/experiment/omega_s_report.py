@@ -68,8 +68,9 @@ def _omega_s_facts(records):
         t, w = tr['t'], tr['omega_s_hat']
         first, settled = band_times(t, w, TRUE_OMEGA_S)
         late = t >= min(BURN_IN, t[-1] / 2)
-        inside = float(np.mean(np.abs(w[late] / TRUE_OMEGA_S - 1.0) <= BAND))
-        facts.append((r['config']['seed'], first, settled, float(np.mean(w[t >= t[-1] - 10.0])), inside))
+        deviation = np.abs(w[late] / TRUE_OMEGA_S - 1.0)
+        facts.append((r['config']['seed'], first, settled, float(np.mean(w[t >= t[-1] - 10.0])),
+                      float(np.mean(deviation <= BAND)), float(deviation.max())))
     return facts
 
 
@@ -83,7 +84,7 @@ def _times(x):
 
 def _convergence_table(table, kinds) -> str:
     rows = ['| filter | ω̂_s at the end (last 10 s) | first within 10 % | within 10 % from then on | '
-            'time within 10 % after 50 s |', '|---|---|---|---|---|']
+            'time within 10 % after 50 s | largest deviation after 50 s |', '|---|---|---|---|---|---|']
     for kind in kinds:
         for variant in ('estimated', 'estimated, constrained'):
             recs = table.get((kind, variant))
@@ -95,7 +96,8 @@ def _convergence_table(table, kinds) -> str:
             label = _name(recs[0]) + (', α constrained' if 'constrained' in variant else '')
             final = [f[3] for f in facts]
             rows.append(f'| {label} | {fmt(final, digits=4)} rad/s | {_times([f[1] for f in facts])} | '
-                        f'{_times([f[2] for f in facts])} | {fmt([100 * f[4] for f in facts])} % |')
+                        f'{_times([f[2] for f in facts])} | {fmt([100 * f[4] for f in facts])} % | '
+                        f'{fmt([100 * f[5] for f in facts])} % |')
     return '\n'.join(rows)
 
 
@@ -104,7 +106,7 @@ def _per_seed_convergence(table, kinds) -> str:
             '|---|---|---|---|---|---|']
     for kind in kinds:
         recs = table.get((kind, 'estimated'), [])
-        for seed, first, settled, final, inside in sorted(_omega_s_facts(recs)):
+        for seed, first, settled, final, inside, _ in sorted(_omega_s_facts(recs)):
             rows.append(f'| {_name(recs[0])} | {seed} | {final:.4g} | {first:.1f} | {settled:.1f} | '
                         f'{100 * inside:.1f} % |'.replace('| nan |', '| never |'))
     return '\n'.join(rows)
