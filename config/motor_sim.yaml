@@ -7,6 +7,7 @@ motor_sim:
     sample_rate: 1000.0          # Hz
     real_time_factor: 1.0        # <= 0: lock-step, as fast as the graph answers (rukf-closed-loop default)
     publish_clock: true          # drive /clock; stamps are simulated time from start_time
+    clock_decimation: 1          # /clock every n-th sample; > 1: coarser time for the others (runner: 10 in unrecorded lock-step)
     start_time: 0.0              # s
     duration: 0.0                # simulated s, then exit; 0 = until stopped
     command_timeout: 1.0         # lock-step wait per sample for the torque command (wall s)

@@ -31,6 +31,7 @@ rukf_estimator:
     publish_window: false
     time_jump_threshold: 0.1     # s (at most 60)
     torque_source: auto          # effort (the encoder message's applied torque), command (the topic), auto: effort if present
+                                 # (with effort the command topic is not subscribed)
     torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
     max_gap: 30.0                # s (at most 60)
     diagnostics_period: 1.0

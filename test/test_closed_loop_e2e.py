@@ -33,11 +33,13 @@ def test_all_nodes_exit_cleanly_and_nothing_is_lost(summary):
     assert summary['lost_total'] == 0
     by_pair = {(m['topic'], m['subscriber']): m for m in summary['messages']}
     for pair in [('/motor/encoder', 'rukf_estimator'), ('/motor/torque_command', 'motor_sim'),
-                 ('/motor/torque_command', 'rukf_estimator'), ('/rukf/state_estimate', 'controller'),
+                 ('/rukf/state_estimate', 'controller'),
                  ('/rukf/friction_parameters', 'controller'),
                  ('/motor/true_state', 'closed_loop_monitor'),
                  ('/controller/reference', 'closed_loop_monitor')]:
         assert by_pair[pair]['published'] == samples and by_pair[pair]['received'] == samples, pair
+    # The estimator takes the applied torque from the encoder's effort: it does not subscribe the commands.
+    assert ('/motor/torque_command', 'rukf_estimator') not in by_pair
     assert all(not d for d in summary['dropped'].values())
     assert closed_loop.succeeded(summary)
 
@@ -135,4 +137,14 @@ def test_runner_settings_and_expected_graph():
     assert orchestration.as_declared('motor_sim', 'seed', '3') == '3'        # an integer one
     subscribers, publishers = orchestration.expected_graph(record=True, sim_time=True)
     assert '/motor/encoder:2' in subscribers and '/clock:3' in subscribers
+    assert '/motor/torque_command:2' in subscribers      # motor_sim and the recorder (torque from effort)
     assert '/motor/torque_command:1' in publishers
+    subscribers, _ = orchestration.expected_graph(record=True, sim_time=True, torque_source='command')
+    assert '/motor/torque_command:3' in subscribers      # the estimator too
+    lock_step = orchestration.node_parameters(record=False, sim_time=True, real_time_factor=0.0, duration=1.0,
+                                              startup_timeout=5.0)
+    recorded = orchestration.node_parameters(record=True, sim_time=True, real_time_factor=0.0, duration=1.0,
+                                             startup_timeout=5.0)
+    assert lock_step['motor_sim']['clock_decimation'] == orchestration.LOCK_STEP_CLOCK_DECIMATION > 1
+    assert recorded['motor_sim']['clock_decimation'] == 1     # the recorder's receive times need every tick
+    assert lock_step['rukf_estimator']['torque_source'] == 'effort'

@@ -138,6 +138,7 @@ def _table(rows):
     (MotorSimNode, {'publish_clock': False}, (topics.CLOCK,)),
     (EstimatorNode, {'publish_window': True}, ()),
     (EstimatorNode, {}, (topics.SMOOTHED_WINDOW,)),
+    (EstimatorNode, {'torque_source': 'effort'}, (topics.SMOOTHED_WINDOW, topics.TORQUE_COMMAND)),
     (ControllerNode, {}, ()),
 ])
 def test_endpoints_are_the_documented_table(ros_context, node_class, params, absent):
@@ -147,7 +148,7 @@ def test_endpoints_are_the_documented_table(ros_context, node_class, params, abs
     try:
         published = _table(r for r in node_class.publishes() if r.topic not in absent)
         assert _endpoints(node.publishers) == published
-        assert _endpoints(node.subscriptions) == _table(node_class.SUBSCRIBES)
+        assert _endpoints(node.subscriptions) == _table(r for r in node_class.SUBSCRIBES if r.topic not in absent)
     finally:
         node.destroy_node()
 

@@ -86,6 +86,24 @@ def test_lock_step_applies_each_command_over_the_following_sample(ros_context):
         probe.close()
 
 
+def test_clock_decimation_publishes_every_nth_sample_and_keeps_the_samples(ros_context):
+    """clock_decimation 4: /clock carries the stamps of samples 0, 4, 8, ...; every sample still goes out,
+    stamped as before, and the plant sees the same commands."""
+    sim = _sim(ros_context, duration=0.02, clock_decimation=4, wait_for_subscribers=['/motor/encoder:1'],
+               wait_for_publishers=['/motor/torque_command:1'])
+    probe, _, encoder, truth, clock = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp), ['motor_joint'], effort=[0.5]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(truth) == 20 and len(encoder) == 20 and len(clock) == 5)
+        assert [stamp_ns(m.header.stamp) for m in encoder] == [stamp_of(k * DT) for k in range(20)]
+        probe.spin_for(0.2)      # nothing more comes
+        assert [stamp_ns(c.clock) for c in clock] == [stamp_of(k * DT) for k in range(0, 20, 4)]
+        assert sim.stats()['published'][topics.CLOCK] == 5 and sim.late_commands == 0
+    finally:
+        probe.close()
+
+
 def test_missing_and_bad_commands_hold_the_last_torque_and_are_counted(ros_context):
     def answer(k, stamp):
         s = stamp_ns(stamp)

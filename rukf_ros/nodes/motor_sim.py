@@ -1,10 +1,11 @@
 """motor_sim: the simulated DC motor with Stribeck friction, its encoder, and (optionally) the clock.
 
 Per sample ``k`` (stamp ``t_k = start + k / sample_rate``) it publishes ``/clock`` (if
-``publish_clock``), the quantised angle on ``/motor/encoder`` and the true state on
-``/motor/true_state`` (position theta, velocity omega, effort = true friction torque), then
-integrates the plant (Filippov, :class:`rukf_ros.dynamics.motor.MotorPlant`) to ``t_{k+1}`` under
-the latest torque command (zero-order hold) plus an optional seeded torque disturbance.
+``publish_clock``; only every ``clock_decimation``-th sample if that is > 1), the quantised angle on
+``/motor/encoder`` and the true state on ``/motor/true_state`` (position theta, velocity omega,
+effort = true friction torque), then integrates the plant (Filippov,
+:class:`rukf_ros.dynamics.motor.MotorPlant`) to ``t_{k+1}`` under the latest torque command (zero-order
+hold) plus an optional seeded torque disturbance.
 
 Pacing, from ``real_time_factor``:
 
@@ -53,6 +54,10 @@ PARAMETERS = (
                   runtime=True),
     ParameterSpec('publish_clock', True, 'publish /clock and stamp with simulated time from '
                   'start_time; false: stamp with this node\'s clock (a live graph)'),
+    ParameterSpec('clock_decimation', 1, 'publish /clock with every this many-th sample (1 = every sample); '
+                  'the other nodes then see time in steps of clock_decimation / sample_rate, which must stay '
+                  'well below the controller\'s stale_timeout, and a recorder\'s receive times get as coarse',
+                  minimum=1, maximum=10000),
     ParameterSpec('start_time', 0.0, 'simulated time of the first sample (s)', minimum=0.0,
                   maximum=1e9),
     ParameterSpec('duration', 0.0, 'simulated seconds to run, then exit; 0 = until stopped',
@@ -87,7 +92,7 @@ PARAMETERS = (
 )
 
 PUBLISHES = (
-    Endpoint(topics.CLOCK, topics.CLOCK_TYPE, 'CLOCK_QOS', 'simulated time of each sample',
+    Endpoint(topics.CLOCK, topics.CLOCK_TYPE, 'CLOCK_QOS', 'simulated time of every clock_decimation-th sample',
              when='publish_clock true'),
     Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the quantised angle (rad); effort: the torque '
              'applied over the interval before the sample (the clamped command in force; N m)'),
@@ -157,6 +162,7 @@ class MotorSimNode(RukfNode):
         self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_command, DATA_QOS,
                                  raw=True)
         self.start_ns = int(round(p['start_time'] * 1e9))   # with publish_clock; else set by run
+        self.clock_decimation = p['clock_decimation']
 
         self.torque = 0.0               # latest command, held between samples
         self.torque_stamp_ns = None     # its stamp
@@ -198,7 +204,7 @@ class MotorSimNode(RukfNode):
     def _publish_sample(self, k: int, stamp_ns: int, applied: float = 0.0) -> None:
         theta, omega = float(self.plant.theta), float(self.plant.omega)
         angle = float(self.encoder.measure(theta + self.grid_offset)) - self.grid_offset
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and k % self.clock_decimation == 0:
             self.clock_pub.publish(encode_clock(stamp_ns))
             self.counters.published[topics.CLOCK] += 1
         self.encoder_pub.publish(self.encoder_writer.encode(stamp_ns, angle, applied))
@@ -326,7 +332,8 @@ class MotorSimNode(RukfNode):
         p = self.params
         pacing = ('lock-step' if p['real_time_factor'] <= 0
                   else f'real_time_factor {p["real_time_factor"]:g}')
-        clock = (f'publishes /clock from start_time {p["start_time"]:g} s' if self.clock_pub is not None
+        every = f' every {p["clock_decimation"]} samples' if p['clock_decimation'] > 1 else ''
+        clock = (f'publishes /clock{every} from start_time {p["start_time"]:g} s' if self.clock_pub is not None
                  else 'stamps with its node clock (no /clock)')
         duration = f'{p["duration"]:g} s' if p['duration'] > 0 else 'until stopped'
         return (f'motor sim at {p["sample_rate"]:g} Hz, {pacing}, {duration}; {self._topic_summary()}; '

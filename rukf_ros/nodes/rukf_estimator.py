@@ -66,7 +66,8 @@ NODE_PARAMETERS = (
     ParameterSpec('torque_source', 'auto', 'where the torque applied before each sample comes from: effort = the '
                   'effort field of the encoder message (what the drive applied over the interval), command = '
                   'the torque command topic, paired by stamp with the previous sample; auto = effort when the '
-                  'encoder message has one for the joint, else command', choices=TORQUE_SOURCES),
+                  'encoder message has one for the joint, else command; with effort the command topic is '
+                  'not subscribed', choices=TORQUE_SOURCES),
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
@@ -89,7 +90,8 @@ PUBLISHES = (
 )
 SUBSCRIBES = (
     Endpoint(topics.TORQUE_COMMAND, JOINT_STATE, 'DATA_QOS',
-             'effort: the commanded torque, paired with the next encoder sample'),
+             'effort: the commanded torque, paired with the next encoder sample',
+             when='torque_source auto or command'),
     Endpoint(topics.ENCODER, JOINT_STATE, 'DATA_QOS', 'position: the encoder angle (rad); effort (optional): '
              'the torque applied over the interval before the sample (N m), see torque_source'),
 )
@@ -138,10 +140,13 @@ class EstimatorNode(RukfNode):
 
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
         # when both are waiting it is taken first (the bounded wait in _drain covers the rest).
+        # With torque_source effort the commands are never used: not subscribing saves a message per
+        # sample here and a reader for the controller's writer.
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
         # of a message at 1 kHz (rukf_ros.cdr).
-        self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
-                                 raw=True)
+        if self.params['torque_source'] != 'effort':
+            self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
+                                     raw=True)
         self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS, raw=True)
         self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))

@@ -27,6 +27,13 @@ NODES = ('rukf_estimator', 'controller', 'motor_sim')
 #: The process that holds estimator, controller (and recorder) with --compose (rukf_ros.nodes.container).
 CONTAINER = 'estimation_container'
 LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
+#: Lock-step without a recorder: /clock with every 10th sample (100 Hz simulated). The estimator and
+#: controller need coarse time only (the controller's watchdog ages, 50 ms and more); a recorder takes its
+#: receive times from /clock and keeps every tick.
+LOCK_STEP_CLOCK_DECIMATION = 10
+#: What the runner's estimator takes its torque from: motor_sim reports the applied torque in the encoder
+#: sample's effort, so the command topic is not needed (rukf_estimator does not subscribe it then).
+TORQUE_SOURCE = 'effort'
 
 
 def config_dir() -> Path:
@@ -99,15 +106,16 @@ class _Raw(str):
     """A parameter value passed to ``-p`` verbatim."""
 
 
-def expected_graph(record: bool, sim_time: bool, monitor: bool = True):
+def expected_graph(record: bool, sim_time: bool, monitor: bool = True, torque_source: str = TORQUE_SOURCE):
     """What motor_sim must see before its first sample: subscribers and publishers per topic
-    (``monitor``: the runner's monitor listens too; the launch file has none)."""
+    (``monitor``: the runner's monitor listens too; the launch file has none; ``torque_source``: the
+    estimator's, which subscribes the command topic unless it is ``effort``)."""
     rec = 1 if record else 0
     mon = 1 if monitor else 0
     subscribers = {
         topics.ENCODER: 1 + rec,                     # estimator
         topics.TRUE_STATE: mon + rec,                # monitor
-        topics.TORQUE_COMMAND: 2 + rec,              # motor_sim, estimator
+        topics.TORQUE_COMMAND: 1 + int(torque_source != 'effort') + rec,   # motor_sim (, estimator)
         topics.STATE_ESTIMATE: 1 + rec,              # controller
         topics.FRICTION_PARAMETERS: 1 + rec,         # controller
         topics.REFERENCE: mon + rec,                 # monitor
@@ -122,10 +130,11 @@ def expected_graph(record: bool, sim_time: bool, monitor: bool = True):
 
 def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, duration: float,
                     startup_timeout: float, estimator: Optional[str] = None, horizon: Optional[int] = None,
-                    bag_dir: str = '', monitor: bool = True) -> Dict[str, Dict[str, object]]:
+                    bag_dir: str = '', monitor: bool = True,
+                    torque_source: str = TORQUE_SOURCE) -> Dict[str, Dict[str, object]]:
     """Per node, in start order, the parameters set on top of its config file: the graph of the main job,
     shared by :func:`run` and launch/closed_loop.launch.py (which has no monitor)."""
-    estimator_params: Dict[str, object] = {'use_sim_time': sim_time}
+    estimator_params: Dict[str, object] = {'use_sim_time': sim_time, 'torque_source': torque_source}
     if estimator:
         estimator_params['estimator'] = estimator
     if horizon is not None:
@@ -136,7 +145,7 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
         # sample, which a loaded machine cannot hold at 1 kHz (the backlog then grows without bound).
         # Lock-step runs keep the wait: there it costs nothing and makes the run deterministic.
         estimator_params['torque_wait'] = 0.0
-    wait_subs, wait_pubs = expected_graph(record, sim_time, monitor)
+    wait_subs, wait_pubs = expected_graph(record, sim_time, monitor, torque_source)
     nodes: Dict[str, Dict[str, object]] = {}
     if record:
         nodes['recorder'] = {'output': str(bag_dir), 'use_sim_time': sim_time}
@@ -146,7 +155,9 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
                           # Lock-step: a healthy graph always answers; on a loaded machine it may take
                           # long. A dead node is noticed by the runner, not by this timeout.
                           'command_timeout': LOCK_STEP_COMMAND_TIMEOUT,
-                          'publish_clock': sim_time, 'wait_for_subscribers': wait_subs,
+                          'publish_clock': sim_time,
+                          'clock_decimation': LOCK_STEP_CLOCK_DECIMATION if real_time_factor <= 0 and not record else 1,
+                          'wait_for_subscribers': wait_subs,
                           'wait_for_publishers': wait_pubs, 'startup_timeout': float(startup_timeout)}
     return nodes
 
@@ -187,7 +198,8 @@ def run(args) -> dict:
 
     graph = node_parameters(record=record, sim_time=sim_time, real_time_factor=args.real_time_factor,
                             duration=args.duration, startup_timeout=args.startup_timeout,
-                            estimator=args.estimator, horizon=args.horizon, bag_dir=str(bag_dir))
+                            estimator=args.estimator, horizon=args.horizon, bag_dir=str(bag_dir),
+                            torque_source=settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE))
     started = time.monotonic()
     processes: Dict[str, NodeProcess] = {}
     monitor = Monitor()
