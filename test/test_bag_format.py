@@ -218,3 +218,34 @@ def test_writer_takes_a_bad_sender_time_and_refuses_a_bad_log_time(tmp_path):
     with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as stream:
         times = [(m.log_time, m.publish_time) for _, _, m in make_reader(stream).iter_messages()]
     assert times == [(5, 5), (7, 7)]
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_message_records_written_out_give_the_mcap_librarys_bytes(tmp_path, monkeypatch, compression):
+    """The writer's own Message record path (_ChunkAppender) against the mcap library's add_message: the same
+    messages (three topics, log times out of order, chunks that fill up, a flush in between) give the same files,
+    byte for byte."""
+    from rukf_ros.bag import writer as bag_writer
+    rng = np.random.default_rng(4)
+    messages = [(int(rng.integers(0, 3)), int(1_000_000 * k + rng.integers(-3_000_000, 3_000_000) + 5_000_000),
+                 rng.bytes(int(rng.integers(12, 200))), None if k % 7 else 17) for k in range(3000)]
+
+    def write(path, library):
+        if library:
+            monkeypatch.setenv(bag_writer.LIBRARY_PATH_VARIABLE, 'mcap')
+        else:
+            monkeypatch.delenv(bag_writer.LIBRARY_PATH_VARIABLE, raising=False)
+        writer = BagWriter(path, compression=compression, chunk_size=4096, flush_interval=0, fsync=False)
+        assert (writer._appender is None) == library
+        ids = [writer.add_topic(f'/t{i}', 'sensor_msgs/msg/JointState', []) for i in range(3)]
+        for n, (topic, log_time, data, publish_time) in enumerate(messages):
+            writer.write(ids[topic], log_time, data, publish_time)
+            if n == 1500:
+                writer.flush()
+        writer.close()
+        (mcap_file,) = path.glob('*.mcap')
+        return mcap_file.read_bytes()
+
+    ours, library = write(tmp_path / 'ours' / 'bag', False), write(tmp_path / 'library' / 'bag', True)
+    assert len(ours) > 100_000 or compression != 'none'
+    assert ours == library

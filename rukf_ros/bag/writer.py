@@ -13,6 +13,7 @@ written when the bag opens (topics, zero counts), on every file
 split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
 """
 import os
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 import yaml
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer as McapWriter
 
 from . import metadata as md
@@ -84,6 +86,64 @@ class _Topic:
 
 #: MCAP stores times as unsigned 64-bit nanoseconds.
 _TIME_LIMIT = 1 << 64
+#: An MCAP Message record up to its data: opcode 0x05, record length, channel id, sequence, log and publish time.
+_MESSAGE_RECORD = struct.Struct('<BQHIQQ')
+_MESSAGE_OPCODE = 0x05
+#: ``RUKF_BAG_WRITE=mcap``: every message through the mcap library's ``Writer.add_message`` (the path before
+#: :class:`_ChunkAppender`; benchmarks/node_cost.py compares the two).
+LIBRARY_PATH_VARIABLE = 'RUKF_BAG_WRITE'
+
+
+class _ChunkAppender:
+    """``Writer.add_message`` of the pinned mcap library (1.6) for the chunked writer, written out: one
+    ``struct.pack`` for the record header instead of a ``Message`` object and six small writes. The bytes are
+    the library's (test/test_bag_format.py compares whole files); the library's private state it updates
+    (statistics, the chunk builder and its message indices) is reached by its mangled names, so
+    :meth:`bind` returns None when the library does not have them and the writer keeps ``add_message``."""
+
+    def __init__(self, writer: McapWriter):
+        self._statistics = writer._Writer__statistics
+        self._builder = writer._Writer__chunk_builder
+        self._chunk_size = writer._Writer__chunk_size
+        self._finalize = writer._Writer__maybe_finalize_chunk
+        self._builder.record_writer._buffer     # noqa: B018  (present, or AttributeError)
+
+    @classmethod
+    def bind(cls, writer: McapWriter) -> Optional['_ChunkAppender']:
+        if os.environ.get(LIBRARY_PATH_VARIABLE) == 'mcap':
+            return None
+        try:
+            appender = cls(writer)
+        except AttributeError:
+            return None
+        return appender if appender._builder is not None else None
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        stats = self._statistics
+        if stats.message_count == 0:
+            stats.message_start_time = log_time
+        else:
+            stats.message_start_time = min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        builder = self._builder
+        if builder.num_messages == 0:
+            builder.message_start_time = log_time
+        else:
+            builder.message_start_time = min(builder.message_start_time, log_time)
+        builder.message_end_time = max(builder.message_end_time, log_time)
+        index = builder.message_indices.get(channel_id)
+        if not index:
+            index = builder.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buffer = builder.record_writer._buffer
+        index.records.append((log_time, buffer.tell()))
+        builder.num_messages += 1
+        buffer.write(_MESSAGE_RECORD.pack(_MESSAGE_OPCODE, 22 + len(data), channel_id, sequence, log_time,
+                                          publish_time))
+        buffer.write(data)
+        if buffer.tell() > self._chunk_size:
+            self._finalize()
 
 
 class BagWriter:
@@ -124,6 +184,7 @@ class BagWriter:
         self.metadata = md.BagMetadata(custom_data=dict(custom_data or {}))
         self._stream = None
         self._mcap: Optional[McapWriter] = None
+        self._appender: Optional[_ChunkAppender] = None
         self._file: Optional[md.FileRecord] = None
         self._schema_ids: Dict[str, int] = {}
         self._last_flush = clock()
@@ -172,9 +233,12 @@ class BagWriter:
                 and log_time_ns - self._file.starting_time >= self._max_file_duration_ns):
             self._split()
         topic.sequence += 1
-        self._mcap.add_message(channel_id=topic.channel_id, log_time=log_time_ns, data=data,
-                               publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                               sequence=topic.sequence & 0xFFFFFFFF)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if self._appender is not None:
+            self._appender.add(topic.channel_id, log_time_ns, data, publish_time_ns, topic.sequence & 0xFFFFFFFF)
+        else:
+            self._mcap.add_message(channel_id=topic.channel_id, log_time=log_time_ns, data=data,
+                                   publish_time=publish_time_ns, sequence=topic.sequence & 0xFFFFFFFF)
         topic.record.message_count += 1
         f = self._file
         if f.message_count == 0:
@@ -239,6 +303,7 @@ class BagWriter:
         self._stream = open(self.path / name, 'xb')
         self._mcap = McapWriter(self._stream, chunk_size=self._chunk_size, compression=self._compression)
         self._mcap.start(profile='ros2', library=LIBRARY)
+        self._appender = _ChunkAppender.bind(self._mcap)
         self._file = md.FileRecord(path=name)
         self.metadata.files.append(self._file)
         self.metadata.custom_data['rukf_ros.state'] = 'recording'

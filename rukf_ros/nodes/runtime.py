@@ -202,20 +202,26 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
 
 def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
     """One node: its own ``run`` (motor_sim drives its sample loop there); several: spin them together until a
-    signal, or until one of them is done."""
+    signal, or until one of them is done.
+
+    ``RUKF_PROFILE=<dir>``: profile the spinning thread with cProfile into ``<dir>/<node names>.prof``
+    (benchmarks/node_cost.py); ``RUKF_PROFILE_TIMER=cpu``: in CPU time of that thread instead of wall time.
+    """
     profile_dir = os.environ.get('RUKF_PROFILE')
+    if not profile_dir:
+        _spin_nodes(nodes, executor, stop)
+        return
+    import cProfile
+    import time
+    timer = time.thread_time if os.environ.get('RUKF_PROFILE_TIMER') == 'cpu' else None
+    with (cProfile.Profile(timer) if timer else cProfile.Profile()) as profile:
+        _spin_nodes(nodes, executor, stop)
+    profile.dump_stats(os.path.join(profile_dir, '+'.join(node.get_name() for node in nodes) + '.prof'))
+
+
+def _spin_nodes(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
     if len(nodes) == 1:
-        node = nodes[0]
-        if profile_dir:   # where the time goes, per node process (benchmarks/ros_pipeline.py)
-            import cProfile
-            import time
-            # RUKF_PROFILE_TIMER=cpu: CPU time of the spinning thread instead of wall time
-            timer = time.thread_time if os.environ.get('RUKF_PROFILE_TIMER') == 'cpu' else None
-            with (cProfile.Profile(timer) if timer else cProfile.Profile()) as profile:
-                node.run(executor, stop)
-            profile.dump_stats(os.path.join(profile_dir, f'{node.get_name()}.prof'))
-        else:
-            node.run(executor, stop)
+        nodes[0].run(executor, stop)
         return
     while not stop.is_set() and not any(node.done for node in nodes) and nodes[0].context.ok():
         executor.spin_once(timeout_sec=SPIN_PERIOD)
