@@ -30,8 +30,8 @@ Two measurements per variant:
 Variants: ``before`` (the per-message path as it was: the estimator subscribes the torque commands
 (``torque_source auto``), /clock with every sample) and ``after`` (the runner's defaults now), each recorded
 (the main job), plus unrecorded lock-step (``after``: /clock every 10th sample, which a recorder would not
-allow). The composed container (``--compose``: estimator + controller in one process, one executor) is
-profiled as one thread.
+allow; ``after, clock/10``: recorded all the same, what coarse receive times would save). The composed
+container (``--compose``: estimator + controller in one process, one executor) is profiled as one thread.
 
     python -m benchmarks.run node_cost [--quick]
 """
@@ -47,15 +47,17 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chosen)
 
-#: What the old per-message path was, as runner settings.
+#: What the old per-message path was: runner settings, and the environment of the node processes.
 BEFORE = ['--set', 'rukf_estimator.torque_source=auto', '--set', 'motor_sim.clock_decimation=1']
-#: (label, runner arguments), in print order.
-VARIANTS: Tuple[Tuple[str, List[str]], ...] = (
-    ('before', BEFORE),
-    ('after', []),
-    ('before, no rec', ['--no-record', *BEFORE]),
-    ('after, no rec', ['--no-record']),
-    ('after, compose', ['--compose']),
+BEFORE_ENV = {'RUKF_BAG_WRITE': 'mcap'}
+#: (label, runner arguments, environment), in print order.
+VARIANTS: Tuple[Tuple[str, List[str], Dict[str, str]], ...] = (
+    ('before', BEFORE, BEFORE_ENV),
+    ('after', [], {}),
+    ('before, no rec', ['--no-record', *BEFORE], BEFORE_ENV),
+    ('after, no rec', ['--no-record'], {}),
+    ('after, compose', ['--compose'], {}),
+    ('after, clock/10', ['--set', 'motor_sim.clock_decimation=10'], {}),
 )
 CATEGORIES = ('take + dispatch', '/clock', 'maths', 'messages', 'node logic', 'publish', 'diagnostics',
               'bag writing')
@@ -141,17 +143,23 @@ def breakdown(path: Path, samples: int) -> Dict[str, float]:
     return {c: v / samples * 1e6 for c, v in out.items()}
 
 
-def _loop(output: Path, duration: float, extra: List[str], profile_dir: Path = None) -> dict:
+def _loop(output: Path, duration: float, extra: List[str], env: Dict[str, str], profile_dir: Path = None) -> dict:
+    """One run of the closed loop; ``env`` (and the profiling variables) go to the node processes."""
+    env = dict(env)
     if profile_dir is not None:
-        os.environ['RUKF_PROFILE'] = str(profile_dir)
-        os.environ['RUKF_PROFILE_TIMER'] = 'cpu'
+        env.update(RUKF_PROFILE=str(profile_dir), RUKF_PROFILE_TIMER='cpu')
+    saved = {name: os.environ.get(name) for name in env}
+    os.environ.update(env)
     try:
         args = closed_loop.build_parser().parse_args(
             ['--quiet', '--output', str(output), '--duration', str(duration), *extra])
         return closed_loop.run(args)
     finally:
-        os.environ.pop('RUKF_PROFILE', None)
-        os.environ.pop('RUKF_PROFILE_TIMER', None)
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _check(summary: dict, label: str) -> None:
@@ -159,10 +167,10 @@ def _check(summary: dict, label: str) -> None:
         print(f'  ({label}: lost {summary.get("lost_total")}, exit codes {summary.get("exit_codes")})')
 
 
-def measure(tmp: Path, label: str, extra: List[str], short: float, long: float) -> dict:
+def measure(tmp: Path, label: str, extra: List[str], env: Dict[str, str], short: float, long: float) -> dict:
     """Process CPU per sample (differenced), the real-time factor of the long run, the profiled categories."""
     name = label.replace(' ', '_').replace(',', '')
-    runs = {d: _loop(tmp / f'{name}_{d:g}', d, extra) for d in (short, long)}
+    runs = {d: _loop(tmp / f'{name}_{d:g}', d, extra, env) for d in (short, long)}
     for s in runs.values():
         _check(s, label)
     samples = round((long - short) * 1000)
@@ -173,7 +181,7 @@ def measure(tmp: Path, label: str, extra: List[str], short: float, long: float) 
             cpu[process] = (seconds - before) / samples * 1e3
     profile_dir = tmp / f'{name}_profiles'
     profile_dir.mkdir()
-    _check(_loop(tmp / f'{name}_profiled', long, extra, profile_dir), label)
+    _check(_loop(tmp / f'{name}_profiled', long, extra, env, profile_dir), label)
     samples_long = round(long * 1000)
     profiles = {p.stem: breakdown(p, samples_long) for p in sorted(profile_dir.glob('*.prof'))}
     return {'cpu': cpu, 'profiles': profiles, 'rtf': runs[long]['real_time_factor_achieved'],
@@ -220,7 +228,7 @@ def run(quick: bool) -> None:
     print(f'lock-step, default estimator, {long:g} s and {short:g} s simulated per variant; load average '
           f'{os.getloadavg()[0]:.1f} at the start')
     with tempfile.TemporaryDirectory(prefix='rukf_bench_nodes_') as tmp:
-        results = {label: measure(Path(tmp), label, extra, short, long) for label, extra in variants}
+        results = {label: measure(Path(tmp), label, extra, env, short, long) for label, extra, env in variants}
     _print_cpu(results)
     _print_profiles(results)
     print(f'\nload average at the end {os.getloadavg()[0]:.1f}')

@@ -15,7 +15,7 @@ import platform
 import sys
 import time
 
-SECTIONS = ('estimation', 'dynamics', 'closed_loop', 'late_commands', 'ros_pipeline', 'bag')
+SECTIONS = ('estimation', 'dynamics', 'closed_loop', 'late_commands', 'ros_pipeline', 'node_cost', 'bag')
 
 
 def _machine_line():
