@@ -252,7 +252,9 @@ def test_launch_file_starts_the_main_jobs_graph_from_the_install(launch_module, 
     waits = dict(entry.rsplit(':', 1) for entry in sim['wait_for_subscribers'])
     extra = 1 if record == 'true' else 0
     assert waits.pop('/motor/encoder') == str(1 + extra)
-    assert waits.pop('/motor/torque_command') == str(2 + extra)
+    # The estimator takes the applied torque from the encoder's effort: motor_sim (and a recorder) read commands.
+    assert by_name['rukf_estimator']['torque_source'] == 'effort'
+    assert waits.pop('/motor/torque_command') == str(1 + extra)
     assert waits.pop('/clock', None) == (str(2 + extra) if sim_time else None)
     for topic in ('/motor/true_state', '/controller/reference'):
         assert waits.pop(topic, None) == (str(extra) if extra else None)
