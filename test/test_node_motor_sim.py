@@ -144,6 +144,50 @@ def test_paced_mode_publishes_every_sample_with_regular_stamps(ros_context):
         probe.close()
 
 
+def test_paced_drive_times_out_on_old_commands_and_applies_zero_torque(ros_context):
+    # Each sample is answered, but by a command for a sample 30 ms earlier (a backed-up graph): a drive
+    # with max_command_age 20 ms applies zero torque, and the encoder's effort says so.
+    sim = _sim(ros_context, duration=0.03, real_time_factor=1.0, command_timeout=0.2, max_command_age=0.02,
+               start_time=1.0,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, truth, _ = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp) - stamp_of(0.03), ['motor_joint'],
+                                                       effort=[1.0]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(encoder) == 30)
+        assert [m.effort[0] for m in encoder] == [0.0] * 30
+        assert all(m.position[0] == 0.0 for m in truth)   # 1 N m would break the 0.3 N m static friction
+        assert sim.hold.timed_out_samples == 29 and sim.hold.timeouts == 1
+    finally:
+        probe.close()
+
+
+def test_paced_drive_ignores_a_command_older_than_the_newest(ros_context):
+    # Sample k is answered (+0.5 N m), then a command for sample k-1 arrives (-0.5 N m): stale, ignored.
+    sim = _sim(ros_context, duration=0.02, real_time_factor=0.5, command_timeout=0.2,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe = Probe(ros_context, sim)
+    command = probe.publisher(topics.TORQUE_COMMAND, JointState)
+    encoder = []
+
+    def on_encoder(msg):
+        encoder.append(msg)
+        stamp = stamp_ns(msg.header.stamp)
+        command.publish(joint_state(stamp, ['motor_joint'], effort=[0.5]))
+        if len(encoder) > 1:
+            command.publish(joint_state(stamp - stamp_of(DT), ['motor_joint'], effort=[-0.5]))
+
+    probe.collect(topics.ENCODER, JointState, callback=on_encoder)
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(encoder) == 20 and sim.hold.stale_commands == 19)
+        assert -0.5 not in [m.effort[0] for m in encoder]
+        assert sim.torque == 0.5 and sim.hold.timed_out_samples == 0
+    finally:
+        probe.close()
+
+
 def test_start_is_gated_on_the_graph(ros_context):
     sim = _sim(ros_context, duration=0.01, startup_timeout=0.3,
                wait_for_subscribers=['/motor/encoder:1', '/nobody/listens:1'])

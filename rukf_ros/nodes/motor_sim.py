@@ -8,8 +8,8 @@ the latest torque command (zero-order hold) plus an optional seeded torque distu
 
 Pacing, from ``real_time_factor``:
 
-* ``> 0``: sample ``k`` goes out at wall time ``k / (sample_rate * real_time_factor)``; whatever
-  command arrived by then is applied (a command for an older sample counts as late).
+* ``> 0``: sample ``k`` goes out at wall time ``k / (sample_rate * real_time_factor)``; the newest
+  command (by stamp) that arrived by then is applied (a command for an older sample counts as late).
 * ``<= 0``: lock-step, as fast as the graph keeps up: after sample ``k`` it waits for the torque
   command stamped ``t_k`` (at most ``command_timeout`` s of wall time; on timeout it holds the last
   torque and counts a late command). No sample is ever skipped.
@@ -17,7 +17,16 @@ Pacing, from ``real_time_factor``:
 Before the first sample it waits until the subscribers/publishers listed in
 ``wait_for_subscribers``/``wait_for_publishers`` (``"<topic>:<count>"``) are there -- for its own
 topics counted as subscriptions matched to its writers, for the others as the graph shows them -- so
-nothing is lost to discovery. With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
+nothing is lost to discovery.
+
+Like a real drive's command timeout (:class:`rukf_ros.dynamics.drive.CommandHold`): a command stamped
+before the newest one received is ignored (``stale_commands``), and when the newest command answers a
+sample more than ``max_command_age`` (s of the drive's own time, the sample stamps) before the sample about
+to be applied, zero torque is applied until a recent one arrives (``command_timeouts``,
+``timed_out_samples``; WARN on ``/diagnostics``). The encoder's effort reports the torque actually applied
+(zero while timed out). In lock-step each sample waits for its own command, so this never engages there.
+
+With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
 command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
 With ``publish_clock`` its ``/diagnostics`` are stamped with the simulated time it publishes (the
 time the rest of the graph runs on), else with its node clock.
@@ -33,6 +42,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter, encode_clock
+from rukf_ros.dynamics.drive import CommandHold
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
@@ -60,6 +70,10 @@ PARAMETERS = (
     ParameterSpec('command_timeout', 1.0, 'lock-step: wall seconds to wait for the torque command '
                   'of a sample before holding the last one', positive=True, maximum=3600.0,
                   runtime=True),
+    ParameterSpec('max_command_age', 0.02, 'command timeout of the drive (s of its own time, the sample '
+                  'stamps): when the newest torque command answers a sample older than this, zero torque is '
+                  'applied until a recent one arrives; 0 = hold the last command whatever its age',
+                  minimum=0.0, maximum=3600.0, runtime=True),
     ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
                   'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
@@ -158,8 +172,10 @@ class MotorSimNode(RukfNode):
                                  raw=True)
         self.start_ns = int(round(p['start_time'] * 1e9))   # with publish_clock; else set by run
 
-        self.torque = 0.0               # latest command, held between samples
+        self.torque = 0.0               # newest command by stamp, held between samples
         self.torque_stamp_ns = None     # its stamp
+        # The drive's command rules: stale commands ignored, zero torque once the newest is too old.
+        self.hold = CommandHold(self._max_age_ns(), self.start_ns)
         self.sample = -1                # index of the last sample published
         self.sample_stamp_ns = None
         self.late_commands = 0
@@ -173,9 +189,14 @@ class MotorSimNode(RukfNode):
         self.wall_last_sample = None
 
     # -- parameters ---------------------------------------------------------------------------
+    def _max_age_ns(self) -> int:
+        return int(round(self.params['max_command_age'] * 1e9))
+
     def apply_parameters(self, changed: Dict[str, object]) -> None:
         if 'real_time_factor' in changed:
             self.pacing_changed.set()
+        if 'max_command_age' in changed:
+            self.hold.configure(self._max_age_ns())
 
     # -- messages -----------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
@@ -189,6 +210,8 @@ class MotorSimNode(RukfNode):
         if abs(effort) > limit:
             self.clamped_commands += 1
             effort = math.copysign(limit, effort)
+        if not self.hold.offer(stamp, effort):     # older than the newest command: ignored (counted)
+            return
         self.torque, self.torque_stamp_ns = effort, stamp
         if stamp == self.sample_stamp_ns and stamp != self._latency_stamp_ns and self.wall_last_sample is not None:
             # The first command answering the newest sample: the graph's encoder -> command latency.
@@ -276,6 +299,7 @@ class MotorSimNode(RukfNode):
         if self.clock_pub is None:
             self.start_ns = self.get_clock().now().nanoseconds
         start_ns = self.start_ns
+        self.hold.start_ns = start_ns
         self.wall_started = time.monotonic()
         anchor_k, anchor_wall = 0, self.wall_started
         k = 0
@@ -307,7 +331,9 @@ class MotorSimNode(RukfNode):
                 self.late_commands += 1
             disturbance = (float(self.rng.normal(0.0, self.params['disturbance_std']))
                            if self.params['disturbance_std'] > 0 else 0.0)
-            applied = self.torque
+            # The newest command, or zero torque once it has timed out (max_command_age); the encoder's
+            # effort reports what was applied.
+            applied, _ = self.hold.apply(stamp_ns)
             self.plant.advance(applied + disturbance, self.dt)
             k += 1
             self._publish_sample(k, start_ns + k * self.period_ns, applied)
@@ -339,6 +365,8 @@ class MotorSimNode(RukfNode):
         level, message = diagnostics.OK, 'running'
         if self.wall_started is None:
             level, message = diagnostics.WARN, 'waiting for the graph'
+        elif self.hold.timed_out:
+            level, message = diagnostics.WARN, 'torque commands timed out (max_command_age): zero torque'
         elif self.late_commands:
             level, message = diagnostics.WARN, f'{self.late_commands} late torque commands'
         since = (time.monotonic() - self.wall_last_sample) if self.wall_last_sample else math.inf
@@ -350,6 +378,9 @@ class MotorSimNode(RukfNode):
             'real_time_factor': self.params['real_time_factor'],
             'late_commands': self.late_commands,
             'clamped_commands': self.clamped_commands,
+            'stale_commands': self.hold.stale_commands,
+            'command_timeouts': self.hold.timeouts,
+            'timed_out_samples': self.hold.timed_out_samples,
             'overruns': self.overruns,
             'torque': self.torque,
             'commands_dropped': self.counters.dropped_total(),
@@ -378,7 +409,8 @@ class MotorSimNode(RukfNode):
             self.get_name(), samples=samples, late_commands=self.late_commands,
             commands_due=max(0, samples - 1), lock_step=self.params['real_time_factor'] <= 0,
             command_latency=self.command_latency(),
-            clamped_commands=self.clamped_commands,
+            clamped_commands=self.clamped_commands, stale_commands=self.hold.stale_commands,
+            command_timeouts=self.hold.timeouts, timed_out_samples=self.hold.timed_out_samples,
             overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
             truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),
                    'omega_s': self.params['omega_s']})

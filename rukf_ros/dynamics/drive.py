@@ -1,0 +1,69 @@
+"""The drive's command rules: which torque a motor drive applies over the next sample (plain Python, no rclpy).
+
+A real drive never applies a command it cannot trust. :class:`CommandHold` keeps the newest torque command
+by stamp (the stamp says which sample the command answers) and decides, at each sample, what is applied:
+
+* a command stamped before the newest one accepted is **stale**: ignored and counted (``stale_commands``),
+  so a queue that delivers old commands late cannot move the motor backwards in time;
+* a command stamped like the newest one replaces it (the later word on the same sample wins);
+* when the newest command answers a sample more than ``max_age_ns`` before the sample about to be applied
+  (the drive's own time, its sample stamps), the command has **timed out**: the drive applies zero torque
+  until a command recent enough arrives (``timed_out_samples`` counts the samples, ``timeouts`` the times
+  it entered the timeout). Before the first command the age is counted from the drive's start.
+  ``max_age_ns = 0`` disables the timeout (the last command is held, whatever its age).
+
+In lock-step the drive waits for each sample's own command, so the newest command is never older than the
+sample and nothing here changes what is applied. Times are integer nanoseconds of the drive's clock.
+"""
+import math
+from typing import Optional, Tuple
+
+
+class CommandHold:
+    """The newest torque command by stamp, and the torque it yields at a sample (module docstring).
+
+    Args:
+        max_age_ns: largest ``sample stamp - command stamp`` (ns) at which the command is still applied;
+            0 disables the timeout.
+        start_ns: the drive's first sample stamp: before any command, the age is counted from it.
+    """
+
+    def __init__(self, max_age_ns: int, start_ns: int = 0):
+        self.max_age_ns = 0
+        self.configure(max_age_ns)
+        self.start_ns = int(start_ns)
+        self.torque = 0.0                       # the newest accepted command
+        self.stamp_ns: Optional[int] = None     # its stamp
+        self.stale_commands = 0
+        self.timeouts = 0
+        self.timed_out_samples = 0
+        self.timed_out = False                  # whether the last sample applied ran on a timed-out command
+
+    def configure(self, max_age_ns: int) -> None:
+        if isinstance(max_age_ns, bool) or not isinstance(max_age_ns, int) or max_age_ns < 0:
+            raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
+        self.max_age_ns = max_age_ns
+
+    def offer(self, stamp_ns: int, torque: float) -> bool:
+        """A command arrived: True if it is now the one in force, False if it was stale (counted)."""
+        if not math.isfinite(torque):
+            raise ValueError(f'torque must be finite, got {torque!r}')
+        if self.stamp_ns is not None and stamp_ns < self.stamp_ns:
+            self.stale_commands += 1
+            return False
+        self.torque, self.stamp_ns = float(torque), int(stamp_ns)
+        return True
+
+    def age_ns(self, sample_ns: int) -> int:
+        """How long before ``sample_ns`` the command in force was stamped (before any: the drive's start)."""
+        return sample_ns - (self.start_ns if self.stamp_ns is None else self.stamp_ns)
+
+    def apply(self, sample_ns: int) -> Tuple[float, bool]:
+        """The torque to apply from the sample stamped ``sample_ns`` on, and whether the command timed out
+        (then the torque is 0.0). Call once per sample: it counts."""
+        timed_out = self.max_age_ns > 0 and self.age_ns(sample_ns) > self.max_age_ns
+        if timed_out:
+            self.timed_out_samples += 1
+            self.timeouts += int(not self.timed_out)
+        self.timed_out = timed_out
+        return (0.0 if timed_out else self.torque), timed_out

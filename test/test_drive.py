@@ -1,0 +1,49 @@
+"""The drive's command rules (rukf_ros.dynamics.drive.CommandHold) with injected sample stamps: stale commands
+are ignored, a command older than max_age gives zero torque until a recent one arrives, 0 disables it."""
+import pytest
+
+from rukf_ros.dynamics.drive import CommandHold
+
+MS = 1_000_000
+
+
+def test_newest_command_is_applied_and_older_ones_are_ignored():
+    hold = CommandHold(20 * MS, start_ns=0)
+    assert hold.offer(5 * MS, 1.0)
+    assert not hold.offer(3 * MS, -7.0)          # answers an older sample: stale
+    assert hold.offer(5 * MS, 2.0)               # same sample: the later word wins
+    assert hold.stale_commands == 1
+    assert hold.apply(6 * MS) == (2.0, False)
+
+
+def test_a_command_older_than_max_age_gives_zero_torque_until_a_recent_one():
+    hold = CommandHold(20 * MS, start_ns=0)
+    hold.offer(0, 1.5)
+    applied = [hold.apply(k * MS)[0] for k in range(0, 26)]
+    assert applied[:21] == [1.5] * 21            # ages 0..20 ms: within max_age
+    assert applied[21:] == [0.0] * 5             # 21..25 ms: timed out
+    assert hold.timed_out and hold.timeouts == 1 and hold.timed_out_samples == 5
+    hold.offer(3 * MS, 9.0)                      # newer than the last, but still too old at 26 ms
+    assert hold.apply(26 * MS) == (0.0, True)
+    hold.offer(25 * MS, -0.5)                    # recent: back to normal
+    assert hold.apply(27 * MS) == (-0.5, False) and not hold.timed_out
+    hold.offer(27 * MS, 0.25)
+    assert [hold.apply(k * MS)[1] for k in (47, 48)] == [False, True]
+    assert hold.timeouts == 2 and hold.timed_out_samples == 7
+
+
+def test_before_any_command_the_age_counts_from_the_start():
+    hold = CommandHold(2 * MS, start_ns=100 * MS)
+    assert [hold.apply((100 + k) * MS) for k in range(4)] == [(0.0, False)] * 3 + [(0.0, True)]
+
+
+def test_zero_disables_the_timeout():
+    hold = CommandHold(0)
+    hold.offer(0, 0.7)
+    assert hold.apply(10 ** 12) == (0.7, False) and hold.timed_out_samples == 0
+
+
+@pytest.mark.parametrize('bad', [-1, 0.5, True, None])
+def test_max_age_must_be_a_non_negative_integer(bad):
+    with pytest.raises(ValueError, match='max_age_ns'):
+        CommandHold(bad)
