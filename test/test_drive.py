@@ -37,10 +37,21 @@ def test_before_any_command_the_age_counts_from_the_start():
     assert [hold.apply((100 + k) * MS) for k in range(4)] == [(0.0, False)] * 3 + [(0.0, True)]
 
 
-def test_zero_disables_the_timeout():
+def test_a_command_stamped_after_the_newest_sample_is_refused():
+    hold = CommandHold(20 * MS, start_ns=0)
+    hold.offer(10 * MS, 1.0, sample_ns=10 * MS)
+    assert not hold.offer(2 ** 62, 5.0, sample_ns=11 * MS)        # a stray stamp far ahead
+    assert hold.offer(31 * MS, 2.0, sample_ns=11 * MS)            # within max_age of the sample: taken
+    assert hold.future_commands == 1 and hold.stale_commands == 0
+    assert hold.offer(32 * MS, 3.0, sample_ns=12 * MS) and hold.apply(12 * MS) == (3.0, False)
+
+
+def test_zero_turns_the_rules_off():
     hold = CommandHold(0)
-    hold.offer(0, 0.7)
+    hold.offer(5, 0.7)
+    assert hold.offer(2 ** 62, 0.2, sample_ns=0) and hold.offer(3, 0.7, sample_ns=0)   # the last received
     assert hold.apply(10 ** 12) == (0.7, False) and hold.timed_out_samples == 0
+    assert hold.stale_commands == hold.future_commands == 0
 
 
 @pytest.mark.parametrize('bad', [-1, 0.5, True, None])

@@ -6,11 +6,14 @@ by stamp (the stamp says which sample the command answers) and decides, at each 
 * a command stamped before the newest one accepted is **stale**: ignored and counted (``stale_commands``),
   so a queue that delivers old commands late cannot move the motor backwards in time;
 * a command stamped like the newest one replaces it (the later word on the same sample wins);
+* a command stamped more than ``max_age_ns`` after the drive's newest sample answers a sample that does
+  not exist (a stray stamp, a sender on another clock): refused and counted (``future_commands``), so one
+  stray stamp in 2038 cannot make every real command look stale;
 * when the newest command answers a sample more than ``max_age_ns`` before the sample about to be applied
   (the drive's own time, its sample stamps), the command has **timed out**: the drive applies zero torque
   until a command recent enough arrives (``timed_out_samples`` counts the samples, ``timeouts`` the times
   it entered the timeout). Before the first command the age is counted from the drive's start.
-  ``max_age_ns = 0`` disables the timeout (the last command is held, whatever its age).
+  ``max_age_ns = 0`` turns all of this off: the command received last is applied, whatever its stamp.
 
 In lock-step the drive waits for each sample's own command, so the newest command is never older than the
 sample and nothing here changes what is applied. Times are integer nanoseconds of the drive's clock.
@@ -35,6 +38,7 @@ class CommandHold:
         self.torque = 0.0                       # the newest accepted command
         self.stamp_ns: Optional[int] = None     # its stamp
         self.stale_commands = 0
+        self.future_commands = 0
         self.timeouts = 0
         self.timed_out_samples = 0
         self.timed_out = False                  # whether the last sample applied ran on a timed-out command
@@ -44,13 +48,18 @@ class CommandHold:
             raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
         self.max_age_ns = max_age_ns
 
-    def offer(self, stamp_ns: int, torque: float) -> bool:
-        """A command arrived: True if it is now the one in force, False if it was stale (counted)."""
+    def offer(self, stamp_ns: int, torque: float, sample_ns: Optional[int] = None) -> bool:
+        """A command arrived while ``sample_ns`` is the drive's newest sample (None before the first):
+        True if it is now the one in force, False if it was stale or stamped in the future (counted)."""
         if not math.isfinite(torque):
             raise ValueError(f'torque must be finite, got {torque!r}')
-        if self.stamp_ns is not None and stamp_ns < self.stamp_ns:
-            self.stale_commands += 1
-            return False
+        if self.max_age_ns > 0:
+            if sample_ns is not None and stamp_ns - sample_ns > self.max_age_ns:
+                self.future_commands += 1
+                return False
+            if self.stamp_ns is not None and stamp_ns < self.stamp_ns:
+                self.stale_commands += 1
+                return False
         self.torque, self.stamp_ns = float(torque), int(stamp_ns)
         return True
 

@@ -20,7 +20,8 @@ topics counted as subscriptions matched to its writers, for the others as the gr
 nothing is lost to discovery.
 
 Like a real drive's command timeout (:class:`rukf_ros.dynamics.drive.CommandHold`): a command stamped
-before the newest one received is ignored (``stale_commands``), and when the newest command answers a
+before the newest one received is ignored (``stale_commands``), one stamped more than ``max_command_age``
+after the newest sample too (``future_commands``), and when the newest command answers a
 sample more than ``max_command_age`` (s of the drive's own time, the sample stamps) before the sample about
 to be applied, zero torque is applied until a recent one arrives (``command_timeouts``,
 ``timed_out_samples``; WARN on ``/diagnostics``). The encoder's effort reports the torque actually applied
@@ -72,7 +73,8 @@ PARAMETERS = (
                   runtime=True),
     ParameterSpec('max_command_age', 0.02, 'command timeout of the drive (s of its own time, the sample '
                   'stamps): when the newest torque command answers a sample older than this, zero torque is '
-                  'applied until a recent one arrives; 0 = hold the last command whatever its age',
+                  'applied until a recent one arrives; commands older than the newest, or stamped this far '
+                  'after the newest sample, are ignored; 0 = apply the command received last whatever its stamp',
                   minimum=0.0, maximum=3600.0, runtime=True),
     ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
@@ -210,7 +212,7 @@ class MotorSimNode(RukfNode):
         if abs(effort) > limit:
             self.clamped_commands += 1
             effort = math.copysign(limit, effort)
-        if not self.hold.offer(stamp, effort):     # older than the newest command: ignored (counted)
+        if not self.hold.offer(stamp, effort, self.sample_stamp_ns):   # stale or from the future: counted
             return
         self.torque, self.torque_stamp_ns = effort, stamp
         if stamp == self.sample_stamp_ns and stamp != self._latency_stamp_ns and self.wall_last_sample is not None:
@@ -379,6 +381,7 @@ class MotorSimNode(RukfNode):
             'late_commands': self.late_commands,
             'clamped_commands': self.clamped_commands,
             'stale_commands': self.hold.stale_commands,
+            'future_commands': self.hold.future_commands,
             'command_timeouts': self.hold.timeouts,
             'timed_out_samples': self.hold.timed_out_samples,
             'overruns': self.overruns,
@@ -410,6 +413,7 @@ class MotorSimNode(RukfNode):
             commands_due=max(0, samples - 1), lock_step=self.params['real_time_factor'] <= 0,
             command_latency=self.command_latency(),
             clamped_commands=self.clamped_commands, stale_commands=self.hold.stale_commands,
+            future_commands=self.hold.future_commands,
             command_timeouts=self.hold.timeouts, timed_out_samples=self.hold.timed_out_samples,
             overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
             truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),
