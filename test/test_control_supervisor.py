@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from rukf_ros.control.supervisor import (Plausibility, StampTimeline, ThrottledLog, Watchdog,
+from rukf_ros.control.supervisor import (EstimateAge, Plausibility, StampTimeline, ThrottledLog, Watchdog,
                                          WatchdogTimeouts)
 
 MS = 1_000_000
@@ -96,6 +96,66 @@ def test_watchdog_age_is_on_the_receiving_clock_only():
     assert watchdog.stale(5 * S + 51 * MS) and not watchdog.stale(5 * S + 50 * MS)
 
 
+@pytest.mark.parametrize('max_age, stamp_ms, now_ms, stale', [
+    (0.05, 1000, 1050, False),     # exactly max_age: still fresh
+    (0.05, 1000, 1051, True),
+    (0.05, 1000, 2000, True),      # a second old (a backed-up queue)
+    (0.05, 1010, 1000, False),     # stamped a little ahead of the receiving clock
+    (0.0, 0, 10 ** 9, False),      # disabled
+])
+def test_estimate_age_by_stamp_on_the_receiving_clock(max_age, stamp_ms, now_ms, stale):
+    rule = EstimateAge(max_age)
+    assert rule.stale(stamp_ms * MS, now_ms * MS) is stale
+    assert rule.age(stamp_ms * MS, now_ms * MS) == pytest.approx((now_ms - stamp_ms) / 1000)
+
+
+def test_a_stale_estimate_gives_zero_torque_and_recovery_starts_from_the_next_fresh_one():
+    watchdog = Watchdog(WatchdogTimeouts(0.05, 0.2, 0.1))
+    for ms in range(0, 30, 10):
+        watchdog.on_estimate(ms * MS)
+    assert watchdog.stage == N
+    assert watchdog.on_stale_estimate(30 * MS) == [(N, Z)]
+    assert watchdog.stage == Z and watchdog.stale_estimates == 1 and watchdog.engaged[Z] == 1
+    assert watchdog.age(30 * MS) == pytest.approx(0.01)      # not an arrival: the last fresh one was at 20 ms
+    watchdog.on_stale_estimate(31 * MS)
+    assert watchdog.stage == Z and watchdog.engaged[Z] == 1  # entered once
+    stages = []
+    for ms in range(40, 200, 10):                           # fresh again: one stage at a time, with hysteresis
+        watchdog.on_estimate(ms * MS)
+        stages.append(watchdog.stage)
+    assert stages[:10] == [C] * 10 and stages[10:] == [N] * 6    # normal once fresh for 0.1 s (from 40 ms)
+    assert watchdog.engaged == {C: 1, Z: 1}
+
+
+def test_a_fresh_estimate_after_a_backlog_continues_the_timeline():
+    rule = EstimateAge(0.05)
+    # Used at 1000 ms; then a backlog: estimates a second old (stamp steps of 1 ms, clock steps of 1 ms);
+    # then the first fresh one: the stamp steps 1 s forward, the clock 1 ms.
+    events = [(1000, 1000)] + [(1000 + k, 2000 + k) for k in range(1, 4)] + [(2003, 2004), (2004, 2005)]
+    for vouch, verdicts, references in ((True, [U] * 6, [0.0, 0.001, 0.002, 0.003, 1.003, 1.004]),
+                                        (False, [U] * 4 + [J, J], [0.0, 0.001, 0.002, 0.003])):
+        timeline = StampTimeline(0.1, 3)
+        got = [timeline.admit(s * MS, a * MS, on_clock=vouch and rule.on_clock(s * MS, a * MS)) for s, a in events]
+        assert [g.verdict for g in got] == verdicts
+        assert [g.reference_s for g in got if g.used] == pytest.approx(references)
+        assert timeline.restarts == 0
+
+
+def test_on_clock_needs_the_stamp_near_the_clock_either_way():
+    rule = EstimateAge(0.05)
+    assert rule.on_clock(1000 * MS, 1050 * MS) and rule.on_clock(1050 * MS, 1000 * MS)
+    assert not rule.on_clock(1000 * MS, 1051 * MS) and not rule.on_clock(FAR * MS, 1000 * MS)
+    assert not EstimateAge(0.0).on_clock(1000 * MS, 1000 * MS)
+
+
+def test_stale_estimates_alone_let_the_arrival_watchdog_run_on():
+    watchdog = Watchdog(WatchdogTimeouts(0.05, 0.2, 0.1))
+    watchdog.on_estimate(0)
+    for ms in range(1, 300):
+        watchdog.on_stale_estimate(ms * MS)
+    assert watchdog.stage == Z and watchdog.stale(299 * MS) and watchdog.check(299 * MS) == []
+
+
 @pytest.mark.parametrize('theta, omega, implausible', [
     (0.0, 0.0, False), (1e4, -1e3, False), (-1e4, 1e3, False), (1.0001e4, 0.0, True),
     (0.0, -1000.5, True), (1e308, 0.0, True), (0.0, float('nan'), True), (float('inf'), 0.0, True),
@@ -134,6 +194,8 @@ def test_throttled_log():
     (lambda: WatchdogTimeouts(0.2, 0.1), 'zero_torque_timeout'),
     (lambda: WatchdogTimeouts(0.0, 0.1), 'stale_timeout'),
     (lambda: WatchdogTimeouts(0.05, 0.1, -1.0), 'recovery_time'),
+    (lambda: EstimateAge(-0.1), 'max_estimate_age'),
+    (lambda: EstimateAge(math.nan), 'max_estimate_age'),
     (lambda: StampTimeline(0.1, 0), 'confirmations'),
     (lambda: StampTimeline(float('nan')), 'jump_threshold_s'),
     (lambda: Plausibility(1.0, 1.0, (0.0, 0.0), (1.0, 1.0, 1.0)), '3 values'),

@@ -11,7 +11,8 @@ is ``RUKF_FUZZ_MESSAGES=1000000``.
 
 Checked after every message and every watchdog tick: no exception escapes; everything published is
 finite and the torque within its limit; received = used + dropped by reason, per topic, and every used
-estimate is commanded once; the watchdog stage follows the time since the last used estimate arrived
+estimate is commanded once; an estimate stamped more than max_estimate_age before the node clock is
+commanded zero torque; the watchdog stage follows the time since the last used fresh estimate arrived
 on the node clock (zero torque commanded past zero_torque_timeout, no compensation past
 stale_timeout); warnings stay throttled. After the abuse a clean stream is used again and commanded by
 the law, computed here.
@@ -19,6 +20,7 @@ the law, computed here.
 import math
 import os
 import random
+import struct
 import time
 
 from hypothesis import HealthCheck, Phase, given, settings
@@ -37,6 +39,8 @@ MS = 1_000_000
 S = 1000 * MS
 SEC_MAX = 2**31 - 1                       # the last second a ROS stamp can hold: 2038-01-19
 STALE, ZERO = 0.05, 0.2                   # the controller's default timeouts (s)
+MAX_ESTIMATE_AGE_NS = 50 * MS             # the controller's default max_estimate_age
+MAX_COMMAND_AGE_NS = 20 * MS              # motor_sim's default max_command_age
 
 
 
@@ -155,8 +159,14 @@ class ControllerDriver:
         self.messages += 1
         if self.node.used[topics.STATE_ESTIMATE] > used:
             self._rewind()
-            self.arrival = self.clock
-            assert self.node.mode != 'zero_torque'
+            assert data[:2] == b'\x00\x01'              # used: a valid little-endian CDR message
+            sec, nanosec = struct.unpack_from('<iI', data, 4)
+            if self.clock - (sec * S + nanosec) > MAX_ESTIMATE_AGE_NS:   # too old to act on: zero torque
+                assert self.node.mode == 'zero_torque' and self.commands[-1][4] == (0.0,)
+                assert self.commands[-1][0] == sec * S + nanosec
+            else:
+                self.arrival = self.clock
+                assert self.node.mode != 'zero_torque'
         self._check()
 
     def friction(self, data: bytes):
@@ -345,13 +355,19 @@ def test_motor_sim_survives_fuzzed_commands(ros_context):
                 """One command; it is either dropped (counted) or applied, clamped to the limit."""
                 nonlocal count
                 dropped = node.counters.dropped_total()
+                newest, stale, future = node.torque_stamp_ns, node.hold.stale_commands, node.hold.future_commands
                 node._on_command(data)
                 count += 1
                 assert node.counters.received[topics.TORQUE_COMMAND] == count
                 assert math.isfinite(node.torque) and abs(node.torque) <= MAX_TORQUE
                 if node.counters.dropped_total() == dropped and stamp is not None:
-                    assert node.torque_stamp_ns == stamp
-                    assert node.torque == max(-MAX_TORQUE, min(MAX_TORQUE, effort))
+                    if stamp - node.sample_stamp_ns > MAX_COMMAND_AGE_NS:   # answers no sample: refused
+                        assert node.hold.future_commands == future + 1 and node.torque_stamp_ns == newest
+                    elif newest is not None and stamp < newest:    # older than the newest: ignored
+                        assert node.hold.stale_commands == stale + 1 and node.torque_stamp_ns == newest
+                    else:
+                        assert node.torque_stamp_ns == stamp
+                        assert node.torque == max(-MAX_TORQUE, min(MAX_TORQUE, effort))
                 if effort is not None and not math.isfinite(effort):
                     assert node.counters.dropped_total() == dropped + 1
 
@@ -360,6 +376,7 @@ def test_motor_sim_survives_fuzzed_commands(ros_context):
                 v = seg['values']
                 for _ in range(seg['count']):
                     stamp += MS
+                    node.sample_stamp_ns = stamp     # the drive has published the sample of this stamp
                     kind = seg['kind']
                     if kind == 'valid':
                         effort = rng.uniform(-10, 10)
@@ -386,6 +403,7 @@ def test_motor_sim_survives_fuzzed_commands(ros_context):
                         send(data)
             for k in range(20):             # a clean stream is applied again
                 stamp += MS
+                node.sample_stamp_ns = stamp
                 send(command_bytes(stamp, 0.1 * k), stamp, 0.1 * k)
             assert node.torque_stamp_ns == stamp and node.torque == 0.1 * 19
             fed.append(count)

@@ -108,8 +108,9 @@ def make(ros_context):
         h.probe.close()
 
 
-# On the wall clock the watchdog would act while a slow test runs: timeouts far away there.
-PATIENT = dict(stale_timeout=100.0, zero_torque_timeout=200.0)
+# On the wall clock the watchdog would act while a slow test runs: timeouts far away there, and no
+# estimate-age rule (these tests' stamps are not all on the node clock).
+PATIENT = dict(stale_timeout=100.0, zero_torque_timeout=200.0, max_estimate_age=0.0)
 
 
 def test_command_is_the_law_on_the_estimate_stamped_like_it(make):
@@ -207,6 +208,49 @@ def test_watchdog_drops_compensation_then_torque_on_simulated_time(make):
     np.testing.assert_allclose(command.effort[0], expected_torque(0.7, 0.1, 0.8), rtol=1e-12)
     assert h.node.mode == 'normal'
     assert h.node.mode_engaged == {'no_compensation': 2, 'zero_torque': 1}
+
+
+def test_an_estimate_older_than_max_estimate_age_gets_zero_torque(make):
+    # A backed-up graph delivers estimates at full rate, but a second old: the arrival watchdog sees
+    # nothing wrong, the stamp does.
+    h = make(use_sim_time=True, diagnostics_period=0.05)
+    base = stamp_of(10.0)
+    h.set_clock(base)
+    h.send_alpha(friction_msg(base))
+    command = h.send(estimate_msg(base, 0.0, 1.0))
+    np.testing.assert_allclose(command.effort[0], expected_torque(0.0, 0.0, 1.0), rtol=1e-12)
+    h.set_clock(base + stamp_of(1.0))
+    for k in range(1, 4):                                  # 1 s old, 1 ms apart
+        stamp = base + k * 1_000_000
+        h.send_alpha(friction_msg(stamp))
+        h.send(estimate_msg(stamp, 0.0, 1.0))
+        assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == stamp for m in h.commands))
+        answer, = [m for m in h.commands if stamp_ns(m.header.stamp) == stamp]
+        assert answer.effort[0] == 0.0
+    assert h.node.mode == 'zero_torque' and h.node.supervisor.stale_estimates == 3
+    assert h.node.mode_engaged['zero_torque'] == 1
+
+    def reported():
+        return any((diagnostic_values(a, 'controller') or {}).get('stale_estimates') == '3'
+                   for a in h.diagnostics)
+
+    assert h.probe.spin_until(reported)
+    # A fresh one (within max_estimate_age of the clock): feedback again, compensation after recovery_time.
+    fresh = base + stamp_of(1.0) - stamp_of(0.04)
+    h.send(estimate_msg(fresh, 0.1, 0.8))
+    assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == fresh for m in h.commands))
+    command, = [m for m in h.commands if stamp_ns(m.header.stamp) == fresh]
+    np.testing.assert_allclose(command.effort[0],
+                               expected_torque(0.96, 0.1, 0.8, compensation=False), rtol=1e-12)
+    assert h.node.mode == 'no_compensation'
+    # Off: the same old estimate is answered with the law.
+    ok, = h.node.set_parameters([Parameter('max_estimate_age', value=0.0)])
+    assert ok.successful
+    h.set_clock(base + stamp_of(2.0))
+    h.send(estimate_msg(fresh + 1_000_000, 0.1, 0.8))
+    assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == fresh + 1_000_000 for m in h.commands))
+    command, = [m for m in h.commands if stamp_ns(m.header.stamp) == fresh + 1_000_000]
+    assert command.effort[0] != 0.0 and h.node.supervisor.stale_estimates == 3
 
 
 def test_bad_input_is_dropped_and_counted(make):

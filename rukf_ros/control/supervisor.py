@@ -14,6 +14,16 @@ Three independent rules, each fed by the node with plain numbers:
   at a time and to ``normal`` only after the estimates have stayed fresh for ``recovery_time``
   (hysteresis), so estimates arriving just slower than ``stale_timeout`` hold ``no_compensation``
   instead of flapping.
+* :class:`EstimateAge` -- whether a used estimate is too old to act on, from its *stamp*: older than
+  ``max_age_s`` on the receiving clock (``now - stamp``), it was computed from a sample the graph has long
+  passed (a backed-up queue delivering second-old estimates at full rate looks healthy to the arrival
+  watchdog). Such an estimate gets zero torque, not feedback on old data: :meth:`Watchdog.on_stale_estimate`
+  enters ``zero_torque`` and does not count it as an arrival, so the way back is the watchdog's (a fresh
+  estimate: ``no_compensation``, then ``normal`` after ``recovery_time``). It needs the sender's stamps
+  on the receiver's clock (a live graph on the wall clock, or both on simulated time, where the age is
+  about 0); ``max_age_s = 0`` disables it. When old estimates give way to a fresh one, the stamps step
+  forward further than the receiving clock did: :class:`StampTimeline` takes that step as a catch-up,
+  not a jump, when the new stamp is on the receiving clock (``admit(..., on_clock=True)``).
 * :class:`Plausibility` -- ranges the estimates must lie in before they are used (angle, velocity,
   each friction parameter).
 
@@ -96,13 +106,16 @@ class StampTimeline:
         return step > 0 and (step <= self.threshold_ns
                              or step - (arrival - previous[1]) <= self.threshold_ns)
 
-    def admit(self, stamp_ns: int, arrival_ns: int) -> Admission:
+    def admit(self, stamp_ns: int, arrival_ns: int, on_clock: bool = False) -> Admission:
+        """``on_clock``: the caller vouches that the stamp agrees with the receiving clock
+        (:meth:`EstimateAge.on_clock`); a step forward to such a stamp continues the timeline however
+        large -- a stream catching up after a backlog (old estimates, then a fresh one), not a jump."""
         if self.last is None:
             return self._start(stamp_ns, arrival_ns, restarted=False)
         step = stamp_ns - self.last[0]
         if step == 0:
             return Admission(DUPLICATE)
-        if self._continues(self.last, stamp_ns, arrival_ns):
+        if (step > 0 and on_clock) or self._continues(self.last, stamp_ns, arrival_ns):
             self._candidate = None
             self.last = (stamp_ns, arrival_ns)
             return Admission(USE, (stamp_ns - self.origin_ns) / _NS)
@@ -165,6 +178,7 @@ class Watchdog:
         self.fresh_since_ns: Optional[int] = None
         self.engaged: Dict[str, int] = {STAGE_NO_COMPENSATION: 0, STAGE_ZERO_TORQUE: 0}
         self.clock_jumps_back = 0
+        self.stale_estimates = 0
 
     def _rewind(self, now_ns: int) -> None:
         if self.last_arrival_ns is not None and now_ns < self.last_arrival_ns:
@@ -209,7 +223,8 @@ class Watchdog:
         """A used estimate arrived at ``now_ns``; afterwards ``stage`` is the stage for its command."""
         self._rewind(now_ns)
         moves: List[Transition] = []
-        if self.last_arrival_ns is None or self.stale(now_ns):     # the first, or after a gap
+        if self.last_arrival_ns is None or self.stale(now_ns) or self.fresh_since_ns is None:
+            # the first, after a gap, or after a stale estimate
             moves += self.check(now_ns)                             # the gap counts first
             self.fresh_since_ns = now_ns
         self.last_arrival_ns = now_ns
@@ -219,6 +234,36 @@ class Watchdog:
                 (now_ns - self.fresh_since_ns) / _NS >= self.timeouts.recovery_time:
             moves += self._move(STAGE_NORMAL)
         return moves
+
+    def on_stale_estimate(self, now_ns: int) -> List[Transition]:
+        """A used estimate arrived at ``now_ns`` but its stamp is too old (:class:`EstimateAge`): zero
+        torque for it. It is not an arrival: the age since the last fresh estimate keeps growing."""
+        self._rewind(now_ns)
+        self.stale_estimates += 1
+        self.fresh_since_ns = None        # the estimates must stay fresh for recovery_time from the next on
+        return self._move(STAGE_ZERO_TORQUE)
+
+
+class EstimateAge:
+    """The stamp-age rule of the module docstring: ``stale(stamp_ns, now_ns)`` is True when the estimate
+    was stamped more than ``max_age_s`` before ``now_ns`` (both on the receiving clock); ``max_age_s = 0``
+    disables it. A stamp ahead of ``now_ns`` (clocks a little apart) is never stale."""
+
+    def __init__(self, max_age_s: float):
+        self.max_age_s = _positive('max_estimate_age', max_age_s, allow_zero=True)
+        self.max_age_ns = int(round(self.max_age_s * _NS))
+
+    def age(self, stamp_ns: int, now_ns: int) -> float:
+        """Seconds from the stamp to ``now_ns`` (negative for a stamp ahead)."""
+        return (now_ns - stamp_ns) / _NS
+
+    def stale(self, stamp_ns: int, now_ns: int) -> bool:
+        return self.max_age_ns > 0 and now_ns - stamp_ns > self.max_age_ns
+
+    def on_clock(self, stamp_ns: int, now_ns: int) -> bool:
+        """Whether the stamp is within ``max_age_s`` of ``now_ns`` either way (never when disabled): the
+        sender's stamps agree with the receiving clock (:meth:`StampTimeline.admit`)."""
+        return self.max_age_ns > 0 and abs(now_ns - stamp_ns) <= self.max_age_ns
 
 
 # -- plausibility ----------------------------------------------------------------------------------

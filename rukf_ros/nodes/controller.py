@@ -36,6 +36,14 @@ estimate after zero torque gets PD + feed-forward, and compensation returns once
 stayed fresh for ``recovery_time`` (hysteresis). Transitions are logged at most once per
 ``watchdog_log_period`` (wall s; the others are counted). The mode and how often it engaged are on
 ``/diagnostics``. Until the first friction estimate arrives the compensation uses alpha = 0 (none).
+
+Estimate age, from the *stamp* (:class:`rukf_ros.control.supervisor.EstimateAge`): an estimate stamped
+more than ``max_estimate_age`` before the node clock was computed from a sample the graph has long passed
+(a backed-up queue delivers second-old estimates at full rate, which the arrival watchdog takes for
+healthy). It is answered with zero torque (stage ``zero_torque``, counted ``stale_estimates``); the way
+back is the watchdog's (the next fresh estimate: PD + feed-forward, compensation after ``recovery_time``).
+In a live graph stamps and node clock are both the wall clock; in lock-step on ``/clock`` the age is
+about 0, so nothing changes there. ``max_estimate_age: 0`` turns it off (stamps on another clock).
 """
 import dataclasses
 import math
@@ -52,7 +60,7 @@ from rukf_ros.cdr import JointStateWriter
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STAGE_NORMAL,
-                                         STAGE_ZERO_TORQUE, Plausibility, StampTimeline,
+                                         STAGE_ZERO_TORQUE, EstimateAge, Plausibility, StampTimeline,
                                          ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
@@ -104,6 +112,10 @@ PARAMETERS = (
                   'stops', positive=True, maximum=3600.0, runtime=True),
     ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',
                   positive=True, maximum=3600.0, runtime=True),
+    ParameterSpec('max_estimate_age', 0.05, 'an estimate stamped more than this (s) before the node clock '
+                  'is too old to act on: zero torque for it (needs the estimator\'s stamps on this node\'s '
+                  'clock: wall clock in a live graph, /clock in lock-step); 0 = off', minimum=0.0,
+                  maximum=3600.0, runtime=True),
     ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
                   'estimate of the same stamp (they travel on different topics)', minimum=0.0,
                   maximum=10.0, runtime=True),
@@ -200,6 +212,8 @@ class ControllerNode(RukfNode):
         self.last_estimate = None
         self.timeline = StampTimeline(p['time_jump_threshold'], p['jump_confirmations'])
         self.supervisor = Watchdog(_timeouts(p))
+        self.estimate_age = EstimateAge(p['max_estimate_age'])
+        self.last_estimate_stale = False   # the latest used estimate was older than max_estimate_age
         self.plausibility = _plausibility(p)
         self.transition_log = ThrottledLog(p['watchdog_log_period'])
         self.restart_log = ThrottledLog(p['watchdog_log_period'])
@@ -245,6 +259,8 @@ class ControllerNode(RukfNode):
         if any(name in changed for name in TIMELINE_PARAMETERS):
             self.timeline.configure(self.params['time_jump_threshold'],
                                     self.params['jump_confirmations'])
+        if 'max_estimate_age' in changed:
+            self.estimate_age = EstimateAge(changed['max_estimate_age'])
         if 'watchdog_log_period' in changed:
             self.transition_log.period_s = self.restart_log.period_s = changed['watchdog_log_period']
 
@@ -252,7 +268,8 @@ class ControllerNode(RukfNode):
         p = self.params
         compensation = f'compensation {"on" if p["compensation"] else "off"}'
         return (f'PD kp {p["kp"]:g} kd {p["kd"]:g}, torque_limit {p["torque_limit"]:g} N m, {compensation}, '
-                f'watchdog {p["stale_timeout"]:g}/{p["zero_torque_timeout"]:g} s; {self._topic_summary()}; '
+                f'watchdog {p["stale_timeout"]:g}/{p["zero_torque_timeout"]:g} s, max_estimate_age '
+                f'{p["max_estimate_age"]:g} s; {self._topic_summary()}; '
                 f'clock: {self.clock_summary()}')
 
     # -- state the node hands to the supervisor -------------------------------------------------
@@ -309,7 +326,7 @@ class ControllerNode(RukfNode):
             self.counters.drop(topics.STATE_ESTIMATE, IMPLAUSIBLE)
             return
         now = self._now()
-        admission = self.timeline.admit(stamp, now)
+        admission = self.timeline.admit(stamp, now, on_clock=self.estimate_age.on_clock(stamp, now))
         if not admission.used:
             self.counters.drop(topics.STATE_ESTIMATE, admission.verdict)
             return
@@ -321,6 +338,13 @@ class ControllerNode(RukfNode):
                 self.get_logger().warning(line)
         if self.pending is not None:      # its friction estimate never came: serve it now
             self._serve_pending()
+        self.last_estimate_stale = self.estimate_age.stale(stamp, now)
+        if self.last_estimate_stale:
+            # Computed from a sample the graph has long passed (a backed-up queue): zero torque, not PD on
+            # old data. Answered at once, without waiting for its friction estimate (not needed for zero).
+            self._log_transitions(self.supervisor.on_stale_estimate(now))
+            self._command(stamp, admission.reference_s, theta, omega, MODE_ZERO_TORQUE)
+            return
         self._log_transitions(self.supervisor.on_estimate(now))
         self.last_estimate = (stamp, admission.reference_s, theta, omega)
         self.pending = (stamp, admission.reference_s, theta, omega, time.monotonic())
@@ -401,6 +425,8 @@ class ControllerNode(RukfNode):
                 'back after recovery_time'
         elif self.mode == MODE_NO_COMPENSATION:
             level, message = diagnostics.WARN, 'estimates stale: friction compensation off'
+        elif self.mode == MODE_ZERO_TORQUE and self.last_estimate_stale:
+            level, message = diagnostics.ERROR, 'estimates older than max_estimate_age: zero torque'
         elif self.mode == MODE_ZERO_TORQUE:
             level, message = diagnostics.ERROR, 'estimates stale: zero torque'
         elif self.friction_implausible:
@@ -415,6 +441,7 @@ class ControllerNode(RukfNode):
             'no_compensation_engaged': self.mode_engaged[MODE_NO_COMPENSATION],
             'zero_torque_engaged': self.mode_engaged[MODE_ZERO_TORQUE],
             'watchdog_commands': self.watchdog_commands,
+            'stale_estimates': self.supervisor.stale_estimates,
             'alpha_unmatched': self.alpha_unmatched,
             'saturated_commands': self.saturated,
             'law_errors': self.law_errors,
@@ -429,6 +456,7 @@ class ControllerNode(RukfNode):
 
     def stats(self) -> dict:
         return self.counters.as_dict(self.get_name(), watchdog_commands=self.watchdog_commands,
+                                     stale_estimates=self.supervisor.stale_estimates,
                                      alpha_unmatched=self.alpha_unmatched,
                                      mode_engaged=dict(self.mode_engaged), used=dict(self.used))
 
