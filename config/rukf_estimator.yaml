@@ -1,6 +1,6 @@
 # rukf_estimator: iterated window UKF (or the paper's RUKF, or the UKF) on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
 # Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
-# levels, publish_window, time_jump_threshold, torque_wait, max_gap, diagnostics_period.
+# levels, publish_window, time_jump_threshold, torque_wait, max_gap, max_publish_age, diagnostics_period.
 # Every parameter, its range and meaning: docs/ros_interface.md.
 rukf_estimator:
   ros__parameters:
@@ -35,4 +35,5 @@ rukf_estimator:
     torque_source: auto          # effort (the encoder message's applied torque), command (the topic), auto: effort if present
     torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
     max_gap: 30.0                # s (at most 60)
+    max_publish_age: 0.02        # s: estimates of samples older than this on the node clock are not published (behind); 0 = off
     diagnostics_period: 1.0

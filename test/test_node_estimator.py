@@ -7,14 +7,17 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ros_helpers import Probe, diagnostic_values, encoder_msg, finite_message, overrides, stamp_of, torque_msg
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from rukf_ros.motor_estimator.input_rules import InputRules
 from rukf_ros.nodes import topics
-from rukf_ros.nodes.joint_state import joint_state, stamp_ns
+from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns
+from rukf_ros.nodes.qos import CLOCK_QOS
 from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.rukf_estimator import ALPHA_NAMES, EstimatorNode
 
@@ -114,6 +117,39 @@ def test_publishes_what_the_core_estimator_computes(harness_factory, estimator):
         np.testing.assert_allclose(alpha_msg.position, [*e.alpha, *e.alpha_std], rtol=1e-9,
                                    atol=1e-12)
     assert h.node.torque_unmatched == 0 and h.node.counters.dropped_total() == 0
+
+
+def test_behind_every_sample_is_processed_but_old_estimates_are_not_published(harness_factory):
+    # A backed-up estimator on the node clock (here /clock): samples 1 s old are filtered (the filter needs
+    # them) but their estimates are not passed on; the next sample on the clock is published, and it is the
+    # estimate of a filter that has seen every sample in order.
+    h = harness_factory(use_sim_time=True, diagnostics_period=0.05)
+    clock = h.probe.publisher(topics.CLOCK, Clock, qos=CLOCK_QOS)
+    h.probe.wait_for_match(topics.CLOCK)
+
+    def set_clock(seconds):
+        clock.publish(Clock(clock=ns_to_time(stamp_of(seconds))))
+        assert h.probe.spin_until(lambda: h.node.get_clock().now().nanoseconds == stamp_of(seconds))
+
+    stamps, angles, torques = _trajectory(31, t0=5.0)
+    stamps[30] = 6.5                               # after the backlog: a sample on the clock (a gap of 1.47 s)
+    rules = InputRules(_core())                    # offline, the same rules: every sample, in order
+    expected = None
+    for k, (t, y) in enumerate(zip(stamps, angles)):
+        if k in (0, 10, 30):
+            set_clock({0: 5.0, 10: 6.0, 30: 6.5}[k])
+        applied = torques[k - 1] if k else 0.0
+        h.send(joint_state(stamp_of(t), ['motor_joint'], position=[y], effort=[applied]),
+               expect_estimate=not 10 <= k < 30)
+        expected, = rules.sample(stamp_of(t), y, applied=applied)
+    assert len(h.estimates) == 11 and h.node.rules.used == 31
+    assert [stamp_ns(m.header.stamp) for m in h.estimates] == [stamp_of(t) for t in stamps[:10] + stamps[30:]]
+    v = expected.values                            # theta, omega, friction, their stds, alpha, alpha stds
+    np.testing.assert_allclose(h.estimates[-1].position, [v[0], v[3]], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h.friction[-1].position, v[6:12], rtol=1e-9, atol=1e-12)
+    assert h.node.publish_gate.skipped == 20
+    assert h.probe.spin_until(lambda: any((diagnostic_values(a, 'rukf_estimator') or {}).get(
+        'estimates_not_published') == '20' for a in h.diagnostics))
 
 
 def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_factory):

@@ -17,6 +17,12 @@ are dropped and counted by reason on ``/diagnostics`` and in the stats line; eve
 re-initialisation from the data) is :mod:`rukf_ros.motor_estimator.input_rules`, the same code
 ``rukf-bag replay`` runs. The diagnostics level follows the filter's health (ERROR while it rejects
 samples, WARN when its NIS leaves the chi-square band for long).
+
+When it has fallen behind (a loaded machine), every sample is still processed in order, but an estimate
+whose sample is already ``max_publish_age`` old on the node clock is not published
+(:mod:`rukf_ros.motor_estimator.publish_gate`; counted ``estimates_not_published``, WARN while it grows):
+the backlog drains at the cost of the filter alone instead of flooding the controller and the drive with
+estimates too old to act on. In lock-step (``/clock``) the age is about 0 and every estimate goes out.
 """
 import math
 import sys
@@ -32,6 +38,7 @@ from rukf_ros.cdr import JointStateWriter
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.settings import from_parameters
 from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
+from rukf_ros.motor_estimator.publish_gate import PublishGate
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
@@ -73,6 +80,10 @@ NODE_PARAMETERS = (
     ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; a longer one is held and '
                   'resets the filter if the next sample confirms it', positive=True, maximum=MAX_GAP_LIMIT,
                   runtime=True),
+    ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
+                  'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
+                  'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
+                  'on the node clock; 0 = publish every estimate', minimum=0.0, maximum=3600.0, runtime=True),
     diagnostics.PERIOD_PARAMETER,
 )
 PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
@@ -125,6 +136,7 @@ class EstimatorNode(RukfNode):
         self.rules = InputRules(self.estimator, self._rule_settings(), on_drop=self._on_rule_drop,
                                 on_reset=self._on_rule_reset)
         self.pending: deque = deque()       # (stamp_ns, angle, applied torque or None, wall arrival)
+        self.publish_gate = PublishGate(self.params['max_publish_age'])
         self.reconfigurations = 0
         self.estimates = 0
         self.first_alpha = None      # for the stats line: where the estimate started and ended
@@ -134,6 +146,7 @@ class EstimatorNode(RukfNode):
         self.latencies = deque(maxlen=LATENCY_SAMPLES)
         self.wall_last_input: Optional[float] = None
         self.rate_mark = (time.monotonic(), 0)
+        self._skipped_reported = 0   # estimates_not_published at the last report (WARN while it grows)
         self.rate = 0.0
 
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
@@ -158,6 +171,8 @@ class EstimatorNode(RukfNode):
     def apply_parameters(self, changed: Dict[str, object]) -> None:
         if 'publish_window' in changed:
             self._advertise_window()
+        if 'max_publish_age' in changed:
+            self.publish_gate.configure(changed['max_publish_age'])
         if 'time_jump_threshold' in changed or 'max_gap' in changed:
             self.rules.configure(time_jump_threshold=self.params['time_jump_threshold'],
                                  max_gap=self.params['max_gap'])
@@ -204,6 +219,7 @@ class EstimatorNode(RukfNode):
         self.counters.drop(topics.ENCODER, reason)
 
     def _on_rule_reset(self, cause: str) -> None:
+        self.publish_gate.reset()
         detail = f' ({self.rules.last_error})' if cause == 'filter_error' else ''
         self.get_logger().warning(f'filter reset: {cause}{detail}', throttle_duration_sec=1.0)
 
@@ -269,7 +285,10 @@ class EstimatorNode(RukfNode):
 
     def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
         for estimate in self.rules.sample(stamp, angle, applied=applied):
-            self._publish(estimate)
+            if self.publish_gate.publish(estimate.stamp_ns, self.get_clock().now().nanoseconds):
+                self._publish(estimate)
+            else:       # behind: computed (the filter has it), too old to be of use downstream
+                self._record(estimate)
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish(self, e) -> None:
@@ -281,13 +300,17 @@ class EstimatorNode(RukfNode):
         self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
         self.counters.published[topics.STATE_ESTIMATE] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
+        self._record(e)
+        if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
+            self._publish_window(stamp)
+
+    def _record(self, e) -> None:
+        """Keep the estimate for the stats and diagnostics (published or not)."""
         if self.first_alpha is None:
-            self.first_alpha = list(v[6:9])
+            self.first_alpha = list(e.values[6:9])
         self.last_estimate = e
         self.estimates += 1
         self.last_nis = e.nis
-        if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
-            self._publish_window(stamp)
 
     def _publish_window(self, stamp: int) -> None:
         means = self.estimator.filter.window().means          # (L, n), oldest first
@@ -325,6 +348,10 @@ class EstimatorNode(RukfNode):
             level, message = diagnostics.WARN, problem
         elif dropped:
             level, message = diagnostics.WARN, f'{dropped} input messages dropped'
+        elif self.publish_gate.skipped > self._skipped_reported:
+            level, message = diagnostics.WARN, ('behind: estimates older than max_publish_age not published '
+                                                f'({self.publish_gate.skipped} so far)')
+        self._skipped_reported = self.publish_gate.skipped
         values = {
             'estimator': self.config.estimator,
             'horizon': self.config.horizon if self.config.estimator in WINDOW_ESTIMATORS else 1,
@@ -343,6 +370,7 @@ class EstimatorNode(RukfNode):
             'samples_missed': self.samples_missed,
             'time_since_last_input': since,
             'dropped_total': dropped,
+            'estimates_not_published': self.publish_gate.skipped,
         }
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
         values.update({f'resets {cause}': n for cause, n in sorted(self.rules.resets.items())})
@@ -374,6 +402,7 @@ class EstimatorNode(RukfNode):
                                      latency=self.latency_percentiles(),
                                      torque_unmatched=self.torque_unmatched,
                                      samples_missed=self.samples_missed,
+                                     estimates_not_published=self.publish_gate.skipped,
                                      reset_causes=dict(self.rules.resets),
                                      covariance_repairs=int(self.estimator.filter.repair_count))
 

@@ -1,0 +1,50 @@
+"""Which estimates the estimator publishes when it has fallen behind (plain Python, no rclpy).
+
+The filter needs every encoder sample, in order, so a backed-up estimator still processes them all. But an
+estimate computed from a sample that is already ``max_age_s`` old on the node clock is of no use to a
+controller (it would act on the past, and a drive refuses commands that old) while publishing it costs
+the estimator, the controller and the drive CPU at every hop of a graph that is already short of it. Such
+estimates are therefore not published (counted ``skipped``); the filter state is unchanged, and the first
+estimate of a sample that is recent again goes out as usual. A backlog thus drains at the cost of the
+filter alone, instead of being passed down the graph, and the graph sheds load exactly when it is short.
+
+The rule needs the encoder stamps on the node clock (a live graph on the wall clock; lock-step on
+``/clock``, where the age is about 0 and nothing is ever skipped). Stamps on another clock (a bag's
+recorded times, a test's stamps from 0) would make every estimate "old": so the rule engages only once a
+sample of the current timeline has been seen within ``max_age_s`` of the node clock, either way
+(``on_clock``), and :meth:`PublishGate.reset` (a filter reset: time jumped) disengages it until the stamps
+show that again. ``max_age_s = 0`` disables it. Times are integer nanoseconds.
+"""
+import math
+
+
+class PublishGate:
+    """``publish(stamp_ns, now_ns)``: whether the estimate of the sample stamped ``stamp_ns`` goes out at
+    ``now_ns`` (node clock); counts ``skipped`` (module docstring)."""
+
+    def __init__(self, max_age_s: float):
+        self.on_clock = False
+        self.skipped = 0
+        self.configure(max_age_s)
+
+    def configure(self, max_age_s: float) -> None:
+        max_age_s = float(max_age_s)
+        if not math.isfinite(max_age_s) or max_age_s < 0:
+            raise ValueError(f'max_publish_age must be finite and >= 0, got {max_age_s!r}')
+        self.max_age_ns = int(round(max_age_s * 1e9))
+
+    def reset(self) -> None:
+        """A new timeline (filter reset): its stamps must show again that they are on the node clock."""
+        self.on_clock = False
+
+    def publish(self, stamp_ns: int, now_ns: int) -> bool:
+        if self.max_age_ns <= 0:
+            return True
+        age = now_ns - stamp_ns
+        if abs(age) <= self.max_age_ns:
+            self.on_clock = True
+            return True
+        if self.on_clock and age > self.max_age_ns:
+            self.skipped += 1
+            return False
+        return True
