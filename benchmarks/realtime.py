@@ -5,8 +5,11 @@ Runs ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes,
 benchmark, then with a CPU hog: a process of this benchmark that spins on one core for the whole run (started
 before the graph, stopped after). Printed per run: the sample rate held, messages lost, the fraction of torque
 commands that reached motor_sim after their sample (late), the encoder -> command latency (p50 / p99 / max),
-the tracking RMS, the largest |alpha_hat - alpha| / alpha after the run, and whether the run diverged (tracking
-error above 0.1 rad or alpha_hat off by more than 50 %); then the hog / quiet ratio of the tracking RMS.
+the tracking RMS, the largest |alpha_hat - alpha| / alpha after the run, whether the run diverged (tracking
+error above 0.1 rad or alpha_hat off by more than 50 %), the share of samples motor_sim applied zero torque on
+for want of a recent command (0-torq%) and of estimates not published for being too old (unpub%; both
+docs/launch.md, "When the graph falls behind") and the share of samples the tracking figures cover
+(track%: those with a reference of the same stamp); then the hog / quiet ratio of the tracking RMS.
 
 Targets (issue 14): quiet: 0 lost, late <= 0.1 %, latency p99 < 1 ms; hog: no divergence, tracking within 2x
 the quiet run, alpha_hat within 10 % after 60 s. The load average before each run is printed: "quiet" only
@@ -25,6 +28,7 @@ from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chos
 
 DIVERGED_TRACKING = 0.1      # rad: the reference spans +-2.8 rad, a working loop stays below 1e-3
 DIVERGED_ALPHA = 0.5         # relative error of any alpha_hat component
+UNTRACKED = 90.0             # % of the samples with a reference below which a run controlled too little to judge
 
 
 def _spin():
@@ -77,14 +81,37 @@ def _row(label: str, s: dict) -> str:
             f'{(late if late is not None else math.nan) * 100:7.2f} '
             f'{latency.get("p50", math.nan) * 1e3:6.3f} {latency.get("p99", math.nan) * 1e3:6.3f} '
             f'{latency.get("max", math.nan) * 1e3:7.2f} {s["tracking_rms"] * 1e3:9.4f} '
-            f'{alpha_error(s) * 100:7.1f} {"yes" if diverged(s) else "no":>8s}')
+            f'{alpha_error(s) * 100:7.1f} {_verdict(s):>8s} {_share(s, "timed_out_samples"):7.1f} '
+            f'{_share(s, "estimates_not_published"):7.1f} {_tracked(s):7.1f}')
+
+
+def _verdict(s: dict) -> str:
+    """yes / no; "no ctrl" when the tracking figures cover under UNTRACKED of the samples (the graph was too
+    far behind to control: old data refused, zero torque; nothing diverged, but nothing was tracked either)."""
+    if diverged(s):
+        return 'yes'
+    return 'no ctrl' if not _tracked(s) >= UNTRACKED else 'no'
+
+
+def _tracked(s: dict) -> float:
+    """Percent of the samples with a reference of the same stamp: the tracking figures cover only these (a
+    controller that got no estimates publishes no reference for the sample)."""
+    samples = round((s.get('duration_sim') or 0) * 1000)
+    return (s.get('tracking_samples') or 0) / samples * 100 if samples else math.nan
+
+
+def _share(s: dict, key: str) -> float:
+    """Percent of the samples the rule of ``key`` (summary['behind']) acted on; NaN if not reported."""
+    value, samples = (s.get('behind') or {}).get(key), round((s.get('duration_sim') or 0) * 1000)
+    return value / samples * 100 if value is not None and samples else math.nan
 
 
 def run(quick: bool) -> None:
     seconds = 10.0 if quick else 60.0
     print(f'1 kHz on the wall clock for {seconds:g} s, default estimator, no recorder')
     print(f'{"run":24s} {"load":>5s} {"rate Hz":>8s} {"lost":>6s} {"late %":>7s} {"p50 ms":>6s} {"p99 ms":>6s} '
-          f'{"max ms":>7s} {"track mrad":>9s} {"α err %":>7s} {"diverged":>8s}')
+          f'{"max ms":>7s} {"track mrad":>9s} {"α err %":>7s} {"diverged":>8s} {"0-torq%":>7s} {"unpub%":>7s} '
+          f'{"track%":>7s}')
     with tempfile.TemporaryDirectory(prefix='rukf_bench_rt_') as tmp:
         tmp = Path(tmp)
         for name, extra in (('separate', []), ('composed', ['--compose'])):

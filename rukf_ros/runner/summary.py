@@ -56,6 +56,12 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'lock_step': sim.get('lock_step'),
         'command_latency': sim.get('command_latency') or {},
         'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
+        # The rules for a graph that falls behind (docs/launch.md): how often each hop refused old data.
+        'behind': {'estimates_not_published': estimator.get('estimates_not_published'),
+                   'stale_estimates': (stats.get('controller') or {}).get('stale_estimates'),
+                   'stale_commands': sim.get('stale_commands'), 'future_commands': sim.get('future_commands'),
+                   'command_timeouts': sim.get('command_timeouts'),
+                   'timed_out_samples': sim.get('timed_out_samples')},
         'tracking_rms': monitor['tracking_rms'],
         'tracking_max': monitor['tracking_max'],
         'tracking_samples': monitor['tracking_samples'],
@@ -108,6 +114,9 @@ def print_summary(s: dict, out=None) -> None:
           f'{m["subscriber"]:20s} {m["received"]:9d} {m["lost"]:5d}')
     p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}   '
       f'watchdog torque commands (not counted above): {s.get("watchdog_commands")}')
+    behind = {k: v for k, v in (s.get('behind') or {}).items() if v}
+    if behind:
+        p('behind (old data refused): ' + ', '.join(f'{k} {v}' for k, v in behind.items()))
     dropped = {n: d for n, d in s['dropped'].items() if d}
     if dropped:
         p(f'dropped (bad input): {json.dumps(dropped)}')
