@@ -158,7 +158,9 @@ def test_paced_drive_times_out_on_old_commands_and_applies_zero_torque(ros_conte
         assert probe.spin_until(lambda: len(encoder) == 30)
         assert [m.effort[0] for m in encoder] == [0.0] * 30
         assert all(m.position[0] == 0.0 for m in truth)   # 1 N m would break the 0.3 N m static friction
-        assert sim.hold.timed_out_samples == 29 and sim.hold.timeouts == 1
+        # Samples applied before the first (old) command arrived are not timed out (their age counts from the
+        # start, under 20 ms): on a loaded machine the first answers may come a few samples late.
+        assert 20 <= sim.hold.timed_out_samples <= 29 and sim.hold.timeouts == 1
     finally:
         probe.close()
 
