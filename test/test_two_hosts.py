@@ -193,9 +193,12 @@ def test_link_fault_in_real_time(tmp_path, hosts):
     duration, outage = 10.0, 2.5
     # 250 Hz and watchdog stages of 0.3 s / 0.8 s: the graph must keep up in real time for control to be handed
     # back, and a loaded 2-core machine may lag a 1 kHz graph by more than the default 0.05 s / 0.2 s. The
-    # outage is far longer than either stage, so the watchdog must act while the link is down.
+    # outage is far longer than either stage, so the watchdog must act while the link is down. The limits on the
+    # age of estimates and commands (by stamp) are widened alike, to the first stage.
     loaded_machine_settings = ['--set', 'motor_sim.sample_rate=250.0', '--set', 'rukf_estimator.dt=0.004',
-                               '--set', 'controller.stale_timeout=0.3', '--set', 'controller.zero_torque_timeout=0.8']
+                               '--set', 'controller.stale_timeout=0.3', '--set', 'controller.zero_torque_timeout=0.8',
+                               '--set', 'controller.max_estimate_age=0.3',
+                               '--set', 'rukf_estimator.max_publish_age=0.3', '--set', 'motor_sim.max_command_age=0.3']
     marks = {}
 
     def cut_the_link():
