@@ -159,7 +159,7 @@ def test_saturation_and_runtime_gains(make):
 
 
 def test_watchdog_drops_compensation_then_torque_on_simulated_time(make):
-    h = make(use_sim_time=True, diagnostics_period=0.05)
+    h = make(use_sim_time=True, diagnostics_period=0.05, max_estimate_age=0.0)   # the stages alone
     base = stamp_of(10.0)
     h.set_clock(base)
     h.send_alpha(friction_msg(base))
@@ -251,6 +251,17 @@ def test_an_estimate_older_than_max_estimate_age_gets_zero_torque(make):
     assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == fresh + 1_000_000 for m in h.commands))
     command, = [m for m in h.commands if stamp_ns(m.header.stamp) == fresh + 1_000_000]
     assert command.effort[0] != 0.0 and h.node.supervisor.stale_estimates == 3
+
+
+def test_watchdog_commands_no_pd_on_an_estimate_older_than_max_estimate_age(make):
+    h = make(use_sim_time=True)                            # stale_timeout 0.05 s, max_estimate_age 0.05 s
+    base = stamp_of(10.0)
+    h.set_clock(base)
+    h.send_alpha(friction_msg(base))
+    h.send(estimate_msg(base, 0.0, 1.0))
+    h.set_clock(base + stamp_of(0.1))                      # stage no_compensation, the estimate 0.1 s old
+    assert h.probe.spin_until(lambda: stamp_ns(h.commands[-1].header.stamp) == base + stamp_of(0.1))
+    assert h.commands[-1].effort[0] == 0.0 and h.node.mode == 'no_compensation'
 
 
 def test_bad_input_is_dropped_and_counted(make):

@@ -42,6 +42,8 @@ more than ``max_estimate_age`` before the node clock was computed from a sample 
 (a backed-up queue delivers second-old estimates at full rate, which the arrival watchdog takes for
 healthy). It is answered with zero torque (stage ``zero_torque``, counted ``stale_estimates``); the way
 back is the watchdog's (the next fresh estimate: PD + feed-forward, compensation after ``recovery_time``).
+The watchdog's own commands are zero torque too once the last estimate is older than ``max_estimate_age``
+(with the defaults, stale_timeout = max_estimate_age, its PD + feed-forward stage then commands zero).
 In a live graph stamps and node clock are both the wall clock; in lock-step on ``/clock`` the age is
 about 0, so nothing changes there. ``max_estimate_age: 0`` turns it off (stamps on another clock).
 """
@@ -408,9 +410,11 @@ class ControllerNode(RukfNode):
         if self.last_estimate is None or not self.supervisor.stale(now):
             return
         # Stamped and timed on the node clock: the reference runs on from the last estimate's time.
-        _, reference_s, theta, omega = self.last_estimate
-        self._command(now, reference_s + self.supervisor.age(now), theta, omega,
-                      self.supervisor.stage, answers_estimate=False)
+        stamp, reference_s, theta, omega = self.last_estimate
+        mode = self.supervisor.stage
+        if self.estimate_age.stale(stamp, now):   # PD on an estimate older than max_estimate_age: no, zero torque
+            mode = MODE_ZERO_TORQUE
+        self._command(now, reference_s + self.supervisor.age(now), theta, omega, mode, answers_estimate=False)
 
     # -- reporting ----------------------------------------------------------------------------
     def _report(self):
