@@ -237,3 +237,22 @@ def test_parameters_at_start_and_at_runtime(ros_context):
         assert not bad.successful and 'sample_rate' in bad.reason
     finally:
         sim.destroy_node()
+
+
+def test_paced_latency_counts_late_commands_too(ros_context):
+    # Every sample is answered only by a command for the sample two before it (a graph two samples behind).
+    # Timing only the command of the newest sample counted none of these (count 0, no figure at all); each
+    # is timed from its own sample's publication, which the pacing puts at least 2 periods earlier.
+    sim = _sim(ros_context, duration=0.03, real_time_factor=1.0, command_timeout=0.2,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, _, _ = _answering_probe(
+        ros_context, sim, lambda k, stamp: (joint_state(stamp_ns(stamp) - stamp_of(2 * DT), ['motor_joint'],
+                                                        effort=[0.0]) if k >= 2 else None))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(encoder) == 30)
+        latency = sim.command_latency()
+        assert latency and latency['count'] >= 20
+        assert latency['p50'] >= 2 * DT * 0.99
+    finally:
+        probe.close()

@@ -56,6 +56,7 @@ from rukf_ros.nodes.runtime import EXIT_FAILURE, run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'motor_sim'
+LATENCY_WINDOW = 4096         # samples whose first command is still awaited for the latency figures
 
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the JointState messages'),
@@ -188,7 +189,9 @@ class MotorSimNode(RukfNode):
         self.sample_stamp_ns = None
         self.late_commands = 0
         self.command_latencies: List[float] = []   # wall s from publishing a sample to its command (paced)
-        self._latency_stamp_ns = None
+        # Wall time of each recent sample's publication, by stamp, until its first command arrives: late commands
+        # are timed too (timing only the command of the newest sample would count the on-time ones alone).
+        self._published_walls: Dict[int, float] = {}
         self.clamped_commands = 0
         self.overruns = 0
         self.pacing_changed = threading.Event()
@@ -221,10 +224,10 @@ class MotorSimNode(RukfNode):
         if not self.hold.offer(stamp, effort, self.sample_stamp_ns):   # stale or from the future: counted
             return
         self.torque, self.torque_stamp_ns = effort, stamp
-        if stamp == self.sample_stamp_ns and stamp != self._latency_stamp_ns and self.wall_last_sample is not None:
-            # The first command answering the newest sample: the graph's encoder -> command latency.
-            self._latency_stamp_ns = stamp
-            self.command_latencies.append(time.monotonic() - self.wall_last_sample)
+        published = self._published_walls.pop(stamp, None)
+        if published is not None:
+            # The first command answering a sample, on time or late: the graph's encoder -> command latency.
+            self.command_latencies.append(time.monotonic() - published)
 
     def _publish_sample(self, k: int, stamp_ns: int, applied: float = 0.0) -> None:
         theta, omega = float(self.plant.theta), float(self.plant.omega)
@@ -239,6 +242,9 @@ class MotorSimNode(RukfNode):
         self.counters.published[topics.TRUE_STATE] += 1
         self.sample, self.sample_stamp_ns = k, stamp_ns
         self.wall_last_sample = time.monotonic()
+        self._published_walls[stamp_ns] = self.wall_last_sample
+        if len(self._published_walls) > LATENCY_WINDOW:       # a sample never answered: forget the oldest
+            del self._published_walls[next(iter(self._published_walls))]
 
     # -- the loop -----------------------------------------------------------------------------
     def _wait_for_graph(self, executor, stop) -> bool:
