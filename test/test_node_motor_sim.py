@@ -165,7 +165,8 @@ def test_paced_mode_publishes_every_sample_with_regular_stamps(ros_context):
 def test_paced_drive_times_out_on_old_commands_and_applies_zero_torque(ros_context):
     # Each sample is answered, but by a command for a sample 30 ms earlier (a backed-up graph): a drive
     # with max_command_age 20 ms applies zero torque, and the encoder's effort says so.
-    sim = _sim(ros_context, duration=0.03, real_time_factor=1.0, command_timeout=0.2, max_command_age=0.02,
+    # (Paced at a quarter of real time, so that on a loaded machine the answers still come within their sample.)
+    sim = _sim(ros_context, duration=0.03, real_time_factor=0.25, command_timeout=0.2, max_command_age=0.02,
                start_time=1.0,
                wait_for_subscribers=['/motor/encoder:1'])
     probe, _, encoder, truth, _ = _answering_probe(
