@@ -97,15 +97,15 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
     held = (x != m)                                    # the components clipped to a bound
     at_upper = held & (x == upper)
     limit = max_iterations or 10 * d + 10
-    released = -1                                      # the bound released by the previous iteration
     seen = set()                                       # working sets met so far
     for _ in range(limit):
         key = (held.tobytes(), at_upper.tobytes())
         if key in seen:
-            # In exact arithmetic the objective falls strictly, so a working set never repeats. It does when the
-            # held components are almost perfectly correlated (one parameter repeated over a window's blocks):
-            # their multipliers are then rounding noise and any of the equivalent working sets is optimal to
-            # that precision. x is feasible and no worse than when the set was first met: stop there.
+            # In exact arithmetic the objective falls strictly, so a working set never repeats. It does when a
+            # multiplier's sign is rounding: a weakly active bound (multiplier ~ 0) released and met again at once,
+            # or held components almost perfectly correlated (one parameter repeated over a window's blocks), whose
+            # multipliers are noise. Any of those working sets is optimal to that precision, and x is feasible and
+            # no worse than when the set was first met: stop there.
             return x
         seen.add(key)
         S = np.flatnonzero(held)
@@ -132,12 +132,6 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
                 r = (upper[i] - x[i]) / step[i]
                 if r < ratio:
                     ratio, blocking, blocking_upper = r, i, True
-        if blocking >= 0 and blocking == released and ratio <= 0.0:
-            # The bound just released blocks at once: in exact arithmetic a released bound's wrong-signed
-            # multiplier makes the step leave it inward, so its sign was rounding (a weakly active bound,
-            # multiplier ~ 0) and x already satisfies the optimality conditions. Holding it again would cycle.
-            return x
-        released = -1
         x = x + max(ratio, 0.0) * step
         if blocking >= 0:                              # a bound stopped the step: hold it
             x[blocking] = upper[blocking] if blocking_upper else lower[blocking]
@@ -149,7 +143,6 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
         if wrong.size == 0 or wrong.max() <= 1e-14 * (1.0 + np.abs(nu).max()):
             return x
         release = S[int(np.argmax(wrong))]
-        released = int(release)
         held[release] = False
         at_upper[release] = False
     raise ValueError(f'bound projection did not converge in {limit} iterations')
