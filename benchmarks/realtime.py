@@ -17,14 +17,10 @@ means the benchmark added nothing; other jobs on the machine count too.
 """
 import math
 import multiprocessing
-import os
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-
-from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chosen)
+from benchmarks.ros_pipeline import _loop   # the runner without a recorder, in a ROS domain of its own
 
 DIVERGED_TRACKING = 0.1      # rad: the reference spans +-2.8 rad, a working loop stays below 1e-3
 DIVERGED_ALPHA = 0.5         # relative error of any alpha_hat component
@@ -51,13 +47,7 @@ class CpuHog:
 
 
 def _run(output: Path, seconds: float, extra) -> dict:
-    parsed = closed_loop.build_parser().parse_args(
-        ['--no-record', '--quiet', '--output', str(output), '--duration', str(seconds), '--real-time-factor', '1.0',
-         '--clock', 'wall', *extra])
-    load = os.getloadavg()[0]
-    summary = closed_loop.run(parsed)
-    summary['load_before'] = load
-    return summary
+    return _loop(output, '--duration', str(seconds), '--real-time-factor', '1.0', '--clock', 'wall', *extra)
 
 
 def alpha_error(summary: dict) -> float:

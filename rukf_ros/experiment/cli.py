@@ -340,13 +340,11 @@ def _cmd_report(args) -> int:
               file=sys.stderr)
         return 2
     records = [_resummarize(r) for r in records]
-    notes = None
-    if args.notes is not None:
-        try:
-            notes = args.notes.read_text()
-        except OSError as exc:
-            print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
-            return 2
+    try:
+        notes = _read_notes(args.notes)
+    except OSError as exc:
+        print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
+        return 2
     path = write_report(records, args.report_dir, elapsed=elapsed, jobs=jobs, notes=notes)
     print(f'report: {path}')
     return 0

@@ -13,12 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .grouping import ESTIMATOR_ORDER, display_name
+from .grouping import ESTIMATOR_ORDER, UNBIASED as TRUE_OMEGA_S, display_name
 from .omega_s_study import variant_of
 from .statistics import fmt, paired_ratio, values
 from .traces import Trace
 
-TRUE_OMEGA_S = 2.4
 BAND = 0.10                  # "within 10 %" of the truth
 BURN_IN = 50.0               # s; as in the paper report's metrics
 FIGURE_DPI = 80
@@ -112,6 +111,13 @@ def _per_seed_convergence(table, kinds) -> str:
     return '\n'.join(rows)
 
 
+def _ratio_cell(base, other, name) -> str:
+    if not base:
+        return 'n/a'
+    ratio = paired_ratio(base, other, name)
+    return f'{ratio.text()} ({ratio.wins}/{ratio.n} better)'
+
+
 def _tracking_table(table, kinds) -> str:
     rows = ['| filter | RMS tracking (mrad): ω_s estimated | unbiased (2.4 held) | biased (0.01 held) | '
             'estimated / unbiased | estimated / biased | low velocity: estimated / unbiased |',
@@ -121,10 +127,8 @@ def _tracking_table(table, kinds) -> str:
         if not est:
             continue
         cells = [fmt(values(recs, 'rms_tracking'), 1e3) if recs else 'n/a' for recs in (est, unb, bia)]
-        ratios = [paired_ratio(base, est, name).text() + f' ({paired_ratio(base, est, name).wins}/'
-                  f'{paired_ratio(base, est, name).n} better)' if base else 'n/a'
-                  for base, name in ((unb, 'rms_tracking'), (bia, 'rms_tracking'),
-                                     (unb, 'rms_tracking_low_velocity'))]
+        ratios = [_ratio_cell(base, est, name) for base, name in ((unb, 'rms_tracking'), (bia, 'rms_tracking'),
+                                                                  (unb, 'rms_tracking_low_velocity'))]
         rows.append(f'| {_name(est[0])} | ' + ' | '.join(cells + ratios) + ' |')
     return '\n'.join(rows)
 

@@ -13,8 +13,7 @@ saved in the output folder is reused, so an interrupted study resumes where it s
 from dataclasses import dataclass
 from typing import List, Tuple
 
-UNBIASED_OMEGA_S = 2.4
-BIASED_OMEGA_S = 0.01
+from .grouping import BIASED as BIASED_OMEGA_S, UNBIASED as UNBIASED_OMEGA_S
 
 
 @dataclass(frozen=True)
