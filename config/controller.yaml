@@ -17,7 +17,7 @@ controller:
     carrier_hz: 1.0
     stale_timeout: 0.05          # s: no friction compensation past this estimate age
     zero_torque_timeout: 0.2     # s: zero torque past this
-    max_estimate_age: 0.05       # s: an estimate stamped longer before the node clock gets zero torque; 0 = off
+    max_estimate_age: 0.003      # s: an estimate stamped longer before the node clock gets zero torque (delay margin 6.1 ms); 0 = off
     alpha_wait: 0.02             # wall s an estimate waits for the friction estimate of its stamp
     watchdog_period: 0.01
     time_jump_threshold: 0.1     # s: a larger step back (or unexplained step forward) is a jump

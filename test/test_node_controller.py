@@ -11,6 +11,7 @@ from sensor_msgs.msg import JointState
 
 from node_driver import Published, Warnings, estimate_bytes, friction_bytes, set_clock
 from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
+from rukf_ros.control.law import delay_margin
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.diagnostics import OK, WARN
 from rukf_ros.nodes.controller import ControllerNode
@@ -236,12 +237,12 @@ def test_an_estimate_older_than_max_estimate_age_gets_zero_torque(make):
 
     assert h.probe.spin_until(reported)
     # A fresh one (within max_estimate_age of the clock): feedback again, compensation after recovery_time.
-    fresh = base + stamp_of(1.0) - stamp_of(0.04)
+    fresh = base + stamp_of(1.0) - stamp_of(0.002)
     h.send(estimate_msg(fresh, 0.1, 0.8))
     assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == fresh for m in h.commands))
     command, = [m for m in h.commands if stamp_ns(m.header.stamp) == fresh]
     np.testing.assert_allclose(command.effort[0],
-                               expected_torque(0.96, 0.1, 0.8, compensation=False), rtol=1e-12)
+                               expected_torque(0.998, 0.1, 0.8, compensation=False), rtol=1e-12)
     assert h.node.mode == 'no_compensation'
     # Off: the same old estimate is answered with the law.
     ok, = h.node.set_parameters([Parameter('max_estimate_age', value=0.0)])
@@ -508,3 +509,20 @@ def test_a_flapping_watchdog_logs_a_few_lines_and_does_not_flap(direct):
     level, message, values = node._report()
     assert level == WARN and message.startswith('estimates fresh again')
     assert values['estimate_age'] == 0.0 and values['watchdog_log_held_back'] == 0
+
+
+def test_an_age_limit_past_the_delay_margin_is_warned_about(direct):
+    node = direct()
+    assert 'delay margin 6.14 ms' in node.startup_summary()
+    assert not node.warnings.lines                      # the default 3 ms is inside the 6.1 ms margin
+    for age in (0.01, 0.0):
+        ok, = node.set_parameters([Parameter('max_estimate_age', value=age)])
+        assert ok.successful
+    assert len(node.warnings.lines) == 2
+    assert all('delay margin' in line and '6.14 ms' in line for line in node.warnings.lines)
+    assert 'max_estimate_age 10 ms' in node.warnings.lines[0] and 'max_estimate_age off' in node.warnings.lines[1]
+    # Softer gains have a larger margin: 10 ms is inside it, no new warning.
+    ok = node.set_parameters_atomically([Parameter('kp', value=4.0), Parameter('kd', value=0.28),
+                                         Parameter('max_estimate_age', value=0.01)])
+    assert ok.successful and delay_margin(4.0, 0.28, 0.01) > 0.01
+    assert len(node.warnings.lines) == 2

@@ -121,7 +121,8 @@ def test_missing_and_bad_commands_hold_the_last_torque_and_are_counted(ros_conte
             return joint_state(s, ['motor_joint'], effort=[-1e300])   # clamped to max_torque
         return None  # k = 5: no answer at all
 
-    sim = _sim(ros_context, duration=0.008, command_timeout=0.2, max_torque=2.0,
+    # Five samples without a usable command: a drive timeout longer than that, so the last torque is held.
+    sim = _sim(ros_context, duration=0.008, command_timeout=0.2, max_torque=2.0, max_command_age=0.02,
                wait_for_subscribers=['/motor/encoder:1'])
     probe, _, encoder, truth, _ = _answering_probe(ros_context, sim, answer)
     try:

@@ -28,6 +28,27 @@ def stribeck_torque(omega: float, alpha0: float, alpha1: float, alpha2: float, o
     return (magnitude if omega > 0.0 else -magnitude) + alpha2 * omega
 
 
+def delay_margin(kp: float, kd: float, J: float) -> float:
+    """The extra loop delay (s) at which the PD loop on a rigid inertia starts to oscillate: the phase margin
+    over the crossover frequency of the loop gain ``L(s) = (kd s + kp) / (J s^2)``.
+
+    At crossover ``|L(j w)| = 1``: ``J^2 w^4 = kd^2 w^2 + kp^2``, so ``w_c^2 = (kd^2 + sqrt(kd^4 + 4 J^2 kp^2)) /
+    (2 J^2)``; the phase of ``L`` there is ``-pi + atan(kd w_c / kp)``, and a delay ``tau`` takes ``w_c tau`` from
+    it. Continuous time: a sampled loop spends about one sample of it already (the command of sample k acts
+    from k + 1). ``inf`` without feedback, 0 without damping. Friction only adds damping; saturation makes
+    an unstable loop a limit cycle at the torque limit instead of an unbounded one.
+    """
+    kp, kd, J = float(kp), float(kd), float(J)
+    if not (math.isfinite(J) and J > 0):
+        raise ValueError(f'J must be finite and > 0, got {J!r}')
+    if not (math.isfinite(kp) and math.isfinite(kd) and kp >= 0 and kd >= 0):
+        raise ValueError(f'kp and kd must be finite and >= 0, got {kp!r}, {kd!r}')
+    if kp == 0.0 and kd == 0.0:
+        return math.inf
+    crossover = math.sqrt((kd * kd + math.sqrt(kd ** 4 + 4.0 * J * J * kp * kp)) / (2.0 * J * J))
+    return math.atan2(kd * crossover, kp) / crossover
+
+
 @dataclass(frozen=True)
 class ControllerGains:
     """PD gains, saturation and compensation switches.

@@ -42,8 +42,11 @@ more than ``max_estimate_age`` before the node clock was computed from a sample 
 (a backed-up queue delivers second-old estimates at full rate, which the arrival watchdog takes for
 healthy). It is answered with zero torque (stage ``zero_torque``, counted ``stale_estimates``); the way
 back is the watchdog's (the next fresh estimate: PD + feed-forward, compensation after ``recovery_time``).
-The watchdog's own commands are zero torque too once the last estimate is older than ``max_estimate_age``
-(with the defaults, stale_timeout = max_estimate_age, its PD + feed-forward stage then commands zero).
+The watchdog's own commands are zero torque too once the last estimate is older than ``max_estimate_age``.
+The limit comes from the loop, not from the graph: PD on an estimate older than the loop's delay margin
+(:func:`rukf_ros.control.law.delay_margin`, 6.1 ms for the default gains, logged at start-up) oscillates
+into saturation, so the default 3 ms plus the sample the command waits stays inside it, and a larger
+value is warned about.
 In a live graph stamps and node clock are both the wall clock; in lock-step on ``/clock`` the age is
 about 0, so nothing changes there. ``max_estimate_age: 0`` turns it off (stamps on another clock).
 """
@@ -59,7 +62,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
-from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD
+from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STAGE_NORMAL,
                                          STAGE_ZERO_TORQUE, EstimateAge, Plausibility, StampTimeline,
@@ -114,9 +117,11 @@ PARAMETERS = (
                   'stops', positive=True, maximum=3600.0, runtime=True),
     ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',
                   positive=True, maximum=3600.0, runtime=True),
-    ParameterSpec('max_estimate_age', 0.05, 'an estimate stamped more than this (s) before the node clock '
+    ParameterSpec('max_estimate_age', 0.003, 'an estimate stamped more than this (s) before the node clock '
                   'is too old to act on: zero torque for it (needs the estimator\'s stamps on this node\'s '
-                  'clock: wall clock in a live graph, /clock in lock-step); 0 = off', minimum=0.0,
+                  'clock: wall clock in a live graph, /clock in lock-step); PD on older data oscillates past '
+                  'the loop\'s delay margin (logged at start-up, 6.1 ms for the default gains); 0 = off',
+                  minimum=0.0,
                   maximum=3600.0, runtime=True),
     ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
                   'estimate of the same stamp (they travel on different topics)', minimum=0.0,
@@ -202,6 +207,7 @@ class ControllerNode(RukfNode):
         self.reference = PaperReference(amplitude=p['amplitude'], envelope_hz=p['envelope_hz'],
                                         carrier_hz=p['carrier_hz'])
         self._build_laws()
+        self._warn_if_past_the_delay_margin()
 
         self.alpha_hat = np.zeros(3)
         self.alpha_stamp_ns: Optional[int] = None
@@ -263,16 +269,31 @@ class ControllerNode(RukfNode):
                                     self.params['jump_confirmations'])
         if 'max_estimate_age' in changed:
             self.estimate_age = EstimateAge(changed['max_estimate_age'])
+        if 'max_estimate_age' in changed or any(name in changed for name in ('kp', 'kd', 'J')):
+            self._warn_if_past_the_delay_margin()
         if 'watchdog_log_period' in changed:
             self.transition_log.period_s = self.restart_log.period_s = changed['watchdog_log_period']
 
     def startup_summary(self) -> str:
         p = self.params
         compensation = f'compensation {"on" if p["compensation"] else "off"}'
-        return (f'PD kp {p["kp"]:g} kd {p["kd"]:g}, torque_limit {p["torque_limit"]:g} N m, {compensation}, '
+        return (f'PD kp {p["kp"]:g} kd {p["kd"]:g} (delay margin {self._delay_margin() * 1e3:.3g} ms), '
+                f'torque_limit {p["torque_limit"]:g} N m, {compensation}, '
                 f'watchdog {p["stale_timeout"]:g}/{p["zero_torque_timeout"]:g} s, max_estimate_age '
                 f'{p["max_estimate_age"]:g} s; {self._topic_summary()}; '
                 f'clock: {self.clock_summary()}')
+
+    def _delay_margin(self) -> float:
+        return delay_margin(self.params['kp'], self.params['kd'], self.params['J'])
+
+    def _warn_if_past_the_delay_margin(self) -> None:
+        age, margin = self.params['max_estimate_age'], self._delay_margin()
+        if age == 0 or age >= margin:
+            limit = 'off' if age == 0 else f'{age * 1e3:g} ms'
+            self.get_logger().warning(
+                f'max_estimate_age {limit} is not inside the delay margin of the PD loop ({margin * 1e3:.3g} ms '
+                f'for kp {self.params["kp"]:g}, kd {self.params["kd"]:g}, J {self.params["J"]:g}): if the graph '
+                f'falls behind, PD on estimates that old oscillates into saturation')
 
     # -- state the node hands to the supervisor -------------------------------------------------
     @property

@@ -77,10 +77,12 @@ PARAMETERS = (
     ParameterSpec('command_timeout', 1.0, 'lock-step: wall seconds to wait for the torque command '
                   'of a sample before holding the last one', positive=True, maximum=3600.0,
                   runtime=True),
-    ParameterSpec('max_command_age', 0.02, 'command timeout of the drive (s of its own time, the sample '
+    ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (s of its own time, the sample '
                   'stamps): when the newest torque command answers a sample older than this, zero torque is '
                   'applied until a recent one arrives; commands older than the newest, or stamped this far '
-                  'after the newest sample, are ignored; 0 = apply the command received last whatever its stamp',
+                  'after the newest sample, are ignored; keep it plus one sample below the controller\'s delay '
+                  'margin (6.1 ms for the default gains), or late commands make the loop oscillate; '
+                  '0 = apply the command received last whatever its stamp',
                   minimum=0.0, maximum=3600.0, runtime=True),
     ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
