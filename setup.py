@@ -34,6 +34,7 @@ setup(
             'controller = rukf_ros.nodes.controller:main',
             'recorder = rukf_ros.nodes.recorder:main',
             'estimation_container = rukf_ros.nodes.container:main',
+            'closed_loop_container = rukf_ros.nodes.container:closed_loop_main',
             # Tools
             'rukf-closed-loop = rukf_ros.runner.closed_loop:main',
             'rukf-experiment = rukf_ros.experiment.cli:main',

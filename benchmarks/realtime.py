@@ -1,7 +1,8 @@
 """Real time: the live graph at 1 kHz on the wall clock, on a quiet machine and with one core kept busy.
 
-Runs ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes, and composed with
-``--compose``) for 60 s (quick: 10 s), default estimator, no recorder, first with nothing else started by the
+Runs ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes; estimator and controller
+composed, ``--compose``; the whole loop in one process, ``--compose all``, with the default estimator and with
+the UKF) for 60 s (quick: 10 s), default estimator unless said, no recorder, first with nothing else started by the
 benchmark, then with a CPU hog: a process of this benchmark that spins on one core for the whole run (started
 before the graph, stopped after). Printed per run: the sample rate held, messages lost, the fraction of torque
 commands that reached motor_sim after their sample (late), the encoder -> command latency (p50 / p99 / max),
@@ -67,7 +68,7 @@ def diverged(summary: dict) -> bool:
 def _row(label: str, s: dict) -> str:
     latency = s.get('command_latency') or {}
     late = s.get('late_fraction')
-    return (f'{label:24s} {s["load_before"]:5.1f} {s["sample_rate_achieved"] or 0:8.1f} {s["lost_total"]:6d} '
+    return (f'{label:32s} {s["load_before"]:5.1f} {s["sample_rate_achieved"] or 0:8.1f} {s["lost_total"]:6d} '
             f'{(late if late is not None else math.nan) * 100:7.2f} '
             f'{latency.get("p50", math.nan) * 1e3:6.3f} {latency.get("p99", math.nan) * 1e3:6.3f} '
             f'{latency.get("max", math.nan) * 1e3:7.2f} {s["tracking_rms"] * 1e3:9.4f} '
@@ -98,17 +99,18 @@ def _share(s: dict, key: str) -> float:
 
 def run(quick: bool) -> None:
     seconds = 10.0 if quick else 60.0
-    print(f'1 kHz on the wall clock for {seconds:g} s, default estimator, no recorder')
-    print(f'{"run":24s} {"load":>5s} {"rate Hz":>8s} {"lost":>6s} {"late %":>7s} {"p50 ms":>6s} {"p99 ms":>6s} '
+    print(f'1 kHz on the wall clock for {seconds:g} s, default estimator unless named, no recorder')
+    print(f'{"run":32s} {"load":>5s} {"rate Hz":>8s} {"lost":>6s} {"late %":>7s} {"p50 ms":>6s} {"p99 ms":>6s} '
           f'{"max ms":>7s} {"track mrad":>9s} {"α err %":>7s} {"diverged":>8s} {"0-torq%":>7s} {"unpub%":>7s} '
           f'{"track%":>7s}')
     with tempfile.TemporaryDirectory(prefix='rukf_bench_rt_') as tmp:
         tmp = Path(tmp)
-        for name, extra in (('separate', []), ('composed', ['--compose'])):
+        for name, extra in (('separate', []), ('composed', ['--compose']), ('whole loop', ['--compose', 'all']),
+                            ('whole loop, UKF', ['--compose', 'all', '--estimator', 'ukf'])):
             quiet = _run(tmp / f'{name}_quiet', seconds, extra)
             print(_row(f'{name}, quiet', quiet), flush=True)
             with CpuHog():
                 busy = _run(tmp / f'{name}_hog', seconds, extra)
             print(_row(f'{name}, one core busy', busy), flush=True)
             ratio = busy['tracking_rms'] / quiet['tracking_rms'] if quiet['tracking_rms'] else math.nan
-            print(f'{"":24s} tracking RMS one core busy / quiet: {ratio:.2f} (target <= 2)', flush=True)
+            print(f'{"":32s} tracking RMS one core busy / quiet: {ratio:.2f} (target <= 2)', flush=True)

@@ -1,5 +1,7 @@
 """Composition: rukf_estimator, controller and recorder as nodes of one process (estimation_container, one
-context, one executor for estimator and controller), started by ``rukf-closed-loop --compose``.
+context, one executor for estimator and controller), started by ``rukf-closed-loop --compose``; and the whole
+sample loop, motor_sim with them (closed_loop_container, motor_sim's loop spinning the executor of all three),
+started by ``rukf-closed-loop --compose all``.
 
 Lock-step is deterministic, so the composed graph must give the same estimates and commands, byte for byte,
 as the graph of separate processes; nothing may be lost, and every node still reports its statistics."""
@@ -32,18 +34,27 @@ def _payloads(bag: Path, topic: str):
     return found
 
 
-def test_composed_graph_equals_separate_processes_bit_for_bit(tmp_path):
+def test_composed_graphs_equal_separate_processes_bit_for_bit(tmp_path):
     composed = _run(tmp_path / 'composed', '--compose')
+    whole_loop = _run(tmp_path / 'whole_loop', '--compose', 'all')
     separate = _run(tmp_path / 'separate')
-    for summary in (composed, separate):
+    for summary in (composed, whole_loop, separate):
         assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
         assert summary['lost_total'] == 0 and not summary['missing_stats'], summary
-    assert set(composed['exit_codes']) == {'motor_sim', 'estimation_container'}
-    assert set(composed['cpu_seconds']) == {'motor_sim', 'estimation_container'}
-    for topic in (topics.STATE_ESTIMATE, topics.FRICTION_PARAMETERS, topics.TORQUE_COMMAND):
-        one, two = _payloads(Path(composed['recording']), topic), _payloads(Path(separate['recording']), topic)
-        assert len(one) == len(two) >= SECONDS * 1000 - 1, topic
-        assert one == two, topic
+    assert set(composed['exit_codes']) == set(composed['cpu_seconds']) == {'motor_sim', 'estimation_container'}
+    assert set(whole_loop['exit_codes']) == set(whole_loop['cpu_seconds']) == {'closed_loop_container', 'recorder'}
+    assert {row['publisher'] for row in whole_loop['messages']} >= {'motor_sim', 'rukf_estimator', 'controller'}
+    for topic in (topics.ENCODER, topics.STATE_ESTIMATE, topics.FRICTION_PARAMETERS, topics.TORQUE_COMMAND):
+        reference = _payloads(Path(separate['recording']), topic)
+        assert len(reference) >= SECONDS * 1000 - 1, topic
+        for summary in (composed, whole_loop):
+            assert _payloads(Path(summary['recording']), topic) == reference, topic
+
+
+def test_the_compose_option_names_its_choices(tmp_path):
+    done = subprocess.run([sys.executable, '-c', RUNNER, '--output', str(tmp_path), '--compose', 'everything'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "'estimation', 'all'" in done.stderr, done.stderr
 
 
 def test_container_refuses_a_bad_parameter_in_one_line(tmp_path):
@@ -56,8 +67,9 @@ def test_container_refuses_a_bad_parameter_in_one_line(tmp_path):
 
 
 @pytest.mark.parametrize('item', ['estimation_container=', 'planner=nice'])
-def test_prefix_names_the_container_too(item):
+def test_prefix_names_the_containers_too(item):
     from rukf_ros.runner.orchestration import parse_prefixes
     assert parse_prefixes(['estimation_container=nice -n 1']) == {'estimation_container': ['nice', '-n', '1']}
+    assert parse_prefixes(['closed_loop_container=taskset -c 1']) == {'closed_loop_container': ['taskset', '-c', '1']}
     with pytest.raises(SystemExit):
         parse_prefixes([item])

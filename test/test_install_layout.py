@@ -15,7 +15,8 @@ from ros_helpers import REPO, TIMEOUT, Probe
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.stats import find_stats
 
-EXECUTABLES = ('motor_sim', 'rukf_estimator', 'controller', 'recorder', 'rukf-closed-loop')
+EXECUTABLES = ('motor_sim', 'rukf_estimator', 'controller', 'recorder', 'estimation_container', 'closed_loop_container',
+               'rukf-closed-loop')
 NOT_SOURCE = ('.venv', '.git', 'runs', 'build', 'install', 'log', 'bags', '*.egg-info',
               '__pycache__', '.pytest_cache', 'out')
 

@@ -1,10 +1,18 @@
-"""estimation_container: rukf_estimator and controller (and, with ``--record``, the recorder) as separate nodes
-in ONE process, the ROS 2 way of composing what must be fast: one context, one executor for the estimator and
-the controller, so an estimate reaches the controller without leaving the process.
+"""Containers: several rukf_ros nodes as separate nodes in ONE process, the ROS 2 way of composing what must be
+fast: one context, one executor, so their messages to each other never leave the process.
+
+``estimation_container``: rukf_estimator and controller (and, with ``--record``, the recorder); an estimate
+reaches the controller without leaving the process.
+``closed_loop_container``: motor_sim, rukf_estimator and controller (and, with ``--record``, the recorder):
+the whole sample loop -- encoder sample, estimate, torque command -- in one process, the way a drive's
+hardware interface and its controllers share one process (ros2_control's controller manager). motor_sim's
+sample loop spins the executor, so every callback of the three runs on that thread.
 
     ros2 run rukf_ros estimation_container --ros-args --params-file rukf_estimator.yaml \\
         --params-file controller.yaml -p use_sim_time:=true
     ros2 run rukf_ros estimation_container --record --ros-args -p recorder:output:=run1 ...
+    ros2 run rukf_ros closed_loop_container --ros-args --params-file motor_sim.yaml \
+        --params-file rukf_estimator.yaml --params-file controller.yaml -p motor_sim:real_time_factor:=1.0
 
 The nodes are the same classes as the separate executables, with the same parameters, topics and
 ``RUKF_STATS`` lines (one per node); a parameter meant for one of them is ``-p <node>:<name>:=<value>`` or its
@@ -21,7 +29,8 @@ from rukf_ros.nodes.runtime import run_nodes
 RECORD_FLAG = '--record'
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def run_container(node_classes, args: Optional[Sequence[str]] = None) -> int:
+    """Run ``node_classes`` in one process; ``--record`` (before ``--ros-args``) adds the recorder."""
     argv: List[str] = list(sys.argv if args is None else args)
     ros_start = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
     record = RECORD_FLAG in argv[:ros_start]
@@ -30,7 +39,18 @@ def main(args: Optional[Sequence[str]] = None) -> int:
     if record:
         from rukf_ros.nodes.recorder import Recorder
         own_thread.append(Recorder)
-    return run_nodes([EstimatorNode, ControllerNode], argv, own_thread=own_thread)
+    return run_nodes(node_classes, argv, own_thread=own_thread)
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """estimation_container."""
+    return run_container([EstimatorNode, ControllerNode], args)
+
+
+def closed_loop_main(args: Optional[Sequence[str]] = None) -> int:
+    """closed_loop_container."""
+    from rukf_ros.nodes.motor_sim import MotorSimNode
+    return run_container([MotorSimNode, EstimatorNode, ControllerNode], args)
 
 
 if __name__ == '__main__':

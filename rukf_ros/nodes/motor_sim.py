@@ -148,6 +148,7 @@ def _check_graph_entries(values) -> str:
 class MotorSimNode(RukfNode):
     NODE_NAME = NODE_NAME
     EVENTS_EXECUTOR = True
+    DRIVES_LOOP = True
     PARAMETERS = PARAMETERS
     PUBLISHES = PUBLISHES
     SUBSCRIBES = SUBSCRIBES

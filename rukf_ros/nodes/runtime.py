@@ -42,6 +42,9 @@ class GraphNode(Node):
 
     #: Spin this node with rclpy's EventsExecutor (see :func:`make_executor`).
     EVENTS_EXECUTOR = False
+    #: This node's ``run`` drives the process (motor_sim's sample loop): composed with others, it spins the
+    #: shared executor for all of them.
+    DRIVES_LOOP = False
 
     def __init__(self, name: str, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides,
@@ -201,8 +204,9 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
 
 
 def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
-    """One node: its own ``run`` (motor_sim drives its sample loop there); several: spin them together until a
-    signal, or until one of them is done.
+    """One node, or a group with a node that drives the loop (``DRIVES_LOOP``, motor_sim): that node's ``run``
+    (motor_sim's sample loop spins the shared executor); else spin them together until a signal, or until
+    one of them is done.
 
     ``RUKF_PROFILE=<dir>``: profile the spinning thread with cProfile into ``<dir>/<node names>.prof``
     (benchmarks/node_cost.py); ``RUKF_PROFILE_TIMER=cpu``: in CPU time of that thread instead of wall time.
@@ -220,8 +224,9 @@ def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event)
 
 
 def _spin_nodes(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
-    if len(nodes) == 1:
-        nodes[0].run(executor, stop)
+    driver = next((node for node in nodes if node.DRIVES_LOOP), None)
+    if len(nodes) == 1 or driver is not None:
+        (driver or nodes[0]).run(executor, stop)
         return
     while not stop.is_set() and not any(node.done for node in nodes) and nodes[0].context.ok():
         executor.spin_once(timeout_sec=SPIN_PERIOD)

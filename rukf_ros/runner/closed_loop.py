@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
-from rukf_ros.runner.orchestration import run
+from rukf_ros.runner.orchestration import COMPOSE_CHOICES, run
 from rukf_ros.runner.summary import print_summary, succeeded
 
 __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']
@@ -47,9 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help='folder with motor_sim.yaml, rukf_estimator.yaml, controller.yaml')
     parser.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                         help='override a node parameter (repeatable), e.g. controller.kp=50.0')
-    parser.add_argument('--compose', action='store_true',
-                        help='run rukf_estimator, controller (and recorder) as nodes of one process '
-                             '(estimation_container): one executor, messages between them stay in the process')
+    parser.add_argument('--compose', nargs='?', const='estimation', default=None, choices=COMPOSE_CHOICES,
+                        help='nodes of one process, one executor, messages between them stay in the process: '
+                             '"estimation" (the value when none is given): rukf_estimator, controller and '
+                             'recorder (estimation_container); "all": motor_sim, rukf_estimator and '
+                             'controller (closed_loop_container; the recorder stays a process of its own)')
     parser.add_argument('--prefix', action='append', default=[], metavar='NODE=COMMAND',
                         help='start NODE through COMMAND (repeatable), e.g. motor_sim="taskset -c 1" or '
                              'motor_sim="ip netns exec host_a"')

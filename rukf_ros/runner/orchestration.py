@@ -26,6 +26,11 @@ from rukf_ros.runner.summary import summarise
 NODES = ('rukf_estimator', 'controller', 'motor_sim')
 #: The process that holds estimator, controller (and recorder) with --compose (rukf_ros.nodes.container).
 CONTAINER = 'estimation_container'
+#: The process that holds motor_sim, estimator and controller with --compose all: the whole sample loop.
+LOOP_CONTAINER = 'closed_loop_container'
+#: --compose: which nodes share a process; the recorder stays a process of its own with 'all' (it then has
+#: the second core to itself, and a crash of the loop cannot take the bag with it).
+COMPOSE_CHOICES = ('estimation', 'all')
 LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
 #: Lock-step without a recorder: /clock with every 10th sample (100 Hz simulated). The estimator and
 #: controller need coarse time only (the controller's watchdog ages, 50 ms and more); a recorder takes its
@@ -71,9 +76,10 @@ def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
     for item in items:
         node, sep, command = item.partition('=')
         words = shlex.split(command) if sep else []
-        if node not in NODES + ('recorder', CONTAINER) or not words:
+        names = NODES + ('recorder', CONTAINER, LOOP_CONTAINER)
+        if node not in names or not words:
             raise SystemExit(f'rukf-closed-loop: --prefix expects <node>=<command> with node one of '
-                             f'{", ".join(NODES + ("recorder", CONTAINER))} and a command, got {item!r}')
+                             f'{", ".join(names)} and a command, got {item!r}')
         prefixes[node] = words
     return prefixes
 
@@ -184,12 +190,13 @@ def run(args) -> dict:
     def command(name: str, params_files) -> List[str]:
         return prefixes.get(name, []) + node_command(name, params(name, graph[name]), params_files=params_files)
 
-    def container_command(members, params_files) -> List[str]:
+    def container_command(container, members, params_files) -> List[str]:
         # One process, each node's parameters addressed to it (-p <node>:<name>:=<value>).
         targeted = {f'{name}:{key}': value for name in members for key, value in params(name, graph[name]).items()}
-        return prefixes.get(CONTAINER, []) + node_command(
+        return prefixes.get(container, []) + node_command(
             'container', targeted, params_files=params_files,
-            program_args=['--record'] if 'recorder' in members else [])
+            program_args=['--record'] if 'recorder' in members else [],
+            function='closed_loop_main' if container == LOOP_CONTAINER else 'main')
 
     def params(name: str, extra: Dict[str, object]):
         merged = dict(extra)
@@ -206,31 +213,44 @@ def run(args) -> dict:
     interrupted = threading.Event()
     previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
                                                                            signal.SIGTERM)}
-    compose = getattr(args, 'compose', False)
+    compose = getattr(args, 'compose', None) or None
+    if compose is True:
+        compose = 'estimation'
+    if compose not in (None,) + COMPOSE_CHOICES:
+        raise SystemExit(f'rukf-closed-loop: --compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
     expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
     try:
         recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
-        if compose:
+        node_files = {name: [configs / f'{name}.yaml'] for name in NODES}
+        if compose == 'estimation':
             members = ['rukf_estimator', 'controller'] + (['recorder'] if record else [])
-            files = [configs / 'rukf_estimator.yaml', configs / 'controller.yaml'] + (recorder_config if record else [])
-            processes[CONTAINER] = NodeProcess(CONTAINER, container_command(members, files), logs, env)
+            files = node_files['rukf_estimator'] + node_files['controller'] + (recorder_config if record else [])
+            processes[CONTAINER] = NodeProcess(CONTAINER, container_command(CONTAINER, members, files), logs, env)
         else:
             if record:
                 processes['recorder'] = NodeProcess('recorder', command('recorder', recorder_config), logs, env)
-            for name in ('rukf_estimator', 'controller'):
-                processes[name] = NodeProcess(name, command(name, [configs / f'{name}.yaml']), logs, env)
-        deadline = time.monotonic() + args.startup_timeout
-        while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
-            if any(not p.running() for p in processes.values()) or interrupted.is_set():
-                break
-            time.sleep(0.02)
-        processes['motor_sim'] = NodeProcess('motor_sim', command('motor_sim', [configs / 'motor_sim.yaml']),
-                                             logs, env)
+            if compose is None:
+                for name in ('rukf_estimator', 'controller'):
+                    processes[name] = NodeProcess(name, command(name, node_files[name]), logs, env)
+        if compose == 'all':
+            # motor_sim waits, inside the container, for every expected subscriber (the recorder's and the
+            # monitor's included), so nothing here needs to wait first.
+            members = ['motor_sim', 'rukf_estimator', 'controller']
+            files = [path for name in members for path in node_files[name]]
+            sim = processes[LOOP_CONTAINER] = NodeProcess(
+                LOOP_CONTAINER, container_command(LOOP_CONTAINER, members, files), logs, env)
+        else:
+            deadline = time.monotonic() + args.startup_timeout
+            while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
+                if any(not p.running() for p in processes.values()) or interrupted.is_set():
+                    break
+                time.sleep(0.02)
+            sim = processes['motor_sim'] = NodeProcess('motor_sim', command('motor_sim', node_files['motor_sim']),
+                                                       logs, env)
         if not args.quiet:
             print(f'rukf-closed-loop: {", ".join(processes)} started; {args.duration:g} s of '
                   f'simulated time, ' + ('lock-step' if args.real_time_factor <= 0 else
                                          f'real-time factor {args.real_time_factor:g}'), flush=True)
-        sim = processes['motor_sim']
         next_progress = time.monotonic() + 10.0
         while sim.running() and not interrupted.is_set():
             dead = [p.name for p in processes.values() if not p.running() and p is not sim]
@@ -245,7 +265,7 @@ def run(args) -> dict:
                       flush=True)
                 next_progress += 10.0
             time.sleep(0.1)
-        exit_codes = {'motor_sim': sim.stop()}
+        exit_codes = {sim.name: sim.stop()}
         time.sleep(args.drain)
         for name in ('rukf_estimator', 'controller', CONTAINER, 'recorder'):
             if name in processes:

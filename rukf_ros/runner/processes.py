@@ -29,9 +29,9 @@ def ros_value(value) -> str:
 
 
 def node_command(module: str, params: Mapping[str, object] = (), params_files: Sequence[str] = (),
-                 ros_args: Sequence[str] = (), program_args: Sequence[str] = ()) -> List[str]:
-    """argv starting ``rukf_ros.nodes.<module>:main`` with ``program_args`` and then ROS arguments."""
-    code = f'import sys; from rukf_ros.nodes.{module} import main; sys.exit(main())'
+                 ros_args: Sequence[str] = (), program_args: Sequence[str] = (), function: str = 'main') -> List[str]:
+    """argv starting ``rukf_ros.nodes.<module>:<function>`` with ``program_args`` and then ROS arguments."""
+    code = f'import sys; from rukf_ros.nodes.{module} import {function}; sys.exit({function}())'
     argv = [sys.executable, '-c', code, *program_args, '--ros-args']
     for path in params_files:
         argv += ['--params-file', str(path)]
