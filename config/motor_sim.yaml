@@ -11,7 +11,8 @@ motor_sim:
     start_time: 0.0              # s
     duration: 0.0                # simulated s, then exit; 0 = until stopped
     command_timeout: 1.0         # lock-step wait per sample for the torque command (wall s)
-    max_command_age: 0.003       # drive command timeout (s of its own time): zero torque past it; inside the PD loop's delay margin; 0 = off
+    max_command_age: 0.003       # drive command timeout (s of its own time): brake past it; inside the PD loop's delay margin; 0 = off
+    timeout_brake_damping: 1.0   # N m s/rad on the encoder velocity while timed out (a quick stop); 0 = zero torque
     J: 0.01                      # kg m^2
     alpha: [0.3, 0.2, 0.02]      # N m, N m, N m s/rad
     omega_s: 2.4                 # rad/s

@@ -58,3 +58,22 @@ def test_zero_turns_the_rules_off():
 def test_max_age_must_be_a_non_negative_integer(bad):
     with pytest.raises(ValueError, match='max_age_ns'):
         CommandHold(bad)
+
+
+def test_a_timed_out_drive_brakes_on_its_velocity_and_lets_go_when_commands_return():
+    hold = CommandHold(2 * MS, start_ns=0, brake_damping=0.5)
+    hold.offer(0, 1.5)
+    assert hold.apply(2 * MS, velocity=10.0) == (1.5, False)          # in time: the command, whatever the speed
+    assert hold.apply(3 * MS, velocity=10.0) == (-5.0, True)          # timed out: -0.5 N m s/rad x 10 rad/s
+    assert hold.apply(4 * MS, velocity=-2.0) == (1.0, True)
+    assert hold.apply(5 * MS, velocity=float('nan')) == (0.0, True)   # no usable velocity: no brake torque
+    hold.offer(5 * MS, -0.25, 5 * MS)
+    assert hold.apply(5 * MS, velocity=10.0) == (-0.25, False)
+    hold.configure(2 * MS, 0.0)                                        # no brake: zero torque when timed out
+    assert hold.apply(8 * MS, velocity=10.0) == (0.0, True)
+
+
+@pytest.mark.parametrize('damping', [-1.0, float('inf'), True])
+def test_a_bad_brake_damping_is_refused(damping):
+    with pytest.raises(ValueError, match='brake_damping'):
+        CommandHold(MS, brake_damping=damping)

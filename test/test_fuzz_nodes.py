@@ -31,7 +31,8 @@ from node_driver import (Published, Warnings, command_bytes, estimate_bytes, fri
 from ros_helpers import overrides
 from test_node_controller import J, KD, KP, LIMIT, WS, reference
 from rukf_ros.nodes import topics
-from rukf_ros.nodes.controller import ControllerNode
+from rukf_ros.nodes.controller import PARAMETERS, ControllerNode
+from rukf_ros.nodes.motor_sim import PARAMETERS as SIM_PARAMETERS
 from rukf_ros.nodes.motor_sim import MotorSimNode
 
 MESSAGES = int(os.environ.get('RUKF_FUZZ_MESSAGES', '10000'))
@@ -39,8 +40,10 @@ MS = 1_000_000
 S = 1000 * MS
 SEC_MAX = 2**31 - 1                       # the last second a ROS stamp can hold: 2038-01-19
 STALE, ZERO = 0.05, 0.2                   # the controller's default timeouts (s)
-MAX_ESTIMATE_AGE_NS = 50 * MS             # the controller's default max_estimate_age
-MAX_COMMAND_AGE_NS = 20 * MS              # motor_sim's default max_command_age
+# The controller's default max_estimate_age.
+MAX_ESTIMATE_AGE_NS = round(next(p.default for p in PARAMETERS if p.name == 'max_estimate_age') * 1e9)
+# motor_sim's default max_command_age.
+MAX_COMMAND_AGE_NS = round(next(p.default for p in SIM_PARAMETERS if p.name == 'max_command_age') * 1e9)
 
 
 

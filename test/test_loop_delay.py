@@ -14,6 +14,7 @@ import pytest
 from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.drive import CommandHold
+from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 
 GAINS = ControllerGains()
@@ -55,29 +56,34 @@ def test_delay_margin_of_the_default_gains_and_edge_cases():
         delay_margin(144.0, 1.68, 0.0)
 
 
-def _late_loop(delay_samples, max_age_s, seconds=4.0):
+def _late_loop(delay_samples, max_age_s, seconds=4.0, outage=None, brake_damping=0.0):
     """The plant (friction, saturation) under the PD + compensation law on its true state, each command
     reaching the drive ``delay_samples`` samples after the sample it answers; the drive applies it by
-    CommandHold's rules. Returns the largest tracking error (rad)."""
+    CommandHold's rules, braking with ``brake_damping`` on its encoder velocity while timed out.
+    ``outage(k)``: True for the samples whose command never arrives. Returns the largest tracking error (rad)."""
     truth = MotorParameters()
     plant = MotorPlant(truth, substep=1e-4)
+    encoder = Encoder()
     law = FrictionCompensatingPD(GAINS, J=truth.J, omega_s=truth.omega_s)
     reference = PaperReference()
-    hold = CommandHold(int(round(max_age_s * 1e9)))
+    hold = CommandHold(int(round(max_age_s * 1e9)), brake_damping=brake_damping)
     in_flight = []
     worst = 0.0
+    angle = float(encoder.measure(0.0))
     for k in range(int(seconds / SAMPLE)):
         stamp = k * 1_000_000
         theta_r, omega_r, alpha_r = (float(v) for v in reference.evaluate(k * SAMPLE))
         theta, omega = float(plant.theta), float(plant.omega)
+        previous, angle = angle, float(encoder.measure(theta))
         worst = max(worst, abs(theta - theta_r))
-        in_flight.append((k + delay_samples, stamp,
-                          law.torque(theta_r, omega_r, alpha_r, theta, omega, truth.alpha).torque))
+        if outage is None or not outage(k):
+            in_flight.append((k + delay_samples, stamp,
+                              law.torque(theta_r, omega_r, alpha_r, theta, omega, truth.alpha).torque))
         while in_flight and in_flight[0][0] <= k:
             _, command_stamp, torque = in_flight.pop(0)
             hold.offer(command_stamp, torque, stamp)
-        applied, _ = hold.apply(stamp)
-        plant.advance(applied, SAMPLE)
+        applied, _ = hold.apply(stamp, velocity=(angle - previous) / SAMPLE)
+        plant.advance(min(max(applied, -50.0), 50.0), SAMPLE)
     return worst
 
 
@@ -107,3 +113,25 @@ def test_late_commands_beyond_the_margin_oscillate_unless_the_drive_refuses_them
     assert refused <= reference_size + 0.01
     # ... while a 25 ms timeout lets commands 20 samples late through: the loop oscillates into saturation.
     assert _late_loop(20, 0.025) > 2.0 * refused
+
+
+def _outages(k):
+    """Commands lost for 150 of every 200 samples: a graph that is behind most of the time."""
+    return k % 200 >= 50
+
+
+def test_a_drive_that_brakes_on_timeout_stops_the_motor_instead_of_letting_it_coast():
+    from rukf_ros.nodes import motor_sim
+    age, damping = _default(motor_sim, 'max_command_age'), _default(motor_sim, 'timeout_brake_damping')
+    seconds = 12.0
+    reference_size = float(np.max(np.abs(PaperReference().evaluate(np.arange(0.0, seconds, SAMPLE))[0])))
+    # Zero torque on timeout: each short stretch of control saturates towards the reference, then the motor
+    # coasts on at tens of rad/s and friction alone stops it, far past the reference.
+    coasting = _late_loop(0, age, seconds=seconds, outage=_outages)
+    assert coasting > reference_size + 2.0
+    # Braking on the drive's own encoder velocity while timed out (the quick stop of a drive that lost its
+    # command stream): the motor stops within a few degrees, the error stays at the reference's size.
+    braking = _late_loop(0, age, seconds=seconds, outage=_outages, brake_damping=damping)
+    assert damping > 0 and braking < reference_size + 0.25
+    # With the commands coming, the brake never engages and the loop tracks as before.
+    assert _late_loop(2, age, brake_damping=damping) == _late_loop(2, age)

@@ -185,6 +185,22 @@ def test_paced_drive_times_out_on_old_commands_and_applies_zero_torque(ros_conte
         probe.close()
 
 
+def test_a_timed_out_drive_brakes_a_moving_motor_to_rest(ros_context):
+    # Spinning at 20 rad/s and never commanded: friction alone would take about 0.3 s to stop it; the drive's
+    # brake (timeout_brake_damping on its encoder velocity) stops it within the 60 ms, and its effort says so.
+    sim = _sim(ros_context, duration=0.06, command_timeout=0.005, initial_omega=20.0, disturbance_std=0.0,
+               wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, truth, _ = _answering_probe(ros_context, sim, lambda k, stamp: None)
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(truth) == 60)
+        efforts = [m.effort[0] for m in encoder]
+        assert efforts[0] == 0.0 and all(e <= 0.0 for e in efforts) and min(efforts) < -10.0
+        assert abs(truth[-1].velocity[0]) < 0.5 and sim.hold.timed_out_samples > 50
+    finally:
+        probe.close()
+
+
 def test_paced_drive_ignores_a_command_older_than_the_newest(ros_context):
     # Sample k is answered (+0.5 N m), then a command for sample k-1 arrives (-0.5 N m): stale, ignored.
     sim = _sim(ros_context, duration=0.02, real_time_factor=0.5, command_timeout=0.2,

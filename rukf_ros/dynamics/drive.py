@@ -10,9 +10,12 @@ by stamp (the stamp says which sample the command answers) and decides, at each 
   not exist (a stray stamp, a sender on another clock): refused and counted (``future_commands``), so one
   stray stamp in 2038 cannot make every real command look stale;
 * when the newest command answers a sample more than ``max_age_ns`` before the sample about to be applied
-  (the drive's own time, its sample stamps), the command has **timed out**: the drive applies zero torque
-  until a command recent enough arrives (``timed_out_samples`` counts the samples, ``timeouts`` the times
-  it entered the timeout). Before the first command the age is counted from the drive's start.
+  (the drive's own time, its sample stamps), the command has **timed out**: until a command recent enough
+  arrives the drive brakes, ``-brake_damping * velocity`` on its own velocity measurement (a drive's quick
+  stop: the motor is brought to rest instead of coasting on, which at speed would carry it far past where
+  the controller last wanted it), or applies zero torque with ``brake_damping = 0`` (``timed_out_samples``
+  counts the samples, ``timeouts`` the times it entered the timeout). Before the first command the age is
+  counted from the drive's start.
   ``max_age_ns = 0`` turns all of this off: the command received last is applied, whatever its stamp.
 
 In lock-step the drive waits for each sample's own command, so the newest command is never older than the
@@ -29,11 +32,13 @@ class CommandHold:
         max_age_ns: largest ``sample stamp - command stamp`` (ns) at which the command is still applied;
             0 disables the timeout.
         start_ns: the drive's first sample stamp: before any command, the age is counted from it.
+        brake_damping: N m s/rad of the brake while timed out (0: zero torque).
     """
 
-    def __init__(self, max_age_ns: int, start_ns: int = 0):
+    def __init__(self, max_age_ns: int, start_ns: int = 0, brake_damping: float = 0.0):
         self.max_age_ns = 0
-        self.configure(max_age_ns)
+        self.brake_damping = 0.0
+        self.configure(max_age_ns, brake_damping)
         self.start_ns = int(start_ns)
         self.torque = 0.0                       # the newest accepted command
         self.stamp_ns: Optional[int] = None     # its stamp
@@ -43,9 +48,13 @@ class CommandHold:
         self.timed_out_samples = 0
         self.timed_out = False                  # whether the last sample applied ran on a timed-out command
 
-    def configure(self, max_age_ns: int) -> None:
+    def configure(self, max_age_ns: int, brake_damping: Optional[float] = None) -> None:
         if isinstance(max_age_ns, bool) or not isinstance(max_age_ns, int) or max_age_ns < 0:
             raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
+        if brake_damping is not None:
+            if isinstance(brake_damping, bool) or not (math.isfinite(brake_damping) and brake_damping >= 0):
+                raise ValueError(f'brake_damping must be finite and >= 0, got {brake_damping!r}')
+            self.brake_damping = float(brake_damping)
         self.max_age_ns = max_age_ns
 
     def offer(self, stamp_ns: int, torque: float, sample_ns: Optional[int] = None) -> bool:
@@ -67,12 +76,15 @@ class CommandHold:
         """How long before ``sample_ns`` the command in force was stamped (before any: the drive's start)."""
         return sample_ns - (self.start_ns if self.stamp_ns is None else self.stamp_ns)
 
-    def apply(self, sample_ns: int) -> Tuple[float, bool]:
+    def apply(self, sample_ns: int, velocity: float = 0.0) -> Tuple[float, bool]:
         """The torque to apply from the sample stamped ``sample_ns`` on, and whether the command timed out
-        (then the torque is 0.0). Call once per sample: it counts."""
+        (then the torque is the brake's on ``velocity``, rad/s, the drive's own measurement; 0.0 without a
+        brake). Call once per sample: it counts."""
         timed_out = self.max_age_ns > 0 and self.age_ns(sample_ns) > self.max_age_ns
         if timed_out:
             self.timed_out_samples += 1
             self.timeouts += int(not self.timed_out)
         self.timed_out = timed_out
-        return (0.0 if timed_out else self.torque), timed_out
+        if not timed_out:
+            return self.torque, False
+        return (-self.brake_damping * velocity if self.brake_damping and math.isfinite(velocity) else 0.0), True

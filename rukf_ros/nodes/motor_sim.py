@@ -24,9 +24,12 @@ Like a real drive's command timeout (:class:`rukf_ros.dynamics.drive.CommandHold
 before the newest one received is ignored (``stale_commands``), one stamped more than ``max_command_age``
 after the newest sample too (``future_commands``), and when the newest command answers a
 sample more than ``max_command_age`` (s of the drive's own time, the sample stamps) before the sample about
-to be applied, zero torque is applied until a recent one arrives (``command_timeouts``,
-``timed_out_samples``; WARN on ``/diagnostics``). The encoder's effort reports the torque actually applied
-(zero while timed out). In lock-step each sample waits for its own command, so this never engages there.
+to be applied, the drive brakes until a recent one arrives: ``-timeout_brake_damping`` times its velocity
+measured from the encoder (the counts of the last two samples), clamped to ``max_torque`` -- a quick stop,
+so that a motor the graph lost control of at speed comes to rest instead of coasting on
+(``command_timeouts``, ``timed_out_samples``; WARN on ``/diagnostics``); ``timeout_brake_damping: 0`` applies
+zero torque instead. The encoder's effort reports the torque actually applied (the brake's while timed out).
+In lock-step each sample waits for its own command, so this never engages there.
 
 With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
 command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
@@ -84,6 +87,9 @@ PARAMETERS = (
                   'margin (6.1 ms for the default gains), or late commands make the loop oscillate; '
                   '0 = apply the command received last whatever its stamp',
                   minimum=0.0, maximum=3600.0, runtime=True),
+    ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
+                  'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
+                  'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
     ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
                   'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
@@ -187,7 +193,9 @@ class MotorSimNode(RukfNode):
         self.torque = 0.0               # newest command by stamp, held between samples
         self.torque_stamp_ns = None     # its stamp
         # The drive's command rules: stale commands ignored, zero torque once the newest is too old.
-        self.hold = CommandHold(self._max_age_ns(), self.start_ns)
+        self.hold = CommandHold(self._max_age_ns(), self.start_ns, brake_damping=p['timeout_brake_damping'])
+        self.measured_velocity = 0.0    # rad/s from the encoder's last two samples: what the brake acts on
+        self._last_angle = None
         self.sample = -1                # index of the last sample published
         self.sample_stamp_ns = None
         self.late_commands = 0
@@ -209,8 +217,8 @@ class MotorSimNode(RukfNode):
     def apply_parameters(self, changed: Dict[str, object]) -> None:
         if 'real_time_factor' in changed:
             self.pacing_changed.set()
-        if 'max_command_age' in changed:
-            self.hold.configure(self._max_age_ns())
+        if 'max_command_age' in changed or 'timeout_brake_damping' in changed:
+            self.hold.configure(self._max_age_ns(), self.params['timeout_brake_damping'])
 
     # -- messages -----------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
@@ -235,6 +243,9 @@ class MotorSimNode(RukfNode):
     def _publish_sample(self, k: int, stamp_ns: int, applied: float = 0.0) -> None:
         theta, omega = float(self.plant.theta), float(self.plant.omega)
         angle = float(self.encoder.measure(theta + self.grid_offset)) - self.grid_offset
+        if self._last_angle is not None:
+            self.measured_velocity = (angle - self._last_angle) / self.dt
+        self._last_angle = angle
         if self.clock_pub is not None and k % self.clock_decimation == 0:
             self.clock_pub.publish(encode_clock(stamp_ns))
             self.counters.published[topics.CLOCK] += 1
@@ -348,9 +359,12 @@ class MotorSimNode(RukfNode):
                 self.late_commands += 1
             disturbance = (float(self.rng.normal(0.0, self.params['disturbance_std']))
                            if self.params['disturbance_std'] > 0 else 0.0)
-            # The newest command, or zero torque once it has timed out (max_command_age); the encoder's
+            # The newest command, or the brake once it has timed out (max_command_age); the encoder's
             # effort reports what was applied.
-            applied, _ = self.hold.apply(stamp_ns)
+            applied, timed_out = self.hold.apply(stamp_ns, self.measured_velocity)
+            if timed_out:
+                limit = self.params['max_torque']
+                applied = min(max(applied, -limit), limit)
             self.plant.advance(applied + disturbance, self.dt)
             k += 1
             self._publish_sample(k, start_ns + k * self.period_ns, applied)
@@ -384,7 +398,8 @@ class MotorSimNode(RukfNode):
         if self.wall_started is None:
             level, message = diagnostics.WARN, 'waiting for the graph'
         elif self.hold.timed_out:
-            level, message = diagnostics.WARN, 'torque commands timed out (max_command_age): zero torque'
+            reaction = 'braking' if self.params['timeout_brake_damping'] else 'zero torque'
+            level, message = diagnostics.WARN, f'torque commands timed out (max_command_age): {reaction}'
         elif self.late_commands:
             level, message = diagnostics.WARN, f'{self.late_commands} late torque commands'
         since = (time.monotonic() - self.wall_last_sample) if self.wall_last_sample else math.inf
