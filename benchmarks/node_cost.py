@@ -31,7 +31,8 @@ Variants: ``before`` (the per-message path as it was: the estimator subscribes t
 (``torque_source auto``), /clock with every sample) and ``after`` (the runner's defaults now), each recorded
 (the main job), plus unrecorded lock-step (``after``: /clock every 10th sample, which a recorder would not
 allow; ``after, clock/10``: recorded all the same, what coarse receive times would save). The composed
-container (``--compose``: estimator + controller in one process, one executor) is profiled as one thread.
+containers (``--compose``: estimator + controller in one process, one executor; ``--compose all``, "whole loop":
+motor_sim with them) are profiled as one thread each.
 
     python -m benchmarks.run node_cost [--quick]
 """
@@ -57,6 +58,7 @@ VARIANTS: Tuple[Tuple[str, List[str], Dict[str, str]], ...] = (
     ('before, no rec', ['--no-record', *BEFORE], BEFORE_ENV),
     ('after, no rec', ['--no-record'], {}),
     ('after, compose', ['--compose'], {}),
+    ('after, whole loop', ['--compose', 'all'], {}),
     ('after, clock/10', ['--set', 'motor_sim.clock_decimation=10'], {}),
 )
 CATEGORIES = ('take + dispatch', '/clock', 'maths', 'messages', 'node logic', 'publish', 'diagnostics',
