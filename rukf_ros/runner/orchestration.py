@@ -175,6 +175,11 @@ def run(args) -> dict:
     if args.clock == 'wall' and args.real_time_factor != 1.0:
         raise SystemExit('rukf-closed-loop: --clock wall needs --real-time-factor 1.0 (stamps must '
                          'keep pace with the wall clock)')
+    compose = getattr(args, 'compose', None) or None
+    if compose is True:         # a caller of run() from before --compose took a value
+        compose = 'estimation'
+    if compose not in (None,) + COMPOSE_CHOICES:
+        raise SystemExit(f'rukf-closed-loop: --compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
     settings = parse_settings(args.set)
     prefixes = parse_prefixes(getattr(args, 'prefix', []))
     output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
@@ -213,11 +218,6 @@ def run(args) -> dict:
     interrupted = threading.Event()
     previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
                                                                            signal.SIGTERM)}
-    compose = getattr(args, 'compose', None) or None
-    if compose is True:
-        compose = 'estimation'
-    if compose not in (None,) + COMPOSE_CHOICES:
-        raise SystemExit(f'rukf-closed-loop: --compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
     expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
     try:
         recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
