@@ -247,10 +247,11 @@ class Watchdog:
 class EstimateAge:
     """The stamp-age rule of the module docstring: ``stale(stamp_ns, now_ns)`` is True when the estimate
     was stamped more than ``max_age_s`` before ``now_ns`` (both on the receiving clock); ``max_age_s = 0``
-    disables it. A stamp ahead of ``now_ns`` (clocks a little apart) is never stale."""
+    disables it. A stamp ahead of ``now_ns`` (clocks a little apart) is never stale. ``name``: the parameter
+    that sets it, for the error on a bad value."""
 
-    def __init__(self, max_age_s: float):
-        self.max_age_s = _positive('max_estimate_age', max_age_s, allow_zero=True)
+    def __init__(self, max_age_s: float, name: str = 'max_estimate_age'):
+        self.max_age_s = _positive(name, max_age_s, allow_zero=True)
         self.max_age_ns = int(round(self.max_age_s * _NS))
 
     def age(self, stamp_ns: int, now_ns: int) -> float:

@@ -15,12 +15,13 @@ sample of the current timeline has been seen within ``max_age_s`` of the node cl
 (``on_clock``), and :meth:`PublishGate.reset` (a filter reset: time jumped) disengages it until the stamps
 show that again. ``max_age_s = 0`` disables it. Times are integer nanoseconds.
 """
-import math
+from rukf_ros.control.supervisor import EstimateAge
 
 
 class PublishGate:
     """``publish(stamp_ns, now_ns)``: whether the estimate of the sample stamped ``stamp_ns`` goes out at
-    ``now_ns`` (node clock); counts ``skipped`` (module docstring)."""
+    ``now_ns`` (node clock); counts ``skipped`` (module docstring). The age rule is the controller's
+    (:class:`rukf_ros.control.supervisor.EstimateAge`), with ``max_publish_age``."""
 
     def __init__(self, max_age_s: float):
         self.on_clock = False
@@ -28,23 +29,17 @@ class PublishGate:
         self.configure(max_age_s)
 
     def configure(self, max_age_s: float) -> None:
-        max_age_s = float(max_age_s)
-        if not math.isfinite(max_age_s) or max_age_s < 0:
-            raise ValueError(f'max_publish_age must be finite and >= 0, got {max_age_s!r}')
-        self.max_age_ns = int(round(max_age_s * 1e9))
+        self.rule = EstimateAge(max_age_s, name='max_publish_age')
 
     def reset(self) -> None:
         """A new timeline (filter reset): its stamps must show again that they are on the node clock."""
         self.on_clock = False
 
     def publish(self, stamp_ns: int, now_ns: int) -> bool:
-        if self.max_age_ns <= 0:
-            return True
-        age = now_ns - stamp_ns
-        if abs(age) <= self.max_age_ns:
+        if self.rule.on_clock(stamp_ns, now_ns):
             self.on_clock = True
             return True
-        if self.on_clock and age > self.max_age_ns:
+        if self.on_clock and self.rule.stale(stamp_ns, now_ns):
             self.skipped += 1
             return False
         return True
