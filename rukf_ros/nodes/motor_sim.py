@@ -81,10 +81,11 @@ PARAMETERS = (
                   'of a sample before holding the last one', positive=True, maximum=3600.0,
                   runtime=True),
     ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (s of its own time, the sample '
-                  'stamps): when the newest torque command answers a sample older than this, zero torque is '
-                  'applied until a recent one arrives; commands older than the newest, or stamped this far '
-                  'after the newest sample, are ignored; keep it plus one sample below the controller\'s delay '
-                  'margin (6.1 ms for the default gains), or late commands make the loop oscillate; '
+                  'stamps): when the newest torque command answers a sample older than this, the drive brakes '
+                  '(timeout_brake_damping) until a recent one arrives; commands older than the newest, or stamped '
+                  'this far after the newest sample, are ignored; keep it plus one sample below the '
+                  'controller\'s delay margin (6.1 ms for the default gains), or late commands make the loop '
+                  'oscillate; '
                   '0 = apply the command received last whatever its stamp',
                   minimum=0.0, maximum=3600.0, runtime=True),
     ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
@@ -192,7 +193,7 @@ class MotorSimNode(RukfNode):
 
         self.torque = 0.0               # newest command by stamp, held between samples
         self.torque_stamp_ns = None     # its stamp
-        # The drive's command rules: stale commands ignored, zero torque once the newest is too old.
+        # The drive's command rules: stale commands ignored, the brake once the newest is too old.
         self.hold = CommandHold(self._max_age_ns(), self.start_ns, brake_damping=p['timeout_brake_damping'])
         self.measured_velocity = 0.0    # rad/s from the encoder's last two samples: what the brake acts on
         self._last_angle = None
