@@ -118,6 +118,11 @@ class Probe:
         self.node.destroy_node()
 
 
+def declared_default(specs, name: str):
+    """The default a node declares for its parameter ``name`` (``specs``: the node module's PARAMETERS)."""
+    return next(spec.default for spec in specs if spec.name == name)
+
+
 def stamp_of(seconds: float) -> int:
     """Stamp in integer nanoseconds for ``seconds``."""
     return int(round(seconds * 1e9))

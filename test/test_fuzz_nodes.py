@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from node_driver import (Published, Warnings, command_bytes, estimate_bytes, friction_bytes,
                          joint_state_bytes, set_clock)
-from ros_helpers import overrides
+from ros_helpers import declared_default, overrides
 from test_node_controller import J, KD, KP, LIMIT, WS, reference
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.controller import PARAMETERS, ControllerNode
@@ -41,9 +41,9 @@ S = 1000 * MS
 SEC_MAX = 2**31 - 1                       # the last second a ROS stamp can hold: 2038-01-19
 STALE, ZERO = 0.05, 0.2                   # the controller's default timeouts (s)
 # The controller's default max_estimate_age.
-MAX_ESTIMATE_AGE_NS = round(next(p.default for p in PARAMETERS if p.name == 'max_estimate_age') * 1e9)
+MAX_ESTIMATE_AGE_NS = round(declared_default(PARAMETERS, 'max_estimate_age') * 1e9)
 # motor_sim's default max_command_age.
-MAX_COMMAND_AGE_NS = round(next(p.default for p in SIM_PARAMETERS if p.name == 'max_command_age') * 1e9)
+MAX_COMMAND_AGE_NS = round(declared_default(SIM_PARAMETERS, 'max_command_age') * 1e9)
 
 
 

@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from ros_helpers import declared_default
 from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.drive import CommandHold
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.nodes import controller, motor_sim
 
 GAINS = ControllerGains()
 J = 0.01
@@ -87,23 +89,16 @@ def _late_loop(delay_samples, max_age_s, seconds=4.0, outage=None, brake_damping
     return worst
 
 
-def _default(module, name):
-    pytest.importorskip('rclpy')
-    specs = {spec.name: spec.default for spec in module.PARAMETERS}
-    return specs[name]
-
-
 def test_default_age_limits_stay_inside_the_delay_margin():
-    from rukf_ros.nodes import controller, motor_sim
     margin = delay_margin(GAINS.kp, GAINS.kd, J)
-    for age in (_default(motor_sim, 'max_command_age'), _default(controller, 'max_estimate_age')):
+    for age in (declared_default(motor_sim.PARAMETERS, 'max_command_age'),
+                declared_default(controller.PARAMETERS, 'max_estimate_age')):
         # The command of sample k is applied from sample k + 1 on at the earliest: one sample of delay always.
         assert 0 < age + SAMPLE < margin
 
 
 def test_late_commands_beyond_the_margin_oscillate_unless_the_drive_refuses_them():
-    from rukf_ros.nodes import motor_sim
-    default_age = _default(motor_sim, 'max_command_age')
+    default_age = declared_default(motor_sim.PARAMETERS, 'max_command_age')
     assert _late_loop(0, default_age) < 0.01
     # Commands late by less than the limit are used, and the loop tracks about as well as on time.
     assert _late_loop(2, default_age) < 0.01
@@ -121,8 +116,8 @@ def _outages(k):
 
 
 def test_a_drive_that_brakes_on_timeout_stops_the_motor_instead_of_letting_it_coast():
-    from rukf_ros.nodes import motor_sim
-    age, damping = _default(motor_sim, 'max_command_age'), _default(motor_sim, 'timeout_brake_damping')
+    age = declared_default(motor_sim.PARAMETERS, 'max_command_age')
+    damping = declared_default(motor_sim.PARAMETERS, 'timeout_brake_damping')
     seconds = 12.0
     reference_size = float(np.max(np.abs(PaperReference().evaluate(np.arange(0.0, seconds, SAMPLE))[0])))
     # Zero torque on timeout: each short stretch of control saturates towards the reference, then the motor
