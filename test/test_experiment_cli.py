@@ -91,3 +91,17 @@ def test_paper_grid_is_seed_major_with_sensitivity_runs_of_their_own_labels():
     assert 'irukf_h4_M3_ws2.4_qa10_seed1' in labels and 'ukf_ws0.01_qa0.1_seed0' in labels
     scaled = [c for c in configs if run_label(c) == 'ukf_ws2.4_qa10_seed0'][0]
     assert scaled.estimator.alpha_noise_density == pytest.approx((1e-3, 1e-3, 1e-5))
+
+
+@pytest.mark.parametrize('command', [['omega-s', '--report-only'], ['report']])
+def test_an_unreadable_notes_file_is_one_line_and_status_2(tmp_path, capsys, command):
+    missing = tmp_path / 'no_such_notes.md'
+    runs = tmp_path / 'runs'
+    runs.mkdir()
+    if command[0] == 'report':
+        # report reads the notes after finding runs: give it one (a saved summary of a short run)
+        assert main(['run', '--duration', '0.05', '--output', str(runs), '--no-progress']) == 0
+    code = main([*command, '--output', str(runs), '--report-dir', str(tmp_path), '--notes', str(missing)])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2
+    assert err[-1].startswith('rukf-experiment: error: --notes: ') and 'no_such_notes.md' in err[-1]

@@ -340,30 +340,26 @@ def _cmd_report(args) -> int:
               file=sys.stderr)
         return 2
     records = [_resummarize(r) for r in records]
-    try:
-        notes = _read_notes(args.notes)
-    except OSError as exc:
-        print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
-        return 2
+    notes = _read_notes(args.notes)
     path = write_report(records, args.report_dir, elapsed=elapsed, jobs=jobs, notes=notes)
     print(f'report: {path}')
     return 0
 
 
 def _read_notes(path):
-    """The text of ``--notes`` (None without it); OSError names the file."""
-    return None if path is None else path.read_text()
+    """The text of ``--notes`` (None without it); a file that cannot be read is a ValueError naming it (main
+    prints it as the one-line error, exit status 2)."""
+    try:
+        return None if path is None else path.read_text()
+    except OSError as exc:
+        raise ValueError(f'--notes: {exc}') from None
 
 
 def _cmd_omega_s(args) -> int:
     from rukf_ros.experiment.closed_loop import run_label
     from rukf_ros.experiment.omega_s_report import write_omega_s_report
     from rukf_ros.experiment.omega_s_study import study_configs
-    try:
-        notes = _read_notes(args.notes)
-    except OSError as exc:
-        print(f'rukf-experiment: error: --notes: {exc}', file=sys.stderr)
-        return 2
+    notes = _read_notes(args.notes)
     configs = study_configs(args.seeds, args.duration, args.estimators, args.constrained)
     saved = {r['label']: r for r in _collect_records(args.output)[0]}
     wanted = [run_label(c) for c in configs]
@@ -395,7 +391,7 @@ def main(argv=None) -> int:
     try:
         return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report,
                 'omega-s': _cmd_omega_s}[args.command](args)
-    except ValueError as exc:   # a configuration the dataclasses rejected
+    except ValueError as exc:   # a configuration the dataclasses rejected, an unreadable --notes
         print(f'rukf-experiment: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
