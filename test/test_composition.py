@@ -6,6 +6,7 @@ started by ``rukf-closed-loop --compose all``.
 Lock-step is deterministic, so the composed graph must give the same estimates and commands, byte for byte,
 as the graph of separate processes; nothing may be lost, and every node still reports its statistics."""
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -73,3 +74,24 @@ def test_prefix_names_the_containers_too(item):
     assert parse_prefixes(['closed_loop_container=taskset -c 1']) == {'closed_loop_container': ['taskset', '-c', '1']}
     with pytest.raises(SystemExit):
         parse_prefixes([item])
+
+
+def test_interrupting_the_whole_loop_loses_no_message_between_its_nodes(tmp_path):
+    # Ctrl-C while the loop runs: an estimate published inside the container, but not yet taken by the
+    # controller when the signal came, must still be delivered before the process exits.
+    output = tmp_path / 'interrupted'
+    process = subprocess.Popen([sys.executable, '-c', RUNNER, '--output', str(output), '--duration', '600',
+                                '--no-record', '--compose', 'all'],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in process.stdout:       # the progress line after 10 wall s: the loop is running
+            if 'simulated' in line and ' of 600 s' in line:
+                break
+        process.send_signal(signal.SIGINT)
+        process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    summary = json.loads((output / 'summary.json').read_text())
+    assert summary['interrupted'] and summary['duration_sim'] > 0
+    assert summary['lost_total'] == 0, [m for m in summary['messages'] if m['lost']]

@@ -14,6 +14,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from typing import Callable, List, Optional, Sequence
 
 import rclpy
@@ -35,6 +36,10 @@ FLUSH_TIMEOUT = 2.0
 
 #: Longest a spin waits before looking at the stop flag again (s): bounds the reaction to a signal.
 SPIN_PERIOD = 0.05
+
+#: How long composed nodes keep spinning once their loop has ended (s): what one of them published to
+#: another just before (a signal between an estimate and the controller taking it) is still delivered.
+DELIVERY_TIME = 0.1
 
 
 class GraphNode(Node):
@@ -185,6 +190,8 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
             threads.append(threading.Thread(target=node.run, args=(own, stop), name=node.get_name(), daemon=True))
             threads[-1].start()
         _spin(shared, executor, stop)
+        if len(shared) > 1:
+            _deliver_pending(executor)
         stop.set()
         for thread in threads:
             thread.join(timeout=10.0)
@@ -203,6 +210,14 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
             signal.signal(sig, handler)
 
 
+def _deliver_pending(executor: Executor) -> None:
+    """Spin ``executor`` for DELIVERY_TIME: messages already inside the process reach their callbacks (the
+    executor cannot say when its queue is empty, so the time is bounded instead)."""
+    end = time.monotonic() + DELIVERY_TIME
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=max(0.0, end - time.monotonic()))
+
+
 def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event) -> None:
     """One node, or a group with a node that drives the loop (``DRIVES_LOOP``, motor_sim): that node's ``run``
     (motor_sim's sample loop spins the shared executor); else spin them together until a signal, or until
@@ -216,7 +231,6 @@ def _spin(nodes: Sequence[GraphNode], executor: Executor, stop: threading.Event)
         _spin_nodes(nodes, executor, stop)
         return
     import cProfile
-    import time
     timer = time.thread_time if os.environ.get('RUKF_PROFILE_TIMER') == 'cpu' else None
     with (cProfile.Profile(timer) if timer else cProfile.Profile()) as profile:
         _spin_nodes(nodes, executor, stop)
