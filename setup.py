@@ -20,7 +20,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
-    install_requires=['setuptools'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'numba'],
     zip_safe=True,
     maintainer='rukf_ros maintainers',
     maintainer_email='maintainers@rukf-ros.dev',
