@@ -20,8 +20,8 @@ import numpy as np
 
 from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
-from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.constraints import Bounds
+from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
 from rukf_ros.motor_estimator.settings import setting
 
 #: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
@@ -60,6 +60,9 @@ class FrictionEstimatorConfig:
     estimator: str = setting('irukf', 'filter: irukf (single-chain iterated window UKF over the last horizon '
                              'samples, the best tracking in the report), rukf (the paper\'s receding-horizon UKF: '
                              'horizon interleaved recursions) or ukf', choices=ESTIMATORS)
+    backend: str = setting('compiled', 'how the filter runs: compiled (numba kernels of the motor model; the numpy '
+                           'path where numba is missing) or reference (the numpy code the compiled path is tested '
+                           'against, to 1e-10)', choices=BACKENDS)
     horizon: int = setting(4, 'window length h in samples (rukf, irukf)', minimum=1, maximum=200)
     iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=20)
     constrain_alpha: bool = setting(False, 'keep the friction estimates alpha0, alpha1, alpha2 >= 0: the published '
@@ -113,6 +116,8 @@ class FrictionEstimatorConfig:
     def __post_init__(self):
         if self.estimator not in ESTIMATORS:
             raise ValueError(f'estimator must be one of {ESTIMATORS}, got {self.estimator!r}')
+        if self.backend not in BACKENDS:
+            raise ValueError(f'backend must be one of {BACKENDS}, got {self.backend!r}')
         if not isinstance(self.horizon, (int, np.integer)) or isinstance(self.horizon, bool) or self.horizon < 1:
             raise ValueError(f'horizon must be an integer >= 1, got {self.horizon!r}')
         if (not isinstance(self.iterations, (int, np.integer)) or isinstance(self.iterations, bool)
@@ -262,13 +267,14 @@ class FrictionEstimator:
                       Q=self._Q_nominal, R=self._R, x0=self._x0, P0=self._P0,
                       alpha=c.sigma_alpha, beta=c.sigma_beta, kappa=c.sigma_kappa,
                       bounds=state_bounds(c))
+        filters = filter_classes(c.backend)
         if c.estimator == 'rukf':
-            self.filter = RecedingHorizonUKF(horizon=c.horizon, **common)
+            self.filter = filters['rukf'](horizon=c.horizon, **common)
         elif c.estimator == 'irukf':
-            self.filter = IteratedWindowUKF(horizon=c.horizon, iterations=c.iterations,
-                                            input_batch=batch_motor_inputs, **common)
+            self.filter = filters['irukf'](horizon=c.horizon, iterations=c.iterations,
+                                           input_batch=batch_motor_inputs, **common)
         else:
-            self.filter = UnscentedKalmanFilter(**common)
+            self.filter = filters['ukf'](**common)
         self._last_stamp = None
         self._last_dt = None
         self._last_Q = None

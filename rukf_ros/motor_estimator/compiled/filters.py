@@ -1,0 +1,229 @@
+"""The three filters with their motor-model step compiled: drop-in subclasses of the numpy reference classes.
+
+``CompiledUKF``, ``CompiledRUKF`` and ``CompiledIteratedUKF`` keep everything of ``UnscentedKalmanFilter``,
+``RecedingHorizonUKF`` and ``IteratedWindowUKF`` -- the constructor's checks, the state and its representation,
+``reset``, ``set_noise``, ``window()``, the bound projection -- and replace only the arithmetic of ``step()`` by
+one call of a compiled kernel (``kernels.py``) when the step is one the kernels cover:
+
+- ``fx`` is a ``MotorProcessModel`` and the measurement is ``measurement_matrix`` = its first state (p = 1);
+- ``u`` is a torque (a real number) or ``(torque, dt)`` with a finite ``dt >= 0``;
+- for the iterated filter, ``input_batch`` is None or ``batch_motor_inputs``.
+
+Anything else (a user's own ``fx``/``hx``, another input) runs the reference step, on the same state: the two
+paths can alternate from step to step. The tests hold both to 1e-10 on every output (means, covariances,
+windows, NIS, innovations, repairs, gate decisions). The bound projection itself stays the reference's
+``project_mean`` (it runs only while a bound is active).
+"""
+import math
+
+import numpy as np
+
+from rukf_ros.dynamics.process_model import MotorProcessModel
+from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation.filter_base import OutlierRejected, feasible
+from rukf_ros.estimation.gaussian import GaussianEstimate, WindowEstimate
+from rukf_ros.estimation.linalg import solve_lower
+
+from . import kernels
+from .algebra import COVARIANCE_NOT_FINITE, GATED, IMAGE_NOT_FINITE, OK, STATE_NOT_FINITE
+from .motor_field import model_constants
+
+__all__ = ['CompiledIteratedUKF', 'CompiledRUKF', 'CompiledUKF']
+
+_INF = math.inf
+
+
+def _motor_input(u, nominal_dt):
+    """``(torque, dt)`` of a motor input the kernels take, or None (the reference step then runs)."""
+    if type(u) is tuple:
+        if len(u) != 2:
+            return None
+        torque, dt = u
+    else:
+        torque, dt = u, nominal_dt
+    if isinstance(torque, bool) or not isinstance(torque, (float, int)) or not isinstance(dt, (float, int)):
+        return None
+    torque, dt = float(torque), float(dt)
+    if not (math.isfinite(torque) and math.isfinite(dt) and dt >= 0.0):
+        return None
+    return torque, dt
+
+
+class _CompiledStep:
+    """What the three compiled filters share: whether the kernels cover this filter, and the status -> exception
+    map. Mixed in before the reference class."""
+
+    def _init_compiled(self) -> None:
+        fx = self._fx
+        covered = (isinstance(fx, MotorProcessModel) and self.p == 1 and self._picked_states is not None
+                   and int(self._picked_states[0]) == 0)
+        self._model = model_constants(fx) if covered else None
+        points = self._points
+        self._weights = (np.array(points.wm), np.array(points.wc), float(points.scale))
+        if self.bounds is not None:
+            self._lower = np.array(self.bounds.lower)
+            self._upper = np.array(self.bounds.upper)
+        else:
+            self._lower = self._upper = np.zeros(self.n)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether this filter's model and measurement are the ones the compiled kernels cover."""
+        return self._model is not None
+
+    def _compiled_input(self, y, u):
+        """``(y as a float, torque, dt)`` when the kernels take this step, else None."""
+        if self._model is None:
+            return None
+        motor = _motor_input(u, self._fx.dt)
+        if motor is None:
+            return None
+        return (float(self._measurement(y)[0]),) + motor
+
+    def _raise_for(self, status, nis) -> None:
+        if status == STATE_NOT_FINITE:
+            raise ValueError('X contains NaN/Inf')
+        if status == IMAGE_NOT_FINITE:
+            raise ValueError('fx returned NaN or Inf')
+        if status == COVARIANCE_NOT_FINITE:
+            raise FloatingPointError('covariance is not finite; it cannot be repaired')
+        if status == GATED:
+            raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
+
+    def _gate_value(self) -> float:
+        return _INF if self.nis_gate is None else self.nis_gate
+
+
+class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):
+    """``UnscentedKalmanFilter`` whose motor-model steps run compiled (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._init_compiled()
+
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        taken = self._compiled_input(y, u)
+        if taken is None:
+            return super().step(y, u, Q)
+        y_value, torque, dt = taken
+        process_cov = self._process_cov(Q)
+        wm, wc, scale = self._weights
+        mean, cov, nis, innovation, status, repairs = kernels.ukf_step(
+            self._mean, self._cov, process_cov, torque, dt, y_value, float(self._R[0, 0]), self._model, wm, wc,
+            scale, self._reference_variance, self._gate_value(), self.bounds is not None, self._lower, self._upper)
+        self.repair_count += int(repairs)
+        if status != OK:
+            self._raise_for(status, nis)
+        bounds = self.bounds
+        if bounds is not None and not feasible(mean, bounds):
+            mean = self._project(mean, cov, bounds)
+        self._commit(mean, cov, nis, np.array([innovation]))
+        return GaussianEstimate(self._mean, self._cov)
+
+
+class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
+    """``RecedingHorizonUKF`` (the paper's RUKF) whose motor-model steps run compiled."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._init_compiled()
+
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        taken = self._compiled_input(y, u)
+        if taken is None:
+            return super().step(y, u, Q)
+        y_value, torque, dt = taken
+        process_cov = self._process_cov(Q)
+        wm, wc, scale = self._weights
+        bounds = self.bounds
+        (mean, cov, nis, innovation, chain_means, chain_covs, length, measurements, M, S, cov_yx, factor_yy, white,
+         window_mean, status, repairs) = kernels.rukf_step(
+            self._mean, self._cov, self._chain_means, self._chain_covs, self._length, self._measurements,
+            process_cov, torque, dt, y_value, float(self._R[0, 0]), self._model, wm, wc, scale,
+            self._reference_variance, self._gate_value(), bounds is not None)
+        self.repair_count += int(repairs)
+        if status != OK:
+            self._raise_for(status, nis)
+        window = None
+        if bounds is not None:
+            window_bounds = self._window_bounds(length)
+            if not feasible(window_mean, window_bounds):
+                gain_root = solve_lower(factor_yy, cov_yx)
+                window_cov = S - gain_root.T @ gain_root
+                window_cov = 0.5 * (window_cov + window_cov.T)
+                window_means = self._project(window_mean, window_cov, window_bounds).reshape(length, self.n)
+                window_means.flags.writeable = False
+                window_cov.flags.writeable = False
+                window = WindowEstimate(window_means, window_cov)
+                mean = window_means[-1].copy()
+        self._commit(mean, cov, nis, np.array([innovation]))
+        self._chain_means, self._chain_covs = chain_means, chain_covs
+        self._measurements = measurements
+        self._length = int(length)
+        self._window = window
+        self._window_update = (M, S, cov_yx, factor_yy, white)
+        return GaussianEstimate(self._mean, self._cov)
+
+
+class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
+    """``IteratedWindowUKF`` (the single-chain iterated window UKF) whose motor-model steps run compiled."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._init_compiled()
+        from rukf_ros.motor_estimator.friction_estimator import batch_motor_inputs
+        if self._input_batch not in (None, batch_motor_inputs):
+            self._model = None                   # someone else's batching rule: the reference step applies it
+        self._batch_dt = self._input_batch is not None
+        self._input_arrays = (None, None, None)  # (the inputs list they were read from, torques (L,), dts (L,))
+
+    def _window_inputs(self):
+        """Torques and intervals (L,) of the window's inputs, read from ``self._inputs`` once per list."""
+        source, torques, dts = self._input_arrays
+        if source is not self._inputs:
+            pairs = [_motor_input(u, self._fx.dt) for u in self._inputs]
+            if any(pair is None for pair in pairs):
+                return None
+            values = np.array(pairs, dtype=float).reshape(-1, 2)
+            torques, dts = values[:, 0].copy(), values[:, 1].copy()
+        return torques, dts
+
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        taken = self._compiled_input(y, u)
+        window_inputs = None if taken is None else self._window_inputs()
+        if window_inputs is None:
+            return super().step(y, u, Q)
+        y_value, torque, dt = taken
+        torques, dts = window_inputs
+        process_cov = self._process_cov(Q)
+        wm, wc, scale = self._weights
+        prior_mean, prior_cov = self._prior
+        slopes, image_means, points, noises, step_covs = self._transitions
+        bounds = self.bounds
+        (mean, cov, nis, innovation, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques,
+         dts, measurements, needs_projection, window_means, window_cov, status, repairs) = kernels.irukf_step(
+            self._mean, self._cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques,
+            dts, self._measurements, self.horizon, self.iterations, process_cov, torque, dt, y_value,
+            float(self._R[0, 0]), self._model, wm, wc, scale, self._reference_variance, self._gate_value(),
+            self._batch_dt, bounds is not None, self._lower, self._upper)
+        self.repair_count += int(repairs)
+        if status != OK:
+            self._raise_for(status, nis)
+        window = None
+        length = measurements.shape[0]
+        if needs_projection:
+            projected = self._project(window_means, window_cov, self._window_bounds(length)).reshape(length, self.n)
+            projected.flags.writeable = False
+            window_cov.flags.writeable = False
+            window = WindowEstimate(projected, window_cov)
+            mean = projected[-1].copy()
+        inputs = self._inputs[1:] if len(self._inputs) == self.horizon else self._inputs
+        inputs = inputs + [u]
+        self._commit(mean, cov, nis, np.array([innovation]))
+        self._prior = (prior_mean, prior_cov)
+        self._transitions = (slopes, image_means, points, noises, step_covs)
+        self._inputs, self._measurements = inputs, measurements
+        self._input_arrays = (inputs, torques, dts)
+        self._length = length
+        self._window = window
+        return GaussianEstimate(self._mean, self._cov)

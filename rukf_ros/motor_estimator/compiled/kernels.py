@@ -1,0 +1,415 @@
+"""Compiled steps of the three filters on the motor model, measured by its first state (the encoder angle).
+
+Each kernel is one ``step()`` of its reference class (``rukf_ros.estimation``: ``ukf.py``, ``rukf.py``,
+``iterated_rukf.py``) with ``fx`` the motor process model and ``measurement_matrix`` the first row of the
+identity (p = 1), written as loops: it takes the filter's state arrays and returns the new ones plus a status,
+and never changes its inputs, so a failed step (a status other than ``OK``) leaves the filter as it was. What
+stays in Python (``filters.py``): input checks, the bound projection when a bound is active, commit.
+
+Shapes: n states, h horizon, L = window length; ``model`` from ``motor_field.model_constants``.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .algebra import (GATED, OK, factor_or_repair, matmul, matmul_transposed, matvec, minus_gram, regression,
+                      sigma_points, solve_lower_into, weighted_moments)
+from .motor_field import propagate, propagate_into
+
+
+@njit(cache=True)
+def scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter):
+    """Kalman update of N(mean_pred, cov_pred) by y = x[0] + w, w ~ N(0, R): (mean, cov, nis, innovation,
+    status); the covariance is not symmetrised (the callers do, as the reference)."""
+    n = mean_pred.shape[0]
+    cov_yy = np.empty((1, 1))
+    cov_yy[0, 0] = cov_pred[0, 0] + R
+    factor = np.empty((1, 1))
+    status = factor_or_repair(cov_yy, reference_variance, factor, counter)
+    innovation = y - mean_pred[0]
+    root = factor[0, 0]
+    white = innovation / root
+    gain_root = np.empty(n)
+    for i in range(n):
+        gain_root[i] = cov_pred[0, i] / root
+    mean = np.empty(n)
+    cov = np.empty((n, n))
+    for i in range(n):
+        mean[i] = mean_pred[i] + gain_root[i] * white
+        for j in range(n):
+            cov[i, j] = cov_pred[i, j] - gain_root[i] * gain_root[j]
+    return mean, cov, white * white, innovation, status
+
+
+@njit(cache=True)
+def symmetrised(cov):
+    return 0.5 * (cov + cov.T)
+
+
+@njit(cache=True)
+def ukf_step(mean, cov, process_cov, torque, dt, y, R, model, wm, wc, scale, reference_variance, nis_gate,
+             clip, lower, upper):
+    """One UKF step: (mean (n,), cov (n, n), nis, innovation, status, repairs). ``clip``: sigma points are clipped
+    onto [lower, upper] before F (the UKF's bounds)."""
+    n = mean.shape[0]
+    counter = np.zeros(1, dtype=np.int64)
+    work = cov.copy()
+    factor = np.empty((n, n))
+    status = factor_or_repair(work, reference_variance, factor, counter)
+    if status != OK:
+        return mean.copy(), cov.copy(), math.nan, math.nan, status, counter[0]
+    sigma = sigma_points(mean, factor, scale)
+    if clip:
+        for r in range(n):
+            for c in range(sigma.shape[1]):
+                sigma[r, c] = min(max(sigma[r, c], lower[r]), upper[r])
+    images, status = propagate(sigma, torque, dt, model)
+    if status != OK:
+        return mean.copy(), cov.copy(), math.nan, math.nan, status, counter[0]
+    mean_pred, cov_pred = weighted_moments(images, wm, wc, process_cov)
+    new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
+    if status == OK and not nis <= nis_gate:
+        status = GATED
+    return new_mean, symmetrised(new_cov), nis, innovation, status, counter[0]
+
+
+@njit(cache=True)
+def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_cov, torque, dt, y, R, model, wm,
+              wc, scale, reference_variance, nis_gate, whole_window):
+    """One step of the paper's RUKF (``RecedingHorizonUKF.step``, pipelined chains) with a linear measurement of
+    the first state. ``chain_means`` (C-1, nh), ``chain_covs`` (C-1, nh, nh) the open chains, right-aligned;
+    ``measurements`` (h, 1); ``length`` the previous window length.
+
+    Returns (filtered mean (n,), filtered cov (n, n), nis, innovation (scaled back, the reference's
+    last_innovation), new chain means (C, nh), new chain covs (C, nh, nh), window length L, measurements (h, 1),
+    window prior mean M (nL,), its covariance S (nL, nL), P_yx (L, nL), factor of P_yy (L, L), whitened window
+    innovation (L,), window mean (nL,) when ``whole_window`` (else zeros), status, repairs).
+    """
+    n = mean.shape[0]
+    nh = chain_means.shape[1]
+    h = nh // n
+    chains = chain_means.shape[0] + 1
+    m = 2 * n + 1
+    counter = np.zeros(1, dtype=np.int64)
+    # Factor the chains' newest blocks (the open chains' heads and the current estimate for the new chain).
+    heads = np.empty((chains, n, n))
+    heads_mean = np.empty((chains, n))
+    for c in range(chains - 1):
+        heads[c] = chain_covs[c, nh - n:, nh - n:]
+        heads_mean[c] = chain_means[c, nh - n:]
+    heads[chains - 1] = cov
+    heads_mean[chains - 1] = mean
+    factors = np.empty((chains, n, n))
+    status = OK
+    for c in range(chains):
+        block = heads[c].copy()
+        status = factor_or_repair(block, reference_variance, factors[c], counter)
+        heads[c] = block
+        if status != OK:
+            break
+    dummy = np.zeros(0)
+    if status != OK:
+        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
+                measurements.copy(), dummy, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), dummy, dummy, status,
+                counter[0])
+    sigma = np.empty((n, chains * m))
+    for c in range(chains):
+        sigma[:, c * m:(c + 1) * m] = sigma_points(heads_mean[c], factors[c], scale)
+    images, status = propagate(sigma, torque, dt, model)
+    if status != OK:
+        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
+                measurements.copy(), dummy, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), dummy, dummy, status,
+                counter[0])
+    new_means = np.zeros((chains, nh))
+    new_covs = np.zeros((chains, nh, nh))
+    for c in range(chains):
+        block_images = images[:, c * m:(c + 1) * m].copy()
+        means_next, block_cov = weighted_moments(block_images, wm, wc, process_cov)
+        if c < chains - 1:
+            new_means[c, :nh - n] = chain_means[c, n:]
+            new_covs[c, :nh - n, :nh - n] = chain_covs[c, n:, n:]
+            new_covs[c, nh - 2 * n:nh - n, nh - 2 * n:nh - n] = heads[c]   # the block as used (maybe repaired)
+            # Regression on the previous block: A = D L^-1 / (2s); S[i, j] = A S[i-1, j] for all j < i.
+            slope, _, _ = regression(block_images, factors[c], scale, wm, 0.0)
+            previous_rows = new_covs[c, nh - 2 * n:nh - n, :nh - n].copy()
+            rows = matmul(slope, previous_rows)
+            new_covs[c, nh - n:, :nh - n] = rows
+            new_covs[c, :nh - n, nh - n:] = rows.T
+        new_covs[c, nh - n:, nh - n:] = block_cov
+        new_means[c, nh - n:] = means_next
+    window_length = min(length + 1, h)
+    d = n * window_length
+    M = new_means[0, nh - d:].copy()
+    S = new_covs[0, nh - d:, nh - d:].copy()
+    # Linear measurement of the first state of every block: rows 0, n, 2n, ... of the window.
+    cov_yx = np.empty((window_length, d))
+    for a in range(window_length):
+        cov_yx[a] = S[a * n]
+    cov_yy = np.empty((window_length, window_length))
+    for a in range(window_length):
+        for b in range(window_length):
+            cov_yy[a, b] = cov_yx[a, b * n] + (R if a == b else 0.0)
+    factor_yy = np.empty((window_length, window_length))
+    status = factor_or_repair(cov_yy, reference_variance, factor_yy, counter)
+    new_measurements = np.empty_like(measurements)
+    new_measurements[:h - 1] = measurements[1:]
+    new_measurements[h - 1, 0] = y
+    solved = np.empty((window_length, d + 1))
+    for a in range(window_length):
+        solved[a, :d] = cov_yx[a]
+        solved[a, d] = new_measurements[h - window_length + a, 0] - M[a * n]
+    solve_lower_into(factor_yy, solved)
+    white = solved[:, d].copy()
+    newest = white[window_length - 1]
+    nis = newest * newest
+    if status == OK and not nis <= nis_gate:
+        status = GATED
+    gain_newest = solved[:, d - n:d]
+    filtered_mean = M[d - n:].copy()
+    for i in range(n):
+        t = 0.0
+        for a in range(window_length):
+            t += white[a] * gain_newest[a, i]
+        filtered_mean[i] += t
+    filtered_cov = minus_gram(S[d - n:, d - n:], gain_newest)
+    window_mean = np.zeros(d)
+    if whole_window:
+        for j in range(d):
+            t = 0.0
+            for a in range(window_length):
+                t += white[a] * solved[a, j]
+            window_mean[j] = M[j] + t
+    innovation = factor_yy[window_length - 1, window_length - 1] * newest
+    first = 1 if window_length == h else 0
+    return (filtered_mean, symmetrised(filtered_cov), nis, innovation, new_means[first:].copy(),
+            new_covs[first:].copy(), window_length, new_measurements, M, S, cov_yx, factor_yy, white, window_mean,
+            status, counter[0])
+
+
+@njit(cache=True)
+def condition_window(prior_mean, prior_cov, slopes, image_means, points, noises, measurements, R,
+                     reference_variance, counter):
+    """The window x[s..k] (L + 1 blocks) under its linearised transitions, conditioned on its measurements of the
+    first state (``IteratedWindowUKF._condition`` in its batch form): joint prior mean (d,) and covariance (d, d),
+    d = n (L + 1), built block by block (S[i, j] = S[i, j-1] A_j^T, S[j, j] = A_j S[j-1, j] + N_j), and the
+    solved system ``L_yy^-1 [P_yx, e]`` (L, d + 1) with L_yy the factor of P_yy. Returns (prior mean, prior cov,
+    solved, status)."""
+    length, n, _ = slopes.shape
+    d = n * (length + 1)
+    mean = np.empty(d)
+    cov = np.zeros((d, d))
+    mean[:n] = prior_mean
+    cov[:n, :n] = prior_cov
+    for j in range(1, length + 1):
+        A = slopes[j - 1]
+        previous = mean[(j - 1) * n:j * n]
+        offset = image_means[j - 1] - matvec(A, points[j - 1])
+        mean[j * n:(j + 1) * n] = offset + matvec(A, previous)
+        # cov(x_i, x_j) = cov(x_i, x_{j-1}) A^T for every earlier block i, then var(x_j) = A cov(x_{j-1}, x_j) + N.
+        cross = matmul_transposed(cov[:j * n, (j - 1) * n:j * n], A)
+        cov[:j * n, j * n:(j + 1) * n] = cross
+        cov[j * n:(j + 1) * n, :j * n] = cross.T
+        cov[j * n:(j + 1) * n, j * n:(j + 1) * n] = matmul(A, cross[(j - 1) * n:j * n]) + noises[j - 1]
+    cov_yy = np.empty((length, length))
+    solved = np.empty((length, d + 1))
+    for a in range(length):
+        row = (a + 1) * n
+        solved[a, :d] = cov[row]
+        solved[a, d] = measurements[a, 0] - mean[row]
+        for b in range(length):
+            cov_yy[a, b] = cov[row, (b + 1) * n] + (R if a == b else 0.0)
+    factor_yy = np.empty((length, length))
+    status = factor_or_repair(cov_yy, reference_variance, factor_yy, counter)
+    solve_lower_into(factor_yy, solved)
+    return mean, cov, solved, status
+
+
+@njit(cache=True)
+def conditioned_blocks(mean, cov, solved, n):
+    """Smoothed marginals of every block: means (L + 1, n), covariances (L + 1, n, n) (not symmetrised)."""
+    length = solved.shape[0]
+    d = mean.shape[0]
+    blocks = d // n
+    white = solved[:, d]
+    means = np.empty((blocks, n))
+    covs = np.empty((blocks, n, n))
+    for j in range(blocks):
+        gain = solved[:, j * n:(j + 1) * n]
+        for i in range(n):
+            t = 0.0
+            for a in range(length):
+                t += white[a] * gain[a, i]
+            means[j, i] = mean[j * n + i] + t
+        covs[j] = minus_gram(cov[j * n:(j + 1) * n, j * n:(j + 1) * n], gain)
+    return means, covs
+
+
+@njit(cache=True)
+def relinearise(means, covs, step_covs, torques, dts, batch_dt, model, wm, wc0, scale, reference_variance,
+                counter):
+    """Every transition's SLR at the smoothed marginal of x[j-1] (``IteratedWindowUKF._relinearise``): slopes
+    (L, n, n), image means (L, n), noises Lambda + Q (L, n, n), status. Every block is factored (the newest too, as
+    the reference does, so repairs are counted alike); with ``batch_dt`` every transition uses the newest
+    interval when all agree to 1e-9 (``batch_motor_inputs``)."""
+    blocks, n = means.shape
+    length = blocks - 1
+    m = 2 * n + 1
+    factors = np.empty((blocks, n, n))
+    for j in range(blocks):
+        block = covs[j].copy()
+        status = factor_or_repair(block, reference_variance, factors[j], counter)
+        if status != OK:
+            return np.empty((0, n, n)), np.empty((0, n)), np.empty((0, n, n)), status
+    newest_dt = dts[length - 1]
+    same = batch_dt and length > 1
+    if same:
+        for j in range(length):
+            if abs(dts[j] - newest_dt) > 1e-9 * newest_dt:
+                same = False
+    slopes = np.empty((length, n, n))
+    image_means = np.empty((length, n))
+    noises = np.empty((length, n, n))
+    images = np.empty((n, m))
+    for j in range(length):
+        sigma = sigma_points(means[j], factors[j], scale)
+        status = propagate_into(sigma, 0, m, torques[j], newest_dt if same else dts[j], model, images)
+        if status != OK:
+            return np.empty((0, n, n)), np.empty((0, n)), np.empty((0, n, n)), status
+        slope, image_mean, residual = regression(images, factors[j], scale, wm, wc0)
+        slopes[j] = slope
+        image_means[j] = image_mean
+        noises[j] = residual + step_covs[j]
+    return slopes, image_means, noises, OK
+
+
+@njit(cache=True)
+def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques, dts,
+               measurements, horizon, iterations, process_cov, torque, dt, y, R, model, wm, wc, scale,
+               reference_variance, nis_gate, batch_dt, bounded, lower, upper):
+    """One step of the iterated window UKF (``IteratedWindowUKF.step``) with a linear measurement of the first
+    state. The window state: the arrival prior (n,), (n, n); per transition (L, ...) its SLR slope, image mean,
+    linearisation point, noise, the step's Q, torque and interval; the measurements (L, 1).
+
+    Returns (mean, cov, nis, innovation, the new window state in the same order, needs_projection, stacked window
+    means (nL,), window covariance (nL, nL), status, repairs). With ``bounded`` the last pass conditions the whole
+    window; when its mean leaves [lower, upper] (tiled), ``needs_projection`` is set and the window's joint
+    covariance is returned for the projection (done by the caller, as the reference's ``project_mean``).
+    """
+    n = mean.shape[0]
+    counter = np.zeros(1, dtype=np.int64)
+    empty_window = (np.zeros(0), np.zeros((0, 0)))
+    length = slopes.shape[0]
+    # (Copies: the committed arrays are read-only, and every array returned must be of one type.)
+    failed = (mean.copy(), cov.copy(), math.nan, math.nan, prior_mean.copy(), prior_cov.copy(), slopes.copy(),
+              image_means.copy(), points.copy(), noises.copy(), step_covs.copy(), torques.copy(), dts.copy(),
+              measurements.copy(), False, empty_window[0], empty_window[1])
+    arrival_mean = prior_mean.copy()
+    arrival_cov = prior_cov.copy()
+    # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
+    first = 0
+    if length == horizon:
+        A = slopes[0]
+        mean_pred = image_means[0] + matvec(A, arrival_mean - points[0])
+        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + noises[0]
+        arrival_mean, slide_cov, _, _, status = scalar_update(mean_pred, cov_pred, measurements[0, 0], R,
+                                                              reference_variance, counter)
+        if status != OK:
+            return failed + (status, counter[0])
+        arrival_cov = symmetrised(slide_cov)
+        first = 1
+    kept = length - first
+    new_length = kept + 1
+    # 2. The new sample: SLR of F at the current estimate, the UKF's update (and the gate).
+    work = cov.copy()
+    factor = np.empty((n, n))
+    status = factor_or_repair(work, reference_variance, factor, counter)
+    if status != OK:
+        return failed + (status, counter[0])
+    images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
+    if status != OK:
+        return failed + (status, counter[0])
+    slope, mean_pred, residual = regression(images, factor, scale, wm, wc[0])
+    _, cov_pred = weighted_moments(images, wm, wc, process_cov)
+    new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
+    if status == OK and not nis <= nis_gate:
+        status = GATED
+    if status != OK:
+        return failed + (status, counter[0])
+    slopes_w = np.empty((new_length, n, n))
+    image_means_w = np.empty((new_length, n))
+    points_w = np.empty((new_length, n))
+    noises_w = np.empty((new_length, n, n))
+    step_covs_w = np.empty((new_length, n, n))
+    torques_w = np.empty(new_length)
+    dts_w = np.empty(new_length)
+    measurements_w = np.empty((new_length, 1))
+    slopes_w[:kept] = slopes[first:]
+    image_means_w[:kept] = image_means[first:]
+    points_w[:kept] = points[first:]
+    noises_w[:kept] = noises[first:]
+    step_covs_w[:kept] = step_covs[first:]
+    torques_w[:kept] = torques[first:]
+    dts_w[:kept] = dts[first:]
+    measurements_w[:kept] = measurements[first:]
+    slopes_w[kept] = slope
+    image_means_w[kept] = mean_pred
+    points_w[kept] = mean
+    noises_w[kept] = residual + process_cov
+    step_covs_w[kept] = process_cov
+    torques_w[kept] = torque
+    dts_w[kept] = dt
+    measurements_w[kept, 0] = y
+    # 3. Further passes: condition the window, relinearise at its smoothed marginals, condition again.
+    conditioned = False
+    for _ in range(iterations - 1):
+        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_w, image_means_w,
+                                                                 points_w, noises_w, measurements_w, R,
+                                                                 reference_variance, counter)
+        if status != OK:
+            return failed + (status, counter[0])
+        means, covs = conditioned_blocks(joint_mean, joint_cov, solved, n)
+        slopes_w, image_means_w, noises_w, status = relinearise(means, covs, step_covs_w, torques_w, dts_w, batch_dt,
+                                                                 model, wm, wc[0], scale, reference_variance, counter)
+        if status != OK:
+            return failed + (status, counter[0])
+        points_w = means[:new_length].copy()
+        conditioned = True
+    needs_projection = False
+    window_means = np.zeros(0)
+    window_cov = np.zeros((0, 0))
+    if conditioned or bounded:
+        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_w, image_means_w,
+                                                                 points_w, noises_w, measurements_w, R,
+                                                                 reference_variance, counter)
+        if status != OK:
+            return failed + (status, counter[0])
+        d = joint_mean.shape[0]
+        white = solved[:, d]
+        gain_newest = solved[:, d - n:d]
+        new_cov = minus_gram(joint_cov[d - n:, d - n:], gain_newest)
+        if bounded:
+            window_means = joint_mean[n:].copy()
+            for j in range(d - n):
+                t = 0.0
+                for a in range(new_length):
+                    t += white[a] * solved[a, n + j]
+                window_means[j] += t
+            new_mean = window_means[d - 2 * n:].copy()
+            for j in range(d - n):
+                bound = j % n
+                if window_means[j] < lower[bound] or window_means[j] > upper[bound]:
+                    needs_projection = True
+            if needs_projection:
+                gain = solved[:, n:d]
+                window_cov = symmetrised(minus_gram(joint_cov[n:, n:], gain))
+        else:
+            new_mean = joint_mean[d - n:].copy()
+            for i in range(n):
+                t = 0.0
+                for a in range(new_length):
+                    t += white[a] * gain_newest[a, i]
+                new_mean[i] += t
+    return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, slopes_w, image_means_w,
+            points_w, noises_w, step_covs_w, torques_w, dts_w, measurements_w, needs_projection, window_means,
+            window_cov, OK, counter[0])
