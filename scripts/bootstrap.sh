@@ -54,7 +54,33 @@ _rukf_bootstrap() {
   echo "rukf_ros: environment ready." >&2
 }
 
+# The compiled estimation kernels (numba) are compiled once here, not by the first node, replay or experiment:
+# again only when their sources change (numba's own cache would recompile them then anyway).
+_rukf_kernels_fingerprint() {
+  cat "$RUKF_ROOT"/rukf_ros/motor_estimator/compiled/*.py "$RUKF_ROOT/rukf_ros/dynamics/process_model.py" \
+    "$RUKF_VENV/.rukf-fingerprint" 2>/dev/null | sha256sum | cut -c1-16
+}
+
+_rukf_warm_up_locked() {
+  local lock_fd want
+  [ -d "$RUKF_ROOT/rukf_ros/motor_estimator/compiled" ] || return 0
+  want="$(_rukf_kernels_fingerprint)"
+  [ "$want" = "$(cat "$RUKF_VENV/.rukf-kernels" 2>/dev/null)" ] && return 0
+  exec {lock_fd}>"$RUKF_VENV.lock" || return 0
+  flock "$lock_fd"
+  if [ "$want" != "$(cat "$RUKF_VENV/.rukf-kernels" 2>/dev/null)" ]; then
+    if "$RUKF_VENV/bin/python" -m rukf_ros.motor_estimator.compiled; then
+      echo "$want" > "$RUKF_VENV/.rukf-kernels"
+    else
+      echo "rukf_ros: the compiled kernels could not be prepared; they compile at first use" >&2
+    fi
+  fi
+  flock -u "$lock_fd"
+  exec {lock_fd}>&-
+}
+
 _rukf_bootstrap_locked || { echo "rukf_ros: set-up failed (see the pip output above)" >&2; return 1 2>/dev/null || exit 1; }
+_rukf_warm_up_locked
 export PATH="$RUKF_VENV/bin:$PATH"
 # The ROS 2 middleware from the ros-jazzy-rmw-fastrtps-cpp wheel; keep traffic on this machine
 # unless the user already chose otherwise.

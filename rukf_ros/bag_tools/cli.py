@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--estimator', choices=('irukf', 'rukf', 'ukf'), help='override the filter')
     p.add_argument('--horizon', type=int, help='override the RUKF horizon h')
     p.add_argument('--omega-s', type=float, dest='omega_s', help="override the estimator's Stribeck velocity")
+    p.add_argument('--backend', choices=('compiled', 'reference'),
+                   help='override how the filter runs: compiled (numba, the default) or reference (numpy)')
     p.add_argument('--estimates-only', action='store_true',
                    help='write only the encoder and the new estimates (faster), not a copy of every topic')
     p.add_argument('--encoder-topic', default='/motor/encoder')

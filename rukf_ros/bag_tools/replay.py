@@ -101,7 +101,7 @@ def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
 def main_replay(args, progress_bar) -> int:
     """The ``replay`` subcommand (arguments from :mod:`rukf_ros.bag_tools.cli`)."""
     config = load_estimator_config(args.config, estimator=args.estimator, horizon=args.horizon,
-                                   omega_s=args.omega_s)
+                                   omega_s=args.omega_s, backend=args.backend)
     settings = ReplaySettings(encoder_topic=args.encoder_topic, torque_topic=args.torque_topic,
                               estimate_topic=args.estimate_topic, parameters_topic=args.parameters_topic)
     output = args.output or str(Path(args.bag).resolve()).rstrip('/') + '_replay'

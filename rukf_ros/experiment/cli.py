@@ -39,6 +39,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
+from rukf_ros.motor_estimator.compiled import BACKENDS  # noqa: E402
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS  # noqa: E402
 
 UNBIASED_OMEGA_S = 2.4
@@ -114,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--no-compensation', action='store_true', help='PD only, no friction compensation')
     run.add_argument('--decimate', type=_positive_int, default=1,
                      help='keep every N-th sample in the saved trace (default 1: all)')
+    run.add_argument('--backend', choices=BACKENDS, default='compiled',
+                     help='compiled (numba, the default) or reference (the numpy code it is tested against)')
     run.add_argument('--no-progress', action='store_true', help='no progress bar')
 
     paper = sub.add_parser('paper', help='UKF vs RUKF, unbiased and biased, over seeds; writes the report')
@@ -162,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
                 compensation=True, iterations=2, alpha_noise_scale=1.0, estimate_omega_s=False,
-                constrain_alpha=False):
+                constrain_alpha=False, backend='compiled'):
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
     ``alpha_noise_scale`` multiplies the default alpha process noise densities; with ``estimate_omega_s``
     ``omega_s`` is the initial value of the estimated Stribeck velocity."""
@@ -173,7 +176,8 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
     density = tuple(alpha_noise_scale * q for q in FrictionEstimatorConfig().alpha_noise_density)
     estimator_config = FrictionEstimatorConfig(estimator=estimator, horizon=horizon, iterations=iterations,
                                                omega_s=omega_s, alpha_noise_density=density,
-                                               estimate_omega_s=estimate_omega_s, constrain_alpha=constrain_alpha)
+                                               estimate_omega_s=estimate_omega_s, constrain_alpha=constrain_alpha,
+                                               backend=backend)
     return base.replace(duration=duration, seed=seed, estimator=estimator_config,
                         gains=ControllerGains(compensation=compensation))
 
@@ -208,7 +212,8 @@ def _print_summary(record: dict, out=None):
 def _cmd_run(args) -> int:
     config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
                          compensation=not args.no_compensation, iterations=args.iterations,
-                         alpha_noise_scale=args.alpha_noise_scale, estimate_omega_s=args.estimate_omega_s)
+                         alpha_noise_scale=args.alpha_noise_scale, estimate_omega_s=args.estimate_omega_s,
+                         backend=args.backend)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm

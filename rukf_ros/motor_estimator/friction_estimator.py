@@ -279,6 +279,11 @@ class FrictionEstimator:
         self._last_dt = None
         self._last_Q = None
         self.steps = 0
+        # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
+        self._compiled_row = None
+        if getattr(self.filter, 'compiled', False):
+            from rukf_ros.motor_estimator.compiled.kernels import published_row
+            self._compiled_row = published_row
 
     def reset(self, x0=None, P0=None) -> None:
         """Back to the configured initial estimate, or to ``x0`` (5,), ``P0`` (5, 5) if given (a
@@ -347,15 +352,16 @@ class FrictionEstimator:
         Raises:
             ValueError: non-finite input, or ``stamp`` not after the previous one (nothing is changed).
         """
-        est = self._advance(stamp, angle, torque)
-        return self._package(self._last_stamp, est.mean, est.cov)
+        mean, cov = self._advance(stamp, angle, torque)
+        return self._package(self._last_stamp, mean, cov)
 
     def step_values(self, stamp: float, angle: float, torque: float) -> tuple:
         """:meth:`step` for offline use: the same numbers, as a tuple of 12 floats in
         ``ESTIMATE_COLUMNS`` order, without building a :class:`FrictionEstimate` (nor ``nis`` /
         ``repair_count``, which the filter keeps). Raises like :meth:`step`."""
-        est = self._advance(stamp, angle, torque)
-        mean, cov = est.mean, est.cov
+        mean, cov = self._advance(stamp, angle, torque)
+        if self._compiled_row is not None:     # the same numbers, computed in one compiled call
+            return tuple(self._compiled_row(mean, cov, self.config.omega_s, self.config.estimate_omega_s).tolist())
         std = np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist()
         theta, omega, a0, a1, a2 = mean[:5].tolist()
         omega_s = _omega_s_of(mean, cov, self.config)[0] if self.config.estimate_omega_s else self.config.omega_s
@@ -389,7 +395,7 @@ class FrictionEstimator:
         return out
 
     def _advance(self, stamp, angle, torque):
-        """Validate, predict and update; the filter's estimate."""
+        """Validate, predict and update; the filter's estimate (mean (n,), cov (n, n))."""
         stamp, angle, torque = _finite('stamp', stamp), _finite('angle', angle), _finite('torque', torque)
         if self._last_stamp is None:
             dt = self.config.dt
@@ -397,15 +403,28 @@ class FrictionEstimator:
             dt = stamp - self._last_stamp
             if not dt > 0.0:
                 raise ValueError(f'stamp {stamp!r} is not after the previous stamp {self._last_stamp!r}')
-        est = self.filter.step(np.array([angle]), u=(torque, dt), Q=self._process_noise(dt))
+        if self._compiled_row is not None:
+            self.filter.step_motor(angle, torque, dt, self._process_noise(dt))
+            mean, cov = self.filter._state      # (the writable arrays behind the filter's read-only views)
+        else:
+            est = self.filter.step(np.array([angle]), u=(torque, dt), Q=self._process_noise(dt))
+            mean, cov = est.mean, est.cov
         self._last_stamp = stamp
         self.steps += 1
-        return est
+        return mean, cov
 
     def _package(self, stamp, mean, cov) -> FrictionEstimate:
+        omega_s, omega_s_std = _omega_s_of(mean, cov, self.config)
+        if self._compiled_row is not None:     # the numbers step_values gives, bit for bit
+            row = self._compiled_row(mean, cov, self.config.omega_s, self.config.estimate_omega_s)
+            theta, omega, point, theta_std, omega_std, friction_std = row[:6].tolist()
+            return FrictionEstimate(
+                stamp=float(stamp), theta=theta, omega=omega, friction_torque=point, alpha=row[6:9].copy(),
+                theta_std=theta_std, omega_std=omega_std, friction_std=friction_std, alpha_std=row[9:12].copy(),
+                nis=float(self.filter.last_nis), repair_count=int(self.filter.repair_count), omega_s=omega_s,
+                omega_s_std=omega_s_std)
         std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         omega, alpha = float(mean[1]), mean[2:5]
-        omega_s, omega_s_std = _omega_s_of(mean, cov, self.config)
         point = stribeck_torque(omega, float(alpha[0]), float(alpha[1]), float(alpha[2]), omega_s)
         return FrictionEstimate(
             stamp=float(stamp), theta=float(mean[0]), omega=omega, friction_torque=point,

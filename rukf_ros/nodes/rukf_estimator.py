@@ -35,6 +35,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
+from rukf_ros.motor_estimator import compiled as compiled_core
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.settings import from_parameters
 from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
@@ -133,6 +134,7 @@ class EstimatorNode(RukfNode):
         super().__init__(context=context, parameter_overrides=parameter_overrides, cli_args=cli_args)
         self.joint = self.params['joint_name']
         self.config = estimator_config(self.params)
+        self._prepare_backend()
         self.estimator = FrictionEstimator(self.config)
 
         self.rules = InputRules(self.estimator, self._rule_settings(), on_drop=self._on_rule_drop,
@@ -171,6 +173,20 @@ class EstimatorNode(RukfNode):
         # Runs only while a sample waits for its torque command.
         self.drain_timer = self.create_timer(DRAIN_PERIOD, self._on_drain_timer, autostart=False,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _prepare_backend(self) -> None:
+        """Load (or, the first time, compile) the compiled kernels now, before any sample waits for them; say
+        which it was. The set-up script compiles them, so a node normally only loads them from the cache."""
+        if self.config.backend != 'compiled':
+            return
+        if not compiled_core.available():
+            self.get_logger().warning(f'{compiled_core.unavailable_reason()}: the estimator runs on the numpy '
+                                      f'reference path (backend compiled unavailable; several times slower)')
+            return
+        report = compiled_core.warm_up_report((self.config.estimator,))
+        if report.compiled:
+            self.get_logger().info(f'compiled the estimation kernels in {report.seconds:.1f} s (first run; '
+                                   f'cached from now on)')
 
     # -- parameters ---------------------------------------------------------------------------
     def apply_parameters(self, changed: Dict[str, object]) -> None:

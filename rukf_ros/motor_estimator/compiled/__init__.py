@@ -14,6 +14,7 @@ so that the first node start or experiment does not.
 """
 import logging
 import time
+from typing import NamedTuple
 
 _LOG = logging.getLogger('rukf_ros.compiled')
 
@@ -53,25 +54,48 @@ def filter_classes(backend: str = 'compiled') -> dict:
     return {'ukf': UnscentedKalmanFilter, 'rukf': RecedingHorizonUKF, 'irukf': IteratedWindowUKF}
 
 
-def compiled_kernels():
-    """The compiled kernels (numba dispatchers), for cache inspection."""
+class WarmUp(NamedTuple):
+    """What :func:`warm_up_report` did: ``seconds`` it took, and how many kernels it ``compiled`` (not found in the
+    cache) and ``loaded`` (from the cache)."""
+
+    seconds: float
+    compiled: int
+    loaded: int
+
+
+def warm_up_report(estimators=('ukf', 'rukf', 'irukf')) -> WarmUp:
+    """:func:`warm_up` of ``estimators``, with the cache statistics of numba's dispatchers."""
+    if not available():
+        return WarmUp(0.0, 0, 0)
+    before = _cache_counts()
+    seconds = warm_up(estimators)
+    after = _cache_counts()
+    return WarmUp(seconds, after[1] - before[1], after[0] - before[0])
+
+
+def _cache_counts():
+    """(cache hits, cache misses) summed over every compiled kernel of this package."""
+    from numba.core.registry import CPUDispatcher
+
     from . import algebra, kernels, motor_field
-    return [kernels.ukf_step, kernels.rukf_step, kernels.irukf_step, motor_field.propagate, algebra.cholesky_into]
+    hits = misses = 0
+    for module in (algebra, kernels, motor_field):
+        for value in vars(module).values():
+            if isinstance(value, CPUDispatcher):
+                stats = value.stats
+                hits += sum(stats.cache_hits.values())
+                misses += sum(stats.cache_misses.values())
+    return hits, misses
 
 
-def needs_compiling() -> bool:
-    """Whether a kernel has no compiled code in this process yet (``warm_up`` would compile or load it)."""
-    return available() and any(not kernel.signatures for kernel in compiled_kernels())
-
-
-def warm_up() -> float:
+def warm_up(estimators=('ukf', 'rukf', 'irukf')) -> float:
     """Compile (or load from the cache) every kernel the estimators use, by a few steps of each filter in both
     state layouts, with and without bounds. Returns the seconds it took (0 without numba)."""
     if not available():
         return 0.0
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
     start = time.perf_counter()
-    for estimator in ('ukf', 'rukf', 'irukf'):
+    for estimator in estimators:
         for extra in ({}, {'estimate_omega_s': True, 'constrain_alpha': True}):
             est = FrictionEstimator(FrictionEstimatorConfig(estimator=estimator, backend='compiled', **extra))
             for k in range(6):

@@ -163,6 +163,24 @@ def weighted_moments(images, wm, wc, process_cov):
 
 
 @njit(cache=True)
+def regression_slope(images, factor, scale):
+    """The slope A (d, n) = D L^-1 / (2 s) of :func:`regression` alone."""
+    d = images.shape[0]
+    n = factor.shape[0]
+    slope_t = np.empty((n, d))
+    for i in range(n):
+        for r in range(d):
+            slope_t[i, r] = images[r, 1 + i] - images[r, 1 + n + i]
+    solve_upper_transposed_into(factor, slope_t)
+    half = 0.5 / scale
+    slope = np.empty((d, n))
+    for r in range(d):
+        for i in range(n):
+            slope[r, i] = slope_t[i, r] * half
+    return slope
+
+
+@njit(cache=True)
 def regression(images, factor, scale, wm, wc0):
     """Statistical linear regression of the images (d, 2n + 1) of the sigma points of N(m, L L^T), as
     ``rukf_ros.estimation.unscented``: slope A (d, n) = D L^-1 / (2 s), mean z (d,), residual covariance Lambda
@@ -175,17 +193,7 @@ def regression(images, factor, scale, wm, wc0):
         for c in range(2 * n + 1):
             t += images[r, c] * wm[c]
         mean[r] = t
-    # A^T = L^-T D^T / (2s): D^T (n, d) solved against L^T.
-    slope_t = np.empty((n, d))
-    for i in range(n):
-        for r in range(d):
-            slope_t[i, r] = images[r, 1 + i] - images[r, 1 + n + i]
-    solve_upper_transposed_into(factor, slope_t)
-    half = 0.5 / scale
-    slope = np.empty((d, n))
-    for r in range(d):
-        for i in range(n):
-            slope[r, i] = slope_t[i, r] * half
+    slope = regression_slope(images, factor, scale)                      # A^T = L^-T D^T / (2s)
     half_sums = np.empty((d, n))
     for r in range(d):
         for i in range(n):

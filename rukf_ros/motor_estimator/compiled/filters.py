@@ -53,18 +53,61 @@ class _CompiledStep:
     """What the three compiled filters share: whether the kernels cover this filter, and the status -> exception
     map. Mixed in before the reference class."""
 
-    def _init_compiled(self) -> None:
+    def _init_compiled(self, horizon=1, iterations=1, batch_dt=False) -> None:
         fx = self._fx
         covered = (isinstance(fx, MotorProcessModel) and self.p == 1 and self._picked_states is not None
                    and int(self._picked_states[0]) == 0)
         self._model = model_constants(fx) if covered else None
         points = self._points
-        self._weights = (np.array(points.wm), np.array(points.wc), float(points.scale))
+        constants = np.zeros(kernels.CONSTANTS)
+        constants[kernels.SCALE] = points.scale
+        constants[kernels.REFERENCE_VARIANCE] = self._reference_variance
+        if covered:
+            J, max_substep, neg_inv_ws2, omega_row, log_omega_s = self._model
+            constants[[kernels.J_, kernels.MAX_SUBSTEP, kernels.NEG_INV_WS2, kernels.OMEGA_ROW,
+                       kernels.LOG_OMEGA_S]] = J, max_substep, neg_inv_ws2, omega_row, log_omega_s
+        constants[[kernels.HORIZON, kernels.ITERATIONS, kernels.BATCH_DT]] = horizon, iterations, batch_dt
+        constants[kernels.BOUNDED] = self.bounds is not None
+        vectors = np.zeros((4, points.num_points))
+        vectors[0], vectors[1] = points.wm, points.wc
         if self.bounds is not None:
-            self._lower = np.array(self.bounds.lower)
-            self._upper = np.array(self.bounds.upper)
-        else:
-            self._lower = self._upper = np.zeros(self.n)
+            vectors[2, :self.n], vectors[3, :self.n] = self.bounds.lower, self.bounds.upper
+        self._constants, self._vectors = constants, vectors
+        self._update_constants()
+
+    def _update_constants(self) -> None:
+        """The values that may change between steps: R (``set_noise``) and the NIS gate."""
+        constants = getattr(self, '_constants', None)
+        if constants is not None:
+            constants[kernels.R_] = self._R[0, 0]
+            constants[kernels.NIS_GATE] = _INF if self._nis_gate is None else self._nis_gate
+
+    @property
+    def nis_gate(self):
+        """The NIS gate (None: off); settable at any time, as on the reference filters."""
+        return self._nis_gate
+
+    @nis_gate.setter
+    def nis_gate(self, value):
+        self._nis_gate = value
+        self._update_constants()
+
+    def _noise_changed(self) -> None:
+        super()._noise_changed()
+        self._update_constants()
+
+    def _commit(self, mean, cov, nis, innovation) -> None:
+        # The kernels take the writable arrays (numba's fast argument path); users get read-only views of them.
+        self._state = (mean, cov)
+        mean, cov = mean.view(), cov.view()
+        super()._commit(mean, cov, nis, innovation)
+
+    def _writable_state(self):
+        mean, cov = self._state
+        if not (mean.flags.writeable and cov.flags.writeable):
+            mean, cov = mean.copy(), cov.copy()
+            self._state = (mean, cov)
+        return mean, cov
 
     @property
     def compiled(self) -> bool:
@@ -90,9 +133,6 @@ class _CompiledStep:
         if status == GATED:
             raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
 
-    def _gate_value(self) -> float:
-        return _INF if self.nis_gate is None else self.nis_gate
-
 
 class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):
     """``UnscentedKalmanFilter`` whose motor-model steps run compiled (see the module docstring)."""
@@ -105,12 +145,15 @@ class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):
         taken = self._compiled_input(y, u)
         if taken is None:
             return super().step(y, u, Q)
-        y_value, torque, dt = taken
+        self.step_motor(*taken, Q)
+        return GaussianEstimate(self._mean, self._cov)
+
+    def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
+        """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
         process_cov = self._process_cov(Q)
-        wm, wc, scale = self._weights
+        mean, cov = self._writable_state()
         mean, cov, nis, innovation, status, repairs = kernels.ukf_step(
-            self._mean, self._cov, process_cov, torque, dt, y_value, float(self._R[0, 0]), self._model, wm, wc,
-            scale, self._reference_variance, self._gate_value(), self.bounds is not None, self._lower, self._upper)
+            mean, cov, process_cov, torque, dt, y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
@@ -118,7 +161,6 @@ class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):
         if bounds is not None and not feasible(mean, bounds):
             mean = self._project(mean, cov, bounds)
         self._commit(mean, cov, nis, np.array([innovation]))
-        return GaussianEstimate(self._mean, self._cov)
 
 
 class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
@@ -126,21 +168,24 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._init_compiled()
+        self._init_compiled(self.horizon)
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         taken = self._compiled_input(y, u)
         if taken is None:
             return super().step(y, u, Q)
-        y_value, torque, dt = taken
+        self.step_motor(*taken, Q)
+        return GaussianEstimate(self._mean, self._cov)
+
+    def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
+        """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
         process_cov = self._process_cov(Q)
-        wm, wc, scale = self._weights
         bounds = self.bounds
+        mean, cov = self._writable_state()
         (mean, cov, nis, innovation, chain_means, chain_covs, length, measurements, M, S, cov_yx, factor_yy, white,
          window_mean, status, repairs) = kernels.rukf_step(
-            self._mean, self._cov, self._chain_means, self._chain_covs, self._length, self._measurements,
-            process_cov, torque, dt, y_value, float(self._R[0, 0]), self._model, wm, wc, scale,
-            self._reference_variance, self._gate_value(), bounds is not None)
+            mean, cov, self._chain_means, self._chain_covs, self._length, self._measurements, process_cov, torque, dt,
+            y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
@@ -162,7 +207,6 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
         self._length = int(length)
         self._window = window
         self._window_update = (M, S, cov_yx, factor_yy, white)
-        return GaussianEstimate(self._mean, self._cov)
 
 
 class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
@@ -170,11 +214,10 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._init_compiled()
         from rukf_ros.motor_estimator.friction_estimator import batch_motor_inputs
+        self._init_compiled(self.horizon, self.iterations, self._input_batch is not None)
         if self._input_batch not in (None, batch_motor_inputs):
             self._model = None                   # someone else's batching rule: the reference step applies it
-        self._batch_dt = self._input_batch is not None
         self._input_arrays = (None, None, None)  # (the inputs list they were read from, torques (L,), dts (L,))
 
     def _window_inputs(self):
@@ -190,22 +233,28 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         taken = self._compiled_input(y, u)
-        window_inputs = None if taken is None else self._window_inputs()
-        if window_inputs is None:
+        if taken is None or self._window_inputs() is None:
             return super().step(y, u, Q)
-        y_value, torque, dt = taken
+        self.step_motor(*taken, Q)
+        return GaussianEstimate(self._mean, self._cov)
+
+    def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
+        """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
+        window_inputs = self._window_inputs()
+        if window_inputs is None:     # inputs the kernels do not take are in the window: the reference step
+            super().step(np.array([y_value]), (torque, dt), Q)
+            return
         torques, dts = window_inputs
         process_cov = self._process_cov(Q)
-        wm, wc, scale = self._weights
         prior_mean, prior_cov = self._prior
+        if not (prior_mean.flags.writeable and prior_cov.flags.writeable):   # (the committed views at a start)
+            prior_mean, prior_cov = prior_mean.copy(), prior_cov.copy()
         slopes, image_means, points, noises, step_covs = self._transitions
-        bounds = self.bounds
+        mean, cov = self._writable_state()
         (mean, cov, nis, innovation, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques,
          dts, measurements, needs_projection, window_means, window_cov, status, repairs) = kernels.irukf_step(
-            self._mean, self._cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques,
-            dts, self._measurements, self.horizon, self.iterations, process_cov, torque, dt, y_value,
-            float(self._R[0, 0]), self._model, wm, wc, scale, self._reference_variance, self._gate_value(),
-            self._batch_dt, bounds is not None, self._lower, self._upper)
+            mean, cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques, dts,
+            self._measurements, process_cov, torque, dt, y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
@@ -218,7 +267,7 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
             window = WindowEstimate(projected, window_cov)
             mean = projected[-1].copy()
         inputs = self._inputs[1:] if len(self._inputs) == self.horizon else self._inputs
-        inputs = inputs + [u]
+        inputs = inputs + [(torque, dt)]
         self._commit(mean, cov, nis, np.array([innovation]))
         self._prior = (prior_mean, prior_cov)
         self._transitions = (slopes, image_means, points, noises, step_covs)
@@ -226,4 +275,3 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
         self._input_arrays = (inputs, torques, dts)
         self._length = length
         self._window = window
-        return GaussianEstimate(self._mean, self._cov)

@@ -14,8 +14,8 @@ import numpy as np
 from numba import njit
 
 from .algebra import (GATED, OK, factor_or_repair, matmul, matmul_transposed, matvec, minus_gram, regression,
-                      sigma_points, solve_lower_into, weighted_moments)
-from .motor_field import propagate, propagate_into
+                      regression_slope, sigma_points, solve_lower_into, weighted_moments)
+from .motor_field import LOG_OMEGA_S_LIMIT, propagate, propagate_into
 
 
 @njit(cache=True)
@@ -47,12 +47,29 @@ def symmetrised(cov):
     return 0.5 * (cov + cov.T)
 
 
+# The filters' constants travel in two arrays (numba's call overhead grows with every argument):
+# ``constants`` (13,) and ``vectors`` (4, 2n + 1) rows wm, wc, lower bounds, upper bounds (the last two n long).
+R_, SCALE, REFERENCE_VARIANCE, NIS_GATE, J_, MAX_SUBSTEP, NEG_INV_WS2, OMEGA_ROW, LOG_OMEGA_S, HORIZON, ITERATIONS, \
+    BATCH_DT, BOUNDED = range(13)
+CONSTANTS = 13
+
+
 @njit(cache=True)
-def ukf_step(mean, cov, process_cov, torque, dt, y, R, model, wm, wc, scale, reference_variance, nis_gate,
-             clip, lower, upper):
-    """One UKF step: (mean (n,), cov (n, n), nis, innovation, status, repairs). ``clip``: sigma points are clipped
-    onto [lower, upper] before F (the UKF's bounds)."""
+def unpack(constants, vectors, n):
+    """(R, model, wm, wc, scale, reference variance, nis gate, lower (n,), upper (n,)) from the packed arrays."""
+    model = (constants[J_], constants[MAX_SUBSTEP], constants[NEG_INV_WS2], int(constants[OMEGA_ROW]),
+             constants[LOG_OMEGA_S] != 0.0)
+    return (constants[R_], model, vectors[0], vectors[1], constants[SCALE], constants[REFERENCE_VARIANCE],
+            constants[NIS_GATE], vectors[2, :n], vectors[3, :n])
+
+
+@njit(cache=True)
+def ukf_step(mean, cov, process_cov, torque, dt, y, constants, vectors):
+    """One UKF step: (mean (n,), cov (n, n), nis, innovation, status, repairs). With bounds the sigma points are
+    clipped onto them before F (the UKF's rule)."""
     n = mean.shape[0]
+    R, model, wm, wc, scale, reference_variance, nis_gate, lower, upper = unpack(constants, vectors, n)
+    clip = constants[BOUNDED] != 0.0
     counter = np.zeros(1, dtype=np.int64)
     work = cov.copy()
     factor = np.empty((n, n))
@@ -75,8 +92,8 @@ def ukf_step(mean, cov, process_cov, torque, dt, y, R, model, wm, wc, scale, ref
 
 
 @njit(cache=True)
-def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_cov, torque, dt, y, R, model, wm,
-              wc, scale, reference_variance, nis_gate, whole_window):
+def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_cov, torque, dt, y, constants,
+              vectors):
     """One step of the paper's RUKF (``RecedingHorizonUKF.step``, pipelined chains) with a linear measurement of
     the first state. ``chain_means`` (C-1, nh), ``chain_covs`` (C-1, nh, nh) the open chains, right-aligned;
     ``measurements`` (h, 1); ``length`` the previous window length.
@@ -84,9 +101,11 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_
     Returns (filtered mean (n,), filtered cov (n, n), nis, innovation (scaled back, the reference's
     last_innovation), new chain means (C, nh), new chain covs (C, nh, nh), window length L, measurements (h, 1),
     window prior mean M (nL,), its covariance S (nL, nL), P_yx (L, nL), factor of P_yy (L, L), whitened window
-    innovation (L,), window mean (nL,) when ``whole_window`` (else zeros), status, repairs).
+    innovation (L,), window mean (nL,) with bounds (else zeros), status, repairs).
     """
     n = mean.shape[0]
+    R, model, wm, wc, scale, reference_variance, nis_gate, _, _ = unpack(constants, vectors, n)
+    whole_window = constants[BOUNDED] != 0.0
     nh = chain_means.shape[1]
     h = nh // n
     chains = chain_means.shape[0] + 1
@@ -131,7 +150,7 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_
             new_covs[c, :nh - n, :nh - n] = chain_covs[c, n:, n:]
             new_covs[c, nh - 2 * n:nh - n, nh - 2 * n:nh - n] = heads[c]   # the block as used (maybe repaired)
             # Regression on the previous block: A = D L^-1 / (2s); S[i, j] = A S[i-1, j] for all j < i.
-            slope, _, _ = regression(block_images, factors[c], scale, wm, 0.0)
+            slope = regression_slope(block_images, factors[c], scale)
             previous_rows = new_covs[c, nh - 2 * n:nh - n, :nh - n].copy()
             rows = matmul(slope, previous_rows)
             new_covs[c, nh - n:, :nh - n] = rows
@@ -285,8 +304,7 @@ def relinearise(means, covs, step_covs, torques, dts, batch_dt, model, wm, wc0, 
 
 @njit(cache=True)
 def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques, dts,
-               measurements, horizon, iterations, process_cov, torque, dt, y, R, model, wm, wc, scale,
-               reference_variance, nis_gate, batch_dt, bounded, lower, upper):
+               measurements, process_cov, torque, dt, y, constants, vectors):
     """One step of the iterated window UKF (``IteratedWindowUKF.step``) with a linear measurement of the first
     state. The window state: the arrival prior (n,), (n, n); per transition (L, ...) its SLR slope, image mean,
     linearisation point, noise, the step's Q, torque and interval; the measurements (L, 1).
@@ -297,6 +315,9 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
     covariance is returned for the projection (done by the caller, as the reference's ``project_mean``).
     """
     n = mean.shape[0]
+    R, model, wm, wc, scale, reference_variance, nis_gate, lower, upper = unpack(constants, vectors, n)
+    horizon, iterations = int(constants[HORIZON]), int(constants[ITERATIONS])
+    batch_dt, bounded = constants[BATCH_DT] != 0.0, constants[BOUNDED] != 0.0
     counter = np.zeros(1, dtype=np.int64)
     empty_window = (np.zeros(0), np.zeros((0, 0)))
     length = slopes.shape[0]
@@ -413,3 +434,43 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
     return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, slopes_w, image_means_w,
             points_w, noises_w, step_covs_w, torques_w, dts_w, measurements_w, needs_projection, window_means,
             window_cov, OK, counter[0])
+
+
+@njit(cache=True)
+def published_row(mean, cov, omega_s, log_omega_s):
+    """The 12 published numbers of an estimate (``friction_estimator.ESTIMATE_COLUMNS``): theta, omega, friction
+    torque, their stds, alpha0..2 and their stds. As ``FrictionEstimator.step_values`` with
+    ``stribeck_torque`` and ``friction_torque_std``; ``omega_s`` is the fixed setting, or read from the estimate
+    (exp of log omega_s, clipped as F reads it) with ``log_omega_s``."""
+    if log_omega_s:
+        omega_s = math.exp(min(max(mean[5], -LOG_OMEGA_S_LIMIT), LOG_OMEGA_S_LIMIT))
+    row = np.empty(12)
+    std = np.empty(5)
+    for i in range(5):
+        std[i] = math.sqrt(max(cov[i, i], 0.0))
+    omega, a0, a1, a2 = mean[1], mean[2], mean[3], mean[4]
+    if omega == 0.0:
+        torque = 0.0
+    else:
+        r = omega / omega_s
+        magnitude = a0 + a1 * math.exp(-r * r)
+        torque = (magnitude if omega > 0.0 else -magnitude) + a2 * omega
+    # friction_torque_std: first order in [omega, alpha] plus the wrong-sign chance near omega = 0.
+    sign = 1.0 if omega > 0 else (-1.0 if omega < 0 else 0.0)
+    bump = math.exp(-(omega / omega_s) ** 2)
+    grad = np.array([sign * a1 * bump * (-2.0 * omega / omega_s ** 2) + a2, sign, sign * bump, omega])
+    var = 0.0
+    for i in range(4):
+        t = 0.0
+        for j in range(4):
+            t += cov[1 + i, 1 + j] * grad[j]
+        var += grad[i] * t
+    var_omega = max(cov[1, 1], 0.0)
+    if var_omega > 0.0:
+        p_wrong = 0.5 * math.erfc(abs(omega) / math.sqrt(2.0 * var_omega))
+        var += p_wrong * (1.0 - p_wrong) * (2.0 * (a0 + a1)) ** 2
+    row[0], row[1], row[2], row[3], row[4] = mean[0], omega, torque, std[0], std[1]
+    row[5] = math.sqrt(max(var, 0.0))
+    row[6], row[7], row[8] = a0, a1, a2
+    row[9], row[10], row[11] = std[2], std[3], std[4]
+    return row
