@@ -15,7 +15,8 @@ import platform
 import sys
 import time
 
-SECTIONS = ('compiled', 'estimation', 'dynamics', 'closed_loop', 'late_commands', 'ros_pipeline', 'node_cost', 'realtime', 'bag')
+SECTIONS = ('compiled', 'estimation', 'dynamics', 'closed_loop', 'late_commands', 'ros_pipeline', 'node_cost',
+            'realtime', 'bag')
 
 
 def _machine_line():
