@@ -25,9 +25,9 @@ def test_a_command_older_than_max_age_gives_zero_torque_until_a_recent_one():
     assert hold.timed_out and hold.timeouts == 1 and hold.timed_out_samples == 5
     hold.offer(3 * MS, 9.0)                      # newer than the last, but still too old at 26 ms
     assert hold.apply(26 * MS) == (0.0, True)
-    hold.offer(25 * MS, -0.5)                    # recent: back to normal
+    hold.offer(25 * MS, -0.5, sample_ns=26 * MS)  # recent: back to normal
     assert hold.apply(27 * MS) == (-0.5, False) and not hold.timed_out
-    hold.offer(27 * MS, 0.25)
+    hold.offer(27 * MS, 0.25, sample_ns=27 * MS)
     assert [hold.apply(k * MS)[1] for k in (47, 48)] == [False, True]
     assert hold.timeouts == 2 and hold.timed_out_samples == 7
 
@@ -44,6 +44,18 @@ def test_a_command_stamped_after_the_newest_sample_is_refused():
     assert hold.offer(31 * MS, 2.0, sample_ns=11 * MS)            # within max_age of the sample: taken
     assert hold.future_commands == 1 and hold.stale_commands == 0
     assert hold.offer(32 * MS, 3.0, sample_ns=12 * MS) and hold.apply(12 * MS) == (3.0, False)
+
+
+def test_before_the_first_sample_a_command_stamped_past_the_start_is_refused():
+    # A stray stamp (2038) before the drive's first sample must not become the newest command: every real
+    # command would then be stale and the drive would never time out (the motor ran away on it).
+    hold = CommandHold(3 * MS, start_ns=10 * MS)
+    assert not hold.offer((2 ** 31 - 1) * 1_000_000_000, 5.0)                # no sample yet: against the start
+    assert hold.future_commands == 1 and hold.stamp_ns is None
+    assert hold.apply(10 * MS) == (0.0, False)
+    assert hold.offer(10 * MS, 1.0, sample_ns=10 * MS) and hold.stale_commands == 0
+    assert hold.apply(11 * MS) == (1.0, False)
+    assert hold.offer(13 * MS, 0.5)                                           # within max_age of the start
 
 
 def test_zero_turns_the_rules_off():

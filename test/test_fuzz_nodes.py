@@ -339,6 +339,8 @@ motor_segment = st.fixed_dictionaries({
     'garbage': st.lists(st.binary(max_size=200), min_size=1, max_size=4),
 })
 motor_program = st.fixed_dictionaries({
+    # Commands that reach the drive before its first sample (a stray in 2038 first: it used to lock the drive).
+    'before_first': st.lists(stamps, max_size=6),
     'segments': st.lists(motor_segment, min_size=4, max_size=12),
     'seed': st.integers(0, 2**32 - 1),     # of the cheap choices within a segment
 })
@@ -363,8 +365,10 @@ def test_motor_sim_survives_fuzzed_commands(ros_context):
                 count += 1
                 assert node.counters.received[topics.TORQUE_COMMAND] == count
                 assert math.isfinite(node.torque) and abs(node.torque) <= MAX_TORQUE
+                # Before the first sample the drive's start stands in for its newest sample.
+                newest_sample = node.hold.start_ns if node.sample_stamp_ns is None else node.sample_stamp_ns
                 if node.counters.dropped_total() == dropped and stamp is not None:
-                    if stamp - node.sample_stamp_ns > MAX_COMMAND_AGE_NS:   # answers no sample: refused
+                    if stamp - newest_sample > MAX_COMMAND_AGE_NS:   # answers no sample: refused
                         assert node.hold.future_commands == future + 1 and node.torque_stamp_ns == newest
                     elif newest is not None and stamp < newest:    # older than the newest: ignored
                         assert node.hold.stale_commands == stale + 1 and node.torque_stamp_ns == newest
@@ -374,6 +378,13 @@ def test_motor_sim_survives_fuzzed_commands(ros_context):
                 if effort is not None and not math.isfinite(effort):
                     assert node.counters.dropped_total() == dropped + 1
 
+            assert node.sample_stamp_ns is None
+            for raw in [(SEC_MAX, 0)] + case['before_first']:
+                sec, nanosec = raw if isinstance(raw, tuple) else _split(node.hold.start_ns + raw)
+                valid = sec >= 0 and nanosec < S
+                effort = rng.uniform(-100, 100)
+                send(joint_state_bytes(sec, nanosec, ['motor_joint'], effort=[effort]),
+                     sec * S + nanosec if valid else None, effort if valid else None)
             stamp = 10 * S
             for seg in case['segments']:
                 v = seg['values']

@@ -6,9 +6,10 @@ by stamp (the stamp says which sample the command answers) and decides, at each 
 * a command stamped before the newest one accepted is **stale**: ignored and counted (``stale_commands``),
   so a queue that delivers old commands late cannot move the motor backwards in time;
 * a command stamped like the newest one replaces it (the later word on the same sample wins);
-* a command stamped more than ``max_age_ns`` after the drive's newest sample answers a sample that does
-  not exist (a stray stamp, a sender on another clock): refused and counted (``future_commands``), so one
-  stray stamp in 2038 cannot make every real command look stale;
+* a command stamped more than ``max_age_ns`` after the drive's newest sample (before the first sample: after
+  the drive's start) answers a sample that does not exist (a stray stamp, a sender on another clock): refused
+  and counted (``future_commands``), so one stray stamp in 2038 cannot make every real command look stale,
+  not even one that arrives before the first sample;
 * when the newest command answers a sample more than ``max_age_ns`` before the sample about to be applied
   (the drive's own time, its sample stamps), the command has **timed out**: until a command recent enough
   arrives the drive brakes, ``-brake_damping * velocity`` on its own velocity measurement (a drive's quick
@@ -59,11 +60,13 @@ class CommandHold:
 
     def offer(self, stamp_ns: int, torque: float, sample_ns: Optional[int] = None) -> bool:
         """A command arrived while ``sample_ns`` is the drive's newest sample (None before the first):
-        True if it is now the one in force, False if it was stale or stamped in the future (counted)."""
+        True if it is now the one in force, False if it was stale or stamped in the future (counted).
+        Before the first sample the drive's start stands in for its newest sample."""
         if not math.isfinite(torque):
             raise ValueError(f'torque must be finite, got {torque!r}')
         if self.max_age_ns > 0:
-            if sample_ns is not None and stamp_ns - sample_ns > self.max_age_ns:
+            newest = self.start_ns if sample_ns is None else sample_ns
+            if stamp_ns - newest > self.max_age_ns:
                 self.future_commands += 1
                 return False
             if self.stamp_ns is not None and stamp_ns < self.stamp_ns:

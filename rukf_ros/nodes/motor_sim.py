@@ -22,7 +22,7 @@ nothing is lost to discovery.
 
 Like a real drive's command timeout (:class:`rukf_ros.dynamics.drive.CommandHold`): a command stamped
 before the newest one received is ignored (``stale_commands``), one stamped more than ``max_command_age``
-after the newest sample too (``future_commands``), and when the newest command answers a
+after the newest sample (before the first sample: after the start) too (``future_commands``), and when the newest command answers a
 sample more than ``max_command_age`` (s of the drive's own time, the sample stamps) before the sample about
 to be applied, the drive brakes until a recent one arrives: ``-timeout_brake_damping`` times its velocity
 measured from the encoder (the counts of the last two samples), clamped to ``max_torque`` -- a quick stop,
