@@ -141,6 +141,22 @@ def test_a_fresh_estimate_after_a_backlog_continues_the_timeline():
         assert timeline.restarts == 0
 
 
+@pytest.mark.parametrize('stray', [0, FAR], ids=['stamp 0', '2038'])
+def test_a_stray_first_estimate_does_not_set_the_origin_of_the_estimates_on_the_clock(stray):
+    # The first estimate is a stray (0 or 2038) arriving at 10 s; the real ones are on the clock. They must
+    # start the reference at 0, not run it from the stray's stamp (it used to start at 10 s: the first real
+    # commands saturated), and none of them is dropped.
+    rule = EstimateAge(0.003)
+    events = [(stray, 10000)] + [(10000 + k, 10000 + k) for k in range(1, 5)]
+    timeline = StampTimeline(0.1, 3)
+    got = [timeline.admit(s * MS, a * MS, on_clock=rule.on_clock(s * MS, a * MS)) for s, a in events]
+    assert [g.verdict for g in got] == [U] * 5
+    assert [g.reference_s for g in got[1:]] == pytest.approx([0.0, 0.001, 0.002, 0.003])
+    assert got[1].restarted and timeline.restarts == 1
+    # Once the origin is on the clock, a stray is dropped as before.
+    assert timeline.admit(stray * MS, 10005 * MS, on_clock=False).verdict == J
+
+
 def test_on_clock_needs_the_stamp_near_the_clock_either_way():
     rule = EstimateAge(0.05)
     assert rule.on_clock(1000 * MS, 1050 * MS) and rule.on_clock(1050 * MS, 1000 * MS)

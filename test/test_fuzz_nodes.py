@@ -84,6 +84,8 @@ segment = st.fixed_dictionaries({
     'garbage': st.lists(st.binary(max_size=200), min_size=1, max_size=4),
 })
 program = st.fixed_dictionaries({
+    # An estimate before the normal start (a stray: ros2 topic pub's 0, 2038, ...) or none.
+    'first': st.one_of(st.none(), st.just((0, 0)), stamps),
     'segments': st.lists(segment, min_size=2, max_size=12),
     'seed': st.integers(0, 2**32 - 1),     # of the cheap choices within a segment
     'jump_confirmations': st.integers(1, 4),
@@ -308,9 +310,21 @@ def test_controller_survives_fuzzed_input(ros_context):
             driver = ControllerDriver(node)
             rng = random.Random(case['seed'])
             started = time.monotonic()
+            stray_is_origin = False
+            if case['first'] is not None:
+                first = case['first']
+                sec, nanosec = first if isinstance(first, tuple) else _split(driver.clock + first)
+                driver.estimate(joint_state_bytes(sec, nanosec, ['motor_joint'], [0.01], [0.5]))
+                # Used, and on the clock or continued by the next (1 ms later on a clock 1 ms on, within the
+                # default time_jump_threshold 0.1 s): a real first estimate, the origin of the reference.
+                step = driver.clock + MS - (sec * S + nanosec)
+                stray_is_origin = node.used[topics.STATE_ESTIMATE] == 1 and (
+                    abs(driver.clock - (sec * S + nanosec)) <= MAX_ESTIMATE_AGE_NS or 0 < step <= S // 10 + MS)
             for k in range(20):            # a normal start
                 driver.advance(MS)
                 driver.valid()
+                if k == 0 and not stray_is_origin:   # a stray before it never shifts the reference
+                    assert node.timeline.origin_ns == driver.clock, (case['first'], node.timeline.origin_ns)
             driver.last_valid = driver.clock
             for seg in case['segments']:
                 driver.run(seg, rng)

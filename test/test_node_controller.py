@@ -444,6 +444,23 @@ def test_a_stamp_in_2038_does_not_disable_the_watchdog(direct):
     assert node._report()[2]['estimate_age'] > 2.9
 
 
+@pytest.mark.parametrize('stray', [0.0, 2_147_000_000.0], ids=['stamp 0', '2038'])
+def test_a_stray_first_estimate_does_not_shift_the_reference(direct, stray):
+    node = direct()
+    references = Published(node.reference_pub)
+    base = stamp_of(10.0)
+    set_clock(node, base)
+    node._on_friction(friction_bytes(stamp_of(stray)))
+    node._on_estimate(estimate_bytes(stamp_of(stray), 0.0, 0.0))      # a stray first (ros2 topic pub's 0)
+    count = len(node.commands)
+    _stream(node, base + 1_000_000, 3, omega=0.0)                     # the real estimates, on the clock
+    assert [m[0] for m in node.commands[count:]] == [base + k * 1_000_000 for k in (1, 2, 3)]
+    _, _, theta_r, omega_r, effort = references[count]
+    assert theta_r == (0.0,) and omega_r == (0.0,)                    # the reference starts at 0
+    assert abs(effort[0] - J * reference(0.0)[2]) < 1e-9             # feed-forward only: not saturated
+    assert node.restarts == 1
+
+
 def test_absurd_friction_estimates_are_refused(direct):
     node = direct()
     base = stamp_of(10.0)

@@ -82,8 +82,11 @@ class StampTimeline:
             Until then they are dropped as ``stamp_jump``; an estimate continuing the current
             timeline cancels the jump.
 
-    The first estimate sets the origin (reference time 0). Stamps and arrival times are integer ns;
-    stamps of the sender's clock, arrivals of the receiving node's.
+    The first estimate sets the origin (reference time 0). A first estimate that was not on the receiving
+    clock (a stray: ``ros2 topic pub``'s 0, 2038) and that the next estimate does not continue gives way at
+    once to that next one if it is on the clock: the reference starts at 0 on the real stamps (counted as a
+    restart) instead of running from the stray's stamp. Stamps and arrival times are integer ns; stamps of
+    the sender's clock, arrivals of the receiving node's.
     """
 
     def __init__(self, jump_threshold_s: float, confirmations: int = 3):
@@ -94,6 +97,7 @@ class StampTimeline:
         self.origin_ns: Optional[int] = None
         self.last: Optional[Tuple[int, int]] = None          # (stamp, arrival) of the last used
         self._candidate: Optional[Tuple[int, int, int]] = None   # (stamp, arrival, count) of a jump
+        self._doubtful_origin = False   # the origin is a lone estimate that was not on the receiving clock
         self.restarts = 0
 
     def configure(self, jump_threshold_s: float, confirmations: int) -> None:
@@ -111,12 +115,19 @@ class StampTimeline:
         (:meth:`EstimateAge.on_clock`); a step forward to such a stamp continues the timeline however
         large -- a stream catching up after a backlog (old estimates, then a fresh one), not a jump."""
         if self.last is None:
+            self._doubtful_origin = not on_clock
             return self._start(stamp_ns, arrival_ns, restarted=False)
         step = stamp_ns - self.last[0]
         if step == 0:
             return Admission(DUPLICATE)
-        if (step > 0 and on_clock) or self._continues(self.last, stamp_ns, arrival_ns):
+        continues = self._continues(self.last, stamp_ns, arrival_ns)
+        if self._doubtful_origin and on_clock and not continues:     # the first estimate was a stray
+            self._doubtful_origin = False
+            self.restarts += 1
+            return self._start(stamp_ns, arrival_ns, restarted=True)
+        if (step > 0 and on_clock) or continues:
             self._candidate = None
+            self._doubtful_origin = False
             self.last = (stamp_ns, arrival_ns)
             return Admission(USE, (stamp_ns - self.origin_ns) / _NS)
         if -self.threshold_ns <= step < 0:
@@ -128,6 +139,7 @@ class StampTimeline:
             count = 1
         if count >= self.confirmations:
             self.restarts += 1
+            self._doubtful_origin = False         # confirmed by the estimates before it
             return self._start(stamp_ns, arrival_ns, restarted=True)
         self._candidate = (stamp_ns, arrival_ns, count)
         return Admission(STAMP_JUMP)

@@ -23,7 +23,9 @@ Input rules (:mod:`rukf_ros.control.supervisor`; drops are counted by reason on 
   ``time_jump_threshold`` than the node clock's step since the last used estimate, is a jump: it is
   adopted (the reference restarts at 0) once ``jump_confirmations`` consecutive estimates continue
   it; until then they are dropped (``stamp_jump``). One stray stamp (0, 2038) or a second estimator
-  on other stamps therefore changes nothing;
+  on other stamps therefore changes nothing; a stray as the very first estimate (off the node clock, not
+  continued by the next) gives way at once to the next estimate on the node clock, where the reference
+  starts;
 * plausibility: an estimate with ``|theta| > max_angle`` or ``|omega| > max_velocity``, a friction
   estimate outside ``[alpha_min, alpha_max]``, is dropped (``implausible``); the last plausible
   friction estimate stays in use.
