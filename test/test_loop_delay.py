@@ -58,6 +58,19 @@ def test_delay_margin_of_the_default_gains_and_edge_cases():
         delay_margin(144.0, 1.68, 0.0)
 
 
+@pytest.mark.parametrize('kp, kd, J_', [(144.0, 1.68, 1e-200), (144.0, 1.68, 5e-324), (1e6, 1e6, 1e-300),
+                                        (1e6, 0.0, 1e-300), (1e6, 1e6, 1e3), (1e-300, 1e-300, 1e3)])
+def test_delay_margin_is_a_number_for_any_accepted_inertia_and_gains(kp, kd, J_):
+    # J 1e-200 used to end the controller in a ZeroDivisionError (J^2 underflows to 0).
+    margin = delay_margin(kp, kd, J_)
+    assert 0.0 <= margin < math.inf
+    crossover = math.sqrt((kd * kd + math.hypot(kd * kd, 2.0 * J_ * kp)) / 2.0) / J_
+    if math.isfinite(crossover) and crossover > 0:
+        assert margin == pytest.approx(math.atan2(kd * crossover, kp) / crossover, rel=1e-12)
+    if J_ == 1e-200:
+        assert margin == pytest.approx(math.pi / 2 * J_ / kd, rel=1e-9)   # w_c = kd / J, phase margin 90 deg
+
+
 def _late_loop(delay_samples, max_age_s, seconds=4.0, outage=None, brake_damping=0.0):
     """The plant (friction, saturation) under the PD + compensation law on its true state, each command
     reaching the drive ``delay_samples`` samples after the sample it answers; the drive applies it by

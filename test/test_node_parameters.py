@@ -301,6 +301,13 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
     ('controller', ['-p', 'kp:=[1, "a"]'], 'kp'),
     ('rukf_estimator', ['-p', 'horizn:=8'], "'horizon'"),
     ('controller', ['-p', 'torque_limt:=1000.0'], "'torque_limit'"),
+    ('controller', ['-p', 'J:=1e-200'], "'J'"),             # used to end in a ZeroDivisionError traceback
+    # rclpy's own parameters, declared by rclpy's Node: used to be a 30-line traceback and exit code 1
+    ('controller', ['-p', 'use_sim_time:=maybe'], "'use_sim_time'"),
+    ('motor_sim', ['-p', 'use_sim_time:=1'], "'use_sim_time'"),
+    ('rukf_estimator', ['-p', 'use_sim_time:=maybe'], "'use_sim_time'"),
+    ('recorder', ['-p', 'use_sim_time:=1'], "'use_sim_time'"),
+    ('controller', ['-p', 'start_type_description_service:=maybe'], "'start_type_description_service'"),
 ])
 def test_bad_arguments_end_the_process_with_one_line_and_exit_code_2(tmp_path, module, ros_args, expected):
     bad_yaml = tmp_path / 'bad.yaml'

@@ -45,7 +45,13 @@ def delay_margin(kp: float, kd: float, J: float) -> float:
         raise ValueError(f'kp and kd must be finite and >= 0, got {kp!r}, {kd!r}')
     if kp == 0.0 and kd == 0.0:
         return math.inf
-    crossover = math.sqrt((kd * kd + math.sqrt(kd ** 4 + 4.0 * J * J * kp * kp)) / (2.0 * J * J))
+    # w_c = sqrt((kd^2 + hypot(kd^2, 2 J kp)) / 2) / J: the same, written so that no square of J or of a gain
+    # under- or overflows (J 1e-200 made J^2 zero).
+    crossover = math.sqrt((kd * kd + math.hypot(kd * kd, 2.0 * J * kp)) / 2.0) / J
+    if crossover == 0.0:           # gains so small that the loop crosses over below the smallest double
+        return math.inf
+    if math.isinf(crossover):      # so fast that no delay is left to spare
+        return 0.0
     return math.atan2(kd * crossover, kp) / crossover
 
 

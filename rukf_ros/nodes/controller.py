@@ -72,7 +72,7 @@ from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STA
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, check_joint, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.parameters import ParameterSpec
+from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
@@ -108,7 +108,7 @@ PARAMETERS = (
                   'compensated', choices=COMPENSATION_VELOCITIES, runtime=True),
     ParameterSpec('feedforward', True, 'add J * alpha_r', runtime=True),
     ParameterSpec('J', 0.01, 'model moment of inertia for the feed-forward (kg m^2)',
-                  positive=True, maximum=1e3),
+                  minimum=MIN_INERTIA, maximum=1e3),
     ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the compensation model (rad/s); use the '
                   'estimator\'s', positive=True, maximum=1e3),
     ParameterSpec('amplitude', 2.8, 'reference amplitude (rad)', minimum=-1e3, maximum=1e3),

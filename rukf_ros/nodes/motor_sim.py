@@ -53,7 +53,7 @@ from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
-from rukf_ros.nodes.parameters import ParameterSpec
+from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
 from rukf_ros.nodes.runtime import EXIT_FAILURE, run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
@@ -91,7 +91,7 @@ PARAMETERS = (
     ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
                   'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
                   'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
-    ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', positive=True, maximum=1e3),
+    ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', minimum=MIN_INERTIA, maximum=1e3),
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
                   'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
     ParameterSpec('omega_s', 2.4, 'true Stribeck velocity (rad/s)', positive=True, maximum=1e3),

@@ -34,6 +34,10 @@ from rukf_ros.motor_estimator.settings import settings
 #: The smallest positive double: the inclusive lower end of a strictly positive range.
 POSITIVE_FLOOR = math.ulp(0.0)
 
+#: The smallest moment of inertia a node accepts (kg m^2): below a micro motor's rotor (about 1e-9), and far
+#: above where J^2 underflows (J 1e-200 ended the controller in a ZeroDivisionError).
+MIN_INERTIA = 1e-10
+
 
 class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter."""

@@ -3,7 +3,8 @@
 :func:`run_node` initialises rclpy on a context of its own, builds the node, logs its start-up
 line, spins until SIGINT/SIGTERM (or until the node says it is done), then prints the node's
 ``RUKF_STATS`` line and shuts down cleanly with exit code 0. Bad arguments end the process with exit
-code 2 and one line on stderr naming what was wrong: an invalid or unknown parameter, and anything
+code 2 and one line on stderr naming what was wrong: an invalid or unknown parameter (rclpy's own
+``use_sim_time`` too), and anything
 rcl cannot parse (a missing or malformed ``--params-file``, ``-p horizon:=[1,``, a mixed-type array).
 Signals are handled here rather than by rclpy's handler so that the node is
 still alive to report its statistics.
@@ -19,6 +20,7 @@ from typing import Callable, List, Optional, Sequence
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -52,8 +54,11 @@ class GraphNode(Node):
     DRIVES_LOOP = False
 
     def __init__(self, name: str, *, context=None, parameter_overrides=None, cli_args=None):
-        super().__init__(name, context=context, parameter_overrides=parameter_overrides,
-                         cli_args=cli_args)
+        try:
+            super().__init__(name, context=context, parameter_overrides=parameter_overrides,
+                             cli_args=cli_args)
+        except ParameterException as exc:   # rclpy's own parameters (use_sim_time:=maybe), declared here
+            raise ParameterError(_rclpy_parameter_reason(exc)) from None
         self.counters = MessageCounters()
         self.exit_code = EXIT_OK
         self.done = False  # set by a node that has finished its job (motor_sim after `duration`)
@@ -66,6 +71,17 @@ class GraphNode(Node):
         """Process callbacks until ``stop`` is set or the node is done."""
         while not stop.is_set() and not self.done and self.context.ok():
             executor.spin_once(timeout_sec=SPIN_PERIOD)
+
+
+def _rclpy_parameter_reason(exc: ParameterException) -> str:
+    """rclpy's refusal of one of its own parameters as our one line: ``invalid parameter 'use_sim_time':
+    expected a bool, got 'maybe'``."""
+    text = ' '.join(str(exc).split())
+    typed = re.match(r"Trying to set parameter '([^']*)' to '(.*)' of type '\w+', expecting type '(\w+)'", text)
+    if typed:
+        name, value, expected = typed.groups()
+        return f"invalid parameter '{name}': expected a {expected.lower()}, got '{value}'"
+    return f'invalid parameter: {text}'
 
 
 def flush_publishers(node: Node, timeout: float) -> None:
