@@ -36,6 +36,18 @@ def test_a_reset_disengages_it_until_the_stamps_are_on_the_clock_again():
     assert _decisions(gate, [(2003, 2003), (2004, 2100)]) == [True, False]
 
 
+def test_a_reset_while_behind_on_the_same_clock_keeps_it_engaged():
+    # A flood put the node a second behind, then reset the filter (lost, outliers): the stamps go on from
+    # where they were, on the same clock, a second old. They used to be published for as long as the node
+    # stayed behind (~1.0 s old estimates for 20 s); they are as useless after the reset as before.
+    gate = PublishGate(0.02)
+    assert _decisions(gate, [(1000, 1000), (1001, 2001)]) == [True, False]
+    gate.reset()
+    assert _decisions(gate, [(1002, 2002), (1003, 2003)]) == [False, False]
+    assert _decisions(gate, [(2004, 2005)]) == [True]          # caught up: published again
+    assert gate.skipped == 3 and gate.on_clock
+
+
 def test_zero_disables_it():
     gate = PublishGate(0.0)
     assert _decisions(gate, [(1000, 1000), (1000, 99_000)]) == [True, True] and gate.skipped == 0

@@ -12,8 +12,12 @@ The rule needs the encoder stamps on the node clock (a live graph on the wall cl
 ``/clock``, where the age is about 0 and nothing is ever skipped). Stamps on another clock (a bag's
 recorded times, a test's stamps from 0) would make every estimate "old": so the rule engages only once a
 sample of the current timeline has been seen within ``max_age_s`` of the node clock, either way
-(``on_clock``), and :meth:`PublishGate.reset` (a filter reset: time jumped) disengages it until the stamps
-show that again. ``max_age_s = 0`` disables it. Times are integer nanoseconds.
+(``on_clock``). :meth:`PublishGate.reset` (a filter reset: time may have jumped onto another clock)
+disengages it until the stamps show again that they are on the node clock: a stamp within ``max_age_s`` of
+it, or one between the newest stamp ever seen there and the clock's now -- the same clock, behind (a flood
+that resets the filter while the node is a second behind must not turn the rule off for as long as the node
+stays behind; a bag's or a restarted simulation's stamps lie before that stamp). ``max_age_s = 0`` disables
+it. Times are integer nanoseconds.
 """
 from rukf_ros.control.supervisor import EstimateAge
 
@@ -25,6 +29,7 @@ class PublishGate:
 
     def __init__(self, max_age_s: float):
         self.on_clock = False
+        self.clock_seen_ns = None     # the newest stamp seen within max_age of the node clock
         self.skipped = 0
         self.configure(max_age_s)
 
@@ -38,7 +43,10 @@ class PublishGate:
     def publish(self, stamp_ns: int, now_ns: int) -> bool:
         if self.rule.on_clock(stamp_ns, now_ns):
             self.on_clock = True
+            self.clock_seen_ns = stamp_ns if self.clock_seen_ns is None else max(self.clock_seen_ns, stamp_ns)
             return True
+        if not self.on_clock and self.clock_seen_ns is not None and self.clock_seen_ns <= stamp_ns <= now_ns:
+            self.on_clock = self.rule.max_age_ns > 0     # after a reset: the same clock, behind
         if self.on_clock and self.rule.stale(stamp_ns, now_ns):
             self.skipped += 1
             return False
