@@ -94,6 +94,32 @@ def test_plant_slip_matches_closed_form_without_stribeck_or_viscous_terms():
     assert abs(plant.omega) < 1e-12
 
 
+@pytest.mark.parametrize('J', [2e-6, 5e-7])
+def test_a_light_rotor_reaches_its_steady_slip_instead_of_sticking_or_diverging(J):
+    # 1 N m against Coulomb 0.3 + viscous 0.02 w: w -> 35 rad/s (the Stribeck term is gone there) with the
+    # time constant J / alpha2 (0.1 ms, 25 us). With substeps of 0.1 ms the Filippov band (75 rad/s) swallowed
+    # the slip (J 2e-6 stayed at 0) and Euler on the viscous term diverged (J 5e-7: -2.6e10 rad/s).
+    plant = MotorPlant(MotorParameters(J=J), substep=1e-4)
+    for _ in range(100):                                         # 0.1 s: a thousand time constants
+        plant.advance(1.0, 1e-3)
+    assert plant.omega == pytest.approx(35.0, rel=1e-3)
+    assert plant.theta == pytest.approx(35.0 * 0.1, rel=1e-2)
+    # and it stops again, stuck exactly, once the torque is below breakaway
+    for _ in range(100):
+        plant.advance(0.1, 1e-3)
+    assert abs(plant.omega) < 1e-9
+
+
+def test_the_substep_is_refined_only_where_the_band_would_swallow_the_motion():
+    plant = MotorPlant(MotorParameters(), substep=1e-4)
+    assert plant.substeps(1e-3, 50.0) == 10                     # the defaults, even at motor_sim's max_torque
+    light = MotorPlant(MotorParameters(J=2e-6), substep=1e-4)
+    steps = light.substeps(1e-3, 1.0)
+    h = 1e-3 / steps
+    assert h * (1.0 + 0.5) / 2e-6 <= 0.25 * 2.4 and steps <= 2 * 1e-3 * 1.5 / (2e-6 * 0.25 * 2.4)
+    assert light.substeps(1e-3, 50.0) > 10 * steps
+
+
 def test_plant_uneven_dt_is_split_into_equal_substeps():
     a, b = MotorPlant(PARAMS, substep=1e-4), MotorPlant(PARAMS, substep=1e-4)
     a.advance(0.8, 1.05e-3)                                      # 11 substeps of 0.954...e-4

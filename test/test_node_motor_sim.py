@@ -86,6 +86,25 @@ def test_lock_step_applies_each_command_over_the_following_sample(ros_context):
         probe.close()
 
 
+def test_a_light_rotor_is_integrated_or_refused_in_one_line(ros_context):
+    # J 2e-6 under 1 N m reaches its 35 rad/s (it used to stay at 0, and J 5e-7 to overflow the node); with
+    # the default max_torque 50 N m that inertia would need tens of thousands of substeps per sample: refused.
+    with pytest.raises(ParameterError, match="'J'.*'max_torque'"):
+        _sim(ros_context, J=2e-6)
+    sim = _sim(ros_context, J=2e-6, max_torque=1.0, duration=0.05, wait_for_subscribers=['/motor/encoder:1'],
+               wait_for_publishers=['/motor/torque_command:1'])
+    probe, _, encoder, truth, _ = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp), ['motor_joint'], effort=[1.0]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(truth) == 50)
+        assert truth[-1].velocity[0] == pytest.approx(35.0, rel=1e-3)
+        bad, = sim.set_parameters([Parameter('max_torque', value=50.0)])     # at runtime too
+        assert not bad.successful and 'max_torque' in bad.reason
+    finally:
+        probe.close()
+
+
 def test_clock_decimation_publishes_every_nth_sample_and_keeps_the_samples(ros_context):
     """clock_decimation 4: /clock carries the stamps of samples 0, 4, 8, ...; every sample still goes out,
     stamped as before, and the plant sees the same commands."""

@@ -302,6 +302,7 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
     ('rukf_estimator', ['-p', 'horizn:=8'], "'horizon'"),
     ('controller', ['-p', 'torque_limt:=1000.0'], "'torque_limit'"),
     ('controller', ['-p', 'J:=1e-200'], "'J'"),             # used to end in a ZeroDivisionError traceback
+    ('motor_sim', ['-p', 'J:=5e-7'], "'J'"),                # used to overflow its plant: OverflowError traceback
     # rclpy's own parameters, declared by rclpy's Node: used to be a 30-line traceback and exit code 1
     ('controller', ['-p', 'use_sim_time:=maybe'], "'use_sim_time'"),
     ('motor_sim', ['-p', 'use_sim_time:=1'], "'use_sim_time'"),

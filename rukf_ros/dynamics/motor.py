@@ -10,6 +10,13 @@ Eq. (11) gives ``mu = (u + s - alpha2 omega) / (2 s)``, which at omega = 0 is in
 ``MotorPlant.advance`` integrates this with explicit Euler on internal substeps (zero-order hold on the
 torque) through a scalar fast path in plain floats; ``motor_filippov_system`` builds the same model on
 the general ``FilippovSystem`` and the tests prove the two equal to rounding.
+
+Explicit Euler on the band is only as good as the band is thin: on a light rotor (J 2e-6 under 1 N m) the band
+of a 0.1 ms substep is 75 rad/s wide and swallows the whole slip (the motor "sticks" at 0 instead of running
+at 35 rad/s), and at J 5e-7 Euler on the viscous term diverges. ``advance`` therefore shortens the substep
+where needed (:func:`motor_max_substep`): the band of one substep stays below :data:`BAND_FRACTION` of the
+Stribeck velocity and below :data:`BAND_LIMIT`, and ``h alpha2 / J`` below 1/2. For the defaults (J 0.01)
+that is longer than the 0.1 ms substep even at 50 N m, so nothing changes there.
 """
 import math
 from dataclasses import dataclass
@@ -19,7 +26,12 @@ import numpy as np
 from .filippov import DiscontinuitySurface, FilippovSystem
 from .friction import StribeckFriction
 
-__all__ = ['MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max']
+__all__ = ['MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max', 'motor_max_substep']
+
+#: The Filippov band of one substep is kept below this fraction of the Stribeck velocity ...
+BAND_FRACTION = 0.25
+#: ... and below this velocity (rad/s; a large Stribeck velocity must not allow a wide band).
+BAND_LIMIT = 1.0
 
 
 @dataclass(frozen=True)
@@ -56,6 +68,18 @@ def motor_eps_max(params, dt, torque_bound):
     return float(dt) * (abs(float(torque_bound)) + params.static_friction) / params.J
 
 
+def motor_max_substep(params, torque_bound):
+    """The longest Euler substep (s) that keeps the motor's Filippov band thin and its viscous term stable
+    under torques ``|u| <= torque_bound`` (module docstring); ``inf`` when nothing limits it."""
+    a0, a1, a2 = params.alpha
+    reach = abs(float(torque_bound)) + a0 + a1                   # the largest |J dw/dt| near w = 0
+    band = min(BAND_FRACTION * params.omega_s, BAND_LIMIT)
+    longest = band * params.J / reach if reach > 0.0 else math.inf
+    if a2 > 0.0:
+        longest = min(longest, 0.5 * params.J / a2)
+    return longest
+
+
 def motor_filippov_system(params=MotorParameters(), dt=1e-4, **options):
     """The motor ``[theta, omega]`` on the general FilippovSystem; u = torque (scalar or (m,)).
 
@@ -87,7 +111,8 @@ class MotorPlant:
 
     ``advance(torque, dt)`` takes ``ceil(dt / substep)`` equal Euler substeps of the Filippov field
     (band of eq. (6) from the held torque, deadbeat attraction C = 1/h), so a stuck motor has
-    ``omega`` exactly at rounding level and its angle does not drift.
+    ``omega`` exactly at rounding level and its angle does not drift; more where the torque and a light
+    rotor need shorter ones (:func:`motor_max_substep`, :meth:`substeps`).
     """
 
     def __init__(self, params=MotorParameters(), substep=1e-4):
@@ -132,6 +157,14 @@ class MotorPlant:
             return (1.0 if mu > 0.0 else 0.0), False
         return (1.0 if omega > 0.0 else 0.0 if omega < 0.0 else 0.5), False
 
+    def substeps(self, dt, torque):
+        """How many equal substeps ``advance`` takes over ``dt`` (s) under ``torque`` (N m); ``inf`` when
+        that is beyond counting (a substep or a rotor absurdly small for ``dt``)."""
+        count = max(dt / self.substep, dt / motor_max_substep(self.params, torque))
+        if not count < 1e15:
+            return math.inf
+        return max(1, math.ceil(count - 1e-9))
+
     def advance(self, torque, dt):
         """Integrate over dt (s) with the torque (N m) held; returns the new state (2,)."""
         torque, dt = float(torque), float(dt)
@@ -142,7 +175,10 @@ class MotorPlant:
         self._torque = torque
         if dt == 0.0:
             return self.state
-        steps = max(1, math.ceil(dt / self.substep - 1e-9))
+        steps = self.substeps(dt, torque)
+        if steps == math.inf:
+            raise ValueError(f'dt {dt!r} needs more substeps than can be taken (J {self.params.J!r}, '
+                             f'torque {torque!r}, substep {self.substep!r})')
         h = dt / steps
         self._last_h = h
         J = self.params.J

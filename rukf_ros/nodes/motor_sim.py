@@ -22,14 +22,18 @@ nothing is lost to discovery.
 
 Like a real drive's command timeout (:class:`rukf_ros.dynamics.drive.CommandHold`): a command stamped
 before the newest one received is ignored (``stale_commands``), one stamped more than ``max_command_age``
-after the newest sample (before the first sample: after the start) too (``future_commands``), and when the newest command answers a
-sample more than ``max_command_age`` (s of the drive's own time, the sample stamps) before the sample about
-to be applied, the drive brakes until a recent one arrives: ``-timeout_brake_damping`` times its velocity
-measured from the encoder (the counts of the last two samples), clamped to ``max_torque`` -- a quick stop,
-so that a motor the graph lost control of at speed comes to rest instead of coasting on
+after the newest sample (before the first sample: after the start) too (``future_commands``), and when the
+newest command answers a sample more than ``max_command_age`` (s of the drive's own time, the sample stamps)
+before the sample about to be applied, the drive brakes until a recent one arrives: ``-timeout_brake_damping``
+times its velocity measured from the encoder (the counts of the last two samples), clamped to ``max_torque``
+-- a quick stop, so that a motor the graph lost control of at speed comes to rest instead of coasting on
 (``command_timeouts``, ``timed_out_samples``; WARN on ``/diagnostics``); ``timeout_brake_damping: 0`` applies
 zero torque instead. The encoder's effort reports the torque actually applied (the brake's while timed out).
 In lock-step each sample waits for its own command, so this never engages there.
+
+The plant shortens its substep where a light rotor under a large torque needs it
+(:func:`rukf_ros.dynamics.motor.motor_max_substep`); a ``J`` so light for ``max_torque`` that a sample would
+take more than :data:`MAX_PLANT_SUBSTEPS` substeps is refused (one line, exit code 2).
 
 With ``duration > 0`` (s of simulated time) it stops by itself after the last sample's
 command and exits with code 0. motor_sim never uses simulated time itself: it is the clock source.
@@ -60,6 +64,9 @@ from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'motor_sim'
 LATENCY_WINDOW = 4096         # samples whose first command is still awaited for the latency figures
+#: Most plant substeps per sample (about 3 ms of CPU): a light rotor under a large max_torque needs more
+#: (dynamics.motor.motor_max_substep) and is refused at start-up instead of stalling the graph.
+MAX_PLANT_SUBSTEPS = 2000
 
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the JointState messages'),
@@ -95,7 +102,9 @@ PARAMETERS = (
     ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
                   'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
     ParameterSpec('omega_s', 2.4, 'true Stribeck velocity (rad/s)', positive=True, maximum=1e3),
-    ParameterSpec('substep', 1e-4, 'plant integration step (s)', positive=True, maximum=1.0),
+    ParameterSpec('substep', 1e-4, 'plant integration step (s); shortened where a light rotor under a large '
+                  'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
+                  minimum=1e-7, maximum=1.0),
     ParameterSpec('counts_per_rev', 4096, 'encoder counts per revolution', minimum=1,
                   maximum=1 << 30),
     ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
@@ -149,7 +158,24 @@ def _check_graph_entries(values) -> str:
             return f"'{name}': {reason}"
     if values['substep'] > 1.0 / values['sample_rate']:
         return "'substep' must not exceed the sample period 1/'sample_rate'"
-    return None
+    return _check_plant(values)
+
+
+def _check_plant(values) -> str:
+    """Whether the plant can be integrated, thin-banded and stably, within MAX_PLANT_SUBSTEPS per sample
+    under the largest torque it can get (max_torque, plus three disturbance stds)."""
+    truth = MotorParameters(J=values['J'], alpha=tuple(values['alpha']), omega_s=values['omega_s'])
+    plant = MotorPlant(truth, substep=values['substep'])
+    bound = values['max_torque'] + 3.0 * values['disturbance_std']
+    needed = plant.substeps(1.0 / values['sample_rate'], bound)
+    if needed <= MAX_PLANT_SUBSTEPS:
+        return None
+    if plant.substeps(1.0 / values['sample_rate'], 0.0) > MAX_PLANT_SUBSTEPS:
+        return (f"'substep' {values['substep']:g} s takes more than {MAX_PLANT_SUBSTEPS} plant substeps per "
+                f"sample at 'sample_rate' {values['sample_rate']:g} Hz")
+    return (f"'J' {values['J']:g} kg m^2 is too light for 'max_torque' {values['max_torque']:g} N m: the plant "
+            f"would need {needed:.3g} substeps per sample (at most {MAX_PLANT_SUBSTEPS}) to integrate it stably; "
+            f"raise J or lower max_torque")
 
 
 class MotorSimNode(RukfNode):
