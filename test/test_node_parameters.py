@@ -177,6 +177,43 @@ def test_descriptor_ranges_are_honest(node, spec):
         assert r.from_value == (1 if spec.positive and not spec.minimum else spec.minimum)
 
 
+def _spec(node_name, name):
+    return next(spec for node, spec in _all_specs() if node == node_name and spec.name == name)
+
+
+# (node, parameter, refused: a busy loop or a stalled filter at 1 kHz, accepted: the sensible end of its range)
+BUSY_VALUES = [
+    ('controller', 'watchdog_period', 1e-12, 1e-3),         # 1225 watchdog commands in 2 s at 90 % CPU
+    ('controller', 'diagnostics_period', 1e-12, 0.01),
+    ('rukf_estimator', 'diagnostics_period', 1e-12, 0.01),  # 650 diagnostics in 0.6 s, estimates 300 -> 55
+    ('motor_sim', 'diagnostics_period', 1e-12, 0.01),
+    ('rukf_estimator', 'max_gap', 5e-324, 0.01),            # every sample a gap: estimation stopped
+    ('rukf_estimator', 'horizon', 200, 16),                 # h 50, M 5 already cost 189 ms per sample
+    ('rukf_estimator', 'iterations', 20, 5),
+    ('recorder', 'discovery_period', 1e-12, 0.01),          # a graph query per spin
+    ('motor_sim', 'substep', 1e-300, 1e-7),                 # 1e297 substeps per sample
+]
+
+
+@pytest.mark.parametrize('node, name, refused, accepted', BUSY_VALUES, ids=[f'{n}.{p}' for n, p, *_ in BUSY_VALUES])
+def test_periods_and_sizes_have_ranges_that_make_sense_at_1_khz(node, name, refused, accepted):
+    spec = _spec(node, name)
+    reason = spec.check(refused)
+    assert reason is not None and 'must be' in reason, (name, refused)
+    assert spec.check(accepted) is None, (name, accepted)
+
+
+def test_a_busy_diagnostics_period_is_refused_at_runtime(ros_context):
+    node = controller.ControllerNode(context=ros_context)
+    try:
+        bad, = node.set_parameters([Parameter('diagnostics_period', value=1e-12)])
+        assert not bad.successful and 'diagnostics_period' in bad.reason
+        ok, = node.set_parameters([Parameter('diagnostics_period', value=0.5)])
+        assert ok.successful
+    finally:
+        node.destroy_node()
+
+
 def test_strictly_positive_refuses_zero_and_accepts_the_tiniest_positive(ros_context):
     spec = ParameterSpec('tau', 1.0, 'a time constant', positive=True, maximum=10.0, runtime=True)
     node = Node('positive_test', context=ros_context)

@@ -60,8 +60,8 @@ class FrictionEstimatorConfig:
     estimator: str = setting('irukf', 'filter: irukf (single-chain iterated window UKF over the last horizon '
                              'samples, the best tracking in the report), rukf (the paper\'s receding-horizon UKF: '
                              'horizon interleaved recursions) or ukf', choices=ESTIMATORS)
-    horizon: int = setting(4, 'window length h in samples (rukf, irukf)', minimum=1, maximum=200)
-    iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=20)
+    horizon: int = setting(4, 'window length h in samples (rukf, irukf)', minimum=1, maximum=16)
+    iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=5)
     constrain_alpha: bool = setting(False, 'keep the friction estimates alpha0, alpha1, alpha2 >= 0: the published '
                                     'estimate is the most probable non-negative point of the posterior (rukf, '
                                     'irukf: of the whole window; ukf: also clips sigma points before the model)')

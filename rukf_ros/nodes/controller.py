@@ -128,8 +128,8 @@ PARAMETERS = (
     ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
                   'estimate of the same stamp (they travel on different topics)', minimum=0.0,
                   maximum=10.0, runtime=True),
-    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock)',
-                  positive=True, maximum=10.0),
+    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock); at least one sample '
+                  'at 1 kHz (a shorter one only spins the CPU)', minimum=1e-3, maximum=10.0),
     ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
                   'restarts the reference; a smaller step back is dropped', positive=True,
                   maximum=1e6, runtime=True),

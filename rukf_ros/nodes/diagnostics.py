@@ -24,8 +24,9 @@ STALE = DiagnosticStatus.STALE
 StatusReport = Tuple[bytes, str, Mapping[str, object]]
 
 #: The period parameter of every node that publishes diagnostics.
-PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s)',
-                                 positive=True, maximum=60.0, runtime=True)
+PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s); at least 0.01 '
+                                 '(faster reports take the CPU a 1 kHz loop needs)',
+                                 minimum=0.01, maximum=60.0, runtime=True)
 
 
 def _text(value: object) -> str:

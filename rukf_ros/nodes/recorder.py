@@ -54,7 +54,7 @@ PARAMETERS = (
     ParameterSpec('queue_depth', 1000, 'KEEP_LAST depth of each subscription', minimum=1,
                   maximum=100000),
     ParameterSpec('discovery_period', 0.1, 'seconds between looks for publishers of missing topics',
-                  positive=True, maximum=60.0),
+                  minimum=0.01, maximum=60.0),
     ParameterSpec('batch_period', 0.005, 'seconds to let messages queue up between takes (at most '
                   'queue_depth per topic may arrive meanwhile)', minimum=0.0, maximum=1.0),
     ParameterSpec('drain_time', 0.3, 'on shutdown, seconds to keep taking queued messages',

@@ -79,7 +79,8 @@ NODE_PARAMETERS = (
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
     ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; a longer one is held and '
-                  'resets the filter if the next sample confirms it', positive=True, maximum=MAX_GAP_LIMIT,
+                  'resets the filter if the next sample confirms it; at least 10 samples at 1 kHz (keep it well '
+                  'above the sample period, or every sample is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT,
                   runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
                   'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
