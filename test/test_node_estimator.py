@@ -152,6 +152,25 @@ def test_behind_every_sample_is_processed_but_old_estimates_are_not_published(ha
         'estimates_not_published') == '20' for a in h.diagnostics))
 
 
+def test_a_reset_while_behind_does_not_publish_old_estimates(harness_factory):
+    # Behind by a second on the node clock, the filter resets (here a gap past max_gap; a flood did it with
+    # outliers): the samples after the reset are as old as before and must stay unpublished (they used to go
+    # out for as long as the node stayed behind).
+    h = harness_factory(use_sim_time=True, max_gap=0.05)
+    clock = h.probe.publisher(topics.CLOCK, Clock, qos=CLOCK_QOS)
+    h.probe.wait_for_match(topics.CLOCK)
+    stamps, angles, torques = _trajectory(30, t0=5.0)
+    stamps[20:] = [5.2 + (k - 20) * DT for k in range(20, 30)]     # a gap of 0.18 s: a reset
+    for k, (t, y) in enumerate(zip(stamps, angles)):
+        if k in (0, 10):
+            clock.publish(Clock(clock=ns_to_time(stamp_of({0: 5.0, 10: 6.0}[k]))))
+            assert h.probe.spin_until(lambda: h.node.get_clock().now().nanoseconds == stamp_of(5.0 if k == 0 else 6.0))
+        h.send(joint_state(stamp_of(t), ['motor_joint'], position=[y], effort=[torques[k - 1] if k else 0.0]),
+               expect_estimate=k < 10)
+    assert h.node.rules.resets['gap'] == 1 and h.node.rules.used == 30
+    assert len(h.estimates) == 10 and h.node.publish_gate.skipped == 20
+
+
 def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_factory):
     h = harness_factory()
     stamps, angles, torques = _trajectory(30, t0=1.0)
