@@ -23,7 +23,9 @@ Input rules (:mod:`rukf_ros.control.supervisor`; drops are counted by reason on 
   ``time_jump_threshold`` than the node clock's step since the last used estimate, is a jump: it is
   adopted (the reference restarts at 0) once ``jump_confirmations`` consecutive estimates continue
   it; until then they are dropped (``stamp_jump``). One stray stamp (0, 2038) or a second estimator
-  on other stamps therefore changes nothing;
+  on other stamps therefore changes nothing; a stray as the very first estimate (off the node clock, not
+  continued by the next) gives way at once to the next estimate on the node clock, where the reference
+  starts;
 * plausibility: an estimate with ``|theta| > max_angle`` or ``|omega| > max_velocity``, a friction
   estimate outside ``[alpha_min, alpha_max]``, is dropped (``implausible``); the last plausible
   friction estimate stays in use.
@@ -70,7 +72,7 @@ from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STA
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, check_joint, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.parameters import ParameterSpec
+from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
@@ -106,7 +108,7 @@ PARAMETERS = (
                   'compensated', choices=COMPENSATION_VELOCITIES, runtime=True),
     ParameterSpec('feedforward', True, 'add J * alpha_r', runtime=True),
     ParameterSpec('J', 0.01, 'model moment of inertia for the feed-forward (kg m^2)',
-                  positive=True, maximum=1e3),
+                  minimum=MIN_INERTIA, maximum=1e3),
     ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the compensation model (rad/s); use the '
                   'estimator\'s', positive=True, maximum=1e3),
     ParameterSpec('amplitude', 2.8, 'reference amplitude (rad)', minimum=-1e3, maximum=1e3),
@@ -126,8 +128,8 @@ PARAMETERS = (
     ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
                   'estimate of the same stamp (they travel on different topics)', minimum=0.0,
                   maximum=10.0, runtime=True),
-    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock)',
-                  positive=True, maximum=10.0),
+    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock); at least one sample '
+                  'at 1 kHz (a shorter one only spins the CPU)', minimum=1e-3, maximum=10.0),
     ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
                   'restarts the reference; a smaller step back is dropped', positive=True,
                   maximum=1e6, runtime=True),
