@@ -321,3 +321,139 @@ def test_plot_writes_the_three_figures_beside_the_bag(tmp_path, capsys):
     assert digest(tmp_path / 'run') == before
     code, out, err = run_cli(capsys, 'plot', tmp_path / 'run', '-o', tmp_path / 'run' / 'inside')
     assert code == 2 and 'must not go into the input bag' in err
+
+
+# --- hazardous paths: FIFOs, symlink loops, an input inside the output ----------------------------------
+
+class _FifoGuard:
+    """Opens ``fifo`` for writing (and closes it, so a reader blocked on it sees EOF) if the command under
+    test has not returned after ``patience`` seconds: a command that waits on a FIFO fails the test instead
+    of hanging it. ``unblocked`` says whether that was needed."""
+
+    def __init__(self, fifo, patience=30.0):
+        import threading
+        self.fifo, self.patience, self.unblocked = fifo, patience, False
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+
+    def _watch(self):
+        if self._done.wait(self.patience):
+            return
+        while not self._done.is_set():
+            try:
+                fd = os.open(self.fifo, os.O_WRONLY | os.O_NONBLOCK)
+            except OSError:      # no reader yet
+                self._done.wait(0.05)
+                continue
+            self.unblocked = True
+            os.close(fd)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
+
+
+def _fifo_as(name):
+    def make(tmp_path):
+        bag = _good(tmp_path)
+        (bag / name).unlink()
+        os.mkfifo(bag / name)
+        return bag, name, 'is a FIFO, not a regular file'
+    make.__name__ = f'fifo_{name.split(".")[0]}'
+    return make
+
+
+def _loop_as(name):
+    def make(tmp_path):
+        bag = _good(tmp_path)
+        (bag / name).unlink()
+        os.symlink(name, bag / name)          # points at itself
+        return bag, name, 'is a symlink loop'
+    make.__name__ = f'loop_{name.split(".")[0]}'
+    return make
+
+
+def loop_bag(tmp_path):
+    os.symlink('loop', tmp_path / 'loop')
+    return tmp_path / 'loop', None, 'is a symlink loop'
+
+
+HAZARDS = [_fifo_as('good_0.mcap'), _fifo_as('metadata.yaml'), _loop_as('good_0.mcap'),
+           _loop_as('metadata.yaml'), loop_bag]
+HAZARD_COMMANDS = dict(COMMANDS, recover=lambda bag, out: ['recover', bag])
+HAZARD_CASES = [(command, make) for command in sorted(HAZARD_COMMANDS) for make in HAZARDS]
+
+
+def _state(bag):
+    """What a hazard bag holds, without opening a FIFO: names, kinds, link targets and regular files' hashes."""
+    entries = {}
+    for path in sorted(Path(bag).iterdir()) if os.path.isdir(bag) else []:
+        if path.is_symlink():
+            entries[path.name] = ('link', os.readlink(path))
+        elif path.is_fifo():
+            entries[path.name] = ('fifo',)
+        else:
+            entries[path.name] = ('file', hashlib.sha256(path.read_bytes()).hexdigest())
+    return entries
+
+
+@pytest.mark.parametrize('command, make', HAZARD_CASES, ids=[f'{c}-{m.__name__}' for c, m in HAZARD_CASES])
+def test_fifos_and_symlink_loops_are_refused_at_once_with_one_line(tmp_path, capsys, command, make):
+    bag, file_name, words = make(tmp_path)
+    before = _state(bag)
+    fifos = [p for p in Path(bag).iterdir() if p.is_fifo()] if os.path.isdir(bag) else []
+    with _FifoGuard(fifos[0] if fifos else tmp_path / 'no-fifo') as guard:
+        code, out, err = run_cli(capsys, *HAZARD_COMMANDS[command](bag, tmp_path / 'out'))
+    assert not guard.unblocked, f'{command} waited on the FIFO until the test opened it'
+    _assert_one_line_error(code, out, err, command, bag, file_name, words)
+    assert code == 2
+    assert _state(bag) == before
+    assert not (tmp_path / 'out').exists()
+
+
+def test_replay_never_replaces_an_output_that_holds_its_input(tmp_path, capsys):
+    outer = tmp_path / 'outer'
+    write_run(outer, samples=50)                       # a bag, so --overwrite would replace it
+    _closed_loop_like_bag(outer / 'inner', samples=50)
+    os.symlink(outer, tmp_path / 'link')
+    before = digest(outer)
+    for output in (outer, tmp_path / 'link', outer / 'inner' / '..'):
+        code, out, err = run_cli(capsys, 'replay', outer / 'inner', '-o', output, '--overwrite')
+        assert code == 2, (output, out)
+        assert err.count('\n') == 1 and 'Traceback' not in err
+        assert 'must not be the input bag, hold it or lie inside it' in err, err
+        assert digest(outer) == before
+    code, out, err = run_cli(capsys, 'replay', outer / 'inner', '-o', tmp_path / 'loop_out')
+    assert code == 0, err      # an unrelated output still works
+
+
+def test_replay_output_that_is_a_symlink_loop_is_one_line(tmp_path, capsys):
+    _closed_loop_like_bag(tmp_path / 'run', samples=50)
+    os.symlink('loop', tmp_path / 'loop')
+    before = digest(tmp_path / 'run')
+    code, out, err = run_cli(capsys, 'replay', tmp_path / 'run', '-o', tmp_path / 'loop', '--overwrite')
+    _assert_one_line_error(code, out, err, 'replay', tmp_path, 'loop', 'is a symlink loop')
+    assert digest(tmp_path / 'run') == before
+
+
+@pytest.mark.parametrize('where', ['bag', 'file'])
+def test_info_reports_a_message_count_that_disagrees_with_the_files(tmp_path, capsys, where):
+    write_run(tmp_path / 'bag', samples=100)
+    path = tmp_path / 'bag' / 'metadata.yaml'
+    document = yaml.safe_load(path.read_text())
+    info = document['rosbag2_bagfile_information']
+    if where == 'bag':
+        info['message_count'] = 999_999
+    else:
+        info['files'][0]['message_count'] = 999_999
+    path.write_text(yaml.safe_dump(document, sort_keys=False))
+    code, out, err = run_cli(capsys, 'info', tmp_path / 'bag')
+    assert code == 1, out
+    problems = [line for line in out.splitlines() if line.startswith('problem: ')]
+    assert len(problems) == 1, out
+    assert '500 messages in the files, 999999 in metadata.yaml' in problems[0]
+    assert ('bag_0.mcap' in problems[0]) == (where == 'file')

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Dict, Iterator, List, Optional, Tuple
 
 from .errors import BagError
+from .paths import read_regular
 
 MAGIC = b'\x89MCAP0\r\n'
 
@@ -490,10 +491,7 @@ class McapScanner:
     def messages(self, channel_ids=None) -> Iterator[Tuple[Channel, int, int, memoryview]]:
         """Yield ``(channel, log_time_ns, publish_time_ns, data)``; ``data`` is valid until the next
         item (copy it with ``bytes()`` to keep it). ``channel_ids`` restricts the output."""
-        try:
-            data = self.path.read_bytes()  # whole file: simple, and a truncated tail is just shorter
-        except OSError as exc:
-            raise BagError(self.path, f'cannot read: {exc.strerror}') from None
+        data = read_regular(self.path)  # whole file: simple, and a truncated tail is just shorter
         if self.strict:
             yield from self._strict(data, channel_ids)
         else:

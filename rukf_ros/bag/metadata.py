@@ -18,6 +18,7 @@ from typing import Any, Dict, List, Optional
 import yaml
 
 from .errors import BagError
+from .paths import check_directory, read_regular
 
 VERSION = 9
 ROS_DISTRO = 'jazzy'
@@ -99,6 +100,8 @@ class BagMetadata:
     custom_data: Dict[str, str] = field(default_factory=dict)
     ros_distro: str = ROS_DISTRO
     version: int = VERSION
+    #: The bag-wide ``message_count`` a loaded file states (written files derive it from ``files``).
+    stated_message_count: Optional[int] = field(default=None, compare=False)
 
     @property
     def message_count(self) -> int:
@@ -244,19 +247,20 @@ def validate(document) -> List[str]:
 def load(bag_dir) -> BagMetadata:
     """Read and validate ``<bag_dir>/metadata.yaml``; any problem is a :class:`BagError` naming the file."""
     path = Path(bag_dir) / METADATA_FILE
-    if not Path(bag_dir).is_dir():
-        raise BagError(bag_dir, 'not a bag directory')
-    if not path.is_file():
+    check_directory(bag_dir)
+    if not os.path.lexists(path):
         raise BagError(path, 'missing (run `rukf-bag recover` to rebuild it from the .mcap files)')
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf8'))
+        document = yaml.safe_load(read_regular(path).decode('utf8'))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise BagError(path, f'not valid YAML ({type(exc).__name__})') from None
     problems = validate(document)
     if problems:
         more = f' (and {len(problems) - 1} more)' if len(problems) > 1 else ''
         raise BagError(path, f'malformed metadata: {problems[0]}{more}')
-    return from_yaml(document)
+    metadata = from_yaml(document)
+    metadata.stated_message_count = document['rosbag2_bagfile_information']['message_count']
+    return metadata
 
 
 def from_yaml(document: Any) -> BagMetadata:

@@ -6,6 +6,7 @@ receive order) through :class:`~rukf_ros.bag.mcap_scan.McapScanner`. :meth:`BagR
 turns JointState topics into numpy arrays with the fast codec, the path ``replay`` and ``plot`` use.
 Every problem is a :class:`BagError` naming the file.
 """
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
@@ -18,6 +19,7 @@ from rukf_ros.cdr import joint_state as joint_state_cdr
 from . import metadata as md
 from .errors import BagError
 from .mcap_scan import McapScanner
+from .paths import check_regular
 from .types import JOINT_STATE
 
 
@@ -93,8 +95,9 @@ class BagReader:
         if not self.metadata.files:
             raise BagError(self.metadata_path, 'lists no storage files')
         for f in self.metadata.files:
-            if not (self.path / f.path).is_file():
+            if not os.path.lexists(self.path / f.path):
                 raise BagError(self.path / f.path, 'listed in metadata.yaml but missing')
+            check_regular(self.path / f.path)
 
     @property
     def topics(self) -> List[md.TopicRecord]:
@@ -116,17 +119,22 @@ class BagReader:
 
     def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, int, memoryview]]:
         """Yield ``(topic, log_time_ns, data)`` in file order; ``data`` is valid until the next item."""
+        for path in self.files:
+            yield from self.file_messages(path, topics)
+
+    def file_messages(self, path: Path, topics: Optional[Iterable[str]] = None
+                      ) -> Iterator[Tuple[str, int, memoryview]]:
+        """:meth:`messages` of one of :attr:`files`."""
         wanted = None if topics is None else set(topics)
         types = {t.name: t.type for t in self.topics}
-        for path in self.files:
-            scanner = McapScanner(path, strict=True)
-            checked = set()
-            for channel, log_time, _, data in scanner.messages():
-                if channel.id not in checked:
-                    self._check_channel(path, scanner, channel, types)
-                    checked.add(channel.id)
-                if wanted is None or channel.topic in wanted:
-                    yield channel.topic, log_time, data
+        scanner = McapScanner(path, strict=True)
+        checked = set()
+        for channel, log_time, _, data in scanner.messages():
+            if channel.id not in checked:
+                self._check_channel(path, scanner, channel, types)
+                checked.add(channel.id)
+            if wanted is None or channel.topic in wanted:
+                yield channel.topic, log_time, data
 
     def _check_channel(self, path, scanner, channel, types):
         """The file's channel must match metadata.yaml in what rosbag2 readers match topics by (topic,

@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer as McapWriter
 from . import metadata as md
 from .errors import BagError
 from .mcap_scan import McapScanner
+from .paths import check_directory, check_regular, read_regular
 from .types import is_known, type_hash
 from .writer import LIBRARY
 
@@ -76,7 +77,7 @@ def _listed_files(bag: Path) -> List[str]:
 
 def _old_custom_data(bag: Path) -> Dict[str, str]:
     try:
-        document = yaml.safe_load((bag / md.METADATA_FILE).read_text(encoding='utf8'))
+        document = yaml.safe_load(read_regular(bag / md.METADATA_FILE).decode('utf8'))
         data = document['rosbag2_bagfile_information'].get('custom_data') or {}
         return {str(k): str(v) for k, v in data.items() if k != 'rukf_ros.state'}
     except Exception:  # missing or broken metadata is what we are here to fix
@@ -88,8 +89,9 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
     per file. Raises :class:`BagError` (without touching anything) when the directory holds no MCAP
     file or a file is not MCAP at all."""
     bag = Path(bag_dir)
-    if not bag.is_dir():
-        raise BagError(bag, 'not a bag directory')
+    check_directory(bag)
+    if os.path.lexists(bag / md.METADATA_FILE):
+        check_regular(bag / md.METADATA_FILE)   # a FIFO or a link loop is not ours to replace
     on_disk = {p.name for p in bag.glob('*.mcap')}
     names = [n for n in _listed_files(bag) if n in on_disk]
     names += sorted(on_disk - set(names), key=lambda n: (_file_index(n), n))

@@ -3,7 +3,7 @@
 The counts and rates come from reading every message, not only from metadata.yaml, so the command
 also checks the bag: every record, chunk CRC, the footer and the summary section are validated (a
 damaged one is a :class:`~rukf_ros.bag.errors.BagError`), and a count that disagrees with metadata.yaml
-is reported as a problem (exit status 1).
+is reported as a problem (exit status 1): per topic, per file and for the whole bag.
 """
 from dataclasses import dataclass, field
 from typing import Dict, List
@@ -67,13 +67,17 @@ def summarize(bag_dir, progress=None) -> BagSummary:
     first: Dict[str, int] = {}
     last: Dict[str, int] = {}
     total = 0
-    for topic, log_time, _ in reader.messages():
-        counts[topic] += 1
-        first.setdefault(topic, log_time)
-        last[topic] = log_time
-        total += 1
-        if progress and total % 10000 == 0:
-            progress(total)
+    per_file: List[int] = []
+    for path in reader.files:
+        before = total
+        for topic, log_time, _ in reader.file_messages(path):
+            counts[topic] += 1
+            first.setdefault(topic, log_time)
+            last[topic] = log_time
+            total += 1
+            if progress and total % 10000 == 0:
+                progress(total)
+        per_file.append(total - before)
     summary = BagSummary(path=str(reader.path), files=[p.name for p in reader.files],
                          size_bytes=sum(p.stat().st_size for p in reader.files),
                          start=min(first.values(), default=0) * 1e-9, end=max(last.values(), default=0) * 1e-9,
@@ -88,4 +92,12 @@ def summarize(bag_dir, progress=None) -> BagSummary:
         if counts[record.name] != record.message_count:
             summary.problems.append(f'{record.name}: {counts[record.name]} messages in the files, '
                                     f'{record.message_count} in metadata.yaml (`rukf-bag recover` rebuilds it)')
+    for record, path, found in zip(reader.metadata.files, reader.files, per_file):
+        if found != record.message_count:
+            summary.problems.append(f'{path}: {found} messages in the files, {record.message_count} in '
+                                    f'metadata.yaml (`rukf-bag recover` rebuilds it)')
+    stated = reader.metadata.stated_message_count
+    if stated is not None and stated != total:
+        summary.problems.append(f'the bag: {total} messages in the files, {stated} in metadata.yaml '
+                                f'(`rukf-bag recover` rebuilds it)')
     return summary

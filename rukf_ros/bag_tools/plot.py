@@ -15,6 +15,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.paths import resolved
 from rukf_ros.bag.reader import BagReader, JointStateSeries
 from rukf_ros.bag.types import JOINT_STATE
 
@@ -158,9 +159,9 @@ def plot_bag(bag, output, true_alpha: Sequence[float] = (0.3, 0.2, 0.02), joint:
 
 def main_plot(args) -> int:
     """The ``plot`` subcommand."""
-    output = args.output or str(Path(args.bag).resolve()).rstrip('/') + '_plots'
-    bag_dir = Path(args.bag).resolve()
-    if Path(output).resolve() == bag_dir or bag_dir in Path(output).resolve().parents:
+    output = args.output or str(resolved(args.bag)).rstrip('/') + '_plots'
+    bag_dir = resolved(args.bag)
+    if resolved(output) == bag_dir or bag_dir in resolved(output).parents:
         raise BagError(output, 'the figures must not go into the input bag')
     for path in plot_bag(args.bag, output, true_alpha=args.true_alpha):
         print(path)

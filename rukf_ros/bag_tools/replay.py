@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import List, Optional
 
 from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.paths import resolved
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.types import JOINT_STATE
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
@@ -104,8 +105,8 @@ def main_replay(args, progress_bar) -> int:
                                    omega_s=args.omega_s)
     settings = ReplaySettings(encoder_topic=args.encoder_topic, torque_topic=args.torque_topic,
                               estimate_topic=args.estimate_topic, parameters_topic=args.parameters_topic)
-    output = args.output or str(Path(args.bag).resolve()).rstrip('/') + '_replay'
-    if Path(output).exists() and not args.overwrite:
+    output = args.output or str(resolved(args.bag)).rstrip('/') + '_replay'
+    if os.path.lexists(output) and not args.overwrite:
         raise BagError(output, 'exists already (pass --overwrite to replace it)')
     with progress_bar(unit='msg', desc='estimating') as bar:
         def progress(done, total):

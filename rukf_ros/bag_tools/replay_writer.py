@@ -14,6 +14,7 @@ import numpy as np
 
 from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.paths import overlaps
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.types import JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
@@ -26,9 +27,11 @@ ESTIMATOR_OUTPUTS = ('/rukf/state_estimate', '/rukf/friction_parameters', '/rukf
 
 
 def check_output(reader: BagReader, output, overwrite: bool) -> Path:
+    """The output bag's path; replaced first with ``overwrite``. It must neither be the input, hold it (replacing
+    it would delete the input) nor lie inside it."""
     output = Path(output)
-    if output.resolve() == reader.path.resolve() or reader.path.resolve() in output.resolve().parents:
-        raise BagError(output, 'the output bag must not be the input bag or inside it')
+    if overlaps(output, reader.path):
+        raise BagError(output, 'the output bag must not be the input bag, hold it or lie inside it')
     if output.exists() and overwrite:
         if not (output / 'metadata.yaml').is_file():
             raise BagError(output, 'exists and is not a bag; refusing to replace it')
