@@ -302,3 +302,36 @@ def test_metadata_whose_qos_disagrees_with_the_file_is_refused_then_rebuilt(tmp_
         list(BagReader(bag).messages())
     recover(bag)
     assert _ours(bag) == pristine and sorted(read_with_rosbags(bag)) == sorted(pristine)
+
+
+def _rosbag2_records(mcap_file):
+    with open(mcap_file, 'rb') as stream:
+        return [m for m in make_reader(stream).iter_metadata() if m.name == 'rosbag2']
+
+
+def test_recover_writes_the_rosbag2_metadata_record_the_writer_writes_at_close(tmp_path):
+    """A killed writer never wrote the record (it goes in at close); rosbag2 reads ros_distro and
+    custom_data from it, so the rebuilt file carries it, with what the rebuilt metadata.yaml says."""
+    from rukf_ros.cdr import joint_state as jsc
+    from rukf_ros.bag.writer import BagWriter
+    closed = tmp_path / 'closed'
+    write_run(closed, samples=20, custom_data={'recorded_by': 'test'})
+    [reference] = _rosbag2_records(closed / 'closed_0.mcap')
+
+    writer = BagWriter(tmp_path / 'bag', chunk_size=1500, flush_interval=0, custom_data={'recorded_by': 'test'})
+    topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])
+    for k in range(300):
+        writer.write(topic, k * 1_000_000, jsc.encode(k * 1_000_000, ['motor_joint'], [k * 1e-3]))
+    writer.flush()
+    writer._stream.close()   # killed: no summary, no footer, no rosbag2 record
+    mcap_file = tmp_path / 'bag' / 'bag_0.mcap'
+    assert b'serialized_metadata' not in mcap_file.read_bytes()
+
+    recover(tmp_path / 'bag')
+    [record] = _rosbag2_records(mcap_file)
+    assert set(record.metadata) == set(reference.metadata)
+    stored = yaml.safe_load(record.metadata['serialized_metadata'])
+    listed = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert stored == listed
+    assert stored['ros_distro'] == 'jazzy' and stored['custom_data'] == {'recorded_by': 'test'}
+    assert stored['message_count'] == 300

@@ -8,7 +8,8 @@ resynchronises on the next chunk that passes every check, channels defined in a 
 from the summary when its CRC holds. Each file that is not whole (damaged or cut-off records, a damaged
 footer or summary, bytes after the end) is rewritten into a complete MCAP (temporary file, fsync,
 atomic rename: interrupted recovery leaves the original), and ``metadata.yaml`` is written from the
-salvaged messages, channels and schemas. Whole files are only read.
+salvaged messages, channels and schemas. A rewritten file ends with the ``rosbag2`` Metadata record the
+writer adds at close (a killed writer never wrote it), holding the rebuilt metadata. Whole files are only read.
 """
 import os
 import re
@@ -24,7 +25,7 @@ from .errors import BagError
 from .mcap_scan import McapScanner
 from .paths import check_directory, check_regular, read_regular
 from .types import is_known, type_hash
-from .writer import LIBRARY
+from .writer import LIBRARY, ROSBAG2_RECORD, rosbag2_record
 
 
 @dataclass
@@ -108,18 +109,12 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
             raise BagError(bag / name, f'cannot be recovered: {state.problem}')
         scans.append((name, scanner, kept))
 
+    # The metadata first: each rewritten file carries it in its rosbag2 record.
     report = RecoverReport(bag=str(bag))
     meta = md.BagMetadata(custom_data=_old_custom_data(bag))
     topics: Dict[str, md.TopicRecord] = {}
-    for i, (name, scanner, kept) in enumerate(scans):
+    for name, scanner, kept in scans:
         state = scanner.state
-        outcome = FileOutcome(path=name, messages=len(kept), complete=state.complete, rewritten=False,
-                              problem=state.problem, damaged_ranges=len(state.damage),
-                              bytes_dropped=state.bytes_damaged)
-        if not state.complete:
-            _rewrite(bag / name, scanner, kept)
-            outcome.rewritten = True
-        report.files.append(outcome)
         record = md.FileRecord(path=name, message_count=len(kept))
         if kept:
             times = [log for _, log, _, _ in kept]
@@ -131,10 +126,19 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
                 topics[channel.topic] = _topic_record(scanner, channel)
         for channel, _, _, _ in kept:
             topics[channel.topic].message_count += 1
-        if progress:
-            progress(i + 1, len(scans))
     meta.topics = list(topics.values())
     report.topics = {t.name: t.message_count for t in meta.topics}
+    for i, (name, scanner, kept) in enumerate(scans):
+        state = scanner.state
+        outcome = FileOutcome(path=name, messages=len(kept), complete=state.complete, rewritten=False,
+                              problem=state.problem, damaged_ranges=len(state.damage),
+                              bytes_dropped=state.bytes_damaged)
+        if not state.complete:
+            _rewrite(bag / name, scanner, kept, meta)
+            outcome.rewritten = True
+        report.files.append(outcome)
+        if progress:
+            progress(i + 1, len(scans))
     md.write(bag, meta)
     return report
 
@@ -153,7 +157,7 @@ def _topic_record(scanner: McapScanner, channel) -> md.TopicRecord:
                           offered_qos_profiles=qos, serialization_format=channel.message_encoding)
 
 
-def _rewrite(path: Path, scanner: McapScanner, kept):
+def _rewrite(path: Path, scanner: McapScanner, kept, meta: md.BagMetadata):
     """Write the salvaged records as a complete MCAP next to ``path``, then atomically replace it."""
     tmp = path.with_name(path.name + '.recovering')
     with open(tmp, 'wb') as stream:
@@ -173,6 +177,7 @@ def _rewrite(path: Path, scanner: McapScanner, kept):
             sequence[channel.id] = sequence.get(channel.id, 0) + 1
             writer.add_message(channel_id=channel_ids[channel.id], log_time=log, data=data,
                                publish_time=pub, sequence=sequence[channel.id])
+        writer.add_metadata(ROSBAG2_RECORD, rosbag2_record(meta))
         writer.finish()
         stream.flush()
         os.fsync(stream.fileno())

@@ -29,6 +29,15 @@ from .types import message_definition, type_hash as jazzy_type_hash
 
 COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
+#: The name of the MCAP Metadata record rosbag2 writes at close (its reindexer reads ros_distro and
+#: custom_data from it).
+ROSBAG2_RECORD = 'rosbag2'
+
+
+def rosbag2_record(metadata: md.BagMetadata) -> Dict[str, str]:
+    """The content of the ``rosbag2`` Metadata record: the bag's metadata.yaml section, serialized."""
+    return {'serialized_metadata': yaml.safe_dump(metadata.to_yaml()['rosbag2_bagfile_information'],
+                                                  sort_keys=False)}
 
 
 class _BackgroundSync:
@@ -326,8 +335,7 @@ class BagWriter:
 
     def _finish_file(self):
         self._syncer.wait()   # no background fsync may touch the file once it is closed
-        self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
-            self.metadata.to_yaml()['rosbag2_bagfile_information'], sort_keys=False)})
+        self._mcap.add_metadata(ROSBAG2_RECORD, rosbag2_record(self.metadata))
         self._mcap.finish()
         self._stream.flush()
         if self._fsync:
