@@ -147,11 +147,18 @@ def write(bag_dir, metadata: BagMetadata) -> Path:
     path = Path(bag_dir) / METADATA_FILE
     tmp = path.with_name(METADATA_FILE + '.tmp')
     text = yaml.safe_dump(metadata.to_yaml(), sort_keys=False, default_flow_style=False)
-    with open(tmp, 'w', encoding='utf8') as out:
-        out.write(text)
-        out.flush()
-        os.fsync(out.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, 'w', encoding='utf8') as out:
+            out.write(text)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except OSError:      # a full disk: leave the old file, not a partial temporary one
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     return path
 
 

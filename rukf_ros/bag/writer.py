@@ -11,6 +11,10 @@ seconds (and whenever a chunk is full), then fsync'ed by a background thread, so
 most the chunk being filled, power loss at most that and the one being synced. ``metadata.yaml`` is
 written when the bag opens (topics, zero counts), on every file
 split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
+
+A write that fails (a full disk) is raised once as the ``OSError`` it was and kept in :attr:`BagWriter.failure`;
+later writes raise at once, and :meth:`BagWriter.close` then closes the file as it is (no footer: ``recover``
+completes it) instead of failing again.
 """
 import os
 import struct
@@ -199,6 +203,8 @@ class BagWriter:
         self._last_flush = clock()
         self.flushes = 0   # completed flushes: everything written before one is on disk
         self._closed = False
+        #: The first write error (``'[Errno 28] No space left on device'``), else None.
+        self.failure: Optional[str] = None
         self._syncer = _BackgroundSync()
         self._open_file()
 
@@ -208,7 +214,7 @@ class BagWriter:
                   type_hash: Optional[str] = None) -> int:
         """Register a topic; returns the id to pass to :meth:`write`. ``type_hash`` defaults to the Jazzy
         RIHS01 hash of ``msgtype`` (pass the one the publisher advertised when it is known)."""
-        self._check_open()
+        self._check_writable()
         if name in self._by_name:
             raise ValueError(f'topic {name!r} is registered already')
         record = md.TopicRecord(name=name, type=msgtype,
@@ -218,8 +224,12 @@ class BagWriter:
         self._topics.append(topic)
         self._by_name[name] = len(self._topics) - 1
         self.metadata.topics.append(record)
-        self._register(topic)
-        md.write(self.path, self.metadata)
+        try:
+            self._register(topic)
+            md.write(self.path, self.metadata)
+        except OSError as exc:
+            self._fail(exc)
+            raise
         return len(self._topics) - 1
 
     def topic_id(self, name: str) -> int:
@@ -231,7 +241,14 @@ class BagWriter:
         MCAP times are unsigned 64-bit: a ``log_time_ns`` outside that range is a ``ValueError`` (nothing is
         written); a ``publish_time_ns`` outside it (a sender's clock, not ours to trust) is replaced by the log time.
         """
-        self._check_open()
+        self._check_writable()
+        try:
+            self._write(topic_id, log_time_ns, data, publish_time_ns)
+        except OSError as exc:
+            self._fail(exc)
+            raise
+
+    def _write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int]):
         topic = self._topics[topic_id]
         log_time_ns = int(log_time_ns)
         if not 0 <= log_time_ns < _TIME_LIMIT:
@@ -271,22 +288,49 @@ class BagWriter:
         """Close the open chunk and hand it to the OS (a killed process loses nothing after this); the
         fsync that makes it survive power loss runs in a background thread, because on a busy disk it
         can stall for 100 ms and more, longer than the publishers' queues last at 1 kHz."""
-        self._check_open()
-        self._mcap.flush()
+        self._check_writable()
+        try:
+            self._mcap.flush()
+        except OSError as exc:
+            self._fail(exc)
+            raise
         if self._fsync:
             self._syncer.request(self._stream.fileno())
         self._last_flush = self._clock()
         self.flushes += 1
 
     def close(self):
-        """Finish the current file (summary section, footer) and write the final metadata.yaml."""
+        """Finish the current file (summary section, footer) and write the final metadata.yaml. After a
+        write error (:attr:`failure`, raised already) the file is closed as it is and nothing is raised; an
+        error while closing is raised."""
         if self._closed:
             return
         self.metadata.custom_data.pop('rukf_ros.state', None)
-        self._finish_file()
+        if self.failure is None:
+            try:
+                self._finish_file()
+                self._closed = True
+                self._syncer.stop()
+                md.write(self.path, self.metadata)
+                return
+            except OSError as exc:
+                self._fail(exc)
+                self._abandon()
+                raise
+        self._abandon()
+
+    def _fail(self, exc: OSError) -> None:
+        if self.failure is None:
+            self.failure = ' '.join(str(exc).split())
+
+    def _abandon(self) -> None:
+        """Close after a write error: the file stays as the disk has it (``recover`` completes it)."""
         self._closed = True
         self._syncer.stop()
-        md.write(self.path, self.metadata)
+        try:
+            self._stream.close()
+        except OSError:     # the buffered rest cannot be written either
+            pass
 
     @property
     def closed(self) -> bool:
@@ -306,6 +350,11 @@ class BagWriter:
     def _check_open(self):
         if self._closed:
             raise ValueError(f'bag {self.path} is closed')
+
+    def _check_writable(self):
+        self._check_open()
+        if self.failure is not None:
+            raise OSError(f'bag {self.path} is not written since an error: {self.failure}')
 
     def _open_file(self):
         name = f'{self.path.name}_{len(self.metadata.files)}.mcap'

@@ -239,13 +239,19 @@ class Recorder(RukfNode):
             self.get_logger().error(f'recording failed: {exc}')
             self.exit_code = EXIT_FAILURE
         finally:
-            self.writer.close()
+            try:
+                self.writer.close()    # after a write error: the file as it is, for `rukf-bag recover`
+            except OSError as exc:
+                self.get_logger().error(f'closing the bag failed: {exc}')
+                self.exit_code = EXIT_FAILURE
 
     def stats(self) -> dict:
         stats = super().stats()
         stats['bag'] = self.output
         stats['recorded'] = self.writer.message_counts()
         stats['missing_topics'] = [t for t in self.wanted if t not in self._topic_ids]
+        if self.writer.failure:   # through the stats line: a full disk may not take the log
+            stats['error'] = f'recording failed: {self.writer.failure}'
         return stats
 
 

@@ -16,22 +16,43 @@ Output: ``runs/<timestamp>/`` (``--output``) holds ``bag/`` (the recording), ``l
 stdout/stderr) and ``summary.json``.
 """
 import argparse
+import math
 import sys
 from pathlib import Path
 
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
-from rukf_ros.runner.orchestration import COMPOSE_CHOICES, run
+from rukf_ros.runner.orchestration import COMPOSE_CHOICES, EXIT_BAD_INPUT, RunnerError, run
 from rukf_ros.runner.summary import print_summary, succeeded
 
 __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']
 
 
+def _number(minimum: float, *, inclusive: bool, kind=float):
+    """An argparse type: a finite number above ``minimum`` (or equal to it, ``inclusive``)."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        if not math.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+            raise argparse.ArgumentTypeError(f'{text} must be finite and {">=" if inclusive else ">"} {minimum:g}')
+        return value
+    return parse
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line (argparse prints the usage block first), exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f'{self.prog}: {" ".join(message.split())} (see --help)\n')
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='rukf-closed-loop', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--duration', type=float, default=60.0,
+    parser = _OneLineParser(prog='rukf-closed-loop', description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--duration', type=_number(0.0, inclusive=False), default=60.0,
                         help='simulated seconds (default 60)')
-    parser.add_argument('--real-time-factor', type=float, default=0.0,
+    parser.add_argument('--real-time-factor', type=_number(-math.inf, inclusive=False), default=0.0,
                         help='<= 0: lock-step, as fast as the graph answers (default); 1.0: real time')
     parser.add_argument('--clock', choices=('sim', 'wall'), default='sim',
                         help='sim: motor_sim drives /clock and every node uses simulated time '
@@ -39,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
                              '(needs --real-time-factor 1)')
     parser.add_argument('--estimator', choices=ESTIMATORS, default=None,
                         help='filter (default: config/rukf_estimator.yaml, rukf)')
-    parser.add_argument('--horizon', type=int, default=None, help='RUKF horizon (default: config, 4)')
+    parser.add_argument('--horizon', type=_number(1, inclusive=True, kind=int), default=None,
+                        help='RUKF horizon (default: config, 4)')
     parser.add_argument('--output', type=Path, default=None,
                         help='run folder (default runs/<timestamp>); the bag goes to <output>/bag')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
@@ -55,17 +77,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--prefix', action='append', default=[], metavar='NODE=COMMAND',
                         help='start NODE through COMMAND (repeatable), e.g. motor_sim="taskset -c 1" or '
                              'motor_sim="ip netns exec host_a"')
-    parser.add_argument('--startup-timeout', type=float, default=60.0,
+    parser.add_argument('--startup-timeout', type=_number(0.0, inclusive=False), default=60.0,
                         help='wall seconds for the graph to come up (default 60)')
-    parser.add_argument('--drain', type=float, default=1.0,
-                        help='wall seconds between motor_sim ending and stopping the others')
+    parser.add_argument('--drain', type=_number(0.0, inclusive=True), default=1.0,
+                        help='wall seconds between motor_sim ending and stopping the others (default 1)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    summary = run(args)
+    try:
+        summary = run(args)
+    except RunnerError as exc:
+        print(f'rukf-closed-loop: {exc}', file=sys.stderr, flush=True)
+        return EXIT_BAD_INPUT
     print_summary(summary)
     return 0 if succeeded(summary) else 1
 

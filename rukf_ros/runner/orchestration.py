@@ -9,10 +9,11 @@ drives ``/clock`` and stops by itself after ``--duration`` simulated seconds; th
 drain and are stopped with SIGINT (recorder last). Each prints its ``RUKF_STATS`` line, which
 :func:`rukf_ros.runner.summary.summarise` reads.
 """
-import json
 import math
 import shlex
+import shutil
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -21,7 +22,19 @@ from typing import Dict, List, Optional
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import Monitor
 from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
-from rukf_ros.runner.summary import summarise
+from rukf_ros.runner.summary import SummaryFile, stop_reason, summarise
+
+EXIT_BAD_INPUT = 2
+
+
+class RunnerError(SystemExit):
+    """A bad argument, or an output or prefix the run cannot use, found before any node runs: ``main`` prints
+    it as one line and exits with status 2 (a SystemExit, so a caller of :func:`run` that does not catch it
+    still stops with that status)."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.code = EXIT_BAD_INPUT
 
 NODES = ('rukf_estimator', 'controller', 'motor_sim')
 #: The process that holds estimator, controller (and recorder) with --compose (rukf_ros.nodes.container).
@@ -60,7 +73,7 @@ def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
         key, sep, value = item.partition('=')
         node, dot, name = key.partition('.')
         if not sep or not dot or node not in NODES + ('recorder',) or not name:
-            raise SystemExit(f'rukf-closed-loop: --set expects <node>.<parameter>=<value> with node '
+            raise RunnerError(f'--set expects <node>.<parameter>=<value> with node '
                              f'one of {", ".join(NODES + ("recorder",))}, got {item!r}')
         settings.setdefault(node, {})[name] = value
     return settings
@@ -78,7 +91,7 @@ def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
         words = shlex.split(command) if sep else []
         names = NODES + ('recorder', CONTAINER, LOOP_CONTAINER)
         if node not in names or not words:
-            raise SystemExit(f'rukf-closed-loop: --prefix expects <node>=<command> with node one of '
+            raise RunnerError(f'--prefix expects <node>=<command> with node one of '
                              f'{", ".join(names)} and a command, got {item!r}')
         prefixes[node] = words
     return prefixes
@@ -171,20 +184,28 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
 def run(args) -> dict:
     """Run the loop; returns the summary dict (also written to ``<output>/summary.json``)."""
     if args.duration <= 0 or not math.isfinite(args.duration):
-        raise SystemExit('rukf-closed-loop: --duration must be > 0 simulated seconds')
+        raise RunnerError('--duration must be > 0 simulated seconds')
     if args.clock == 'wall' and args.real_time_factor != 1.0:
-        raise SystemExit('rukf-closed-loop: --clock wall needs --real-time-factor 1.0 (stamps must '
+        raise RunnerError('--clock wall needs --real-time-factor 1.0 (stamps must '
                          'keep pace with the wall clock)')
     compose = getattr(args, 'compose', None) or None
     if compose is True:         # a caller of run() from before --compose took a value
         compose = 'estimation'
     if compose not in (None,) + COMPOSE_CHOICES:
-        raise SystemExit(f'rukf-closed-loop: --compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
+        raise RunnerError(f'--compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
     settings = parse_settings(args.set)
     prefixes = parse_prefixes(getattr(args, 'prefix', []))
+    for node, words in prefixes.items():
+        if shutil.which(words[0]) is None:
+            raise RunnerError(f'--prefix {node}: {words[0]}: no such program')
     output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
-    output.mkdir(parents=True, exist_ok=True)
     logs = output / 'logs'
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+        # Room for the summary taken now: a disk that fills up during the run cannot stop it being written.
+        summary_file = SummaryFile.reserve(output / 'summary.json')
+    except OSError as exc:
+        raise RunnerError(f'--output {output}: {exc.strerror or exc}') from None
     configs = args.config_dir or config_dir()
     record = not args.no_record
     bag_dir = output / 'bag'
@@ -203,6 +224,12 @@ def run(args) -> dict:
             program_args=['--record'] if 'recorder' in members else [],
             function='closed_loop_main' if container == LOOP_CONTAINER else 'main')
 
+    def start(name: str, argv: List[str]) -> NodeProcess:
+        try:
+            return NodeProcess(name, argv, logs, env)
+        except OSError as exc:     # the program (a --prefix) cannot be run, or its log cannot be created
+            raise RunnerError(f'{name}: cannot start {argv[0]}: {exc.strerror or exc}') from None
+
     def params(name: str, extra: Dict[str, object]):
         merged = dict(extra)
         merged.update({k: _Raw(as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
@@ -219,34 +246,35 @@ def run(args) -> dict:
     previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
                                                                            signal.SIGTERM)}
     expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
+    exit_codes: Dict[str, int] = {}
+    dead: List[str] = []
     try:
         recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
         node_files = {name: [configs / f'{name}.yaml'] for name in NODES}
         if compose == 'estimation':
             members = ['rukf_estimator', 'controller'] + (['recorder'] if record else [])
             files = node_files['rukf_estimator'] + node_files['controller'] + (recorder_config if record else [])
-            processes[CONTAINER] = NodeProcess(CONTAINER, container_command(CONTAINER, members, files), logs, env)
+            processes[CONTAINER] = start(CONTAINER, container_command(CONTAINER, members, files))
         else:
             if record:
-                processes['recorder'] = NodeProcess('recorder', command('recorder', recorder_config), logs, env)
+                processes['recorder'] = start('recorder', command('recorder', recorder_config))
             if compose is None:
                 for name in ('rukf_estimator', 'controller'):
-                    processes[name] = NodeProcess(name, command(name, node_files[name]), logs, env)
+                    processes[name] = start(name, command(name, node_files[name]))
         if compose == 'all':
             # motor_sim waits, inside the container, for every expected subscriber (the recorder's and the
             # monitor's included), so nothing here needs to wait first.
             members = ['motor_sim', 'rukf_estimator', 'controller']
             files = [path for name in members for path in node_files[name]]
-            sim = processes[LOOP_CONTAINER] = NodeProcess(
-                LOOP_CONTAINER, container_command(LOOP_CONTAINER, members, files), logs, env)
+            sim = processes[LOOP_CONTAINER] = start(
+                LOOP_CONTAINER, container_command(LOOP_CONTAINER, members, files))
         else:
             deadline = time.monotonic() + args.startup_timeout
             while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
                 if any(not p.running() for p in processes.values()) or interrupted.is_set():
                     break
                 time.sleep(0.02)
-            sim = processes['motor_sim'] = NodeProcess('motor_sim', command('motor_sim', node_files['motor_sim']),
-                                                       logs, env)
+            sim = processes['motor_sim'] = start('motor_sim', command('motor_sim', node_files['motor_sim']))
         if not args.quiet:
             print(f'rukf-closed-loop: {", ".join(processes)} started; {args.duration:g} s of '
                   f'simulated time, ' + ('lock-step' if args.real_time_factor <= 0 else
@@ -290,5 +318,10 @@ def run(args) -> dict:
     summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
     summary['interrupted'] = interrupted.is_set()
     summary['config_dir'] = str(configs)
-    (output / 'summary.json').write_text(json.dumps(summary, indent=2, default=str) + '\n')
+    summary['stopped_because'] = stop_reason(dead, exit_codes, {n: p.stats_by_node for n, p in processes.items()},
+                                             {n: p.stderr_tail() for n, p in processes.items()})
+    summary['log_errors'] = {p.name: p.log_error for p in processes.values() if p.log_error}
+    problem = summary_file.write(summary)
+    if problem:
+        print(f'rukf-closed-loop: {output / "summary.json"}: not written: {problem}', file=sys.stderr, flush=True)
     return summary

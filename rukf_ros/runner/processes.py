@@ -55,24 +55,53 @@ class NodeProcess:
         self.stats_by_node: Dict[str, dict] = {}         # every node's (a container prints several)
         self.lines: List[str] = []
         self.cpu_seconds: Optional[float] = None   # user + system, known once it has exited
+        #: Why a log of this process could not be written in full (a full disk), else None.
+        self.log_error: Optional[str] = None
         self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
-        self.process = subprocess.Popen(
-            self.argv, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
-            text=True, bufsize=1, env=dict(env) if env is not None else None,
-            start_new_session=True)
+        try:
+            self.process = subprocess.Popen(
+                self.argv, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
+                text=True, bufsize=1, env=dict(env) if env is not None else None,
+                start_new_session=True)
+        except OSError:
+            self._stderr.close()
+            raise
         self._reader = threading.Thread(target=self._read, name=f'{name}-stdout', daemon=True)
         self._reader.start()
 
     def _read(self) -> None:
-        with open(self.log_dir / f'{self.name}.out', 'w', encoding='utf-8') as out:
-            for line in self.process.stdout:
-                stats = parse_stats_line(line)
-                if stats is not None:
-                    self.stats = stats
-                    self.stats_by_node[str(stats.get('node', self.name))] = stats
-                self.lines.append(line)
-                out.write(line)
-                out.flush()
+        """Keep every line (the stats line above all) and copy it to ``<name>.out`` while the disk takes it: a
+        reader that stopped would leave the node blocked on a full pipe."""
+        out = self._open_log(f'{self.name}.out')
+        for line in self.process.stdout:
+            stats = parse_stats_line(line)
+            if stats is not None:
+                self.stats = stats
+                self.stats_by_node[str(stats.get('node', self.name))] = stats
+            self.lines.append(line)
+            if out is not None:
+                try:
+                    out.write(line)
+                    out.flush()
+                except OSError as exc:
+                    self.log_error = f'{self.name}.out: {exc.strerror or exc}'
+                    out = self._close_quietly(out)
+        if out is not None:
+            self._close_quietly(out)
+
+    def _open_log(self, name: str):
+        try:
+            return open(self.log_dir / name, 'w', encoding='utf-8')
+        except OSError as exc:
+            self.log_error = f'{name}: {exc.strerror or exc}'
+            return None
+
+    @staticmethod
+    def _close_quietly(stream) -> None:
+        try:
+            stream.close()
+        except OSError:     # what it still buffered cannot be written either
+            pass
 
     def _reap(self) -> bool:
         """Collect the exit status (and the CPU time it used) if the process has ended."""
@@ -121,9 +150,14 @@ class NodeProcess:
         return self.process.returncode
 
     def stderr_text(self) -> str:
-        if not self._stderr.closed:
-            self._stderr.flush()
-        return (self.log_dir / f'{self.name}.log').read_text(encoding='utf-8', errors='replace')
+        try:
+            return (self.log_dir / f'{self.name}.log').read_text(encoding='utf-8', errors='replace')
+        except OSError:
+            return ''
+
+    def stderr_tail(self, lines: int = 3) -> List[str]:
+        """The last ``lines`` non-empty lines the process wrote to stderr."""
+        return [line for line in self.stderr_text().splitlines() if line.strip()][-lines:]
 
 
 def child_environment(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:

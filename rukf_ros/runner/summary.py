@@ -2,13 +2,15 @@
 and the monitor, the printed report and the verdict.
 
 :func:`summarise` turns the ``RUKF_STATS`` lines of the nodes and the monitor's figures into the summary dict
-(``summary.json``); :func:`print_summary` prints it; :func:`succeeded` is the exit code's verdict.
+(``summary.json``, written into the room :class:`SummaryFile` took at the start); :func:`stop_reason` says why a
+run ended early; :func:`print_summary` prints it; :func:`succeeded` is the exit code's verdict.
 """
 import json
 import math
+import os
 import sys
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict, List, Mapping, Optional, Sequence
 
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import MONITOR
@@ -16,6 +18,58 @@ from rukf_ros.runner.monitor import MONITOR
 #: Topics whose every message must reach every subscriber (the clock is sampled, not counted).
 COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
            topics.FRICTION_PARAMETERS, topics.REFERENCE)
+
+
+#: Bytes taken for summary.json at the start of a run (a summary is ~10 kB).
+SUMMARY_RESERVE = 256 * 1024
+
+
+class SummaryFile:
+    """summary.json, written over room taken when the run starts: a disk that fills up during the run (the bag
+    grows until it does) cannot stop the summary that says so from being written. Until then the file holds
+    ``{"finished": false}`` and blanks (valid JSON: a killed runner leaves a file that says it did not finish)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    @classmethod
+    def reserve(cls, path, size: int = SUMMARY_RESERVE) -> 'SummaryFile':
+        placeholder = b'{"finished": false}'
+        with open(path, 'wb') as stream:
+            stream.write(placeholder + b' ' * (size - len(placeholder) - 1) + b'\n')
+            stream.flush()
+            os.fsync(stream.fileno())
+        return cls(path)
+
+    def write(self, summary: dict) -> Optional[str]:
+        """Write ``summary`` over the reserved room; returns why it could not be written, else None."""
+        text = (json.dumps(dict(summary, finished=True), indent=2, default=str) + '\n').encode()
+        try:
+            with open(self.path, 'r+b') as stream:
+                stream.write(text)
+                stream.truncate(len(text))
+                stream.flush()
+                os.fsync(stream.fileno())
+        except OSError as exc:
+            return exc.strerror or str(exc)
+        return None
+
+
+def stop_reason(dead: Sequence[str], exit_codes: Mapping[str, int], stats: Mapping[str, Mapping[str, dict]],
+                stderr_tails: Mapping[str, List[str]]) -> Optional[str]:
+    """Why the run ended before motor_sim finished, in one line (None if it did not): the process that exited
+    early, its exit code and the error it reported (an ``error`` in the stats line of a node of that process,
+    else its last stderr line; the stats line comes through a pipe, so it is there even when the disk was too
+    full for the log). ``stats``: per process, its nodes' stats lines."""
+    if not dead:
+        return None
+    parts = []
+    for name in dead:
+        errors = [str(s['error']) for s in (stats.get(name) or {}).values() if s.get('error')]
+        tail = list(stderr_tails.get(name) or [])
+        said = errors[0] if errors else (tail[-1].strip() if tail else 'no error reported')
+        parts.append(f'{name} exited early with {exit_codes.get(name)}: {said}')
+    return '; '.join(parts)
 
 
 def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[str, int],
@@ -127,10 +181,14 @@ def print_summary(s: dict, out=None) -> None:
     p('exit codes: ' + ', '.join(f'{n} {c}' for n, c in s['exit_codes'].items()))
     if s['missing_stats']:
         p(f'no RUKF_STATS line from: {", ".join(s["missing_stats"])}')
+    if s.get('stopped_because'):
+        p(f'stopped early: {s["stopped_because"]}')
+    if s.get('log_errors'):
+        p('logs not written in full: ' + ', '.join(s['log_errors'].values()))
     p(f'recording: {s["recording"] or "none (recorder not started)"}')
     p(f'run folder: {s["output"]} (summary.json, logs/)')
 
 
 def succeeded(summary: dict) -> bool:
     return (all(code == 0 for code in summary['exit_codes'].values()) and summary['lost_total'] == 0
-            and not summary['missing_stats'] and not summary['interrupted'])
+            and not summary['missing_stats'] and not summary['interrupted'] and not summary.get('stopped_because'))
