@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads
+from rukf_ros.nodes import lifeline
 from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.stats import MessageCounters, format_stats_line
 
@@ -158,6 +159,7 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
         print(f'{name}: {exc}', file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
     stop = threading.Event()
+    lifeline.watch(stop.set)     # stop, as on SIGINT, when the process that started this one dies
 
     def request_stop(signum, frame):
         stop.set()

@@ -3,7 +3,9 @@
 A node runs in the same interpreter as its starter (``python -c "from rukf_ros.nodes.<name> import
 main; ..."``), so the runner and the nodes always run the same code whether rukf_ros is installed
 into a venv or by colcon. Each process gets a session of its own: a Ctrl-C at the terminal reaches
-only the runner, which then stops the nodes in the right order.
+only the runner, which then stops the nodes in the right order. Each also gets the read end of this
+process's lifeline pipe (:mod:`rukf_ros.nodes.lifeline`): if this process dies, even by SIGKILL, the nodes
+stop by themselves.
 """
 import os
 import signal
@@ -14,7 +16,19 @@ import time
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Sequence
 
+from rukf_ros.nodes import lifeline
 from rukf_ros.nodes.stats import parse_stats_line
+
+_lifeline_lock = threading.Lock()
+_lifeline = {}   # pid -> (read end, write end): a forked child makes its own
+
+
+def _lifeline_read_end() -> int:
+    """The read end of this process's lifeline pipe; the write end stays open (unused) until it exits."""
+    with _lifeline_lock:
+        if os.getpid() not in _lifeline:
+            _lifeline[os.getpid()] = os.pipe()
+        return _lifeline[os.getpid()][0]
 
 
 def ros_value(value) -> str:
@@ -58,11 +72,13 @@ class NodeProcess:
         #: Why a log of this process could not be written in full (a full disk), else None.
         self.log_error: Optional[str] = None
         self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
+        life = _lifeline_read_end()
+        environment = dict(os.environ if env is None else env)
+        environment[lifeline.VARIABLE] = lifeline.describe(life)
         try:
             self.process = subprocess.Popen(
                 self.argv, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL,
-                text=True, bufsize=1, env=dict(env) if env is not None else None,
-                start_new_session=True)
+                text=True, bufsize=1, env=environment, start_new_session=True, pass_fds=(life,))
         except OSError:
             self._stderr.close()
             raise
