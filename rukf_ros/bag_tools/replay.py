@@ -12,7 +12,6 @@ estimator runs (:func:`replay`, ``parallel``).
 """
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import List, Optional
 
 from rukf_ros.bag.errors import BagError
