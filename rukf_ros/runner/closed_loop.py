@@ -1,6 +1,6 @@
 """rukf-closed-loop: the whole simulated closed loop as separate ROS 2 processes, then a summary.
 
-    rukf-closed-loop                         # 60 s of simulated time, lock-step, RUKF h=4, recorded
+    rukf-closed-loop                         # 60 s of simulated time, lock-step, default configs, recorded
     rukf-closed-loop --duration 10 --estimator ukf --no-record
     rukf-closed-loop --real-time-factor 1.0  # paced at wall-clock speed, for use with a live graph
     rukf-closed-loop --set controller.kp=50.0 --set rukf_estimator.omega_s=0.01
@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
-from rukf_ros.runner.orchestration import COMPOSE_CHOICES, EXIT_BAD_INPUT, RunnerError, run
+from rukf_ros.runner.orchestration import COMPOSE_CHOICES, EXIT_BAD_INPUT, RunnerError, configured_estimator, run
 from rukf_ros.runner.summary import print_summary, succeeded
 
 __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']
@@ -58,10 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help='sim: motor_sim drives /clock and every node uses simulated time '
                              '(default); wall: stamps from the system clock, as with a live graph '
                              '(needs --real-time-factor 1)')
+    estimator, horizon = configured_estimator()     # the defaults are the config file's: read, not written here
     parser.add_argument('--estimator', choices=ESTIMATORS, default=None,
-                        help='filter (default: config/rukf_estimator.yaml, rukf)')
+                        help=f'filter (default: config/rukf_estimator.yaml, {estimator})')
     parser.add_argument('--horizon', type=_number(1, inclusive=True, kind=int), default=None,
-                        help='RUKF horizon (default: config, 4)')
+                        help=f'window horizon h (default: config/rukf_estimator.yaml, {horizon})')
     parser.add_argument('--output', type=Path, default=None,
                         help='run folder (default runs/<timestamp>); the bag goes to <output>/bag')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')

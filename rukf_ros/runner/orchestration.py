@@ -66,6 +66,20 @@ def config_dir() -> Path:
     return Path(__file__).resolve().parents[2] / 'config'
 
 
+def configured_estimator(configs: Optional[Path] = None):
+    """``(estimator, horizon)`` of ``rukf_estimator.yaml`` in ``configs`` (default :func:`config_dir`): what a run
+    uses unless told otherwise; FrictionEstimatorConfig's defaults where the file does not say."""
+    import yaml
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
+    defaults = FrictionEstimatorConfig()
+    try:
+        document = yaml.safe_load(((configs or config_dir()) / 'rukf_estimator.yaml').read_text(encoding='utf-8'))
+        params = document['rukf_estimator']['ros__parameters']
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        params = {}
+    return params.get('estimator', defaults.estimator), params.get('horizon', defaults.horizon)
+
+
 def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
     """``["controller.kp=50", ...]`` -> ``{"controller": {"kp": "50"}}`` (values stay ROS YAML)."""
     settings: Dict[str, Dict[str, str]] = {}
