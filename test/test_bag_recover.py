@@ -335,3 +335,33 @@ def test_recover_writes_the_rosbag2_metadata_record_the_writer_writes_at_close(t
     assert stored == listed
     assert stored['ros_distro'] == 'jazzy' and stored['custom_data'] == {'recorded_by': 'test'}
     assert stored['message_count'] == 300
+
+
+def test_a_full_disk_fails_one_write_then_closes_the_file_as_it_is(tmp_path):
+    """ENOSPC is raised once, as the OSError it is; later writes refuse at once; close() does not fail again
+    (the recorder's close after the error was a traceback) and leaves no temporary file; recover, on a disk
+    with room, salvages what was flushed."""
+    import shutil
+    from rukf_ros.cdr import joint_state as jsc
+    from rukf_ros.bag.writer import BagWriter
+    from tmpfs import mounted_tmpfs
+    with mounted_tmpfs('512k') as disk:
+        writer = BagWriter(disk / 'bag', chunk_size=4096, flush_interval=0)
+        topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])
+        rng = np.random.default_rng(0)
+        written = 0
+        with pytest.raises(OSError) as failure:
+            for k in range(10 ** 6):          # incompressible payloads: the disk fills after ~500 kB
+                writer.write(topic, k * 1_000_000, jsc.encode(k * 1_000_000, ['motor_joint'],
+                                                              rng.standard_normal(16).tolist()))
+                written += 1
+        assert failure.value.errno == 28 and 'No space left on device' in writer.failure
+        with pytest.raises(OSError, match='not written since an error: .*No space left on device'):
+            writer.write(topic, 0, b'')
+        writer.close()                        # no second error
+        assert writer.closed
+        assert sorted(p.name for p in (disk / 'bag').iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+        shutil.copytree(disk / 'bag', tmp_path / 'bag')
+    report = recover(tmp_path / 'bag')
+    assert 0 < report.message_count <= written
+    assert _both_readers_count(tmp_path / 'bag') == (report.message_count, report.message_count)

@@ -8,14 +8,13 @@ import json
 import shutil
 import subprocess
 import sys
-import tempfile
-from contextlib import contextmanager
-from pathlib import Path
 
 import pytest
 
 from rukf_ros.bag.recover import recover
 from rukf_ros.runner import closed_loop
+
+from tmpfs import mounted_tmpfs
 
 
 def _main(capfd, *argv):
@@ -58,24 +57,8 @@ def test_an_output_under_a_file_is_one_line(tmp_path, capfd):
     _assert_one_line(code, err, '--output /dev/null/run', 'Not a directory')
 
 
-@contextmanager
-def _tmpfs(size: str, *options):
-    """A tmpfs of ``size`` mounted on a fresh directory (skips the test, saying why, where mount is impossible)."""
-    where = Path(tempfile.mkdtemp(prefix='rukf_tmpfs_'))
-    done = subprocess.run(['mount', '-t', 'tmpfs', '-o', ','.join((f'size={size}',) + options), 'tmpfs',
-                           str(where)], capture_output=True, text=True)
-    if done.returncode != 0:
-        where.rmdir()
-        pytest.skip(f'cannot mount a tmpfs here (needs root and mount): {done.stderr.strip()}')
-    try:
-        yield where
-    finally:
-        subprocess.run(['umount', '-l', str(where)], check=False)
-        where.rmdir()
-
-
 def test_an_output_on_a_read_only_filesystem_is_one_line(capfd):
-    with _tmpfs('1m', 'ro') as read_only:
+    with mounted_tmpfs('1m', 'ro') as read_only:
         code, out, err = _main(capfd, '--output', read_only / 'run', '--quiet', '--no-record', '--duration', '1')
         _assert_one_line(code, err, f'--output {read_only / "run"}', 'Read-only file system')
         code, out, err = _main(capfd, '--output', read_only, '--quiet', '--no-record', '--duration', '1')
@@ -86,7 +69,7 @@ def test_a_disk_that_fills_up_ends_the_run_cleanly_with_a_summary_that_says_why(
     """3 MB hold about 9 s of the recorded loop: the recorder hits ENOSPC mid-run. The run must stop by
     itself (no traceback anywhere, every node gone), write a summary.json that names the cause, and leave a
     bag that recover salvages."""
-    with _tmpfs('3m') as disk:
+    with mounted_tmpfs('3m') as disk:
         run = disk / 'run'
         done = subprocess.run([sys.executable, '-m', 'rukf_ros.runner.closed_loop', '--duration', '60',
                                '--output', str(run), '--quiet'], capture_output=True, text=True, timeout=900)
