@@ -455,5 +455,5 @@ def test_info_reports_a_message_count_that_disagrees_with_the_files(tmp_path, ca
     assert code == 1, out
     problems = [line for line in out.splitlines() if line.startswith('problem: ')]
     assert len(problems) == 1, out
-    assert '500 messages in the files, 999999 in metadata.yaml' in problems[0]
+    assert f'500 messages in the file{"s" if where == "bag" else ""}, 999999 in metadata.yaml' in problems[0]
     assert ('bag_0.mcap' in problems[0]) == (where == 'file')

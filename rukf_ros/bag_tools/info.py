@@ -94,7 +94,7 @@ def summarize(bag_dir, progress=None) -> BagSummary:
                                     f'{record.message_count} in metadata.yaml (`rukf-bag recover` rebuilds it)')
     for record, path, found in zip(reader.metadata.files, reader.files, per_file):
         if found != record.message_count:
-            summary.problems.append(f'{path}: {found} messages in the files, {record.message_count} in '
+            summary.problems.append(f'{path}: {found} messages in the file, {record.message_count} in '
                                     f'metadata.yaml (`rukf-bag recover` rebuilds it)')
     stated = reader.metadata.stated_message_count
     if stated is not None and stated != total:
