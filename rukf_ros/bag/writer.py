@@ -11,6 +11,10 @@ seconds (and whenever a chunk is full), then fsync'ed by a background thread, so
 most the chunk being filled, power loss at most that and the one being synced. ``metadata.yaml`` is
 written when the bag opens (topics, zero counts), on every file
 split and at close; ``rukf-bag recover`` rebuilds it, and the summaries, from what is on disk.
+
+A write that fails (a full disk) is raised once as the ``OSError`` it was and kept in :attr:`BagWriter.failure`;
+later writes raise at once, and :meth:`BagWriter.close` then closes the file as it is (no footer: ``recover``
+completes it) instead of failing again.
 """
 import os
 import struct
@@ -29,6 +33,15 @@ from .types import message_definition, type_hash as jazzy_type_hash
 
 COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
+#: The name of the MCAP Metadata record rosbag2 writes at close (its reindexer reads ros_distro and
+#: custom_data from it).
+ROSBAG2_RECORD = 'rosbag2'
+
+
+def rosbag2_record(metadata: md.BagMetadata) -> Dict[str, str]:
+    """The content of the ``rosbag2`` Metadata record: the bag's metadata.yaml section, serialized."""
+    return {'serialized_metadata': yaml.safe_dump(metadata.to_yaml()['rosbag2_bagfile_information'],
+                                                  sort_keys=False)}
 
 
 class _BackgroundSync:
@@ -190,6 +203,8 @@ class BagWriter:
         self._last_flush = clock()
         self.flushes = 0   # completed flushes: everything written before one is on disk
         self._closed = False
+        #: The first write error (``'[Errno 28] No space left on device'``), else None.
+        self.failure: Optional[str] = None
         self._syncer = _BackgroundSync()
         self._open_file()
 
@@ -199,7 +214,7 @@ class BagWriter:
                   type_hash: Optional[str] = None) -> int:
         """Register a topic; returns the id to pass to :meth:`write`. ``type_hash`` defaults to the Jazzy
         RIHS01 hash of ``msgtype`` (pass the one the publisher advertised when it is known)."""
-        self._check_open()
+        self._check_writable()
         if name in self._by_name:
             raise ValueError(f'topic {name!r} is registered already')
         record = md.TopicRecord(name=name, type=msgtype,
@@ -209,8 +224,12 @@ class BagWriter:
         self._topics.append(topic)
         self._by_name[name] = len(self._topics) - 1
         self.metadata.topics.append(record)
-        self._register(topic)
-        md.write(self.path, self.metadata)
+        try:
+            self._register(topic)
+            md.write(self.path, self.metadata)
+        except OSError as exc:
+            self._fail(exc)
+            raise
         return len(self._topics) - 1
 
     def topic_id(self, name: str) -> int:
@@ -222,7 +241,14 @@ class BagWriter:
         MCAP times are unsigned 64-bit: a ``log_time_ns`` outside that range is a ``ValueError`` (nothing is
         written); a ``publish_time_ns`` outside it (a sender's clock, not ours to trust) is replaced by the log time.
         """
-        self._check_open()
+        self._check_writable()
+        try:
+            self._write(topic_id, log_time_ns, data, publish_time_ns)
+        except OSError as exc:
+            self._fail(exc)
+            raise
+
+    def _write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int]):
         topic = self._topics[topic_id]
         log_time_ns = int(log_time_ns)
         if not 0 <= log_time_ns < _TIME_LIMIT:
@@ -262,22 +288,49 @@ class BagWriter:
         """Close the open chunk and hand it to the OS (a killed process loses nothing after this); the
         fsync that makes it survive power loss runs in a background thread, because on a busy disk it
         can stall for 100 ms and more, longer than the publishers' queues last at 1 kHz."""
-        self._check_open()
-        self._mcap.flush()
+        self._check_writable()
+        try:
+            self._mcap.flush()
+        except OSError as exc:
+            self._fail(exc)
+            raise
         if self._fsync:
             self._syncer.request(self._stream.fileno())
         self._last_flush = self._clock()
         self.flushes += 1
 
     def close(self):
-        """Finish the current file (summary section, footer) and write the final metadata.yaml."""
+        """Finish the current file (summary section, footer) and write the final metadata.yaml. After a
+        write error (:attr:`failure`, raised already) the file is closed as it is and nothing is raised; an
+        error while closing is raised."""
         if self._closed:
             return
         self.metadata.custom_data.pop('rukf_ros.state', None)
-        self._finish_file()
+        if self.failure is None:
+            try:
+                self._finish_file()
+                self._closed = True
+                self._syncer.stop()
+                md.write(self.path, self.metadata)
+                return
+            except OSError as exc:
+                self._fail(exc)
+                self._abandon()
+                raise
+        self._abandon()
+
+    def _fail(self, exc: OSError) -> None:
+        if self.failure is None:
+            self.failure = ' '.join(str(exc).split())
+
+    def _abandon(self) -> None:
+        """Close after a write error: the file stays as the disk has it (``recover`` completes it)."""
         self._closed = True
         self._syncer.stop()
-        md.write(self.path, self.metadata)
+        try:
+            self._stream.close()
+        except OSError:     # the buffered rest cannot be written either
+            pass
 
     @property
     def closed(self) -> bool:
@@ -297,6 +350,11 @@ class BagWriter:
     def _check_open(self):
         if self._closed:
             raise ValueError(f'bag {self.path} is closed')
+
+    def _check_writable(self):
+        self._check_open()
+        if self.failure is not None:
+            raise OSError(f'bag {self.path} is not written since an error: {self.failure}')
 
     def _open_file(self):
         name = f'{self.path.name}_{len(self.metadata.files)}.mcap'
@@ -326,8 +384,7 @@ class BagWriter:
 
     def _finish_file(self):
         self._syncer.wait()   # no background fsync may touch the file once it is closed
-        self._mcap.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
-            self.metadata.to_yaml()['rosbag2_bagfile_information'], sort_keys=False)})
+        self._mcap.add_metadata(ROSBAG2_RECORD, rosbag2_record(self.metadata))
         self._mcap.finish()
         self._stream.flush()
         if self._fsync:
