@@ -218,43 +218,49 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
         self._init_compiled(self.horizon, self.iterations, self._input_batch is not None)
         if self._input_batch not in (None, batch_motor_inputs):
             self._model = None                   # someone else's batching rule: the reference step applies it
-        self._input_arrays = (None, None, None)  # (the inputs list they were read from, torques (L,), dts (L,))
+        self._packed = None   # (matrices (3, L, n, n), vectors (2, L, n), inputs (2, L)) behind _transitions/_inputs
 
-    def _window_inputs(self):
-        """Torques and intervals (L,) of the window's inputs, read from ``self._inputs`` once per list."""
-        source, torques, dts = self._input_arrays
-        if source is not self._inputs:
-            pairs = [_motor_input(u, self._fx.dt) for u in self._inputs]
-            if any(pair is None for pair in pairs):
-                return None
-            values = np.array(pairs, dtype=float).reshape(-1, 2)
-            torques, dts = values[:, 0].copy(), values[:, 1].copy()
-        return torques, dts
+    def _window_arrays(self):
+        """The window state packed as the kernel takes it: (matrices, vectors, inputs), or None when an input in
+        the window is not one the kernels take. Rebuilt from the reference representation only when that was
+        changed by other code (a reference step, a reset)."""
+        packed = self._packed
+        transitions = self._transitions
+        if packed is not None and transitions[0].base is packed[0] and packed[3] is self._inputs:
+            return packed
+        pairs = [_motor_input(u, self._fx.dt) for u in self._inputs]
+        if any(pair is None for pair in pairs):
+            return None
+        slopes, image_means, points, noises, step_covs = transitions
+        matrices = np.stack((slopes, noises, step_covs)) if len(slopes) else np.zeros((3, 0, self.n, self.n))
+        window_vectors = np.stack((image_means, points)) if len(slopes) else np.zeros((2, 0, self.n))
+        inputs = np.array(pairs, dtype=float).reshape(-1, 2).T.copy()
+        self._packed = (matrices, window_vectors, inputs, self._inputs)
+        return self._packed
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         taken = self._compiled_input(y, u)
-        if taken is None or self._window_inputs() is None:
+        if taken is None or self._window_arrays() is None:
             return super().step(y, u, Q)
         self.step_motor(*taken, Q)
         return GaussianEstimate(self._mean, self._cov)
 
     def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
         """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
-        window_inputs = self._window_inputs()
-        if window_inputs is None:     # inputs the kernels do not take are in the window: the reference step
+        packed = self._window_arrays()
+        if packed is None:     # inputs the kernels do not take are in the window: the reference step
             super().step(np.array([y_value]), (torque, dt), Q)
             return
-        torques, dts = window_inputs
+        matrices, window_vectors, inputs, _ = packed
         process_cov = self._process_cov(Q)
         prior_mean, prior_cov = self._prior
         if not (prior_mean.flags.writeable and prior_cov.flags.writeable):   # (the committed views at a start)
             prior_mean, prior_cov = prior_mean.copy(), prior_cov.copy()
-        slopes, image_means, points, noises, step_covs = self._transitions
         mean, cov = self._writable_state()
-        (mean, cov, nis, innovation, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques,
-         dts, measurements, needs_projection, window_means, window_cov, status, repairs) = kernels.irukf_step(
-            mean, cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques, dts,
-            self._measurements, process_cov, torque, dt, y_value, self._constants, self._vectors)
+        (mean, cov, nis, innovation, prior_mean, prior_cov, matrices, window_vectors, inputs, measurements,
+         needs_projection, window_means, window_cov, status, repairs) = kernels.irukf_step(
+            mean, cov, prior_mean, prior_cov, matrices, window_vectors, inputs, self._measurements, process_cov,
+            torque, dt, y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
@@ -266,12 +272,12 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
             window_cov.flags.writeable = False
             window = WindowEstimate(projected, window_cov)
             mean = projected[-1].copy()
-        inputs = self._inputs[1:] if len(self._inputs) == self.horizon else self._inputs
-        inputs = inputs + [(torque, dt)]
+        inputs_list = self._inputs[1:] if len(self._inputs) == self.horizon else self._inputs
+        inputs_list = inputs_list + [(torque, dt)]
         self._commit(mean, cov, nis, np.array([innovation]))
         self._prior = (prior_mean, prior_cov)
-        self._transitions = (slopes, image_means, points, noises, step_covs)
-        self._inputs, self._measurements = inputs, measurements
-        self._input_arrays = (inputs, torques, dts)
+        self._transitions = (matrices[0], window_vectors[0], window_vectors[1], matrices[1], matrices[2])
+        self._inputs, self._measurements = inputs_list, measurements
+        self._packed = (matrices, window_vectors, inputs, inputs_list)
         self._length = length
         self._window = window

@@ -303,40 +303,46 @@ def relinearise(means, covs, step_covs, torques, dts, batch_dt, model, wm, wc0, 
 
 
 @njit(cache=True)
-def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, noises, step_covs, torques, dts,
-               measurements, process_cov, torque, dt, y, constants, vectors):
+def _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status, repairs):
+    """The return value of a refused step: the inputs, as copies (every array returned must be of one type)."""
+    return (mean.copy(), cov.copy(), math.nan, math.nan, prior_mean.copy(), prior_cov.copy(), matrices.copy(),
+            vectors_w.copy(), inputs.copy(), measurements.copy(), False, np.zeros(0), np.zeros((0, 0)), status,
+            repairs)
+
+
+@njit(cache=True)
+def irukf_step(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, process_cov, torque, dt,
+               y, constants, vectors):
     """One step of the iterated window UKF (``IteratedWindowUKF.step``) with a linear measurement of the first
-    state. The window state: the arrival prior (n,), (n, n); per transition (L, ...) its SLR slope, image mean,
-    linearisation point, noise, the step's Q, torque and interval; the measurements (L, 1).
+    state. The window state, packed (few arguments and results: numba's call overhead grows with each): the
+    arrival prior (n,), (n, n); ``matrices`` (3, L, n, n) per transition its SLR slope, noise Lambda + Q and the
+    step's Q; ``vectors_w`` (2, L, n) its image mean and linearisation point; ``inputs`` (2, L) its torque and
+    interval; ``measurements`` (L, 1).
 
     Returns (mean, cov, nis, innovation, the new window state in the same order, needs_projection, stacked window
-    means (nL,), window covariance (nL, nL), status, repairs). With ``bounded`` the last pass conditions the whole
-    window; when its mean leaves [lower, upper] (tiled), ``needs_projection`` is set and the window's joint
-    covariance is returned for the projection (done by the caller, as the reference's ``project_mean``).
+    means (nL,), window covariance (nL, nL), status, repairs). With bounds the last pass conditions the whole
+    window; when its mean leaves them (tiled), ``needs_projection`` is set and the window's joint covariance is
+    returned for the projection (done by the caller, as the reference's ``project_mean``).
     """
     n = mean.shape[0]
     R, model, wm, wc, scale, reference_variance, nis_gate, lower, upper = unpack(constants, vectors, n)
     horizon, iterations = int(constants[HORIZON]), int(constants[ITERATIONS])
     batch_dt, bounded = constants[BATCH_DT] != 0.0, constants[BOUNDED] != 0.0
     counter = np.zeros(1, dtype=np.int64)
-    empty_window = (np.zeros(0), np.zeros((0, 0)))
-    length = slopes.shape[0]
-    # (Copies: the committed arrays are read-only, and every array returned must be of one type.)
-    failed = (mean.copy(), cov.copy(), math.nan, math.nan, prior_mean.copy(), prior_cov.copy(), slopes.copy(),
-              image_means.copy(), points.copy(), noises.copy(), step_covs.copy(), torques.copy(), dts.copy(),
-              measurements.copy(), False, empty_window[0], empty_window[1])
+    length = measurements.shape[0]
     arrival_mean = prior_mean.copy()
     arrival_cov = prior_cov.copy()
     # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
     first = 0
     if length == horizon:
-        A = slopes[0]
-        mean_pred = image_means[0] + matvec(A, arrival_mean - points[0])
-        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + noises[0]
+        A = matrices[0, 0]
+        mean_pred = vectors_w[0, 0] + matvec(A, arrival_mean - vectors_w[1, 0])
+        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + matrices[1, 0]
         arrival_mean, slide_cov, _, _, status = scalar_update(mean_pred, cov_pred, measurements[0, 0], R,
                                                               reference_variance, counter)
         if status != OK:
-            return failed + (status, counter[0])
+            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
+                                  status, counter[0])
         arrival_cov = symmetrised(slide_cov)
         first = 1
     kept = length - first
@@ -345,56 +351,56 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
     work = cov.copy()
     factor = np.empty((n, n))
     status = factor_or_repair(work, reference_variance, factor, counter)
+    images = np.empty((n, 2 * n + 1))
+    if status == OK:
+        images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
     if status != OK:
-        return failed + (status, counter[0])
-    images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
-    if status != OK:
-        return failed + (status, counter[0])
+        return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status,
+                              counter[0])
     slope, mean_pred, residual = regression(images, factor, scale, wm, wc[0])
     _, cov_pred = weighted_moments(images, wm, wc, process_cov)
     new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
     if status == OK and not nis <= nis_gate:
         status = GATED
     if status != OK:
-        return failed + (status, counter[0])
-    slopes_w = np.empty((new_length, n, n))
-    image_means_w = np.empty((new_length, n))
-    points_w = np.empty((new_length, n))
-    noises_w = np.empty((new_length, n, n))
-    step_covs_w = np.empty((new_length, n, n))
-    torques_w = np.empty(new_length)
-    dts_w = np.empty(new_length)
+        return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status,
+                              counter[0])
+    matrices_w = np.empty((3, new_length, n, n))
+    window_vectors = np.empty((2, new_length, n))
+    inputs_w = np.empty((2, new_length))
     measurements_w = np.empty((new_length, 1))
-    slopes_w[:kept] = slopes[first:]
-    image_means_w[:kept] = image_means[first:]
-    points_w[:kept] = points[first:]
-    noises_w[:kept] = noises[first:]
-    step_covs_w[:kept] = step_covs[first:]
-    torques_w[:kept] = torques[first:]
-    dts_w[:kept] = dts[first:]
+    matrices_w[:, :kept] = matrices[:, first:]
+    window_vectors[:, :kept] = vectors_w[:, first:]
+    inputs_w[:, :kept] = inputs[:, first:]
     measurements_w[:kept] = measurements[first:]
-    slopes_w[kept] = slope
-    image_means_w[kept] = mean_pred
-    points_w[kept] = mean
-    noises_w[kept] = residual + process_cov
-    step_covs_w[kept] = process_cov
-    torques_w[kept] = torque
-    dts_w[kept] = dt
+    matrices_w[0, kept] = slope
+    matrices_w[1, kept] = residual + process_cov
+    matrices_w[2, kept] = process_cov
+    window_vectors[0, kept] = mean_pred
+    window_vectors[1, kept] = mean
+    inputs_w[0, kept] = torque
+    inputs_w[1, kept] = dt
     measurements_w[kept, 0] = y
+    slopes_w, noises_w = matrices_w[0], matrices_w[1]
+    image_means_w, points_w = window_vectors[0], window_vectors[1]
     # 3. Further passes: condition the window, relinearise at its smoothed marginals, condition again.
     conditioned = False
     for _ in range(iterations - 1):
         joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_w, image_means_w,
                                                                  points_w, noises_w, measurements_w, R,
                                                                  reference_variance, counter)
+        if status == OK:
+            means, covs = conditioned_blocks(joint_mean, joint_cov, solved, n)
+            slopes, image_means, noises, status = relinearise(means, covs, matrices_w[2], inputs_w[0], inputs_w[1],
+                                                              batch_dt, model, wm, wc[0], scale, reference_variance,
+                                                              counter)
         if status != OK:
-            return failed + (status, counter[0])
-        means, covs = conditioned_blocks(joint_mean, joint_cov, solved, n)
-        slopes_w, image_means_w, noises_w, status = relinearise(means, covs, step_covs_w, torques_w, dts_w, batch_dt,
-                                                                 model, wm, wc[0], scale, reference_variance, counter)
-        if status != OK:
-            return failed + (status, counter[0])
-        points_w = means[:new_length].copy()
+            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
+                                  status, counter[0])
+        matrices_w[0] = slopes
+        matrices_w[1] = noises
+        window_vectors[0] = image_means
+        window_vectors[1] = means[:new_length]
         conditioned = True
     needs_projection = False
     window_means = np.zeros(0)
@@ -404,7 +410,8 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
                                                                  points_w, noises_w, measurements_w, R,
                                                                  reference_variance, counter)
         if status != OK:
-            return failed + (status, counter[0])
+            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
+                                  status, counter[0])
         d = joint_mean.shape[0]
         white = solved[:, d]
         gain_newest = solved[:, d - n:d]
@@ -431,9 +438,8 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
                 for a in range(new_length):
                     t += white[a] * gain_newest[a, i]
                 new_mean[i] += t
-    return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, slopes_w, image_means_w,
-            points_w, noises_w, step_covs_w, torques_w, dts_w, measurements_w, needs_projection, window_means,
-            window_cov, OK, counter[0])
+    return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, matrices_w, window_vectors,
+            inputs_w, measurements_w, needs_projection, window_means, window_cov, OK, counter[0])
 
 
 @njit(cache=True)
