@@ -209,8 +209,45 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
         self._window_update = (M, S, cov_yx, factor_yy, white)
 
 
+def _window_attribute(name):
+    """One of the reference's window attributes (``_prior``, ``_transitions``, ...) on the compiled iterated filter:
+    read from the window buffer while the compiled steps own it, stored as given once other code (a reference
+    step, a reset) sets it."""
+    def get(self):
+        if self.__dict__.get('_buffer_current'):
+            return self._buffer_views()[name]
+        return self.__dict__['_given' + name]
+
+    def set(self, value):
+        if self.__dict__.get('_buffer_current'):     # keep the others as they are before the buffer gives them up
+            for other, current in self._buffer_views().items():
+                self.__dict__['_given' + other] = current
+            self.__dict__['_buffer_current'] = False
+        self.__dict__['_given' + name] = value
+
+    return property(get, set)
+
+
 class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
-    """``IteratedWindowUKF`` (the single-chain iterated window UKF) whose motor-model steps run compiled."""
+    """``IteratedWindowUKF`` (the single-chain iterated window UKF) whose motor-model steps run compiled.
+
+    The window state is held in two flat buffers the kernel alternates between (``kernels.WINDOW_REGIONS``); the
+    reference's attributes (``_prior``, ``_transitions``, ``_inputs``, ``_measurements``, ``_length``) read from
+    it, and setting them (as a reference step or ``reset`` does) hands the state back to them until the next
+    compiled step packs it again.
+    """
+
+    _SCRATCH = IteratedWindowUKF._SCRATCH + ('_views',)   # (views of the buffers are rebuilt, not copied)
+
+    def _allocate_scratch(self) -> None:
+        super()._allocate_scratch()
+        self._views = None
+
+    _prior = _window_attribute('_prior')
+    _transitions = _window_attribute('_transitions')
+    _inputs = _window_attribute('_inputs')
+    _measurements = _window_attribute('_measurements')
+    _length = _window_attribute('_length')
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -218,66 +255,94 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
         self._init_compiled(self.horizon, self.iterations, self._input_batch is not None)
         if self._input_batch not in (None, batch_motor_inputs):
             self._model = None                   # someone else's batching rule: the reference step applies it
-        self._packed = None   # (matrices (3, L, n, n), vectors (2, L, n), inputs (2, L)) behind _transitions/_inputs
+        self._shapes = kernels.window_shapes(self.n, self.horizon)
+        size = sum(int(np.prod(shape)) for shape in self._shapes)
+        self._window_buffers = (np.zeros(size), np.zeros(size))
+        self._window_out = np.zeros(self.n * self.horizon * (1 + self.n * self.horizon))
+        self._source = 0
+        self._views = None
 
-    def _window_arrays(self):
-        """The window state packed as the kernel takes it: (matrices, vectors, inputs), or None when an input in
-        the window is not one the kernels take. Rebuilt from the reference representation only when that was
-        changed by other code (a reference step, a reset)."""
-        packed = self._packed
-        transitions = self._transitions
-        if packed is not None and transitions[0].base is packed[0] and packed[3] is self._inputs:
-            return packed
+    def _regions(self, buffer):
+        regions, offset = {}, 0
+        for name, shape in zip(kernels.WINDOW_REGIONS, self._shapes):
+            size = int(np.prod(shape))
+            regions[name] = buffer[offset:offset + size].reshape(shape)
+            offset += size
+        return regions
+
+    def _buffer_views(self):
+        """The reference's window attributes as views of the current buffer (built once per step)."""
+        if self._views is None:
+            r = self._regions(self._window_buffers[self._source])
+            length = self.__dict__['_buffer_length']
+            self._views = {
+                '_prior': (r['prior_mean'], r['prior_cov']),
+                '_transitions': (r['slopes'][:length], r['image_means'][:length], r['points'][:length],
+                                 r['noises'][:length], r['step_covs'][:length]),
+                '_inputs': list(zip(r['torques'][:length].tolist(), r['dts'][:length].tolist())),
+                '_measurements': r['measurements'][:length],
+                '_length': length}
+        return self._views
+
+    def _take_over(self) -> bool:
+        """Pack the window as the reference attributes hold it into the buffer the next step reads; False when an
+        input in it is not one the kernels take."""
+        if self.__dict__.get('_buffer_current'):
+            return True
         pairs = [_motor_input(u, self._fx.dt) for u in self._inputs]
         if any(pair is None for pair in pairs):
-            return None
-        slopes, image_means, points, noises, step_covs = transitions
-        matrices = np.stack((slopes, noises, step_covs)) if len(slopes) else np.zeros((3, 0, self.n, self.n))
-        window_vectors = np.stack((image_means, points)) if len(slopes) else np.zeros((2, 0, self.n))
-        inputs = np.array(pairs, dtype=float).reshape(-1, 2).T.copy()
-        self._packed = (matrices, window_vectors, inputs, self._inputs)
-        return self._packed
+            return False
+        length = len(pairs)
+        target = 1 - self._source
+        r = self._regions(self._window_buffers[target])
+        (r['prior_mean'][:], r['prior_cov'][:]) = self._prior
+        slopes, image_means, points, noises, step_covs = self._transitions
+        for name, values in (('slopes', slopes), ('image_means', image_means), ('points', points),
+                             ('noises', noises), ('step_covs', step_covs)):
+            r[name][:length] = values
+        if length:
+            r['torques'][:length], r['dts'][:length] = np.array(pairs, dtype=float).T
+        r['measurements'][:length] = self._measurements
+        self._source = target
+        self.__dict__['_buffer_length'] = length
+        self.__dict__['_buffer_current'] = True
+        self._views = None
+        return True
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         taken = self._compiled_input(y, u)
-        if taken is None or self._window_arrays() is None:
+        if taken is None or not self._take_over():
             return super().step(y, u, Q)
         self.step_motor(*taken, Q)
         return GaussianEstimate(self._mean, self._cov)
 
     def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
         """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
-        packed = self._window_arrays()
-        if packed is None:     # inputs the kernels do not take are in the window: the reference step
+        if not self._take_over():     # inputs the kernels do not take are in the window: the reference step
             super().step(np.array([y_value]), (torque, dt), Q)
             return
-        matrices, window_vectors, inputs, _ = packed
         process_cov = self._process_cov(Q)
-        prior_mean, prior_cov = self._prior
-        if not (prior_mean.flags.writeable and prior_cov.flags.writeable):   # (the committed views at a start)
-            prior_mean, prior_cov = prior_mean.copy(), prior_cov.copy()
         mean, cov = self._writable_state()
-        (mean, cov, nis, innovation, prior_mean, prior_cov, matrices, window_vectors, inputs, measurements,
-         needs_projection, window_means, window_cov, status, repairs) = kernels.irukf_step(
-            mean, cov, prior_mean, prior_cov, matrices, window_vectors, inputs, self._measurements, process_cov,
-            torque, dt, y_value, self._constants, self._vectors)
+        source = self._source
+        mean, cov, nis, innovation, length, needs_projection, status, repairs = kernels.irukf_step(
+            mean, cov, self._window_buffers[source], self._window_buffers[1 - source], self.__dict__['_buffer_length'],
+            self._window_out, process_cov, torque, dt, y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
         window = None
-        length = measurements.shape[0]
         if needs_projection:
+            size = self.n * length
+            window_means = self._window_out[:size].copy()
+            offset = self.n * self.horizon
+            window_cov = self._window_out[offset:offset + size * size].reshape(size, size).copy()
             projected = self._project(window_means, window_cov, self._window_bounds(length)).reshape(length, self.n)
             projected.flags.writeable = False
             window_cov.flags.writeable = False
             window = WindowEstimate(projected, window_cov)
             mean = projected[-1].copy()
-        inputs_list = self._inputs[1:] if len(self._inputs) == self.horizon else self._inputs
-        inputs_list = inputs_list + [(torque, dt)]
         self._commit(mean, cov, nis, np.array([innovation]))
-        self._prior = (prior_mean, prior_cov)
-        self._transitions = (matrices[0], window_vectors[0], window_vectors[1], matrices[1], matrices[2])
-        self._inputs, self._measurements = inputs_list, measurements
-        self._packed = (matrices, window_vectors, inputs, inputs_list)
-        self._length = length
+        self._source = 1 - source
+        self.__dict__['_buffer_length'] = int(length)
+        self._views = None
         self._window = window

@@ -302,47 +302,77 @@ def relinearise(means, covs, step_covs, torques, dts, batch_dt, model, wm, wc0, 
     return slopes, image_means, noises, OK
 
 
-@njit(cache=True)
-def _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status, repairs):
-    """The return value of a refused step: the inputs, as copies (every array returned must be of one type)."""
-    return (mean.copy(), cov.copy(), math.nan, math.nan, prior_mean.copy(), prior_cov.copy(), matrices.copy(),
-            vectors_w.copy(), inputs.copy(), measurements.copy(), False, np.zeros(0), np.zeros((0, 0)), status,
-            repairs)
+# The iterated filter's window state lives in one flat buffer per step (two, alternating: the kernel reads one
+# and writes the other, so a step allocates nothing for it and returns no array but the estimate). Regions, for
+# capacity h (the horizon) and n states, each C-contiguous so that its first L rows are too:
+WINDOW_REGIONS = ('prior_mean', 'prior_cov', 'slopes', 'noises', 'step_covs', 'image_means', 'points', 'torques',
+                  'dts', 'measurements')
+
+
+def window_shapes(n: int, h: int) -> tuple:
+    """Shapes of the buffer's regions, in ``WINDOW_REGIONS`` order (the first axis of the last eight is the
+    window sample)."""
+    return ((n,), (n, n), (h, n, n), (h, n, n), (h, n, n), (h, n), (h, n), (h,), (h,), (h, 1))
 
 
 @njit(cache=True)
-def irukf_step(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, process_cov, torque, dt,
-               y, constants, vectors):
+def _regions(buffer, n, h):
+    """Views of the regions of a window buffer (see ``WINDOW_REGIONS``)."""
+    nn = n * n
+    o = 0
+    prior_mean = buffer[o:o + n]
+    o += n
+    prior_cov = buffer[o:o + nn].reshape((n, n))
+    o += nn
+    slopes = buffer[o:o + h * nn].reshape((h, n, n))
+    o += h * nn
+    noises = buffer[o:o + h * nn].reshape((h, n, n))
+    o += h * nn
+    step_covs = buffer[o:o + h * nn].reshape((h, n, n))
+    o += h * nn
+    image_means = buffer[o:o + h * n].reshape((h, n))
+    o += h * n
+    points = buffer[o:o + h * n].reshape((h, n))
+    o += h * n
+    torques = buffer[o:o + h]
+    o += h
+    dts = buffer[o:o + h]
+    o += h
+    measurements = buffer[o:o + h].reshape((h, 1))
+    return prior_mean, prior_cov, slopes, noises, step_covs, image_means, points, torques, dts, measurements
+
+
+@njit(cache=True)
+def irukf_step(mean, cov, source, target, length, window_out, process_cov, torque, dt, y, constants, vectors):
     """One step of the iterated window UKF (``IteratedWindowUKF.step``) with a linear measurement of the first
-    state. The window state, packed (few arguments and results: numba's call overhead grows with each): the
-    arrival prior (n,), (n, n); ``matrices`` (3, L, n, n) per transition its SLR slope, noise Lambda + Q and the
-    step's Q; ``vectors_w`` (2, L, n) its image mean and linearisation point; ``inputs`` (2, L) its torque and
-    interval; ``measurements`` (L, 1).
+    state. ``source``: the window buffer after the previous step, holding ``length`` samples (the arrival prior;
+    per transition its SLR slope, noise Lambda + Q, the step's Q, image mean, linearisation point, torque,
+    interval; the measurements); ``target``: where the new window is written (unchanged on a refused step).
 
-    Returns (mean, cov, nis, innovation, the new window state in the same order, needs_projection, stacked window
-    means (nL,), window covariance (nL, nL), status, repairs). With bounds the last pass conditions the whole
-    window; when its mean leaves them (tiled), ``needs_projection`` is set and the window's joint covariance is
-    returned for the projection (done by the caller, as the reference's ``project_mean``).
+    Returns (mean (n,), cov (n, n), nis, innovation, new length, needs_projection, status, repairs). With bounds the
+    last pass conditions the whole window; when its mean leaves them (tiled), ``needs_projection`` is set and
+    ``window_out`` (n h + (n h)^2) holds the window's stacked means (nL,) and joint covariance (nL, nL) for the
+    projection (done by the caller, as the reference's ``project_mean``).
     """
     n = mean.shape[0]
     R, model, wm, wc, scale, reference_variance, nis_gate, lower, upper = unpack(constants, vectors, n)
     horizon, iterations = int(constants[HORIZON]), int(constants[ITERATIONS])
     batch_dt, bounded = constants[BATCH_DT] != 0.0, constants[BOUNDED] != 0.0
     counter = np.zeros(1, dtype=np.int64)
-    length = measurements.shape[0]
+    (prior_mean, prior_cov, slopes, noises, step_covs, image_means, points, torques, dts,
+     measurements) = _regions(source, n, horizon)
     arrival_mean = prior_mean.copy()
     arrival_cov = prior_cov.copy()
     # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
     first = 0
     if length == horizon:
-        A = matrices[0, 0]
-        mean_pred = vectors_w[0, 0] + matvec(A, arrival_mean - vectors_w[1, 0])
-        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + matrices[1, 0]
+        A = slopes[0]
+        mean_pred = image_means[0] + matvec(A, arrival_mean - points[0])
+        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + noises[0]
         arrival_mean, slide_cov, _, _, status = scalar_update(mean_pred, cov_pred, measurements[0, 0], R,
                                                               reference_variance, counter)
         if status != OK:
-            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
-                                  status, counter[0])
+            return mean.copy(), cov.copy(), math.nan, math.nan, length, False, status, counter[0]
         arrival_cov = symmetrised(slide_cov)
         first = 1
     kept = length - first
@@ -355,69 +385,68 @@ def irukf_step(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, me
     if status == OK:
         images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
     if status != OK:
-        return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status,
-                              counter[0])
+        return mean.copy(), cov.copy(), math.nan, math.nan, length, False, status, counter[0]
     slope, mean_pred, residual = regression(images, factor, scale, wm, wc[0])
     _, cov_pred = weighted_moments(images, wm, wc, process_cov)
     new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
     if status == OK and not nis <= nis_gate:
         status = GATED
     if status != OK:
-        return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements, status,
-                              counter[0])
-    matrices_w = np.empty((3, new_length, n, n))
-    window_vectors = np.empty((2, new_length, n))
-    inputs_w = np.empty((2, new_length))
-    measurements_w = np.empty((new_length, 1))
-    matrices_w[:, :kept] = matrices[:, first:]
-    window_vectors[:, :kept] = vectors_w[:, first:]
-    inputs_w[:, :kept] = inputs[:, first:]
-    measurements_w[:kept] = measurements[first:]
-    matrices_w[0, kept] = slope
-    matrices_w[1, kept] = residual + process_cov
-    matrices_w[2, kept] = process_cov
-    window_vectors[0, kept] = mean_pred
-    window_vectors[1, kept] = mean
-    inputs_w[0, kept] = torque
-    inputs_w[1, kept] = dt
+        return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
+    (out_prior_mean, out_prior_cov, slopes_w, noises_w, step_covs_w, image_means_w, points_w, torques_w, dts_w,
+     measurements_w) = _regions(target, n, horizon)
+    slopes_w[:kept] = slopes[first:length]
+    noises_w[:kept] = noises[first:length]
+    step_covs_w[:kept] = step_covs[first:length]
+    image_means_w[:kept] = image_means[first:length]
+    points_w[:kept] = points[first:length]
+    torques_w[:kept] = torques[first:length]
+    dts_w[:kept] = dts[first:length]
+    measurements_w[:kept] = measurements[first:length]
+    slopes_w[kept] = slope
+    noises_w[kept] = residual + process_cov
+    step_covs_w[kept] = process_cov
+    image_means_w[kept] = mean_pred
+    points_w[kept] = mean
+    torques_w[kept] = torque
+    dts_w[kept] = dt
     measurements_w[kept, 0] = y
-    slopes_w, noises_w = matrices_w[0], matrices_w[1]
-    image_means_w, points_w = window_vectors[0], window_vectors[1]
+    out_prior_mean[:] = arrival_mean
+    out_prior_cov[:, :] = arrival_cov
+    slopes_l, noises_l, image_means_l = slopes_w[:new_length], noises_w[:new_length], image_means_w[:new_length]
+    points_l, measurements_l = points_w[:new_length], measurements_w[:new_length]
     # 3. Further passes: condition the window, relinearise at its smoothed marginals, condition again.
     conditioned = False
     for _ in range(iterations - 1):
-        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_w, image_means_w,
-                                                                 points_w, noises_w, measurements_w, R,
+        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_l, image_means_l,
+                                                                 points_l, noises_l, measurements_l, R,
                                                                  reference_variance, counter)
         if status == OK:
             means, covs = conditioned_blocks(joint_mean, joint_cov, solved, n)
-            slopes, image_means, noises, status = relinearise(means, covs, matrices_w[2], inputs_w[0], inputs_w[1],
-                                                              batch_dt, model, wm, wc[0], scale, reference_variance,
-                                                              counter)
+            new_slopes, new_image_means, new_noises, status = relinearise(
+                means, covs, step_covs_w[:new_length], torques_w[:new_length], dts_w[:new_length], batch_dt, model,
+                wm, wc[0], scale, reference_variance, counter)
         if status != OK:
-            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
-                                  status, counter[0])
-        matrices_w[0] = slopes
-        matrices_w[1] = noises
-        window_vectors[0] = image_means
-        window_vectors[1] = means[:new_length]
+            return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
+        slopes_l[:] = new_slopes
+        noises_l[:] = new_noises
+        image_means_l[:] = new_image_means
+        points_l[:] = means[:new_length]
         conditioned = True
     needs_projection = False
-    window_means = np.zeros(0)
-    window_cov = np.zeros((0, 0))
     if conditioned or bounded:
-        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_w, image_means_w,
-                                                                 points_w, noises_w, measurements_w, R,
+        joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_l, image_means_l,
+                                                                 points_l, noises_l, measurements_l, R,
                                                                  reference_variance, counter)
         if status != OK:
-            return _irukf_refused(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, measurements,
-                                  status, counter[0])
+            return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
         d = joint_mean.shape[0]
         white = solved[:, d]
         gain_newest = solved[:, d - n:d]
         new_cov = minus_gram(joint_cov[d - n:, d - n:], gain_newest)
         if bounded:
-            window_means = joint_mean[n:].copy()
+            window_means = window_out[:d - n]
+            window_means[:] = joint_mean[n:]
             for j in range(d - n):
                 t = 0.0
                 for a in range(new_length):
@@ -430,7 +459,9 @@ def irukf_step(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, me
                     needs_projection = True
             if needs_projection:
                 gain = solved[:, n:d]
-                window_cov = symmetrised(minus_gram(joint_cov[n:, n:], gain))
+                offset = n * horizon
+                window_out[offset:offset + (d - n) * (d - n)].reshape((d - n, d - n))[:, :] = symmetrised(
+                    minus_gram(joint_cov[n:, n:], gain))
         else:
             new_mean = joint_mean[d - n:].copy()
             for i in range(n):
@@ -438,8 +469,7 @@ def irukf_step(mean, cov, prior_mean, prior_cov, matrices, vectors_w, inputs, me
                 for a in range(new_length):
                     t += white[a] * gain_newest[a, i]
                 new_mean[i] += t
-    return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, matrices_w, window_vectors,
-            inputs_w, measurements_w, needs_projection, window_means, window_cov, OK, counter[0])
+    return new_mean, symmetrised(new_cov), nis, innovation, new_length, needs_projection, OK, counter[0]
 
 
 @njit(cache=True)
