@@ -34,6 +34,7 @@ rukf_estimator:
     time_jump_threshold: 0.1     # s (at most 60)
     torque_source: auto          # effort (the encoder message's applied torque), command (the topic), auto: effort if present
                                  # (with effort the command topic is not subscribed)
+    input_qos: reliable          # reliable | best_effort (matches BEST_EFFORT publishers too: a robot's /joint_states)
     torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
     max_gap: 30.0                # s (at most 60)
     max_publish_age: 0.02        # s: estimates of samples older than this on the node clock are not published (behind); 0 = off

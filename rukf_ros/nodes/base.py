@@ -30,20 +30,28 @@ class RukfNode(GraphNode):
     PARAMETERS: Tuple[ParameterSpec, ...] = ()
     PUBLISHES: Tuple[Endpoint, ...] = ()
     SUBSCRIBES: Tuple[Endpoint, ...] = ()
+    #: The node creates (some of) its endpoints with rclpy's QoSOverridingOptions and reports the
+    #: ``qos_overrides`` that matched none of them itself (:meth:`warn_ignored`).
+    HONOURS_QOS_OVERRIDES = False
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(self.NODE_NAME, context=context, parameter_overrides=parameter_overrides,
                          cli_args=cli_args)
         self.params = declare_validated(self, self.PARAMETERS, cross_check=self.cross_check,
                                         apply=self._parameters_changed)
-        ignored = refuse_unknown(self)
-        if ignored:
-            self.get_logger().warning(f'ignored: {", ".join(sorted(ignored))} (rukf_ros nodes fix '
-                                      'their QoS; see docs/ros_interface.md)')
+        self.ignored_parameters = refuse_unknown(self)
+        if self.ignored_parameters and not self.HONOURS_QOS_OVERRIDES:
+            self.warn_ignored(self.ignored_parameters)
         self.diagnostics: Optional[DiagnosticsPublisher] = None
         if self.has_diagnostics():
             self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
                                                     self._count_diagnostics, stamp=self.diagnostics_stamp)
+
+    def warn_ignored(self, names: Sequence[str]) -> None:
+        """One warning naming the given start-up parameters this node accepted but does not use."""
+        if names:
+            self.get_logger().warning(f'ignored: {", ".join(sorted(names))} (no endpoint of this node takes '
+                                      'these QoS overrides; see docs/ros_interface.md)')
 
     @classmethod
     def has_diagnostics(cls) -> bool:

@@ -60,9 +60,10 @@ config/ hold every parameter with its default. Topic names are the defaults; rem
   the node does not have (a misspelling: the message names the closest known one), a missing or
   malformed `--params-file`, or a `-p` value rcl cannot parse ends the node with one line on stderr
   and exit code 2. rclpy's own parameters (`use_sim_time`, `start_type_description_service`) are
-  accepted; `{"*, ".join(IGNORED_PREFIXES)}*` is accepted and ignored with a warning (the nodes
-  fix their QoS, below). So a parameter file whose `/**:` section applies to every node
-  may give each node only parameters it has.
+  accepted; `{"*, ".join(IGNORED_PREFIXES)}*` is honoured the rclpy way by rukf_estimator's input
+  subscriptions (`qos_overrides.<topic as remapped>.subscription.reliability`, `.history`, `.depth`) and
+  otherwise accepted and ignored with a warning (the other nodes fix their QoS, below). So a
+  parameter file whose `/**:` section applies to every node may give each node only parameters it has.
 * **Read-only** parameters are fixed at start-up; the others (marked *runtime*) can be changed with
   `ros2 param set`, which refuses an invalid value with a reason naming the parameter.
 * **Ranges are inclusive**, as ROS's `FloatingPointRange` is. A strictly positive float ("> 0") has

@@ -269,7 +269,7 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
 
 #: Parameters a node may be given without declaring them: rclpy's QoS overrides
 #: (``qos_overrides./topic.publisher.depth``), which apply only to endpoints created with
-#: QoS-overriding options -- the rukf_ros nodes fix their QoS, so these are accepted and ignored.
+#: QoS-overriding options (rukf_estimator's inputs); a node reports those that match none of its endpoints.
 IGNORED_PREFIXES = ('qos_overrides.',)
 
 

@@ -13,6 +13,12 @@ a reliable publisher and only needs the newest time; the depth is for a recorder
 tick (with 10, a recorder stalled on a loaded machine lost 2 of 20000 ticks).
 
 ``/diagnostics``: RELIABLE, KEEP_LAST 10, like the diagnostic_aggregator expects.
+
+Robot inputs (the estimator's ``input_qos: best_effort``): BEST_EFFORT, VOLATILE, KEEP_LAST 1000. A robot
+driver often publishes ``/joint_states`` BEST_EFFORT (the sensor-data convention); a RELIABLE subscription
+does not match such a publisher at all, a BEST_EFFORT one matches RELIABLE and BEST_EFFORT publishers alike.
+The depth is DATA_QOS's: a stalled estimator still finds the last second of samples. ``qos_overrides`` (rclpy's
+QoSOverridingOptions: reliability, history, depth) refine it per topic.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -37,8 +43,22 @@ DIAGNOSTICS_QOS = QoSProfile(
     depth=10,
 )
 
+BEST_EFFORT_INPUT_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+)
+
 #: The profiles by name (the endpoint tables of the nodes refer to them so).
-PROFILES = {'DATA_QOS': DATA_QOS, 'CLOCK_QOS': CLOCK_QOS, 'DIAGNOSTICS_QOS': DIAGNOSTICS_QOS}
+PROFILES = {'DATA_QOS': DATA_QOS, 'CLOCK_QOS': CLOCK_QOS, 'DIAGNOSTICS_QOS': DIAGNOSTICS_QOS,
+            'BEST_EFFORT_INPUT_QOS': BEST_EFFORT_INPUT_QOS}
+
+
+def fresh(profile: QoSProfile) -> QoSProfile:
+    """A copy of ``profile``: rclpy's QoS overriding writes the overrides into the profile it is given."""
+    return QoSProfile(reliability=profile.reliability, durability=profile.durability, history=profile.history,
+                      depth=profile.depth)
 
 
 def describe(profile: QoSProfile) -> str:

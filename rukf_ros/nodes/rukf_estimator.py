@@ -32,6 +32,7 @@ from typing import Dict, Optional
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
@@ -42,13 +43,15 @@ from rukf_ros.motor_estimator.publish_gate import PublishGate
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
-from rukf_ros.nodes.qos import DATA_QOS
+from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, specs_from_settings
+from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'rukf_estimator'
 TORQUE_SOURCES = ('auto', 'effort', 'command')
+#: The subscription profile of the encoder and torque inputs per ``input_qos``.
+INPUT_QOS = {'reliable': DATA_QOS, 'best_effort': BEST_EFFORT_INPUT_QOS}
 #: Filters with a smoothed window (publish_window).
 WINDOW_ESTIMATORS = ('rukf', 'irukf')
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
@@ -75,6 +78,11 @@ NODE_PARAMETERS = (
                   'the torque command topic, paired by stamp with the previous sample; auto = effort when the '
                   'encoder message has one for the joint, else command; with effort the command topic is '
                   'not subscribed', choices=TORQUE_SOURCES),
+    ParameterSpec('input_qos', 'reliable', 'reliability of the encoder and torque command subscriptions: '
+                  'reliable (DATA_QOS: the lock-step graph, nothing lost) or best_effort (BEST_EFFORT_INPUT_QOS: '
+                  'matches BEST_EFFORT and RELIABLE publishers, e.g. a robot driver publishing /joint_states with '
+                  'the sensor-data profile; may drop under load); qos_overrides.<topic as remapped>.subscription.'
+                  '{reliability,history,depth} override it per topic', choices=tuple(INPUT_QOS)),
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
@@ -127,6 +135,7 @@ class EstimatorNode(RukfNode):
     PARAMETERS = PARAMETERS
     PUBLISHES = PUBLISHES
     SUBSCRIBES = SUBSCRIBES
+    HONOURS_QOS_OVERRIDES = True
     cross_check = staticmethod(_check_config)
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
@@ -157,10 +166,14 @@ class EstimatorNode(RukfNode):
         # sample here and a reader for the controller's writer.
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
         # of a message at 1 kHz (rukf_ros.cdr).
+        # Counted and reported under the names as resolved (namespace, remaps): what the user sees.
+        self.torque_sub = None
+        self.torque_topic = self.resolve_topic_name(topics.TORQUE_COMMAND)
         if self.params['torque_source'] != 'effort':
-            self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
-                                     raw=True)
-        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS, raw=True)
+            self.torque_sub = self._subscribe(topics.TORQUE_COMMAND, self._on_torque)
+        self.encoder_sub = self._subscribe(topics.ENCODER, self._on_encoder)
+        self.encoder_topic = self.encoder_sub.topic_name
+        self.warn_ignored([name for name in self.ignored_parameters if not self.has_parameter(name)])
         self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
         self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
@@ -171,6 +184,19 @@ class EstimatorNode(RukfNode):
         # Runs only while a sample waits for its torque command.
         self.drain_timer = self.create_timer(DRAIN_PERIOD, self._on_drain_timer, autostart=False,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _subscribe(self, topic: str, callback):
+        """A serialized (raw) input subscription with the ``input_qos`` profile, ``qos_overrides`` honoured
+        (rclpy declares ``qos_overrides.<resolved topic>.subscription.{history,depth,reliability}``)."""
+        profile = fresh(INPUT_QOS[self.params['input_qos']])
+        try:
+            return self.create_subscription(JointState, topic, callback, profile, raw=True,
+                                            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        except Exception as exc:  # noqa: BLE001 -- rclpy raises several types for a bad override
+            text = ' '.join(str(exc).split())
+            policy = next((p for p in ('reliability', 'history', 'depth') if p in text), '*')
+            raise ParameterError(f"invalid parameter 'qos_overrides.{self.resolve_topic_name(topic)}."
+                                 f"subscription.{policy}': {text}") from None
 
     # -- parameters ---------------------------------------------------------------------------
     def apply_parameters(self, changed: Dict[str, object]) -> None:
@@ -221,7 +247,7 @@ class EstimatorNode(RukfNode):
                                  max_gap=self.params['max_gap'])
 
     def _on_rule_drop(self, reason: str) -> None:
-        self.counters.drop(topics.ENCODER, reason)
+        self.counters.drop(self.encoder_topic, reason)
 
     def _on_rule_reset(self, cause: str) -> None:
         self.publish_gate.reset()
@@ -241,20 +267,20 @@ class EstimatorNode(RukfNode):
         return self.rules.samples_missed
 
     def _on_torque(self, data: bytes) -> None:
-        self.counters.received[topics.TORQUE_COMMAND] += 1
+        self.counters.received[self.torque_topic] += 1
         try:
             stamp, effort = read_joint_cdr(data, self.joint, ('effort',))
         except BadMessage as bad:
-            self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
+            self.counters.drop(self.torque_topic, bad.reason)
             return
         refused = self.rules.torque(stamp, effort)
         if refused is not None:
-            self.counters.drop(topics.TORQUE_COMMAND, refused)
+            self.counters.drop(self.torque_topic, refused)
         elif self.pending:
             self._drain()
 
     def _on_encoder(self, data: bytes) -> None:
-        self.counters.received[topics.ENCODER] += 1
+        self.counters.received[self.encoder_topic] += 1
         self.wall_last_input = time.monotonic()
         try:
             parts = decode_joint_state(data)
@@ -264,7 +290,7 @@ class EstimatorNode(RukfNode):
             if source == 'effort' or (source == 'auto' and parts[5]):
                 applied = check_joint(*parts, self.joint, ('effort',))[1]
         except BadMessage as bad:
-            self.counters.drop(topics.ENCODER, bad.reason)
+            self.counters.drop(self.encoder_topic, bad.reason)
             return
         self.pending.append((stamp, angle, applied, self.wall_last_input))
         self._drain()
@@ -301,9 +327,9 @@ class EstimatorNode(RukfNode):
         ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
         stamp, v = e.stamp_ns, e.values
         self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
-        self.counters.published[topics.FRICTION_PARAMETERS] += 1
+        self.counters.published[self.friction_pub.topic_name] += 1
         self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
-        self.counters.published[topics.STATE_ESTIMATE] += 1
+        self.counters.published[self.estimate_pub.topic_name] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         self._record(e)
         if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
@@ -329,7 +355,7 @@ class EstimatorNode(RukfNode):
             self.window_writers[length] = writer
         self.window_pub.publish(writer.encode(stamp, *means[:, 0].tolist(),
                                               *means[:, 1].tolist()))
-        self.counters.published[topics.SMOOTHED_WINDOW] += 1
+        self.counters.published[self.window_pub.topic_name] += 1
 
     # -- reporting ----------------------------------------------------------------------------
     def _report(self):
