@@ -36,6 +36,7 @@ rukf_estimator:
                                  # (with effort the command topic is not subscribed)
     input_qos: reliable          # reliable | best_effort (matches BEST_EFFORT publishers too: a robot's /joint_states)
     torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
+    input_period: 0.0            # s: the encoder stream's interval samples_missed counts against; 0 = learned
     max_gap: 30.0                # s (at most 60)
     max_publish_age: 0.02        # s: estimates of samples older than this on the node clock are not published (behind); 0 = off
     diagnostics_period: 1.0

@@ -23,9 +23,10 @@ mistake): it is dropped ``stamp_outlier`` and nothing is reset. If it continues 
 (``0 < step <= max_gap`` from it), time really jumped back (simulation reset, bag loop: ``time_jump``) or
 the stream resumed after a silence (``gap``): the filter is reset ONCE and both samples are estimated in
 the new timeline. Otherwise the held sample is dropped ``stamp_outlier`` and the new one is held instead.
-Missed samples are counted from the stream, at the nominal rate (``dt`` of the estimator's config), so
-messages lost in a burst (a DDS history overflow) are visible, and a filter that rejects does not make
-the count grow with the square of the time.
+Missed samples are counted from the stream, against its sample interval (``input_period``, or learned from
+the stream: :mod:`rukf_ros.motor_estimator.stamp_rules`), so messages lost in a burst (a DDS history overflow)
+are visible at any stream rate, and a filter that rejects does not make the count grow with the square of the
+time.
 
 Time origin: the core estimator gets seconds since the first sample of the filter's run (ns stamps as
 floats lose precision). Torque pairing: sample k is estimated with the torque command stamped with the
@@ -120,6 +121,7 @@ class InputRuleSettings:
     nis_gate: Optional[float] = NIS_GATE  # None: no gate
     lost_after: int = LOST_AFTER
     torque_history: Optional[int] = 256  # commands remembered for pairing (None: all)
+    input_period: float = 0.0            # s: the stream's sample interval; 0 = learned from the stream
 
     def __post_init__(self):
         for name, upper in (('time_jump_threshold', MAX_GAP_LIMIT), ('max_gap', MAX_GAP_LIMIT)):
@@ -131,6 +133,9 @@ class InputRuleSettings:
             raise ValueError(f'nis_gate must be a finite number > 0 or None, got {self.nis_gate!r}')
         if not isinstance(self.lost_after, int) or self.lost_after < 1:
             raise ValueError(f'lost_after must be an integer >= 1, got {self.lost_after!r}')
+        if not isinstance(self.input_period, (int, float)) or not 0.0 <= self.input_period <= MAX_GAP_LIMIT:
+            raise ValueError(f'input_period must be in [0, {MAX_GAP_LIMIT:g}] s (0: learned), '
+                             f'got {self.input_period!r}')
         if self.torque_history is not None and (not isinstance(self.torque_history, int) or self.torque_history < 1):
             raise ValueError(f'torque_history must be an integer >= 1 or None, got {self.torque_history!r}')
 
@@ -181,7 +186,7 @@ class InputRules:
                  on_reset: Optional[Callable[[str], None]] = None):
         self.settings = settings
         self.use_estimator(estimator)
-        self._stamps = StampRules(settings.time_jump_threshold, settings.max_gap, estimator.config.dt)
+        self._stamps = StampRules(settings.time_jump_threshold, settings.max_gap, settings.input_period)
         self._on_drop, self._on_reset = on_drop, on_reset
         self._torques: 'OrderedDict[int, float]' = OrderedDict()
         self.latest_torque = 0.0
@@ -210,7 +215,7 @@ class InputRules:
         """Change settings (validated) without losing the state."""
         self.settings = self.settings.replace(**changes)
         self.estimator.filter.nis_gate = self.settings.nis_gate
-        self._stamps.configure(self.settings.time_jump_threshold, self.settings.max_gap, self.estimator.config.dt)
+        self._stamps.configure(self.settings.time_jump_threshold, self.settings.max_gap, self.settings.input_period)
 
     # -- torque commands -------------------------------------------------------------------------
     def torque(self, stamp_ns: int, effort: float, *, latest: bool = True, store: bool = True) -> Optional[str]:
@@ -240,6 +245,11 @@ class InputRules:
                 and previous not in self._torques)
 
     # -- samples ---------------------------------------------------------------------------------
+    @property
+    def input_interval(self) -> Optional[float]:
+        """The stream's sample interval (s) missed samples are counted against, None until learned."""
+        return self._stamps.interval
+
     @property
     def held(self) -> int:
         """1 while a suspect sample waits for the next one to decide it, else 0."""

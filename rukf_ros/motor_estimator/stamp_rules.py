@@ -2,8 +2,17 @@
 integer ns stamps classed against the stream's last stamp, suspect stamps held until the next sample
 decides them. No filter: ``rukf-bag play --lock-step`` runs it alone to know which samples the estimator
 answers and which command it pairs with the next one.
+
+Missed samples are counted against the stream's sample interval: a fixed ``period``, or (``period`` None) the
+interval learned from the stream itself, the (lower) median of its last :data:`INTERVAL_STEPS` forward steps
+(a robot publishes /joint_states at 100-1000 Hz, often with jitter; the median is unmoved by jitter and by a
+minority of lost samples). The first step of a stream counts nothing missed (there is no interval yet).
 """
+from collections import deque
 from typing import Optional
+
+#: Forward steps the learned interval is the median of.
+INTERVAL_STEPS = 64
 
 # Actions of StampRules.offer.
 USE, DROP, RESET = 'use', 'drop', 'reset'
@@ -17,18 +26,38 @@ class StampRules:
     starts with). ``last`` is the stream's last stamp, ``held`` the held ``(stamp, payload)`` or None.
     """
 
-    def __init__(self, time_jump_threshold: float, max_gap: float, dt: float):
-        self.configure(time_jump_threshold, max_gap, dt)
+    def __init__(self, time_jump_threshold: float, max_gap: float, period: Optional[float] = None):
+        self._steps: deque = deque(maxlen=INTERVAL_STEPS)
+        self._learned_ns: Optional[float] = None
+        self.configure(time_jump_threshold, max_gap, period)
         self.last: Optional[int] = None
         self.held: Optional[tuple] = None
 
-    def configure(self, time_jump_threshold: float, max_gap: float, dt: float) -> None:
+    def configure(self, time_jump_threshold: float, max_gap: float, period: Optional[float] = None) -> None:
+        """``period`` (s): the stream's sample interval, or None (or 0) to learn it from the stream."""
         self._back_ns = time_jump_threshold * 1e9
         self._gap_ns = max_gap * 1e9
-        self._dt_ns = dt * 1e9
+        self._period_ns = period * 1e9 if period else None
+
+    @property
+    def interval(self) -> Optional[float]:
+        """The sample interval missed samples are counted against (s): the fixed one, the learned one, or
+        None before the stream's first step."""
+        ns = self._period_ns if self._period_ns is not None else self._learned_ns
+        return None if ns is None else ns * 1e-9
+
+    def _learn(self, step: int) -> None:
+        steps = self._steps
+        steps.append(step)
+        ordered = sorted(steps)
+        self._learned_ns = float(ordered[(len(ordered) - 1) // 2])
 
     def _missed(self, step: int) -> int:
-        return max(0, round(step / self._dt_ns) - 1) if step > 1.5 * self._dt_ns else 0
+        period = self._period_ns if self._period_ns is not None else self._learned_ns
+        self._learn(step)
+        if period is None:
+            return 0
+        return max(0, round(step / period) - 1) if step > 1.5 * period else 0
 
     def _reason(self, step: int) -> Optional[str]:
         """None for a next sample, 'suspect', or the drop reason."""

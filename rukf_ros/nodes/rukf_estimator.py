@@ -89,6 +89,10 @@ NODE_PARAMETERS = (
     ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; a longer one is held and '
                   'resets the filter if the next sample confirms it', positive=True, maximum=MAX_GAP_LIMIT,
                   runtime=True),
+    ParameterSpec('input_period', 0.0, "the encoder stream's sample interval (s) that samples_missed and the "
+                  'diagnostics count against; 0 = learned from the stream (the median of its recent steps: any '
+                  'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
+                  maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
                   'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
                   'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
@@ -204,9 +208,9 @@ class EstimatorNode(RukfNode):
             self._advertise_window()
         if 'max_publish_age' in changed:
             self.publish_gate.configure(changed['max_publish_age'])
-        if 'time_jump_threshold' in changed or 'max_gap' in changed:
+        if {'time_jump_threshold', 'max_gap', 'input_period'} & set(changed):
             self.rules.configure(time_jump_threshold=self.params['time_jump_threshold'],
-                                 max_gap=self.params['max_gap'])
+                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'])
         noise = {k: v for k, v in changed.items() if k in NOISE_PARAMETERS}
         if noise:
             self._reconfigure_noise()
@@ -244,7 +248,7 @@ class EstimatorNode(RukfNode):
     # -- inputs -------------------------------------------------------------------------------
     def _rule_settings(self) -> InputRuleSettings:
         return InputRuleSettings(time_jump_threshold=self.params['time_jump_threshold'],
-                                 max_gap=self.params['max_gap'])
+                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'])
 
     def _on_rule_drop(self, reason: str) -> None:
         self.counters.drop(self.encoder_topic, reason)
@@ -368,6 +372,7 @@ class EstimatorNode(RukfNode):
         nis_mean = self.rules.nis_mean
         dropped = self.counters.dropped_total()
         health, problem = self.rules.health()
+        interval = self.rules.input_interval
         level, message = diagnostics.OK, f'{self.config.estimator} running'
         if health == 'error':
             level, message = diagnostics.ERROR, problem
@@ -399,6 +404,9 @@ class EstimatorNode(RukfNode):
             'reconfigurations': self.reconfigurations,
             'torque_unmatched': self.torque_unmatched,
             'samples_missed': self.samples_missed,
+            # The interval samples_missed counts against (learned, or input_period), and its rate.
+            'input_period': math.nan if interval is None else interval,
+            'input_rate_hz': math.nan if interval is None else 1.0 / interval,
             'time_since_last_input': since,
             'dropped_total': dropped,
             'estimates_not_published': self.publish_gate.skipped,
