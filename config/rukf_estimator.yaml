@@ -30,6 +30,7 @@ rukf_estimator:
     sigma_alpha: 1.0
     sigma_beta: 2.0
     sigma_kappa: 0.0
+    continuous_joint: false      # true: the position wraps at +-pi (unwrapped; never reset across a wrap)
     publish_window: false
     time_jump_threshold: 0.1     # s (at most 60)
     torque_source: auto          # effort (the encoder message's applied torque), command (the topic), auto: effort if present

@@ -93,6 +93,7 @@ class Fuzzer:
     def __init__(self, node, trajectory):
         self.node, self.trajectory = node, trajectory
         self.k = 0              # next trajectory sample
+        self.checked_friction = 0
         self.offset = 0         # ns added to the stamps (silences shift the stamps, not the plant)
         self.sent = 0
         self.estimates = node.estimate_pub
@@ -126,11 +127,13 @@ class Fuzzer:
             values = [*m.position, *m.velocity, *m.effort]
             assert len(values) == 6 and all(math.isfinite(v) for v in values)
             assert abs(m.velocity[0]) <= ir.OMEGA_LIMIT and min(m.position[1], m.velocity[1], m.effort[1]) >= 0
-        for data in self.friction.messages[self.checked:]:
+        for data in self.friction.messages[self.checked_friction:]:
             alpha = jsc.decode(data).position
             assert all(math.isfinite(v) for v in alpha) and all(abs(v) <= ir.ALPHA_LIMIT for v in alpha[:3])
         self.checked = len(self.estimates.messages)
-        assert len(self.friction.messages) == len(self.estimates.messages)
+        self.checked_friction = len(self.friction.messages)
+        # every estimate has its friction estimate, but those made without a known torque (not published)
+        assert len(self.friction.messages) == len(self.estimates.messages) - node.friction_withheld
         dropped = sum(n for key, n in node.counters.dropped.items() if key.startswith(topics.ENCODER + ':'))
         assert not node.pending
         assert node.counters.received[topics.ENCODER] == len(self.estimates.messages) + dropped + node.rules.held

@@ -158,8 +158,8 @@ def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_facto
     core = _core()
     good = []
 
-    def valid(k, torque_prev):
-        h.send(encoder_msg(stamps[k], angles[k]))
+    def valid(k, torque_prev, command=None):
+        h.send(encoder_msg(stamps[k], angles[k]), torque=command)
         good.append(core.step(stamps[k] - stamps[0], angles[k], torque_prev))
 
     valid(0, 0.0)
@@ -187,7 +187,7 @@ def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_facto
         before = h.node.counters.received[topics.TORQUE_COMMAND]
         h.torque.publish(bad)
         assert h.probe.spin_until(lambda: h.node.counters.received[topics.TORQUE_COMMAND] > before)
-    valid(1, 0.0)
+    valid(1, 0.0, torque_msg(stamps[0], 0.0))   # (with no torque at all its friction estimate is not published)
     for k in range(2, 30):
         h.send(encoder_msg(stamps[k], angles[k]), torque=torque_msg(stamps[k - 1], torques[k - 1]))
         good.append(core.step(stamps[k] - stamps[0], angles[k], torques[k - 1]))
@@ -316,15 +316,18 @@ def test_smoothed_window_ends_at_the_filtered_estimate(harness_factory):
 def test_runtime_noise_change_and_rejections(harness_factory, ros_context):
     h = harness_factory()
     stamps, angles, torques = _trajectory(20)
+
+    def command(k):     # the torque before sample k (without one, its friction estimate is not published)
+        return torque_msg(stamps[k - 1], torques[k - 1]) if k else None
     for k in range(10):
-        h.send(encoder_msg(stamps[k], angles[k]))
+        h.send(encoder_msg(stamps[k], angles[k]), torque=command(k))
     theta_before = h.estimates[-1].position[0]
     ok, = h.node.set_parameters([Parameter('velocity_noise_density', value=0.05)])
     assert ok.successful and h.node.reconfigurations == 1
     assert h.node.estimator.config.velocity_noise_density == 0.05
     np.testing.assert_allclose(h.node.estimator.filter.mean[0], theta_before, rtol=1e-12)
     for k in range(10, 20):
-        h.send(encoder_msg(stamps[k], angles[k]))
+        h.send(encoder_msg(stamps[k], angles[k]), torque=command(k))
     assert len(h.estimates) == 20 and all(finite_message(m) for m in h.estimates)
     bad, = h.node.set_parameters([Parameter('alpha_noise_density', value=[1e-4, -1.0, 0.0])])
     assert not bad.successful and 'alpha_noise_density' in bad.reason

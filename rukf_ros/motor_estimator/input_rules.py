@@ -35,6 +35,18 @@ received (counted ``torque_unmatched``). Commands: non-finite or ``|u| > TORQUE_
 carries the torque its drive applied (``sample(..., applied=u)``, the effort field of the encoder message) uses
 that instead: no pairing, no wait.
 
+Torque known: an estimate says whether the torque it used was known (``Estimated.torque_known``): the drive's
+report, the command paired by stamp, or a command received within :data:`TORQUE_KNOWN_AGE` s of stream time
+before the sample (or the first sample of a run, before any torque-less one: no interval precedes it). Without
+(a position-only stream, no command topic) the filter runs on a torque of 0: its angle and velocity still follow
+the data, its friction parameters mean nothing, and the node does not publish them.
+
+Continuous joints (``continuous=True``): a joint whose position wraps at +-pi is unwrapped before anything
+else: each angle is moved by a multiple of 2 pi to the branch nearest the previous one (a joint turning less
+than pi per sample, 3 000 rpm at 1 kHz), so a wrap is neither a jump of the state nor a reason to re-initialise,
+and the estimate's angle counts whole turns. Without it, a step of about 2 pi between two samples is counted
+(``wrap_suspects``) so that the node can say which parameter is missing.
+
 Filter decisions:
 
 * angle not finite: dropped ``non_finite``; ``|angle| > ANGLE_LIMIT``: dropped ``implausible_value``;
@@ -109,6 +121,11 @@ SPEC = {'theta': 5e-3, 'omega': 1.0}
 #: them must agree with the robust slope through them within START_TOLERANCE rad/s, else it re-initialises.
 START_CHECK_SAMPLES = 10
 START_TOLERANCE = 0.5
+#: The latest command counts as the torque applied before a sample it did not pair with for this long (s of
+#: stream time); older, the sample's torque is unknown.
+TORQUE_KNOWN_AGE = 0.1
+#: A step between two samples within this of +-2 pi (rad) looks like a wrapping joint (``wrap_suspects``).
+WRAP_TOLERANCE = 0.5
 
 
 
@@ -122,6 +139,7 @@ class InputRuleSettings:
     lost_after: int = LOST_AFTER
     torque_history: Optional[int] = 256  # commands remembered for pairing (None: all)
     input_period: float = 0.0            # s: the stream's sample interval; 0 = learned from the stream
+    continuous: bool = False             # the joint's position wraps at +-pi: unwrap it
 
     def __post_init__(self):
         for name, upper in (('time_jump_threshold', MAX_GAP_LIMIT), ('max_gap', MAX_GAP_LIMIT)):
@@ -145,11 +163,13 @@ class InputRuleSettings:
 
 class Estimated(NamedTuple):
     """One estimate: the sample's stamp (ns), the 12 numbers in ``ESTIMATE_COLUMNS`` order
-    (friction_estimator), the caller's tag of the sample, and the NIS of its update."""
+    (friction_estimator), the caller's tag of the sample, the NIS of its update, and whether the torque it
+    used was known (module docstring)."""
     stamp_ns: int
     values: tuple
     tag: object
     nis: float
+    torque_known: bool = True
 
 
 def plausible(values: tuple, angle: float) -> bool:
@@ -190,6 +210,10 @@ class InputRules:
         self._on_drop, self._on_reset = on_drop, on_reset
         self._torques: 'OrderedDict[int, float]' = OrderedDict()
         self.latest_torque = 0.0
+        self.latest_torque_ns: Optional[int] = None   # stamp of the latest command (None: none yet)
+        self._last_angle: Optional[float] = None      # the last angle offered (unwrapped if continuous)
+        self.wrap_suspects = 0
+        self.torque_unknown = 0                   # estimates made without a known torque
         self.previous_ns: Optional[int] = None   # last sample the filter used (its command is paired next)
         self.epoch_ns: Optional[int] = None      # time origin of the filter's run
         self.wait_for_torque = True              # False after an unmatched sample, until one matches again
@@ -227,6 +251,7 @@ class InputRules:
             return 'implausible_value'
         if latest:
             self.latest_torque = effort
+            self.latest_torque_ns = stamp_ns
         if not store:
             return None
         torques = self._torques
@@ -274,6 +299,7 @@ class InputRules:
         if abs(angle) > ANGLE_LIMIT or (applied is not None and abs(applied) > TORQUE_LIMIT):
             self._drop('implausible_value')
             return []
+        angle = self._unwrap(angle)
         out = []
         actions = self._stamps.offer(stamp_ns, (angle, tag, applied))
         for n, action in enumerate(actions):
@@ -293,21 +319,36 @@ class InputRules:
                 self._recent.extend((later[1], later[2][0]) for later in actions[n + 1:] if later[0] is USE)
         return out
 
+    def _unwrap(self, angle: float) -> float:
+        """The angle on the branch nearest the previous one (continuous), else as it is (module docstring)."""
+        last = self._last_angle
+        if last is not None:
+            if self.settings.continuous:
+                angle += 2.0 * math.pi * round((last - angle) / (2.0 * math.pi))
+            elif abs(abs(angle - last) - 2.0 * math.pi) < WRAP_TOLERANCE:
+                self.wrap_suspects += 1
+        self._last_angle = angle
+        return angle
+
     def _use(self, stamp: int, angle: float, tag, applied: Optional[float] = None) -> Optional[Estimated]:
         recent = self._recent
         if not recent or recent[-1][0] < stamp:
             recent.append((stamp, angle))
         previous = self.previous_ns
         torque = self.latest_torque
+        latest_ns = self.latest_torque_ns
+        torque_known = latest_ns is not None and stamp - latest_ns <= TORQUE_KNOWN_AGE * 1e9
+        if previous is None and not self.torque_unknown:
+            torque_known = True     # a run's first sample: predicted from the prior, no torque interval yet
         if applied is not None:
-            torque = applied
+            torque, torque_known = applied, True
         elif previous is not None:
             matched = self._torques.get(previous)
             if matched is None:
                 self.torque_unmatched += 1
                 self.wait_for_torque = False
             else:
-                torque = matched
+                torque, torque_known = matched, True
                 self.wait_for_torque = True
         values = self._filter(stamp, angle, torque)
         if values is OutlierRejected:
@@ -329,7 +370,8 @@ class InputRules:
         self.nis.add(nis)
         if self._start_omegas is not None:
             self._check_start(stamp, values[1])
-        return Estimated(stamp, values, tag, nis)
+        self.torque_unknown += int(not torque_known)
+        return Estimated(stamp, values, tag, nis, torque_known)
 
     def _check_start(self, stamp: int, omega: float) -> None:
         """The start check of the module docstring (after a start from the configured prior)."""
@@ -427,4 +469,5 @@ class InputRules:
         """Every counter, for stats and diagnostics."""
         return {'received': self.received, 'used': self.used, 'dropped': dict(self.dropped), 'held': self.held,
                 'resets': dict(self.resets), 'samples_missed': self.samples_missed,
-                'torque_unmatched': self.torque_unmatched}
+                'torque_unmatched': self.torque_unmatched, 'torque_unknown': self.torque_unknown,
+                'wrap_suspects': self.wrap_suspects}

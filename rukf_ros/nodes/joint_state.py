@@ -18,9 +18,11 @@ from rukf_ros.cdr.joint_state import decode_tuple as _decode_cdr
 class BadMessage(ValueError):
     """A message that cannot be used; ``reason`` is the short name it is counted under."""
 
-    def __init__(self, reason: str, detail: str = ''):
+    def __init__(self, reason: str, detail: str = '', field: str = ''):
         super().__init__(f'{reason}: {detail}' if detail else reason)
         self.reason = reason
+        self.detail = detail
+        self.field = field      # the array at fault (position, velocity, effort), '' for the message
 
 
 def stamp_ns(stamp: Time) -> int:
@@ -63,7 +65,7 @@ def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence
     arrays = (position, velocity, effort)
     for field, array in zip(_FIELDS, arrays):
         if array and len(array) != count:
-            raise BadMessage('mismatched_arrays', f'{count} names but {len(array)} {field} values')
+            raise BadMessage('mismatched_arrays', f'{count} names but {len(array)} {field} values', field)
     try:
         index = names.index(joint)
     except ValueError:
@@ -74,10 +76,10 @@ def check_joint(sec: int, nanosec: int, names: Sequence[str], position: Sequence
     for field in fields:
         array = arrays[_FIELDS.index(field)]
         if len(array) == 0:
-            raise BadMessage('empty', f'no {field}')
+            raise BadMessage('empty', f'no {field}', field)
         value = float(array[index])
         if not math.isfinite(value):
-            raise BadMessage('non_finite', f'{field} = {value}')
+            raise BadMessage('non_finite', f'{field} = {value}', field)
         values.append(value)
     return (stamp, *values)
 

@@ -44,6 +44,7 @@ from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, specs_from_settings
+from rukf_ros.nodes.refusals import LOG_PERIOD, RefusalTracker
 from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
@@ -68,6 +69,9 @@ NOISE_PARAMETERS = tuple(spec.name for spec in CONFIG_PARAMETERS if spec.runtime
 
 NODE_PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name expected in the encoder/torque messages'),
+    ParameterSpec('continuous_joint', False, "the joint's position wraps at +-pi (a continuous joint): each "
+                  'angle is unwrapped to the branch nearest the previous one (less than pi per sample), so a wrap '
+                  'never resets the filter; the published angle then counts whole turns'),
     ParameterSpec('publish_window', False, 'also publish the smoothed window (irukf and rukf)',
                   runtime=True),
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
@@ -177,12 +181,16 @@ class EstimatorNode(RukfNode):
             self.torque_sub = self._subscribe(topics.TORQUE_COMMAND, self._on_torque)
         self.encoder_sub = self._subscribe(topics.ENCODER, self._on_encoder)
         self.encoder_topic = self.encoder_sub.topic_name
+        self.refusals = RefusalTracker(self.encoder_topic, self.joint, self.params['torque_source'])
+        self.friction_withheld = 0     # published estimates whose friction parameters were not (no torque)
+        self.effort_not_reported = 0   # auto: messages whose effort for the joint was NaN (command used)
         self.warn_ignored([name for name in self.ignored_parameters if not self.has_parameter(name)])
         self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
         self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
+        self.friction_topic, self.estimate_topic = self.friction_pub.topic_name, self.estimate_pub.topic_name
         self.window_pub = None   # advertised only while publish_window is on (and RUKF)
         self._advertise_window()
         # Runs only while a sample waits for its torque command.
@@ -248,7 +256,8 @@ class EstimatorNode(RukfNode):
     # -- inputs -------------------------------------------------------------------------------
     def _rule_settings(self) -> InputRuleSettings:
         return InputRuleSettings(time_jump_threshold=self.params['time_jump_threshold'],
-                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'])
+                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'],
+                                 continuous=self.params['continuous_joint'])
 
     def _on_rule_drop(self, reason: str) -> None:
         self.counters.drop(self.encoder_topic, reason)
@@ -286,18 +295,35 @@ class EstimatorNode(RukfNode):
     def _on_encoder(self, data: bytes) -> None:
         self.counters.received[self.encoder_topic] += 1
         self.wall_last_input = time.monotonic()
+        parts = None
         try:
             parts = decode_joint_state(data)
             stamp, angle = check_joint(*parts, self.joint, ('position',))
-            applied = None
-            source = self.params['torque_source']
-            if source == 'effort' or (source == 'auto' and parts[5]):
-                applied = check_joint(*parts, self.joint, ('effort',))[1]
+            applied = self._applied_torque(parts)
         except BadMessage as bad:
             self.counters.drop(self.encoder_topic, bad.reason)
+            self.refusals.refused(bad, parts[2] if parts is not None else ())
+            if self.refusals.whole_stream:
+                self.get_logger().warning(self.refusals.explanation(), throttle_duration_sec=LOG_PERIOD)
             return
+        self.refusals.accepted()
         self.pending.append((stamp, angle, applied, self.wall_last_input))
         self._drain()
+
+    def _applied_torque(self, parts) -> Optional[float]:
+        """The effort the drive reports for the joint, or None (then the command topic is used). ``effort``
+        requires it; ``auto`` takes it when reported: an empty array, or NaN (ros2_control's value for a
+        missing interface), means not reported."""
+        source = self.params['torque_source']
+        if source == 'command' or (source == 'auto' and not parts[5]):
+            return None
+        try:
+            return check_joint(*parts, self.joint, ('effort',))[1]
+        except BadMessage as bad:
+            if source == 'auto' and bad.reason == 'non_finite' and math.isnan(parts[5][parts[2].index(self.joint)]):
+                self.effort_not_reported += 1
+                return None
+            raise
 
     def _drain(self) -> None:
         """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
@@ -319,7 +345,15 @@ class EstimatorNode(RukfNode):
         self._drain()
 
     def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
-        for estimate in self.rules.sample(stamp, angle, applied=applied):
+        wraps = self.rules.wrap_suspects
+        estimates = self.rules.sample(stamp, angle, applied=applied)
+        if self.rules.wrap_suspects > wraps:
+            self.get_logger().warning(
+                f'joint {self.joint!r} stepped by about 2 pi between two samples ({self.rules.wrap_suspects} so '
+                'far): if its position wraps at +-pi, set continuous_joint: true', throttle_duration_sec=LOG_PERIOD)
+        for estimate in estimates:
+            if not estimate.torque_known:
+                self.get_logger().warning(self._no_torque_text(), throttle_duration_sec=LOG_PERIOD)
             if self.publish_gate.publish(estimate.stamp_ns, self.get_clock().now().nanoseconds):
                 self._publish(estimate)
             else:       # behind: computed (the filter has it), too old to be of use downstream
@@ -330,10 +364,13 @@ class EstimatorNode(RukfNode):
         """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (values in
         ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
         stamp, v = e.stamp_ns, e.values
-        self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
-        self.counters.published[self.friction_pub.topic_name] += 1
+        if e.torque_known:     # without a torque the friction parameters mean nothing: not published
+            self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
+            self.counters.published[self.friction_topic] += 1
+        else:
+            self.friction_withheld += 1
         self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
-        self.counters.published[self.estimate_pub.topic_name] += 1
+        self.counters.published[self.estimate_topic] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         self._record(e)
         if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
@@ -359,9 +396,17 @@ class EstimatorNode(RukfNode):
             self.window_writers[length] = writer
         self.window_pub.publish(writer.encode(stamp, *means[:, 0].tolist(),
                                               *means[:, 1].tolist()))
-        self.counters.published[self.window_pub.topic_name] += 1
+        self.counters.published[self.resolve_topic_name(topics.SMOOTHED_WINDOW)] += 1
 
     # -- reporting ----------------------------------------------------------------------------
+    def _no_torque_text(self) -> str:
+        source = self.params['torque_source']
+        effort = 'effort' if source == 'effort' else 'effort (empty or NaN)'
+        command = ('' if self.torque_sub is None else
+                   f' and no torque command on {self.torque_topic} paired with its samples')
+        return (f'no torque for joint {self.joint!r} (torque_source {source}: {self.encoder_topic} reports no '
+                f'{effort}{command}): angle and velocity published, friction parameters not')
+
     def _report(self):
         now = time.monotonic()
         mark_time, mark_count = self.rate_mark
@@ -374,12 +419,17 @@ class EstimatorNode(RukfNode):
         health, problem = self.rules.health()
         interval = self.rules.input_interval
         level, message = diagnostics.OK, f'{self.config.estimator} running'
-        if health == 'error':
+        last = self.last_estimate
+        if self.refusals.whole_stream:
+            level, message = diagnostics.ERROR, self.refusals.explanation()
+        elif health == 'error':
             level, message = diagnostics.ERROR, problem
         elif self.wall_last_input is None:
             level, message = diagnostics.WARN, 'no encoder input yet'
         elif since > 1.0:
             level, message = diagnostics.WARN, f'no encoder input for {since:.1f} s'
+        elif last is not None and not last.torque_known:
+            level, message = diagnostics.WARN, self._no_torque_text()
         elif health == 'warn':
             level, message = diagnostics.WARN, problem
         elif dropped:
@@ -403,6 +453,11 @@ class EstimatorNode(RukfNode):
             'resets': self.resets,
             'reconfigurations': self.reconfigurations,
             'torque_unmatched': self.torque_unmatched,
+            'torque_unknown': self.rules.torque_unknown,
+            'effort_not_reported': self.effort_not_reported,
+            'friction_withheld': self.friction_withheld,
+            'wrap_suspects': self.rules.wrap_suspects,
+            'refused_in_row': self.refusals.in_row,
             'samples_missed': self.samples_missed,
             # The interval samples_missed counts against (learned, or input_period), and its rate.
             'input_period': math.nan if interval is None else interval,
@@ -440,6 +495,7 @@ class EstimatorNode(RukfNode):
                                      estimates=self.estimates, final=final,
                                      latency=self.latency_percentiles(),
                                      torque_unmatched=self.torque_unmatched,
+                                     torque_unknown=self.rules.torque_unknown,
                                      samples_missed=self.samples_missed,
                                      estimates_not_published=self.publish_gate.skipped,
                                      reset_causes=dict(self.rules.resets),
