@@ -33,6 +33,9 @@ class RukfNode(GraphNode):
     #: The node creates (some of) its endpoints with rclpy's QoSOverridingOptions and reports the
     #: ``qos_overrides`` that matched none of them itself (:meth:`warn_ignored`).
     HONOURS_QOS_OVERRIDES = False
+    #: Create the graph's topics relative to the node's namespace (:func:`rukf_ros.nodes.topics.relative`);
+    #: the recorder records the names it is given, as given.
+    RELATIVE_TOPICS = True
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
         super().__init__(self.NODE_NAME, context=context, parameter_overrides=parameter_overrides,
@@ -81,6 +84,21 @@ class RukfNode(GraphNode):
     def startup_summary(self) -> str:
         """The INFO line logged once the node is built: what it runs, on which topics and clock."""
         return f'{self._topic_summary()}; clock: {self.clock_summary()}'
+
+    # -- topics -------------------------------------------------------------------------------
+    def graph_topic(self, topic: str) -> str:
+        """The name this node creates ``topic`` with (relative unless a global topic)."""
+        return topics.relative(topic) if self.RELATIVE_TOPICS else topic
+
+    def resolved(self, topic: str) -> str:
+        """``topic`` as this node's endpoint resolves it: namespace and remaps applied (``/joint_states``)."""
+        return self.resolve_topic_name(self.graph_topic(topic))
+
+    def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        return super().create_publisher(msg_type, self.graph_topic(topic), qos_profile, **kwargs)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        return super().create_subscription(msg_type, self.graph_topic(topic), callback, qos_profile, **kwargs)
 
     # -- shared -------------------------------------------------------------------------------
     def clock_summary(self) -> str:

@@ -57,7 +57,8 @@ class DiagnosticsPublisher:
 
     def build(self) -> DiagnosticArray:
         level, message, values = self._report()
-        status = DiagnosticStatus(level=level, name=f'rukf_ros: {self._node.get_name()}',
+        # Fully qualified: two estimators in two namespaces are two statuses.
+        status = DiagnosticStatus(level=level, name=f'rukf_ros: {self._node.get_fully_qualified_name()}',
                                   message=message, hardware_id=self._node.get_fully_qualified_name())
         status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])

@@ -94,6 +94,7 @@ def message_class(msgtype: str):
 
 class Recorder(RukfNode):
     NODE_NAME = NODE_NAME
+    RELATIVE_TOPICS = False     # records each topic under the name it is given
     # rclpy 7.1's EventsExecutor fails on raw subscriptions ("null argument to internal routine"),
     # so the recorder stays on the SingleThreadedExecutor.
     EVENTS_EXECUTOR = False

@@ -176,7 +176,7 @@ class EstimatorNode(RukfNode):
         # of a message at 1 kHz (rukf_ros.cdr).
         # Counted and reported under the names as resolved (namespace, remaps): what the user sees.
         self.torque_sub = None
-        self.torque_topic = self.resolve_topic_name(topics.TORQUE_COMMAND)
+        self.torque_topic = self.resolved(topics.TORQUE_COMMAND)
         if self.params['torque_source'] != 'effort':
             self.torque_sub = self._subscribe(topics.TORQUE_COMMAND, self._on_torque)
         self.encoder_sub = self._subscribe(topics.ENCODER, self._on_encoder)
@@ -207,7 +207,7 @@ class EstimatorNode(RukfNode):
         except Exception as exc:  # noqa: BLE001 -- rclpy raises several types for a bad override
             text = ' '.join(str(exc).split())
             policy = next((p for p in ('reliability', 'history', 'depth') if p in text), '*')
-            raise ParameterError(f"invalid parameter 'qos_overrides.{self.resolve_topic_name(topic)}."
+            raise ParameterError(f"invalid parameter 'qos_overrides.{self.resolved(topic)}."
                                  f"subscription.{policy}': {text}") from None
 
     # -- parameters ---------------------------------------------------------------------------
@@ -396,7 +396,7 @@ class EstimatorNode(RukfNode):
             self.window_writers[length] = writer
         self.window_pub.publish(writer.encode(stamp, *means[:, 0].tolist(),
                                               *means[:, 1].tolist()))
-        self.counters.published[self.resolve_topic_name(topics.SMOOTHED_WINDOW)] += 1
+        self.counters.published[self.resolved(topics.SMOOTHED_WINDOW)] += 1
 
     # -- reporting ----------------------------------------------------------------------------
     def _no_torque_text(self) -> str:

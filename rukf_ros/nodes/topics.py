@@ -1,5 +1,11 @@
 """Default topic names of the rukf_ros graph (docs/ros_interface.md); remap them with ``-r``.
 
+The names are written here as they resolve in the root namespace (``/motor/encoder``), which is how the
+tables, the stats lines and the docs refer to them; the nodes create the graph's own topics *relative*
+(:func:`relative`: ``motor/encoder``), so ``__ns:=/robot2`` moves a whole estimator-controller pair to
+``/robot2/...`` and ``-r`` remaps work as usual. ``/clock`` and ``/diagnostics`` stay absolute, as in every
+ROS graph (one clock, one diagnostics stream, told apart by the fully qualified node name in each status).
+
 Each node class lists the endpoints it creates as :class:`Endpoint` rows (``PUBLISHES``,
 ``SUBSCRIBES``); docs/ros_interface.md is generated from them and a test compares them with the
 publishers and subscriptions of the running nodes.
@@ -15,6 +21,15 @@ SMOOTHED_WINDOW = '/rukf/smoothed_window'
 REFERENCE = '/controller/reference'
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+
+#: Topics that stay absolute whatever the namespace.
+GLOBAL = (DIAGNOSTICS, CLOCK)
+
+
+def relative(topic: str) -> str:
+    """The name a node creates ``topic`` with: relative to its namespace, except the GLOBAL ones."""
+    return topic if topic in GLOBAL else topic.lstrip('/')
+
 
 #: What a recording of the closed loop holds by default.
 RECORDED = (ENCODER, TRUE_STATE, TORQUE_COMMAND, STATE_ESTIMATE, FRICTION_PARAMETERS, REFERENCE,
@@ -38,4 +53,5 @@ class Endpoint:
 
 
 DIAGNOSTICS_ENDPOINT = Endpoint(DIAGNOSTICS, DIAGNOSTIC_ARRAY, 'DIAGNOSTICS_QOS',
-                                'one DiagnosticStatus "rukf_ros: <node>" every diagnostics_period')
+                                'one DiagnosticStatus "rukf_ros: <fully qualified node name>" every '
+                                'diagnostics_period')
