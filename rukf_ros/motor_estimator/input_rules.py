@@ -214,6 +214,7 @@ class InputRules:
         self._last_angle: Optional[float] = None      # the last angle offered (unwrapped if continuous)
         self.wrap_suspects = 0
         self.torque_unknown = 0                   # estimates made without a known torque
+        self.start_velocity: Optional[float] = None   # robust slope through the first START_CHECK_SAMPLES
         self.previous_ns: Optional[int] = None   # last sample the filter used (its command is paired next)
         self.epoch_ns: Optional[int] = None      # time origin of the filter's run
         self.wait_for_torque = True              # False after an unmatched sample, until one matches again
@@ -334,6 +335,8 @@ class InputRules:
         recent = self._recent
         if not recent or recent[-1][0] < stamp:
             recent.append((stamp, angle))
+            if self.start_velocity is None and len(recent) == START_CHECK_SAMPLES:
+                self.start_velocity = robust_line([p[0] for p in recent], [p[1] for p in recent], stamp)[1]
         previous = self.previous_ns
         torque = self.latest_torque
         latest_ns = self.latest_torque_ns
@@ -429,6 +432,10 @@ class InputRules:
         self.estimator.reset(x0=x0, P0=np.diag(std ** 2))
         self._reinitialise_next = False
         self._start_omegas = None
+
+    def restart(self, cause: str) -> None:
+        """Reset the filter (counted under ``cause``): the next sample re-initialises it from the data."""
+        self._reset(cause)
 
     def _drop(self, reason: str) -> None:
         self.dropped[reason] += 1

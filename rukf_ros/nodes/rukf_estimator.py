@@ -5,7 +5,8 @@ For each encoder sample it calls :class:`rukf_ros.motor_estimator.friction_estim
 previous sample, and publishes, stamped with the encoder sample's stamp:
 
 * ``/rukf/friction_parameters``: names ``[alpha0, alpha1, alpha2, alpha0_std, alpha1_std,
-  alpha2_std]``, values in ``position``;
+  alpha2_std]`` (with ``estimate_omega_s`` also ``omega_s, omega_s_std``), values in ``position``; not
+  published for an estimate made without a known torque;
 * ``/rukf/state_estimate``: names ``[<joint>, <joint>_std]``; position theta/sigma_theta, velocity
   omega/sigma_omega, effort friction torque/sigma;
 * optionally (``publish_window``, RUKF only) ``/rukf/smoothed_window``: the fixed-lag smoothed
@@ -24,6 +25,7 @@ whose sample is already ``max_publish_age`` old on the node clock is not publish
 the backlog drains at the cost of the filter alone instead of flooding the controller and the drive with
 estimates too old to act on. In lock-step (``/clock``) the age is about 0 and every estimate goes out.
 """
+import dataclasses
 import math
 import sys
 import time
@@ -56,6 +58,12 @@ INPUT_QOS = {'reliable': DATA_QOS, 'best_effort': BEST_EFFORT_INPUT_QOS}
 #: Filters with a smoothed window (publish_window).
 WINDOW_ESTIMATORS = ('rukf', 'irukf')
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
+#: Appended to ALPHA_NAMES with estimate_omega_s: the Stribeck velocity (rad/s) and its std.
+OMEGA_S_NAMES = ('omega_s', 'omega_s_std')
+#: estimate_omega_s is refused when the joint moves faster than this many first-guess omega_s at start: the
+#: Stribeck hump is only seen in data that pass through low velocities; from a fast start the filter drove
+#: omega_s to its lower bound and alpha1 confidently wrong (-2.6 +- 0.2 for a truth of 0).
+OMEGA_S_START_FACTOR = 3.0
 #: How often samples waiting for their torque command are looked at (wall s).
 DRAIN_PERIOD = 0.002
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
@@ -185,7 +193,11 @@ class EstimatorNode(RukfNode):
         self.friction_withheld = 0     # published estimates whose friction parameters were not (no torque)
         self.effort_not_reported = 0   # auto: messages whose effort for the joint was NaN (command used)
         self.warn_ignored([name for name in self.ignored_parameters if not self.has_parameter(name)])
-        self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
+        self.omega_s_refused = ''   # why estimate_omega_s was refused at start ('' = not refused)
+        self.omega_s_checked = False
+        self.publish_omega_s = self.config.estimate_omega_s
+        friction_names = ALPHA_NAMES + (OMEGA_S_NAMES if self.publish_omega_s else ())
+        self.friction_writer = JointStateWriter(friction_names, (len(friction_names), 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
         self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
@@ -247,6 +259,8 @@ class EstimatorNode(RukfNode):
         The estimator is retuned in place: mean, covariance (with its correlations) and window are kept.
         """
         config = estimator_config(self.params)
+        if self.omega_s_refused:
+            config = dataclasses.replace(config, estimate_omega_s=False)
         self.estimator.retune(config)   # keeps the whole filter state (mean, covariance, window)
         self.config = config
         self.rules.use_estimator(self.estimator)
@@ -351,6 +365,8 @@ class EstimatorNode(RukfNode):
             self.get_logger().warning(
                 f'joint {self.joint!r} stepped by about 2 pi between two samples ({self.rules.wrap_suspects} so '
                 'far): if its position wraps at +-pi, set continuous_joint: true', throttle_duration_sec=LOG_PERIOD)
+        if self.config.estimate_omega_s and self.rules.start_velocity is not None and not self.omega_s_refused:
+            self._check_omega_s_start(self.rules.start_velocity)
         for estimate in estimates:
             if not estimate.torque_known:
                 self.get_logger().warning(self._no_torque_text(), throttle_duration_sec=LOG_PERIOD)
@@ -359,13 +375,35 @@ class EstimatorNode(RukfNode):
             else:       # behind: computed (the filter has it), too old to be of use downstream
                 self._record(estimate)
 
+    def _check_omega_s_start(self, velocity: float) -> None:
+        """Refuse estimate_omega_s for this run when the joint was already moving fast at start: continue with
+        omega_s fixed at its first guess (a new filter, re-initialised from the data), and say why."""
+        if self.omega_s_checked:
+            return
+        self.omega_s_checked = True
+        if abs(velocity) <= OMEGA_S_START_FACTOR * self.config.omega_s:
+            return
+        self.omega_s_refused = (
+            f'estimate_omega_s refused: joint {self.joint!r} was moving at {velocity:.3g} rad/s at start (more '
+            f'than {OMEGA_S_START_FACTOR:g} x the first guess omega_s = {self.config.omega_s:g} rad/s); the '
+            'Stribeck velocity is only seen in data that pass through low velocities, so omega_s stays fixed at '
+            'its first guess (alpha1 is informed only where the joint runs slowly); start with the joint at '
+            'rest to estimate it')
+        self.get_logger().warning(self.omega_s_refused)
+        fixed = dataclasses.replace(self.config, estimate_omega_s=False)
+        self.estimator = FrictionEstimator(fixed)
+        self.config = fixed
+        self.rules.use_estimator(self.estimator)
+        self.rules.restart('omega_s_refused')
+
     # -- outputs ------------------------------------------------------------------------------
     def _publish(self, e) -> None:
         """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (values in
         ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
         stamp, v = e.stamp_ns, e.values
         if e.torque_known:     # without a torque the friction parameters mean nothing: not published
-            self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
+            extra = self.estimator.omega_s_estimate() if self.publish_omega_s else ()
+            self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:], *extra))
             self.counters.published[self.friction_topic] += 1
         else:
             self.friction_withheld += 1
@@ -418,6 +456,7 @@ class EstimatorNode(RukfNode):
         dropped = self.counters.dropped_total()
         health, problem = self.rules.health()
         interval = self.rules.input_interval
+        omega_s, omega_s_std = self.estimator.omega_s_estimate()
         level, message = diagnostics.OK, f'{self.config.estimator} running'
         last = self.last_estimate
         if self.refusals.whole_stream:
@@ -430,6 +469,8 @@ class EstimatorNode(RukfNode):
             level, message = diagnostics.WARN, f'no encoder input for {since:.1f} s'
         elif last is not None and not last.torque_known:
             level, message = diagnostics.WARN, self._no_torque_text()
+        elif self.omega_s_refused:
+            level, message = diagnostics.WARN, self.omega_s_refused
         elif health == 'warn':
             level, message = diagnostics.WARN, problem
         elif dropped:
@@ -458,6 +499,9 @@ class EstimatorNode(RukfNode):
             'friction_withheld': self.friction_withheld,
             'wrap_suspects': self.rules.wrap_suspects,
             'refused_in_row': self.refusals.in_row,
+            'omega_s': omega_s,
+            'omega_s_std': omega_s_std,
+            'omega_s_estimated': self.config.estimate_omega_s,
             'samples_missed': self.samples_missed,
             # The interval samples_missed counts against (learned, or input_period), and its rate.
             'input_period': math.nan if interval is None else interval,
