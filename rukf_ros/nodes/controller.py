@@ -64,7 +64,7 @@ from sensor_msgs.msg import JointState
 from rukf_ros.cdr import JointStateWriter
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
-from rukf_ros.control.supervisor import (IMPLAUSIBLE, STAGE_NO_COMPENSATION, STAGE_NORMAL,
+from rukf_ros.control.supervisor import (DUPLICATE, IMPLAUSIBLE, OUT_OF_ORDER, STAGE_NO_COMPENSATION, STAGE_NORMAL,
                                          STAGE_ZERO_TORQUE, EstimateAge, Plausibility, StampTimeline,
                                          ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
 from rukf_ros.nodes import diagnostics, topics
@@ -82,6 +82,9 @@ GAIN_PARAMETERS = ('kp', 'kd', 'torque_limit', 'compensation', 'compensation_vel
 
 #: How often an estimate waiting for its friction estimate is looked at (wall s).
 ALPHA_WAIT_PERIOD = 0.002
+#: No estimate for this long (wall s) after some came: the estimator is silent (died, or the link is down).
+#: Wall time, as the watchdog's simulated time stands still when the loop has stopped.
+SILENT_AFTER = 1.0
 
 MODE_NORMAL = STAGE_NORMAL
 MODE_NO_COMPENSATION = STAGE_NO_COMPENSATION
@@ -226,6 +229,8 @@ class ControllerNode(RukfNode):
         self.transition_log = ThrottledLog(p['watchdog_log_period'])
         self.restart_log = ThrottledLog(p['watchdog_log_period'])
         self.used = Counter()              # per topic: received = used + dropped
+        # The estimate counts at the last /diagnostics report (each report judges what came since).
+        self._reported = {'received': 0, 'used': 0, 'stale': 0, 'dropped': Counter()}
         self.friction_implausible = False  # the latest friction estimate was out of range
         self.watchdog_commands = 0
         self.saturated = 0
@@ -438,13 +443,50 @@ class ControllerNode(RukfNode):
         self._command(now, reference_s + self.supervisor.age(now), theta, omega, mode, answers_estimate=False)
 
     # -- reporting ----------------------------------------------------------------------------
+    def _estimate_status(self, since: float):
+        """``(level, message)`` about the estimate stream itself since the last report, or None if nothing is
+        wrong with it: never any, silent, stale on arrival, all refused, duplicated or reordered."""
+        topic = self.resolved(topics.STATE_ESTIMATE)
+        prefix = topics.STATE_ESTIMATE + ':'
+        dropped = Counter({key[len(prefix):]: n for key, n in self.counters.dropped.items() if key.startswith(prefix)})
+        received = self.counters.received[topics.STATE_ESTIMATE]
+        new = (received - self._reported['received'], self.used[topics.STATE_ESTIMATE] - self._reported['used'],
+               self.supervisor.stale_estimates - self._reported['stale'], dropped - self._reported['dropped'])
+        self._reported = {'received': received, 'used': self.used[topics.STATE_ESTIMATE],
+                          'stale': self.supervisor.stale_estimates, 'dropped': dropped}
+        new_received, new_used, new_stale, new_dropped = new
+        if received == 0:
+            return diagnostics.WARN, f'no estimate yet on {topic}'
+        if since > SILENT_AFTER:
+            return diagnostics.ERROR, (f'estimator silent: no estimate on {topic} for {since:.1f} s (wall); '
+                                       f'last commanded {self.last_torque:.3g} N m')
+        if new_stale and new_stale >= new_used:
+            return diagnostics.ERROR, (
+                f'estimates stale on arrival: {new_stale} of {new_used} since the last report older than '
+                f'max_estimate_age {self.params["max_estimate_age"]:g} s on the node clock (clock: '
+                f'{self.clock_summary()}): zero torque; do estimator and controller share use_sim_time?')
+        if new_received and not new_used:
+            reasons = ', '.join(f'{n} {reason}' for reason, n in new_dropped.most_common())
+            return diagnostics.ERROR, f'every estimate refused since the last report ({reasons or "none used"})'
+        repeated = new_dropped[DUPLICATE] + new_dropped[OUT_OF_ORDER]
+        if repeated:
+            publishers = self.count_publishers(topic)
+            return diagnostics.WARN, (
+                f'{new_dropped[DUPLICATE]} duplicate_stamp and {new_dropped[OUT_OF_ORDER]} out_of_order estimates '
+                f'dropped since the last report: {publishers} publishers on {topic}'
+                + (' (more than one estimator?)' if publishers > 1 else ''))
+        if self.last_estimate is None and not self.last_estimate_stale:
+            return diagnostics.WARN, 'no estimate used yet'
+        return None
+
     def _report(self):
         now = time.monotonic()
         since = (now - self.wall_last_input) if self.wall_last_input is not None else math.inf
         age = self.supervisor.age(self._now())
         level, message = diagnostics.OK, 'tracking'
-        if self.last_estimate is None:
-            level, message = diagnostics.WARN, 'no estimate yet'
+        stream = self._estimate_status(since)
+        if stream is not None:
+            level, message = stream
         elif self.mode == MODE_NO_COMPENSATION and not self.supervisor.stale(self._now()):
             level, message = diagnostics.WARN, 'estimates fresh again: friction compensation ' \
                 'back after recovery_time'
