@@ -106,7 +106,9 @@ LAUNCH_FILE = 'closed_loop.launch.py'
 #: The Jazzy API names the launch file may import (launch 3.4, launch_ros 0.26).
 LAUNCH_API = {
     'launch': {'LaunchDescription'},
-    'launch.actions': {'DeclareLaunchArgument', 'OpaqueFunction', 'GroupAction', 'LogInfo'},
+    'launch.actions': {'DeclareLaunchArgument', 'OpaqueFunction', 'GroupAction', 'LogInfo', 'RegisterEventHandler',
+                       'Shutdown'},
+    'launch.event_handlers': {'OnProcessExit'},
     'launch.conditions': {'IfCondition', 'UnlessCondition'},
     'launch.substitutions': {'LaunchConfiguration', 'PathJoinSubstitution', 'PythonExpression',
                              'TextSubstitution'},
@@ -154,6 +156,21 @@ class _Node:
         self.executable, self.package, self.name, self.parameters = executable, package, name, list(parameters or [])
 
 
+class _RegisterEventHandler:
+    def __init__(self, event_handler, **kwargs):
+        self.event_handler = event_handler
+
+
+class _OnProcessExit:
+    def __init__(self, *, target_action=None, on_exit, **kwargs):
+        self.target_action, self.on_exit = target_action, on_exit
+
+
+class _Shutdown:
+    def __init__(self, *, reason='reason not given', **kwargs):
+        self.reason = reason
+
+
 class _Context:
     def __init__(self, values):
         self.launch_configurations = dict(values)
@@ -162,7 +179,8 @@ class _Context:
 STAND_INS = {'LaunchDescription': _LaunchDescription, 'DeclareLaunchArgument': _DeclareLaunchArgument,
              'OpaqueFunction': _OpaqueFunction, 'LaunchConfiguration': _LaunchConfiguration,
              'PathJoinSubstitution': _PathJoinSubstitution, 'FindPackageShare': _FindPackageShare,
-             'Node': _Node}
+             'Node': _Node, 'RegisterEventHandler': _RegisterEventHandler, 'OnProcessExit': _OnProcessExit,
+             'Shutdown': _Shutdown}
 
 
 @pytest.fixture(scope='module')
@@ -182,16 +200,26 @@ def installed_share(workspace, setup_env):
 @pytest.fixture
 def launch_module(installed_share, monkeypatch):
     """The installed launch file, imported with stand-ins for the launch packages."""
+    share, _ = installed_share
+    return _load_launch(share / 'launch' / LAUNCH_FILE, monkeypatch)
+
+
+@pytest.fixture
+def source_launch_module(monkeypatch):
+    """The source tree's launch file, imported with the same stand-ins (no colcon build needed)."""
+    return _load_launch(REPO / 'launch' / LAUNCH_FILE, monkeypatch)
+
+
+def _load_launch(path: Path, monkeypatch):
     import importlib.util
     import types
-    share, _ = installed_share
     for module_name, names in LAUNCH_API.items():
         module = types.ModuleType(module_name)
         for name in names:
             setattr(module, name, STAND_INS.get(name, object))
         monkeypatch.setitem(sys.modules, module_name, module)
     monkeypatch.setitem(sys.modules, 'launch_ros', types.ModuleType('launch_ros'))
-    spec = importlib.util.spec_from_file_location('closed_loop_launch', share / 'launch' / LAUNCH_FILE)
+    spec = importlib.util.spec_from_file_location('closed_loop_launch', path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -204,11 +232,21 @@ def _resolve(item, share: Path) -> Path:
     return share.joinpath(*rest)
 
 
-def _launched_nodes(module, **values):
+def _launched(module, **values):
+    """The actions the launch file returns for ``values``; like ros2 launch, a value outside an argument's
+    ``choices`` is refused before the file sees it."""
     description = module.generate_launch_description()
-    declared = {e.name: e.default_value for e in description.entities if isinstance(e, _DeclareLaunchArgument)}
+    arguments = [e for e in description.entities if isinstance(e, _DeclareLaunchArgument)]
+    for argument in arguments:
+        if argument.choices and argument.name in values and values[argument.name] not in argument.choices:
+            raise ValueError(f'argument {argument.name}:={values[argument.name]!r} not in {argument.choices}')
+    declared = {e.name: e.default_value for e in arguments}
     (opaque,) = [e for e in description.entities if isinstance(e, _OpaqueFunction)]
     return opaque.function(_Context({**declared, **values}), *opaque.args, **opaque.kwargs)
+
+
+def _launched_nodes(module, **values):
+    return [action for action in _launched(module, **values) if isinstance(action, _Node)]
 
 
 def test_launch_file_is_installed_compiles_and_uses_only_the_launch_api(workspace, installed_share):
@@ -271,6 +309,37 @@ def test_launch_file_refuses_contradictory_arguments(launch_module):
     lock_step = {n.name: n.parameters[1] for n in _launched_nodes(launch_module, real_time_factor='0.0')}
     assert lock_step['motor_sim']['real_time_factor'] == 0.0
     assert 'torque_wait' not in lock_step['rukf_estimator']        # lock-step keeps the torque wait
+
+
+@pytest.mark.parametrize('record', ['true', 'false'])
+def test_any_node_exiting_shuts_the_launch_down(source_launch_module, record):
+    """motor_sim finishing (duration) or any node dying ends the run: one OnProcessExit -> Shutdown per node
+    (before, the launch, recorder, estimator and controller ran on after motor_sim had finished)."""
+    actions = _launched(source_launch_module, record=record, real_time_factor='0.0', duration='10.0')
+    nodes = [a for a in actions if isinstance(a, _Node)]
+    handlers = [a.event_handler for a in actions if isinstance(a, _RegisterEventHandler)]
+    assert all(isinstance(h, _OnProcessExit) for h in handlers)
+    assert sorted(id(h.target_action) for h in handlers) == sorted(id(n) for n in nodes)
+    for handler in handlers:
+        (shutdown,) = handler.on_exit
+        assert isinstance(shutdown, _Shutdown) and handler.target_action.name in shutdown.reason
+
+
+@pytest.mark.parametrize('name, text', [('horizon', 'abc'), ('horizon', '0'), ('horizon', '2.5'),
+                                        ('real_time_factor', 'fast'), ('real_time_factor', '-1'),
+                                        ('duration', 'abc'), ('duration', 'nan'), ('estimator', 'kalman'),
+                                        ('record', 'maybe'), ('use_sim_time', 'yes')])
+def test_bad_launch_arguments_are_refused_naming_them(source_launch_module, name, text):
+    with pytest.raises(ValueError, match=f'{name}:={text!r}'.replace('.', r'\.')):
+        _launched_nodes(source_launch_module, **{name: text})
+
+
+def test_booleans_accept_the_capitalised_spelling(source_launch_module):
+    nodes = _launched_nodes(source_launch_module, use_sim_time='True', record='False')
+    assert [n.name for n in nodes] == ['rukf_estimator', 'controller', 'motor_sim']
+    assert all(n.parameters[1]['use_sim_time'] is True for n in nodes if n.name != 'motor_sim')
+    nodes = _launched_nodes(source_launch_module, use_sim_time='False', record='True')
+    assert nodes[0].name == 'recorder' and nodes[1].parameters[1]['use_sim_time'] is False
 
 
 def test_launch_arguments_are_documented(launch_module):
