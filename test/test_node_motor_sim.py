@@ -274,3 +274,25 @@ def test_paced_latency_counts_late_commands_too(ros_context):
         assert latency['p50'] >= 2 * DT * 0.99
     finally:
         probe.close()
+
+
+def test_waiting_for_the_graph_is_said_once_with_what_is_missing(ros_context):
+    """Before its first sample motor_sim waits for wait_for_subscribers; it says so once, naming what it
+    waits for (it logged nothing, so a waiting motor_sim looked hung)."""
+    from node_driver import Warnings
+    from rclpy.executors import SingleThreadedExecutor
+    sim = _sim(ros_context, duration=0.01, wait_for_subscribers=['/motor/encoder:1'], startup_timeout=0.3)
+    infos = []
+    log = Warnings(sim)
+    log.info = lambda text, **kwargs: infos.append(text)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(sim)
+    try:
+        assert sim._wait_for_graph(executor, threading.Event()) is False     # nobody subscribes: times out
+        waiting = [line for line in infos if line.startswith('waiting')]
+        assert waiting == ['waiting (at most startup_timeout 0.3 s) before the first sample: '
+                           '/motor/encoder has 0/1 subscribers'], infos
+        assert len(log.lines) == 1 and 'graph incomplete' in log.lines[0]
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        sim.destroy_node()

@@ -284,6 +284,10 @@ class MotorSimNode(RukfNode):
                     [f'{t} has {self.count_publishers(t)}/{n} publishers'
                      for t, n in pubs if self.count_publishers(t) < n])
 
+        waiting = missing()
+        if waiting:     # said once: a node that seems to hang is waiting for these
+            self.get_logger().info(f'waiting (at most startup_timeout {self.params["startup_timeout"]:g} s) '
+                                   'before the first sample: ' + '; '.join(waiting))
         while missing():
             if stop.is_set():
                 return False

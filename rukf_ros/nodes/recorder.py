@@ -21,7 +21,7 @@ queued, close the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the
 import importlib
 import time
 from datetime import datetime
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -124,6 +124,9 @@ class Recorder(RukfNode):
         self._node_clock = self.get_clock()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._sim_now = 0   # newest recorded /clock (ns)
+        # On simulated time, messages received before the first time is known (no /clock yet): written with
+        # that first time once it comes, never with 0 (a bag "0.000 .. 208.810 s").
+        self._before_time: List[tuple] = []
         self._discover()
         # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
         self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
@@ -201,7 +204,6 @@ class Recorder(RukfNode):
         """Write messages in receive order. Receive time on simulated time is the newest /clock
         received before the message (when /clock is recorded: the node clock is only updated between
         batches, so it lags), else the node clock; on wall time it is the DDS receive time."""
-        write = self.writer.write
         received = self.counters.received
         clock_id = self._topic_ids.get('/clock')
         if self._sim_time and clock_id is None:
@@ -214,13 +216,33 @@ class Recorder(RukfNode):
                     except CdrError:        # not a Clock: the time stays the last good one
                         pass
                 log_time = self._sim_now if clock_id is not None else now
+                if log_time <= 0:           # no simulated time yet: held until there is one
+                    self._before_time.append((topic_id, topic, data, source_ns))
+                    continue
+                if self._before_time:
+                    self._write_held(log_time)
             else:
                 log_time = received_ns or time.time_ns()
             received[topic] += 1
-            try:
-                write(topic_id, log_time, data, source_ns)
-            except ValueError:   # a time the bag cannot hold: counted, the recording goes on
-                self.counters.drop(topic, 'bad_time')
+            self._write(topic_id, topic, log_time, data, source_ns)
+
+    def _write(self, topic_id, topic, log_time, data, source_ns) -> None:
+        try:
+            self.writer.write(topic_id, log_time, data, source_ns)
+        except ValueError:   # a time the bag cannot hold: counted, the recording goes on
+            self.counters.drop(topic, 'bad_time')
+
+    def _write_held(self, log_time: Optional[int] = None) -> None:
+        """Write the messages held for want of a simulated time at ``log_time`` (the first one known); at the
+        end of a recording that never had one, at the wall time of the close, with a warning."""
+        if log_time is None:
+            log_time = time.time_ns()
+            self.get_logger().warning(f'{len(self._before_time)} messages recorded without any simulated time '
+                                      '(no /clock): written at the wall time of the close')
+        held, self._before_time = self._before_time, []
+        for topic_id, topic, data, source_ns in held:
+            self.counters.received[topic] += 1
+            self._write(topic_id, topic, log_time, data, source_ns)
 
     def run(self, executor, stop):
         try:
@@ -240,6 +262,8 @@ class Recorder(RukfNode):
             self.get_logger().error(f'recording failed: {exc}')
             self.exit_code = EXIT_FAILURE
         finally:
+            if self._before_time:
+                self._write_held()
             self.writer.close()
 
     def stats(self) -> dict:
