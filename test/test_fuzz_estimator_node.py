@@ -78,6 +78,8 @@ malformed = st.tuples(stamps_anywhere, names, st.lists(finite_or_not, max_size=5
 # Operations: each becomes one or more messages.
 operations = st.lists(st.one_of(
     st.tuples(st.just('valid'), st.integers(1, 400)),                           # clean samples and commands
+    # clean samples whose effort is NaN (ros2_control's missing interface): auto takes the commands
+    st.tuples(st.just('nan_effort'), st.integers(1, 200)),
     # a burst lost (bridged by prediction), or the stream stops beyond max_gap (reset): stamps only
     st.tuples(st.just('silence'), st.one_of(st.integers(1, 2000), st.integers(31_000, 45_000))),
     st.tuples(st.just('garbage'), st.sampled_from(['encoder', 'torque']), st.binary(max_size=80)),
@@ -109,14 +111,16 @@ class Fuzzer:
         self.node._on_torque(data)
         self.sent += 1
 
-    def valid(self, count):
+    def valid(self, count, nan_effort=False):
         for _ in range(count):
             k = self.k
             angle, _, _, torque = self.trajectory[k]
             stamp = self.k * DT_NS + self.offset
             if self.k:
                 self.torque(jsc.encode(stamp - DT_NS, [JOINT], effort=[float(self.trajectory[k - 1][3])]))
-            self.encoder(jsc.encode(stamp, [JOINT], [float(angle)]))
+            not_reported = self.node.effort_not_reported
+            self.encoder(jsc.encode(stamp, [JOINT], [float(angle)], effort=[math.nan] if nan_effort else []))
+            assert self.node.effort_not_reported == not_reported + nan_effort    # taken, never dropped non_finite
             self.k += 1
 
     def check(self):
@@ -146,6 +150,8 @@ class Fuzzer:
         kind = op[0]
         if kind == 'valid':
             self.valid(op[1])
+        elif kind == 'nan_effort':
+            self.valid(op[1], nan_effort=True)
         elif kind == 'silence':
             self.offset += op[1] * DT_NS
         elif kind == 'garbage':
