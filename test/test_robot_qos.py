@@ -62,3 +62,16 @@ def test_bad_qos_override_is_one_line_naming_it(ros_context):
     name = 'qos_overrides./motor/encoder.subscription.reliability'
     with pytest.raises(ParameterError, match='qos_overrides./motor/encoder.subscription.reliability'):
         EstimatorNode(context=ros_context, cli_args=['--ros-args', '-p', f'{name}:=sometimes'])
+
+
+def test_only_overrides_no_endpoint_takes_are_reported_ignored(ros_context, monkeypatch):
+    reported = []
+    monkeypatch.setattr(EstimatorNode, 'warn_ignored', lambda self, names: reported.append(sorted(names)))
+    used = 'qos_overrides./motor/encoder.subscription.depth'
+    unused = 'qos_overrides./nowhere.subscription.depth'
+    node = EstimatorNode(context=ros_context, cli_args=['--ros-args', '-p', f'{used}:=50', '-p', f'{unused}:=5'])
+    try:
+        assert node.encoder_sub.qos_profile.depth == 50
+        assert reported == [[unused]]
+    finally:
+        node.destroy_node()
