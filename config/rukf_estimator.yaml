@@ -30,11 +30,14 @@ rukf_estimator:
     sigma_alpha: 1.0
     sigma_beta: 2.0
     sigma_kappa: 0.0
+    continuous_joint: false      # true: the position wraps at +-pi (unwrapped; never reset across a wrap)
     publish_window: false
     time_jump_threshold: 0.1     # s (at most 60)
     torque_source: auto          # effort (the encoder message's applied torque), command (the topic), auto: effort if present
                                  # (with effort the command topic is not subscribed)
+    input_qos: reliable          # reliable | best_effort (matches BEST_EFFORT publishers too: a robot's /joint_states)
     torque_wait: 0.02            # wall s an encoder sample waits for the previous torque command
+    input_period: 0.0            # s: the encoder stream's interval samples_missed counts against; 0 = learned
     max_gap: 30.0                # s (at most 60)
     max_publish_age: 0.02        # s: estimates of samples older than this on the node clock are not published (behind); 0 = off
     diagnostics_period: 1.0

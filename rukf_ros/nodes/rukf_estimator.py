@@ -5,7 +5,8 @@ For each encoder sample it calls :class:`rukf_ros.motor_estimator.friction_estim
 previous sample, and publishes, stamped with the encoder sample's stamp:
 
 * ``/rukf/friction_parameters``: names ``[alpha0, alpha1, alpha2, alpha0_std, alpha1_std,
-  alpha2_std]``, values in ``position``;
+  alpha2_std]`` (with ``estimate_omega_s`` also ``omega_s, omega_s_std``), values in ``position``; not
+  published for an estimate made without a known torque;
 * ``/rukf/state_estimate``: names ``[<joint>, <joint>_std]``; position theta/sigma_theta, velocity
   omega/sigma_omega, effort friction torque/sigma;
 * optionally (``publish_window``, RUKF only) ``/rukf/smoothed_window``: the fixed-lag smoothed
@@ -24,6 +25,7 @@ whose sample is already ``max_publish_age`` old on the node clock is not publish
 the backlog drains at the cost of the filter alone instead of flooding the controller and the drive with
 estimates too old to act on. In lock-step (``/clock``) the age is about 0 and every estimate goes out.
 """
+import dataclasses
 import math
 import sys
 import time
@@ -32,6 +34,7 @@ from typing import Dict, Optional
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
@@ -43,16 +46,25 @@ from rukf_ros.motor_estimator.publish_gate import PublishGate
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
-from rukf_ros.nodes.qos import DATA_QOS
+from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, specs_from_settings
+from rukf_ros.nodes.refusals import LOG_PERIOD, RefusalTracker
+from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
 NODE_NAME = 'rukf_estimator'
 TORQUE_SOURCES = ('auto', 'effort', 'command')
+#: The subscription profile of the encoder and torque inputs per ``input_qos``.
+INPUT_QOS = {'reliable': DATA_QOS, 'best_effort': BEST_EFFORT_INPUT_QOS}
 #: Filters with a smoothed window (publish_window).
 WINDOW_ESTIMATORS = ('rukf', 'irukf')
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
+#: Appended to ALPHA_NAMES with estimate_omega_s: the Stribeck velocity (rad/s) and its std.
+OMEGA_S_NAMES = ('omega_s', 'omega_s_std')
+#: estimate_omega_s is refused when the joint moves faster than this many first-guess omega_s at start: the
+#: Stribeck hump is only seen in data that pass through low velocities; from a fast start the filter drove
+#: omega_s to its lower bound and alpha1 confidently wrong (-2.6 +- 0.2 for a truth of 0).
+OMEGA_S_START_FACTOR = 3.0
 #: How often samples waiting for their torque command are looked at (wall s).
 DRAIN_PERIOD = 0.002
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
@@ -66,6 +78,9 @@ NOISE_PARAMETERS = tuple(spec.name for spec in CONFIG_PARAMETERS if spec.runtime
 
 NODE_PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name expected in the encoder/torque messages'),
+    ParameterSpec('continuous_joint', False, "the joint's position wraps at +-pi (a continuous joint): each "
+                  'angle is unwrapped to the branch nearest the previous one (less than pi per sample), so a wrap '
+                  'never resets the filter; the published angle then counts whole turns'),
     ParameterSpec('publish_window', False, 'also publish the smoothed window (irukf and rukf)',
                   runtime=True),
     ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
@@ -76,6 +91,11 @@ NODE_PARAMETERS = (
                   'the torque command topic, paired by stamp with the previous sample; auto = effort when the '
                   'encoder message has one for the joint, else command; with effort the command topic is '
                   'not subscribed', choices=TORQUE_SOURCES),
+    ParameterSpec('input_qos', 'reliable', 'reliability of the encoder and torque command subscriptions: '
+                  'reliable (DATA_QOS: the lock-step graph, nothing lost) or best_effort (BEST_EFFORT_INPUT_QOS: '
+                  'matches BEST_EFFORT and RELIABLE publishers, e.g. a robot driver publishing /joint_states with '
+                  'the sensor-data profile; may drop under load); qos_overrides.<topic as remapped>.subscription.'
+                  '{reliability,history,depth} override it per topic', choices=tuple(INPUT_QOS)),
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
@@ -83,6 +103,10 @@ NODE_PARAMETERS = (
                   'resets the filter if the next sample confirms it; at least 10 samples at 1 kHz (keep it well '
                   'above the sample period, or every sample is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT,
                   runtime=True),
+    ParameterSpec('input_period', 0.0, "the encoder stream's sample interval (s) that samples_missed and the "
+                  'diagnostics count against; 0 = learned from the stream (the median of its recent steps: any '
+                  'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
+                  maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
                   'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
                   'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
@@ -129,6 +153,7 @@ class EstimatorNode(RukfNode):
     PARAMETERS = PARAMETERS
     PUBLISHES = PUBLISHES
     SUBSCRIBES = SUBSCRIBES
+    HONOURS_QOS_OVERRIDES = True
     cross_check = staticmethod(_check_config)
 
     def __init__(self, *, context=None, parameter_overrides=None, cli_args=None):
@@ -160,15 +185,27 @@ class EstimatorNode(RukfNode):
         # sample here and a reader for the controller's writer.
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
         # of a message at 1 kHz (rukf_ros.cdr).
+        # Counted and reported under the names as resolved (namespace, remaps): what the user sees.
+        self.torque_sub = None
+        self.torque_topic = self.resolved(topics.TORQUE_COMMAND)
         if self.params['torque_source'] != 'effort':
-            self.create_subscription(JointState, topics.TORQUE_COMMAND, self._on_torque, DATA_QOS,
-                                     raw=True)
-        self.create_subscription(JointState, topics.ENCODER, self._on_encoder, DATA_QOS, raw=True)
-        self.friction_writer = JointStateWriter(ALPHA_NAMES, (6, 0, 0))
+            self.torque_sub = self._subscribe(topics.TORQUE_COMMAND, self._on_torque)
+        self.encoder_sub = self._subscribe(topics.ENCODER, self._on_encoder)
+        self.encoder_topic = self.encoder_sub.topic_name
+        self.refusals = RefusalTracker(self.encoder_topic, self.joint, self.params['torque_source'])
+        self.friction_withheld = 0     # published estimates whose friction parameters were not (no torque)
+        self.effort_not_reported = 0   # auto: messages whose effort for the joint was NaN (command used)
+        self.warn_ignored([name for name in self.ignored_parameters if not self.has_parameter(name)])
+        self.omega_s_refused = ''   # why estimate_omega_s was refused at start ('' = not refused)
+        self.omega_s_checked = False
+        self.publish_omega_s = self.config.estimate_omega_s
+        friction_names = ALPHA_NAMES + (OMEGA_S_NAMES if self.publish_omega_s else ())
+        self.friction_writer = JointStateWriter(friction_names, (len(friction_names), 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
         self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
+        self.friction_topic, self.estimate_topic = self.friction_pub.topic_name, self.estimate_pub.topic_name
         self.window_pub = None   # advertised only while publish_window is on (and RUKF)
         self._advertise_window()
         # Runs only while a sample waits for its torque command.
@@ -189,15 +226,28 @@ class EstimatorNode(RukfNode):
             self.get_logger().info(f'compiled the estimation kernels in {report.seconds:.1f} s (first run; '
                                    f'cached from now on)')
 
+    def _subscribe(self, topic: str, callback):
+        """A serialized (raw) input subscription with the ``input_qos`` profile, ``qos_overrides`` honoured
+        (rclpy declares ``qos_overrides.<resolved topic>.subscription.{history,depth,reliability}``)."""
+        profile = fresh(INPUT_QOS[self.params['input_qos']])
+        try:
+            return self.create_subscription(JointState, topic, callback, profile, raw=True,
+                                            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        except Exception as exc:  # noqa: BLE001 -- rclpy raises several types for a bad override
+            text = ' '.join(str(exc).split())
+            policy = next((p for p in ('reliability', 'history', 'depth') if p in text), '*')
+            raise ParameterError(f"invalid parameter 'qos_overrides.{self.resolved(topic)}."
+                                 f"subscription.{policy}': {text}") from None
+
     # -- parameters ---------------------------------------------------------------------------
     def apply_parameters(self, changed: Dict[str, object]) -> None:
         if 'publish_window' in changed:
             self._advertise_window()
         if 'max_publish_age' in changed:
             self.publish_gate.configure(changed['max_publish_age'])
-        if 'time_jump_threshold' in changed or 'max_gap' in changed:
+        if {'time_jump_threshold', 'max_gap', 'input_period'} & set(changed):
             self.rules.configure(time_jump_threshold=self.params['time_jump_threshold'],
-                                 max_gap=self.params['max_gap'])
+                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'])
         noise = {k: v for k, v in changed.items() if k in NOISE_PARAMETERS}
         if noise:
             self._reconfigure_noise()
@@ -226,6 +276,8 @@ class EstimatorNode(RukfNode):
         The estimator is retuned in place: mean, covariance (with its correlations) and window are kept.
         """
         config = estimator_config(self.params)
+        if self.omega_s_refused:
+            config = dataclasses.replace(config, estimate_omega_s=False)
         self.estimator.retune(config)   # keeps the whole filter state (mean, covariance, window)
         self.config = config
         self.rules.use_estimator(self.estimator)
@@ -235,10 +287,11 @@ class EstimatorNode(RukfNode):
     # -- inputs -------------------------------------------------------------------------------
     def _rule_settings(self) -> InputRuleSettings:
         return InputRuleSettings(time_jump_threshold=self.params['time_jump_threshold'],
-                                 max_gap=self.params['max_gap'])
+                                 max_gap=self.params['max_gap'], input_period=self.params['input_period'],
+                                 continuous=self.params['continuous_joint'])
 
     def _on_rule_drop(self, reason: str) -> None:
-        self.counters.drop(topics.ENCODER, reason)
+        self.counters.drop(self.encoder_topic, reason)
 
     def _on_rule_reset(self, cause: str) -> None:
         self.publish_gate.reset()
@@ -258,33 +311,50 @@ class EstimatorNode(RukfNode):
         return self.rules.samples_missed
 
     def _on_torque(self, data: bytes) -> None:
-        self.counters.received[topics.TORQUE_COMMAND] += 1
+        self.counters.received[self.torque_topic] += 1
         try:
             stamp, effort = read_joint_cdr(data, self.joint, ('effort',))
         except BadMessage as bad:
-            self.counters.drop(topics.TORQUE_COMMAND, bad.reason)
+            self.counters.drop(self.torque_topic, bad.reason)
             return
         refused = self.rules.torque(stamp, effort)
         if refused is not None:
-            self.counters.drop(topics.TORQUE_COMMAND, refused)
+            self.counters.drop(self.torque_topic, refused)
         elif self.pending:
             self._drain()
 
     def _on_encoder(self, data: bytes) -> None:
-        self.counters.received[topics.ENCODER] += 1
+        self.counters.received[self.encoder_topic] += 1
         self.wall_last_input = time.monotonic()
+        parts = None
         try:
             parts = decode_joint_state(data)
             stamp, angle = check_joint(*parts, self.joint, ('position',))
-            applied = None
-            source = self.params['torque_source']
-            if source == 'effort' or (source == 'auto' and parts[5]):
-                applied = check_joint(*parts, self.joint, ('effort',))[1]
+            applied = self._applied_torque(parts)
         except BadMessage as bad:
-            self.counters.drop(topics.ENCODER, bad.reason)
+            self.counters.drop(self.encoder_topic, bad.reason)
+            self.refusals.refused(bad, parts[2] if parts is not None else ())
+            if self.refusals.whole_stream:
+                self.get_logger().warning(self.refusals.explanation(), throttle_duration_sec=LOG_PERIOD)
             return
+        self.refusals.accepted()
         self.pending.append((stamp, angle, applied, self.wall_last_input))
         self._drain()
+
+    def _applied_torque(self, parts) -> Optional[float]:
+        """The effort the drive reports for the joint, or None (then the command topic is used). ``effort``
+        requires it; ``auto`` takes it when reported: an empty array, or NaN (ros2_control's value for a
+        missing interface), means not reported."""
+        source = self.params['torque_source']
+        if source == 'command' or (source == 'auto' and not parts[5]):
+            return None
+        try:
+            return check_joint(*parts, self.joint, ('effort',))[1]
+        except BadMessage as bad:
+            if source == 'auto' and bad.reason == 'non_finite' and math.isnan(parts[5][parts[2].index(self.joint)]):
+                self.effort_not_reported += 1
+                return None
+            raise
 
     def _drain(self) -> None:
         """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
@@ -306,21 +376,56 @@ class EstimatorNode(RukfNode):
         self._drain()
 
     def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
-        for estimate in self.rules.sample(stamp, angle, applied=applied):
+        wraps = self.rules.wrap_suspects
+        estimates = self.rules.sample(stamp, angle, applied=applied)
+        if self.rules.wrap_suspects > wraps:
+            self.get_logger().warning(
+                f'joint {self.joint!r} stepped by about 2 pi between two samples ({self.rules.wrap_suspects} so '
+                'far): if its position wraps at +-pi, set continuous_joint: true', throttle_duration_sec=LOG_PERIOD)
+        if self.config.estimate_omega_s and self.rules.start_velocity is not None and not self.omega_s_refused:
+            self._check_omega_s_start(self.rules.start_velocity)
+        for estimate in estimates:
+            if not estimate.torque_known:
+                self.get_logger().warning(self._no_torque_text(), throttle_duration_sec=LOG_PERIOD)
             if self.publish_gate.publish(estimate.stamp_ns, self.get_clock().now().nanoseconds):
                 self._publish(estimate)
             else:       # behind: computed (the filter has it), too old to be of use downstream
                 self._record(estimate)
+
+    def _check_omega_s_start(self, velocity: float) -> None:
+        """Refuse estimate_omega_s for this run when the joint was already moving fast at start: continue with
+        omega_s fixed at its first guess (a new filter, re-initialised from the data), and say why."""
+        if self.omega_s_checked:
+            return
+        self.omega_s_checked = True
+        if abs(velocity) <= OMEGA_S_START_FACTOR * self.config.omega_s:
+            return
+        self.omega_s_refused = (
+            f'estimate_omega_s refused: joint {self.joint!r} was moving at {velocity:.3g} rad/s at start (more '
+            f'than {OMEGA_S_START_FACTOR:g} x the first guess omega_s = {self.config.omega_s:g} rad/s); the '
+            'Stribeck velocity is only seen in data that pass through low velocities, so omega_s stays fixed at '
+            'its first guess (alpha1 is informed only where the joint runs slowly); start with the joint at '
+            'rest to estimate it')
+        self.get_logger().warning(self.omega_s_refused)
+        fixed = dataclasses.replace(self.config, estimate_omega_s=False)
+        self.estimator = FrictionEstimator(fixed)
+        self.config = fixed
+        self.rules.use_estimator(self.estimator)
+        self.rules.restart('omega_s_refused')
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish(self, e) -> None:
         """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (values in
         ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
         stamp, v = e.stamp_ns, e.values
-        self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:]))
-        self.counters.published[topics.FRICTION_PARAMETERS] += 1
+        if e.torque_known:     # without a torque the friction parameters mean nothing: not published
+            extra = self.estimator.omega_s_estimate() if self.publish_omega_s else ()
+            self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:], *extra))
+            self.counters.published[self.friction_topic] += 1
+        else:
+            self.friction_withheld += 1
         self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
-        self.counters.published[topics.STATE_ESTIMATE] += 1
+        self.counters.published[self.estimate_topic] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         self._record(e)
         if self.params['publish_window'] and hasattr(self.estimator.filter, 'window'):
@@ -346,9 +451,17 @@ class EstimatorNode(RukfNode):
             self.window_writers[length] = writer
         self.window_pub.publish(writer.encode(stamp, *means[:, 0].tolist(),
                                               *means[:, 1].tolist()))
-        self.counters.published[topics.SMOOTHED_WINDOW] += 1
+        self.counters.published[self.resolved(topics.SMOOTHED_WINDOW)] += 1
 
     # -- reporting ----------------------------------------------------------------------------
+    def _no_torque_text(self) -> str:
+        source = self.params['torque_source']
+        effort = 'effort' if source == 'effort' else 'effort (empty or NaN)'
+        command = ('' if self.torque_sub is None else
+                   f' and no torque command on {self.torque_topic} paired with its samples')
+        return (f'no torque for joint {self.joint!r} (torque_source {source}: {self.encoder_topic} reports no '
+                f'{effort}{command}): angle and velocity published, friction parameters not')
+
     def _report(self):
         now = time.monotonic()
         mark_time, mark_count = self.rate_mark
@@ -359,13 +472,22 @@ class EstimatorNode(RukfNode):
         nis_mean = self.rules.nis_mean
         dropped = self.counters.dropped_total()
         health, problem = self.rules.health()
+        interval = self.rules.input_interval
+        omega_s, omega_s_std = self.estimator.omega_s_estimate()
         level, message = diagnostics.OK, f'{self.config.estimator} running'
-        if health == 'error':
+        last = self.last_estimate
+        if self.refusals.whole_stream:
+            level, message = diagnostics.ERROR, self.refusals.explanation()
+        elif health == 'error':
             level, message = diagnostics.ERROR, problem
         elif self.wall_last_input is None:
             level, message = diagnostics.WARN, 'no encoder input yet'
         elif since > 1.0:
             level, message = diagnostics.WARN, f'no encoder input for {since:.1f} s'
+        elif last is not None and not last.torque_known:
+            level, message = diagnostics.WARN, self._no_torque_text()
+        elif self.omega_s_refused:
+            level, message = diagnostics.WARN, self.omega_s_refused
         elif health == 'warn':
             level, message = diagnostics.WARN, problem
         elif dropped:
@@ -389,7 +511,18 @@ class EstimatorNode(RukfNode):
             'resets': self.resets,
             'reconfigurations': self.reconfigurations,
             'torque_unmatched': self.torque_unmatched,
+            'torque_unknown': self.rules.torque_unknown,
+            'effort_not_reported': self.effort_not_reported,
+            'friction_withheld': self.friction_withheld,
+            'wrap_suspects': self.rules.wrap_suspects,
+            'refused_in_row': self.refusals.in_row,
+            'omega_s': omega_s,
+            'omega_s_std': omega_s_std,
+            'omega_s_estimated': self.config.estimate_omega_s,
             'samples_missed': self.samples_missed,
+            # The interval samples_missed counts against (learned, or input_period), and its rate.
+            'input_period': math.nan if interval is None else interval,
+            'input_rate_hz': math.nan if interval is None else 1.0 / interval,
             'time_since_last_input': since,
             'dropped_total': dropped,
             'estimates_not_published': self.publish_gate.skipped,
@@ -423,6 +556,7 @@ class EstimatorNode(RukfNode):
                                      estimates=self.estimates, final=final,
                                      latency=self.latency_percentiles(),
                                      torque_unmatched=self.torque_unmatched,
+                                     torque_unknown=self.rules.torque_unknown,
                                      samples_missed=self.samples_missed,
                                      estimates_not_published=self.publish_gate.skipped,
                                      reset_causes=dict(self.rules.resets),
