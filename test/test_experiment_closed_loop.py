@@ -58,6 +58,16 @@ def test_same_seed_same_trace_other_seed_differs():
     assert not np.array_equal(a['theta'], c['theta'])
 
 
+def test_same_seed_same_trace_at_every_length():
+    # The encoder grid offset used to be drawn after the disturbance array, so it moved with the duration.
+    short = run_closed_loop(make_config('ukf', 1, 2.4, 2.0, seed=5))
+    long = run_closed_loop(make_config('ukf', 1, 2.4, 5.0, seed=5))
+    assert short.meta['encoder_grid_offset'] == long.meta['encoder_grid_offset']
+    n = len(short)
+    for name in COLUMNS:
+        np.testing.assert_array_equal(short[name], long[name][:n], err_msg=name)
+
+
 @pytest.mark.parametrize('bad', [dict(duration=-1.0), dict(dt=0.0), dict(plant_substep=2e-3),
                                  dict(true_alpha=(0.3, 0.2)), dict(seed=-1), dict(disturbance_std=float('nan'))])
 def test_bad_config(bad):

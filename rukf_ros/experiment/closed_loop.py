@@ -9,8 +9,9 @@ Per 1 ms sample ``k`` (time ``t_k = k dt``)::
 
 What the seed controls: the plant's torque disturbance ``d_k`` (white, zero-mean Gaussian, held over each
 sample, std ``disturbance_std``) and the offset of the encoder's count grid (uniform in one count), so the
-quantisation error sequence differs between seeds. Everything else is deterministic: the same seed
-gives the identical trace.
+quantisation error sequence differs between seeds; each from its own generator (:func:`seed_streams`).
+Everything else is deterministic: the same seed gives the identical trace, and a shorter run of a seed is
+the start of a longer one.
 """
 import dataclasses
 import time
@@ -87,10 +88,11 @@ def run_closed_loop(config: ClosedLoopConfig,
     :data:`PROGRESS_EVERY` samples and at the end), e.g. ``tqdm.update``.
     """
     steps = config.steps
-    rng = np.random.default_rng(config.seed)
-    disturbance = rng.normal(0.0, config.disturbance_std, steps) if config.disturbance_std > 0 else np.zeros(steps)
+    disturbance_rng, encoder_rng = seed_streams(config.seed)
+    disturbance = (disturbance_rng.normal(0.0, config.disturbance_std, steps) if config.disturbance_std > 0
+                   else np.zeros(steps))
     encoder = Encoder(counts_per_rev=config.counts_per_rev)
-    grid_offset = float(rng.uniform(0.0, encoder.resolution))
+    grid_offset = float(encoder_rng.uniform(0.0, encoder.resolution))
 
     plant = MotorPlant(MotorParameters(J=config.J, alpha=config.true_alpha, omega_s=config.true_omega_s),
                        substep=config.plant_substep)
@@ -150,6 +152,13 @@ def run_closed_loop(config: ClosedLoopConfig,
         'columns': COLUMNS,
     }
     return Trace(out, meta)
+
+
+def seed_streams(seed: int):
+    """One generator per purpose (disturbance, encoder grid), spawned from ``seed``: what one purpose draws
+    (the disturbance array's length is the run's) cannot shift another's numbers, so a seed gives the same
+    trace at every duration (a shorter run is the start of a longer one)."""
+    return tuple(np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(2))
 
 
 def run_label(config: ClosedLoopConfig) -> str:
