@@ -1,5 +1,7 @@
 """Closed loop (short runs): the RUKF learns the friction from a wrong start and beats PD without
 compensation; seeds make runs reproducible; metrics on a synthetic trace with known answers."""
+import math
+
 import numpy as np
 import pytest
 
@@ -103,11 +105,26 @@ def test_metrics_on_synthetic_trace():
 
 
 def test_settling_time_edge_cases():
-    t = np.linspace(0, 10, 101)
-    late_pattern = np.where(t < 4.0, 1.0, 0.3 + 0.05 * np.sin(2 * np.pi * t))   # pattern from t = 4 s
-    assert settling_time(t, late_pattern, 5.0, 0.1, 0.01) == pytest.approx(4.0)
-    assert np.isnan(settling_time(t, np.ones_like(t), 12.0, 0.1, 0.01))     # run too short to judge
-    assert settling_time(t, np.ones_like(t), 2.0, 0.1, 0.01) == 0.0        # never leaves the band
+    t = np.linspace(0, 300, 30001)
+    step = np.where(t < 40.0, 1.0, 0.3)
+    assert settling_time(t, step, band=0.01) == pytest.approx(40.0)       # settles at the step
+    assert settling_time(t, np.ones_like(t), band=0.01) == 0.0           # never leaves the band
+    assert np.isnan(settling_time(t[:5001], step[:5001], band=0.01))     # 50 s: too short to judge
+    late = np.where(t < 250.0, 1.0, 0.3)                                  # in the band for 50 s only
+    assert settling_time(t, late, band=0.01) == math.inf
+
+
+def test_wandering_estimate_never_settles():
+    # The old rule (the range over the last 100 s as the band) called a random walk settled within seconds.
+    t = np.arange(0.0, 400.0, 1e-3)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        walk = 0.2 + np.cumsum(rng.normal(0.0, 2e-4, t.size))    # std 0.2 N m after 1000 s, 0.06 after 100 s
+        assert settling_time(t, walk, band=0.02) == math.inf
+    cols = {name: np.zeros_like(t) for name in COLUMNS}
+    cols['t'] = t
+    cols['alpha1_hat'] = 0.2 + np.cumsum(rng.normal(0.0, 2e-4, t.size))
+    assert summarize(Trace(cols, {}), TRUE_ALPHA)['alpha_settling_time'][1] == math.inf
 
 
 def test_jitter_sees_sample_to_sample_alternation():

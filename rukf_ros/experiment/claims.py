@@ -75,23 +75,31 @@ def claims(groups) -> list:
                 + '; RMS error after burn-in: ' + ', '.join(f'α̂{i} {e.text()}' for i, e in enumerate(errors)) + '.'))
         if ukf_b and own_b:
             base, recs = ukf_b[0][1], own_b[0]
-            texts, periodic, settle = [], [], []
+            texts, periodic, settle, unsettled = [], [], [], 0
             for label, group in (('UKF', base), (name, recs)):
                 rep0 = mean_spread(values(group, 'alpha_period_repeatability', 0))[0]
                 rep2 = mean_spread(values(group, 'alpha_period_repeatability', 2))[0]
-                settling = mean_spread(values(group, 'alpha_settling_time', 1))
+                times = values(group, 'alpha_settling_time', 1)   # inf: not settled, nan: run too short
+                settling = mean_spread(times)
+                judged, never = int(np.sum(~np.isnan(times))), int(np.sum(np.isinf(times)))
                 periodic.append((rep0, rep2))
                 settle.append(settling[0])
+                unsettled += never
                 pattern = (f'period-to-period change / in-period spread α̂0 {rep0:.2f}, α̂2 {rep2:.2f}'
                            if math.isfinite(rep0) and math.isfinite(rep2) else 'periodic pattern n/a (runs ≤ 100 s)')
-                settles = (f'α̂1 settles after {settling[0]:.0f} ± {settling[1]:.0f} s' if math.isfinite(settling[0])
-                           else 'settling time n/a (runs ≤ 100 s)')
+                if not judged:
+                    settles = 'settling time n/a (runs ≤ 100 s)'
+                elif math.isfinite(settling[0]):
+                    settles = (f'α̂1 settles after {settling[0]:.0f} ± {settling[1]:.0f} s in {judged - never} of '
+                               f'{judged} seeds')
+                else:
+                    settles = f'α̂1 settles in none of {judged} seeds'
                 texts.append(f'{label}: {pattern}; {settles}')
             reps = np.array(periodic, dtype=float)
             periodic_part = ('not judged' if not np.isfinite(reps).all()
                              else 'yes' if (reps < PERIODIC_REPEATABILITY).all() else 'no')
             settle_mean = float(np.nanmean(settle)) if np.isfinite(settle).any() else math.nan
-            settle_part = ('not judged' if not math.isfinite(settle_mean) else
+            settle_part = ('no' if unsettled else 'not judged' if not math.isfinite(settle_mean) else
                            'yes' if SETTLING_PAPER / SETTLING_FACTOR <= settle_mean <= SETTLING_PAPER * SETTLING_FACTOR
                            else 'no')
             whole = paired_ratio(base, recs, 'rms_tracking')
@@ -101,6 +109,7 @@ def claims(groups) -> list:
                 f'3. {name}, biased basis (ω_s = 0.01): α̂0, α̂2 periodic over 50 s, α̂1 settles after about 70 s, '
                 'tracks slightly better than the UKF', _verdict(parts),
                 '; '.join(texts) + f'. Periodic pattern: {periodic_part} (rule: ratio < {PERIODIC_REPEATABILITY}); '
-                f'settling near 70 s: {settle_part} (rule: within a factor {SETTLING_FACTOR:g}); {name} / UKF RMS '
+                f'settling near 70 s: {settle_part} (rule: every seed settles, the mean within a factor '
+                f'{SETTLING_FACTOR:g}); {name} / UKF RMS '
                 f'tracking error {_ratio_text(whole)}, low-velocity stretches {_ratio_text(low)}.'))
     return out

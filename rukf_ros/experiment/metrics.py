@@ -14,16 +14,22 @@ Definitions (all RMS over samples):
 - ``friction_rms_error``: estimated minus true friction torque after ``burn_in``;
 - ``alpha_period_repeatability``: RMS of ``hat alpha_i(t) - hat alpha_i(t - 50 s)`` over the last period,
   divided by the estimate's std over that period (<< 1: the pattern repeats every 50 s);
-- ``alpha_settling_time``: first time after which ``hat alpha_i`` stays inside the range it covers over
-  the last 100 s, widened by ``SETTLING_BAND`` of that range (at least ``SETTLING_FLOOR``) on each side.
+- ``alpha_settling_time``: the first time after which ``hat alpha_i`` stays within a fixed band around its
+  final value (the mean over the last ``SETTLING_FINAL_WINDOW`` s) for the rest of the run: +-``SETTLING_BAND``
+  of the true ``alpha_i``, at least ``SETTLING_FLOOR``. It counts as settled only if it then stays there for at
+  least ``SETTLING_HOLD`` s; otherwise ``inf`` ("not settled": a drifting or wandering estimate never settles,
+  as every signal sits near its own final value just before the end); ``nan`` for runs not longer than
+  ``SETTLING_HOLD`` (not judged).
 """
 import numpy as np
 
 from rukf_ros.experiment.traces import Trace
 
 LOW_VELOCITY_ENVELOPE = 0.2
-SETTLING_BAND = 0.1
-SETTLING_FLOOR = (0.01, 0.01, 0.001)   # N m, N m, N m s/rad
+SETTLING_BAND = 0.1                     # of the true value, each side
+SETTLING_FLOOR = (0.01, 0.01, 0.001)    # N m, N m, N m s/rad
+SETTLING_FINAL_WINDOW = 10.0            # s averaged for the final value
+SETTLING_HOLD = 100.0                   # s in the band at least, to count as settled
 
 
 def rms(x) -> float:
@@ -35,21 +41,23 @@ def low_velocity_mask(t, envelope_hz: float, threshold: float = LOW_VELOCITY_ENV
     return np.abs(np.sin(2.0 * np.pi * envelope_hz * np.asarray(t))) < threshold
 
 
-def settling_time(t, x, final_window: float, band_rel: float, band_floor: float) -> float:
-    """First time after which ``x`` stays inside the range it occupies over the last ``final_window``
-    seconds, widened by ``band_rel`` of that range and at least ``band_floor`` on each side. A constant
-    final value gives an ordinary settling band; a periodic pattern counts as settled once the pattern
-    is established. ``nan`` if the run is not longer than the window; ``t[0]`` if ``x`` never leaves."""
-    t, x = np.asarray(t), np.asarray(x)
-    if t[-1] - t[0] <= final_window:
+def settling_time(t, x, band: float, hold: float = SETTLING_HOLD,
+                  final_window: float = SETTLING_FINAL_WINDOW) -> float:
+    """First time after which ``x`` stays within ``+-band`` of its final value (its mean over the last
+    ``final_window`` seconds) to the end of the run, if that stretch lasts at least ``hold`` seconds;
+    ``inf`` if it does not (not settled), ``nan`` if the run is not longer than ``hold`` (not judged),
+    ``t[0]`` if ``x`` never leaves the band."""
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    if t[-1] - t[0] <= hold:
         return float('nan')
-    tail = x[t >= t[-1] - final_window]
-    low, high = float(np.min(tail)), float(np.max(tail))
-    margin = max(band_rel * (high - low), band_floor)
-    outside = np.nonzero((x < low - margin) | (x > high + margin))[0]
+    final = float(np.mean(x[t >= t[-1] - final_window]))
+    outside = np.nonzero(np.abs(x - final) > band)[0]
     if outside.size == 0:
         return float(t[0])
-    return float(t[min(outside[-1] + 1, len(t) - 1)])
+    if outside[-1] == len(t) - 1:
+        return float('inf')
+    settled = float(t[outside[-1] + 1])
+    return settled if t[-1] - settled >= hold else float('inf')
 
 
 def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float = 0.01,
@@ -94,7 +102,8 @@ def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float =
         'alpha_final_error': [float(abs(np.mean(alpha_hat[t >= t[-1] - 1.0, i]) - true_alpha[i]))
                               for i in range(3)],
         'alpha_period_repeatability': repeat,
-        'alpha_settling_time': [settling_time(t, alpha_hat[:, i], 100.0, SETTLING_BAND, SETTLING_FLOOR[i])
+        'alpha_settling_time': [settling_time(t, alpha_hat[:, i],
+                                              max(SETTLING_BAND * abs(true_alpha[i]), SETTLING_FLOOR[i]))
                                 for i in range(3)],
         'friction_rms_error': rms(trace['friction_hat'][after] - trace['friction_true'][after]),
         'mean_nis': float(np.mean(trace['nis'])),
