@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rukf_ros.experiment.cli import main
+from rukf_ros.experiment.report import recorded_runs
 from rukf_ros.experiment.closed_loop import run_label
 from rukf_ros.experiment.omega_s_report import band_times
 from rukf_ros.experiment.omega_s_study import VARIANTS, study_configs, variant_of
@@ -51,6 +52,10 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
         assert heading in text
     assert '| UKF | estimated |' in text and '| UKF | unbiased |' in text and '| UKF | 0 |' in text
     assert (report / 'fig_omega_s.png').stat().st_size > 0
+    # Its provenance: the commit in the header, every run's command and numbers at the end.
+    rows = recorded_runs(text)
+    assert len(rows) == 5 and all(r['command'].startswith('rukf-experiment run ') for r in rows)
+    assert 'Code: runs made at commit' in text.split('## Set-up')[0]
     # A second call reuses the saved runs: nothing is simulated again.
     mtimes = {p: p.stat().st_mtime_ns for p in runs.glob('*.npz')}
     capsys.readouterr()

@@ -1,12 +1,13 @@
 """``rukf-experiment``: the paper's Section 4 closed loop, offline (no ROS).
 
     rukf-experiment run   [--estimator ukf|rukf|irukf] [--horizon 4] [--iterations 2] [--omega-s 2.4]
-                          [--alpha-noise-scale 1] [--estimate-omega-s] [--duration 400] [--seed 0] [--output runs]
-                          [--no-compensation] [--decimate 1]
+                          [--alpha-noise-scale 1] [--estimate-omega-s] [--constrain-alpha] [--duration 400]
+                          [--seed 0] [--output runs] [--no-compensation] [--decimate 1]
     rukf-experiment paper [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf] [--horizon 4]
                           [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
                           [--output runs/paper] [--report-dir docs/paper_report]
     rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report] [--notes FILE]
+    rukf-experiment report-status REPORT [--mark]
     rukf-experiment omega-s [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf]
                           [--constrained ukf,irukf] [--jobs 2] [--output runs/omega_s]
                           [--report-dir docs/paper_report] [--notes FILE] [--report-only]
@@ -21,8 +22,10 @@ estimators, unbiased (``omega_s = 2.4``) and biased (``0.01``), over the given s
 the markdown report with its figures. ``report`` rebuilds the report from the runs a previous ``paper``
 saved. ``omega-s`` is the study beyond the paper: omega_s estimated from the biased 0.01 against the two fixed
 bases, and the same with ``constrain_alpha``; it reuses the runs already in its output folder (so an interrupted
-study resumes) and writes ``omega_s.md`` beside the paper report. Bad options exit with status 2 and a one-line
-message.
+study resumes) and writes ``omega_s.md`` beside the paper report. ``report-status`` says whether a report stands
+for the code here (its runs' commit against this checkout, :mod:`rukf_ros.experiment.provenance`): exit 0
+current, 1 stale; ``--mark`` writes (or removes) the stale line in its header. Bad options exit with status 2
+and a one-line message.
 """
 import os
 
@@ -37,6 +40,7 @@ import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Optional  # noqa: E402
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
 from rukf_ros.motor_estimator.compiled import BACKENDS  # noqa: E402
@@ -95,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(prog='rukf-experiment', description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_OneLineParser,
-                                metavar='{run,paper,report,omega-s}')
+                                metavar='{run,paper,report,report-status,omega-s}')
 
     run = sub.add_parser('run', help='one closed-loop run')
     run.add_argument('--estimator', choices=ESTIMATORS, default='rukf', help='filter (default rukf)')
@@ -109,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                           f'{BIASED_OMEGA_S} biased (default {UNBIASED_OMEGA_S})')
     run.add_argument('--estimate-omega-s', action='store_true',
                      help='estimate the Stribeck velocity too, starting from --omega-s (trace column omega_s_hat)')
+    run.add_argument('--constrain-alpha', action='store_true', help='keep the friction estimates >= 0')
     run.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
     run.add_argument('--seed', type=_non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
     run.add_argument('--output', type=Path, default=Path('runs'), help='output folder (default runs/)')
@@ -143,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='report folder (default docs/paper_report)')
     report.add_argument('--notes', type=Path, default=None,
                         help='markdown file put at the top of the report (scope and closing notes)')
+    status = sub.add_parser('report-status', help='is a report current for the code here? (exit 0 yes, 1 stale)')
+    status.add_argument('report', type=Path, help='the report (e.g. docs/paper_report/report.md)')
+    status.add_argument('--mark', action='store_true',
+                        help='write the stale line into the report\'s header (remove it when current)')
     study = sub.add_parser('omega-s', help='omega_s estimated online and alpha constrained, against the fixed '
                                            'bases; writes omega_s.md')
     study.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
@@ -182,16 +191,42 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
                         gains=ControllerGains(compensation=compensation))
 
 
+def run_command(config) -> Optional[str]:
+    """The ``rukf-experiment run`` line that simulates ``config`` (``--output`` and ``--no-progress`` aside),
+    or None when the CLI cannot express it (settings other than :func:`make_config`'s)."""
+    from rukf_ros.experiment.closed_loop import alpha_noise_scale
+    est = config.estimator
+    options = dict(estimator=est.estimator, horizon=est.horizon, omega_s=est.omega_s, duration=config.duration,
+                   seed=config.seed, compensation=config.gains.compensation, iterations=est.iterations,
+                   alpha_noise_scale=alpha_noise_scale(est), estimate_omega_s=est.estimate_omega_s,
+                   constrain_alpha=est.constrain_alpha, backend=est.backend)
+    if make_config(**options) != config:
+        return None
+    words = ['rukf-experiment', 'run', '--estimator', est.estimator, '--horizon', str(est.horizon),
+             '--iterations', str(est.iterations), '--omega-s', repr(float(est.omega_s)),
+             '--alpha-noise-scale', repr(options['alpha_noise_scale']), '--duration', repr(float(config.duration)),
+             '--seed', str(config.seed), '--backend', est.backend]
+    words += ['--estimate-omega-s'] * est.estimate_omega_s + ['--constrain-alpha'] * est.constrain_alpha
+    words += ['--no-compensation'] * (not config.gains.compensation)
+    return ' '.join(words)
+
+
 def simulate_and_save(config, output: Path, decimate: int, progress=None) -> dict:
-    """Run one configuration, save its trace (decimated) and JSON, return the JSON record."""
+    """Run one configuration, save its trace (decimated) and JSON, return the JSON record: besides the
+    summary, the code's commit (``provenance``), the command that reruns it and its ``check`` numbers (the
+    start of the run, which a short rerun of the same seed reproduces)."""
     from rukf_ros.experiment.closed_loop import run_closed_loop
-    from rukf_ros.experiment.metrics import summarize
+    from rukf_ros.experiment.metrics import CHECK_SECONDS, prefix_check, summarize
+    from rukf_ros.experiment.provenance import code_version
     trace = run_closed_loop(config, progress=progress)
     summary = summarize(trace, config.true_alpha, initial_alpha=config.estimator.initial_alpha,
                         envelope_hz=config.reference.envelope_hz)
     saved = trace.decimated(decimate)
     saved.meta['summary'] = summary
     saved.meta['decimate'] = decimate
+    saved.meta['provenance'] = code_version()
+    saved.meta['command'] = run_command(config)
+    saved.meta['check'] = prefix_check(trace, min(CHECK_SECONDS, config.duration))
     path = saved.save(Path(output) / trace.meta['label'])
     record = {k: v for k, v in saved.meta.items() if k != 'columns'}
     record['trace'] = str(path)
@@ -213,7 +248,7 @@ def _cmd_run(args) -> int:
     config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
                          compensation=not args.no_compensation, iterations=args.iterations,
                          alpha_noise_scale=args.alpha_noise_scale, estimate_omega_s=args.estimate_omega_s,
-                         backend=args.backend)
+                         constrain_alpha=args.constrain_alpha, backend=args.backend)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -360,6 +395,22 @@ def _read_notes(path):
         raise ValueError(f'--notes: {exc}') from None
 
 
+def _cmd_report_status(args) -> int:
+    from rukf_ros.experiment.report import mark_report, report_status
+    try:
+        text = args.report.read_text(encoding='utf8')
+    except OSError as exc:
+        raise ValueError(f'{args.report}: cannot read: {exc.strerror}') from None
+    reason = report_status(text)
+    print(f'{args.report}: ' + ('current' if reason is None else f'stale: {reason}'))
+    if args.mark:
+        marked = mark_report(text, reason)
+        if marked != text:
+            args.report.write_text(marked, encoding='utf8')
+            print(f'{args.report}: header ' + ('marked stale' if reason else 'stale line removed'))
+    return 0 if reason is None else 1
+
+
 def _cmd_omega_s(args) -> int:
     from rukf_ros.experiment.closed_loop import run_label
     from rukf_ros.experiment.omega_s_report import write_omega_s_report
@@ -394,7 +445,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     limit_blas_threads(1)
     try:
-        return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report,
+        return {'run': _cmd_run, 'paper': _cmd_paper, 'report': _cmd_report, 'report-status': _cmd_report_status,
                 'omega-s': _cmd_omega_s}[args.command](args)
     except ValueError as exc:   # a configuration the dataclasses rejected, an unreadable --notes
         print(f'rukf-experiment: error: {exc}', file=sys.stderr)

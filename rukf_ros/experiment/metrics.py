@@ -108,3 +108,21 @@ def summarize(trace: Trace, true_alpha, initial_alpha=None, envelope_hz: float =
         'friction_rms_error': rms(trace['friction_hat'][after] - trace['friction_true'][after]),
         'mean_nis': float(np.mean(trace['nis'])),
     }
+
+
+#: Seconds at the start of a run whose numbers a report records per run (:func:`prefix_check`).
+CHECK_SECONDS = 5.0
+
+
+def prefix_check(trace: Trace, seconds: float = CHECK_SECONDS) -> dict:
+    """Numbers of the first ``seconds`` of a run (``seconds`` not longer than the run): the RMS tracking error and the
+    estimate ``[theta_hat, omega_hat, alpha0..2_hat]`` at the last sample before ``seconds``. A seed gives the same
+    trace at every duration, so a ``seconds``-long rerun of a run's command must reproduce them exactly: what a
+    report's per-run table is checked with, whatever the report's run length."""
+    t = trace['t']
+    first = t < t[0] + seconds - 1e-9
+    last = int(np.nonzero(first)[0][-1])
+    error = trace['theta_ref'][first] - trace['theta'][first]
+    estimate = [float(trace[name][last]) for name in ('theta_hat', 'omega_hat', 'alpha0_hat', 'alpha1_hat',
+                                                       'alpha2_hat')]
+    return {'seconds': float(seconds), 'rms_tracking': rms(error), 'estimate': estimate}

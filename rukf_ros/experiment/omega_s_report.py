@@ -15,6 +15,8 @@ import numpy as np
 
 from .grouping import ESTIMATOR_ORDER, UNBIASED as TRUE_OMEGA_S, display_name
 from .omega_s_study import variant_of
+from .provenance import stale_banner, staleness
+from .report import RUNS_HEADING, RUNS_INTRO, provenance_lines, runs_table, versions_of
 from .statistics import fmt, paired_ratio, values
 from .traces import Trace
 
@@ -265,7 +267,11 @@ def write_omega_s_report(records, folder, elapsed=None, jobs=None, notes=None, c
         + f'). {len(records)} closed-loop runs of {", ".join(f"{d:g}" for d in durations)} s, seeds {seeds}; the '
         'set-up of the [paper report](report.md) (plant ω_s = 2.4 rad/s); entries are mean ± standard deviation '
         'over seeds, ratios paired by seed (mean [95 % t interval]).', '',
+        *provenance_lines(records), '',
     ]
+    reason = staleness(versions_of(records))
+    if reason is not None:
+        lines[1:1] = ['', stale_banner(reason)]
     if notes:
         lines += [notes.strip(), '']
     lines += [
@@ -298,6 +304,7 @@ def write_omega_s_report(records, folder, elapsed=None, jobs=None, notes=None, c
     ]
     for name, caption in _figures(table, kinds, folder):
         lines += [f'![{name}]({name})', '', f'*{caption}*', '']
+    lines += [RUNS_HEADING, '', RUNS_INTRO, '', runs_table(records), '']
     path = folder / 'omega_s.md'
     path.write_text('\n'.join(lines) + '\n')
     return path

@@ -4,16 +4,26 @@ Input: the run records that ``rukf-experiment paper`` collects (one per configur
 summary metrics, wall time, path of the saved trace). The numbers come from ``tables`` and ``claims``
 (statistics in ``statistics``, grouping in ``grouping``), the figures from ``figures``; this module only
 writes the document. Verdicts are computed from the numbers with the rules stated in the report itself.
+
+Provenance: the header states the commit the runs were made at (``uncommitted changes`` when the code was dirty)
+and the per-run command; a table at the end lists every run's command with its numbers, among them its ``check``
+numbers (the first seconds of the run, which a short rerun reproduces exactly). A report whose runs do not stand
+for the code here carries a stale line (:data:`~rukf_ros.experiment.provenance.STALE_MARKER`) under its title;
+:func:`report_status` and :func:`mark_report` check and rewrite that for a report already written.
 """
 import datetime
+import json
 import math
 import os
 import platform
+import re
 from pathlib import Path
+from typing import List, Optional
 
 from .claims import claims
 from .figures import write_figures
 from .grouping import group_records
+from .provenance import STALE_MARKER, code_version, describe, stale_banner, staleness
 from .tables import jitter_table, paired_table, per_seed_table, results_table, sensitivity_table
 
 WHY_THE_PAPER_RUKF_JITTERS = (
@@ -72,6 +82,105 @@ BEYOND_THE_PAPER = (
     '[omega_s.md](omega_s.md) (`rukf-experiment omega-s`).')
 
 
+PROVENANCE_TAG = 'rukf-experiment provenance'
+_PROVENANCE = re.compile(r'<!-- ' + PROVENANCE_TAG + r' (\{.*?\}) -->')
+RUNS_HEADING = '## Runs'
+RUN_COLUMNS = ('run', 'command', 'RMS tracking (rad)', 'low velocity (rad)', 'check: first s',
+               'check: RMS tracking (rad)', 'check: θ̂ (rad)', 'check: α̂1 (N m)')
+
+
+RUNS_INTRO = ('Every run, with the command that redoes it (add `--output DIR`). A seed gives the same trace at every '
+              'length, so the "check" columns (the RMS tracking error over the first seconds and the estimate at '
+              'their end) are reproduced exactly by the command with `--duration` set to those seconds: '
+              '`test/test_report_provenance.py` reruns one.')
+
+
+def versions_of(records) -> List[dict]:
+    """The distinct code versions of the runs (a run without one: commit unknown)."""
+    seen = []
+    for r in records:
+        v = r.get('provenance') or {'commit': 'unknown', 'dirty': False}
+        v = {'commit': v.get('commit') or 'unknown', 'dirty': bool(v.get('dirty'))}
+        if v not in seen:
+            seen.append(v)
+    return seen
+
+
+def provenance_lines(records) -> list:
+    versions = versions_of(records)
+    commands = [r.get('command') for r in records]
+    example = next((c for c in commands if c), None)
+    lines = [
+        f"Code: runs made at commit {', '.join(f'`{describe(v)}`' for v in versions)}; report written at "
+        f"`{describe(code_version())}`.",
+        '',
+        'Per run: ' + (f'`{example}` (this one for the first run; every run\'s own line is in [Runs](#runs) at the '
+                       'end, with its numbers)' if example else 'the runs do not record their command') + '.',
+        '',
+        f'<!-- {PROVENANCE_TAG} {json.dumps({"versions": versions})} -->',
+    ]
+    return lines
+
+
+def _number(x) -> str:
+    return 'n/a' if x is None else f'{x:.10g}'
+
+
+def runs_table(records) -> str:
+    """Every run's label, command and numbers (10 significant digits)."""
+    rows = ['| ' + ' | '.join(RUN_COLUMNS) + ' |', '|' + '---|' * len(RUN_COLUMNS)]
+    for r in records:
+        s, check = r['summary'], r.get('check') or {}
+        estimate = check.get('estimate') or [None] * 5
+        rows.append('| ' + ' | '.join([
+            f"`{r['label']}`", f"`{r['command']}`" if r.get('command') else 'n/a', _number(s['rms_tracking']),
+            _number(s['rms_tracking_low_velocity']), _number(check.get('seconds')), _number(check.get('rms_tracking')),
+            _number(estimate[0]), _number(estimate[3])]) + ' |')
+    return '\n'.join(rows)
+
+
+def recorded_runs(text: str) -> List[dict]:
+    """The rows of a report's runs table: ``{'label', 'command' (or None), 'rms_tracking',
+    'rms_tracking_low_velocity', 'check_seconds', 'check_rms_tracking', 'check_theta_hat',
+    'check_alpha1_hat'}`` (numbers as floats, nan for n/a); [] if the report has no such table."""
+    if RUNS_HEADING + '\n' not in text:
+        return []
+    keys = ('rms_tracking', 'rms_tracking_low_velocity', 'check_seconds', 'check_rms_tracking', 'check_theta_hat',
+            'check_alpha1_hat')
+    out = []
+    for line in text.split(RUNS_HEADING + '\n', 1)[1].splitlines():
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        if len(cells) != len(RUN_COLUMNS) or not cells[0].startswith('`'):
+            continue
+        row = {'label': cells[0].strip('`'), 'command': cells[1].strip('`') if cells[1] != 'n/a' else None}
+        row.update({k: (math.nan if v == 'n/a' else float(v)) for k, v in zip(keys, cells[2:])})
+        out.append(row)
+    return out
+
+
+def report_status(text: str, root=None) -> Optional[str]:
+    """Why a written report does not stand for the code in this checkout, or None when it does (its runs were
+    made at one clean commit and the code has not changed since: :func:`~rukf_ros.experiment.provenance.staleness`)."""
+    found = _PROVENANCE.search(text)
+    if found is None:
+        return 'the report states no commit (it was written before reports recorded one)'
+    try:
+        versions = json.loads(found.group(1))['versions']
+    except (ValueError, KeyError, TypeError):
+        return 'the report\'s provenance line cannot be read'
+    return staleness(versions, root)
+
+
+def mark_report(text: str, reason: Optional[str]) -> str:
+    """``text`` with its stale line (under the title) replaced by one for ``reason``, or removed if None."""
+    lines = [line for line in text.split('\n') if not line.startswith(STALE_MARKER)]
+    while len(lines) > 2 and lines[1] == '' and lines[2] == '':
+        del lines[1]
+    if reason is not None:
+        lines[1:1] = ['', stale_banner(reason)]
+    return '\n'.join(lines)
+
+
 def write_report(records, folder, elapsed=None, jobs=None, notes=None) -> Path:
     """Write ``report.md`` and its figures into ``folder``; ``notes`` (markdown text) goes first, as the
     scope and closing notes of this run. Returns the report path."""
@@ -95,7 +204,12 @@ def write_report(records, folder, elapsed=None, jobs=None, notes=None) -> Path:
         + f'). {len(records)} runs of {", ".join(f"{d:g}" for d in durations)} s; seeds {seeds} with the default '
         'tuning; table entries are mean ± standard deviation over seeds, ratios are paired by seed.',
         '',
+        *provenance_lines(records),
+        '',
     ]
+    reason = staleness(versions_of(records))
+    if reason is not None:
+        lines[1:1] = ['', stale_banner(reason)]
     if notes:
         lines += [notes.strip(), '']
     lines += [
@@ -130,6 +244,7 @@ def write_report(records, folder, elapsed=None, jobs=None, notes=None) -> Path:
         lines += [f'![{key}]({name})', '', f'*{caption}*', '']
     if (folder / 'omega_s.md').exists():
         lines += [BEYOND_THE_PAPER, '']
+    lines += [RUNS_HEADING, '', RUNS_INTRO, '', runs_table(records), '']
     path = folder / 'report.md'
     path.write_text('\n'.join(lines) + '\n')
     return path
