@@ -4,6 +4,7 @@
     rukf-bag play BAG [--rate R] [--loop] [--topics T ...] [--remap FROM:=TO ...] [--lock-step]
     rukf-bag replay BAG [--output NEW_BAG] [--estimator rukf|ukf] [--horizon H]
     rukf-bag plot BAG [--output DIR]
+    rukf-bag tune BAG [--output PARAMS.yaml] [--fit velocity_noise_density,alpha_noise_scale,measurement_variance]
     rukf-bag recover BAG
 
 Every failure is one line on stderr, ``rukf-bag <command>: <file>: <problem>``, and a non-zero exit
@@ -58,6 +59,30 @@ def _cmd_play(args):
     return main_play(args, _progress_bar)
 
 
+def _cmd_tune(args):
+    from .tune import main_tune
+    return main_tune(args, _progress_bar)
+
+
+def _fit_names(text):
+    from rukf_ros.motor_estimator.tuning import PARAMETERS
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(',') if n.strip()))
+    unknown = [n for n in names if n not in PARAMETERS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f'expected a comma-separated subset of {",".join(PARAMETERS)}, got {text!r}')
+    return names
+
+
+def _seconds(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (value >= 0 and value < float('inf')):
+        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text!r}')
+    return value
+
+
 def _cmd_plot(args):
     from .plot import main_plot
     return main_plot(args)
@@ -102,6 +127,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--parameters-topic', default='/rukf/friction_parameters')
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
     p.set_defaults(func=_cmd_replay)
+
+    p = sub.add_parser('tune', help='fit the noise densities to a bag (innovation likelihood), write a params YAML')
+    p.add_argument('bag')
+    p.add_argument('--output', '-o', help='parameter file to write (default: <bag>_tuned.yaml beside the bag)')
+    p.add_argument('--config', help='starting estimator settings (as for replay; default: the defaults)')
+    p.add_argument('--estimator', choices=('ukf', 'irukf', 'rukf'), default='ukf',
+                   help='filter to fit with (default ukf: the cheapest; the densities apply to every filter)')
+    p.add_argument('--backend', choices=('compiled', 'reference'), help='override how the filter runs')
+    p.add_argument('--fit', type=_fit_names, default=('velocity_noise_density', 'alpha_noise_scale',
+                                                      'measurement_variance'),
+                   help='comma-separated settings to fit, of velocity_noise_density, alpha_noise_scale, '
+                        'measurement_variance, J, omega_s (default: the first three)')
+    p.add_argument('--skip', type=_seconds, default=1.0,
+                   help='seconds at the start not counted (the initial estimate settling; default 1)')
+    p.add_argument('--encoder-topic', default='/motor/encoder')
+    p.add_argument('--torque-topic', default='/motor/torque_command')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing parameter file')
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser('play', help="publish a bag's topics on their recorded timing")
     p.add_argument('bag')

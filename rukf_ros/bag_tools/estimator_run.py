@@ -9,7 +9,7 @@ so sample k gets the command stamped with the previous sample the filter used wh
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 import yaml
@@ -138,8 +138,9 @@ def _applied_torques(encoder: JointStateSeries, settings: ReplaySettings, path) 
 
 def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: FrictionEstimatorConfig,
                   settings: ReplaySettings = ReplaySettings(), progress=None, *, path='<bag>',
-                  sink=None) -> ReplayEstimates:
-    """Estimate over the recorded streams with the node's rules (module docstring).
+                  sink=None, estimator: Optional[FrictionEstimator] = None) -> ReplayEstimates:
+    """Estimate over the recorded streams with the node's rules (module docstring); ``estimator``: the one
+    to feed (default a new ``FrictionEstimator(config)``; ``rukf-bag tune`` passes one that records its inputs).
 
     ``sink(decided, encoder_index (B,), stamp_ns (B,), rows (B, 12))``, if given, receives the new
     estimates every ``BATCH`` events and at the end: every encoder sample before index ``decided`` has
@@ -149,7 +150,7 @@ def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: F
     applied_list = _applied_torques(encoder, settings, path)
     efforts = (_joint_column(torque, 'effort', settings.joint, path) if len(torque)
                else np.zeros(0))
-    rules = InputRules(FrictionEstimator(config), settings.rules())
+    rules = InputRules(estimator if estimator is not None else FrictionEstimator(config), settings.rules())
     # Merge the two streams in receive order: torque events update the latest command.
     events = np.concatenate([encoder.order, torque.order])
     is_encoder = np.concatenate([np.ones(len(encoder), bool), np.zeros(len(torque), bool)]).tolist()
