@@ -58,6 +58,19 @@ def test_the_fit_recovers_the_noise_within_its_interval(stream):
     assert fit.config.velocity_noise_density == fit.values['velocity_noise_density']
 
 
+def test_J_and_omega_s_from_a_near_start_and_a_start_too_far_is_noted():
+    true = START.replace(velocity_noise_density=TRUE_Q, measurement_variance=TRUE_R)
+    stream = simulate_stream(5.0, TRUE_Q, TRUE_R, config=true, seed=3)
+    fit = fit_noise(stream, true.replace(J=0.0115, omega_s=1.2), ('J', 'omega_s'), skip=1000)
+    for name, truth in (('J', true.J), ('omega_s', true.omega_s)):
+        low, high = fit.intervals[name]
+        assert low < truth < high, (name, fit.intervals[name])
+    assert not fit.notes
+    # With J twice the truth the filter loses the data (mean NIS ~1e6): the fit says so rather than pretending.
+    lost = fit_noise(stream, true.replace(J=0.02), ('J',), skip=1000, max_evaluations=20)
+    assert any('does not follow the data' in note for note in lost.notes)
+
+
 def _write_bag(path, stream: SampleStream, with_torque=True):
     """A recording as the recorder writes one: encoder samples, and the command each sample's period used,
     stamped with the sample it followed."""

@@ -8,7 +8,8 @@ predicted variance ``S_k``, the log-likelihood of the stream is
 
 (exact for a linear-Gaussian model, the usual approximation otherwise). :func:`fit_noise` maximises it over
 the logarithms of the chosen settings (:data:`PARAMETERS`: by default the velocity noise density, a common
-factor on the alpha noise densities and the measurement variance; optionally J and omega_s) with
+factor on the alpha noise densities and the measurement variance; optionally J and omega_s, from a start near
+enough for the filter to follow the data: J 50 % too large already makes it diverge) with
 ``scipy.optimize``, and gives each a 95 % interval from the Hessian of ``l`` in the log-parameters
 (``exp(log p +- 1.96 sigma)``, sigma from the inverse of the negative Hessian: the asymptotic interval of a
 maximum-likelihood fit). The consistency of the fit shows in the normalised innovations squared
@@ -40,6 +41,8 @@ NIS_BAND = (0.000982069117175, 5.02388618731)
 Z95 = 1.959963984540054
 #: The search stays within this factor of the starting value (in each direction) of every parameter.
 SEARCH_RANGE = 1e4
+#: A mean NIS above this: the filter does not follow the data (it has diverged from them) at those settings.
+LOST_NIS = 10.0
 #: Step of the finite-difference Hessian, in log-parameter (about 5 % of the value).
 HESSIAN_STEP = 0.05
 
@@ -267,11 +270,17 @@ def fit_noise(stream: SampleStream, base: Optional[FrictionEstimatorConfig] = No
     if at_bound:
         notes.append(f'{", ".join(at_bound)} at the edge of the search range (x{SEARCH_RANGE:g} of the start): '
                      'the data do not bound it there')
+    before, after = NisConsistency.of(first.nis), NisConsistency.of(best.nis)
+    if before.mean > LOST_NIS:
+        notes.append(f'the filter does not follow the data with the starting settings (mean NIS {before.mean:.3g}): '
+                     'the search may have been lost on that plateau; start closer (J within about 30 %)')
+    if after.mean > LOST_NIS:
+        notes.append(f'the fitted settings do not describe the data either (mean NIS {after.mean:.3g})')
     values = dict(zip(names, np.exp(x).tolist()))
     intervals = {n: (float(np.exp(xi - Z95 * s)), float(np.exp(xi + Z95 * s))) for n, xi, s in zip(names, x, sigma)}
     return NoiseFit(names=names, start=start, values=values, intervals=intervals,
                     log_likelihood_start=first.log_likelihood, log_likelihood=best.log_likelihood,
-                    nis_start=NisConsistency.of(first.nis), nis=NisConsistency.of(best.nis),
+                    nis_start=before, nis=after,
                     config=with_parameters(base, values), evaluations=calls[0],
                     seconds=time.perf_counter() - started, converged=bool(result.success),
                     message=str(result.message), samples=best.used, skipped=skip, notes=notes)
