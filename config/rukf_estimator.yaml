@@ -6,6 +6,7 @@ rukf_estimator:
   ros__parameters:
     joint_name: motor_joint
     estimator: irukf             # irukf (iterated window UKF) | rukf (the paper's) | ukf
+    backend: compiled            # compiled (numba kernels; the numpy path where numba is missing) | reference (numpy)
     horizon: 4
     iterations: 2                # irukf passes per sample (1 = the UKF)
     constrain_alpha: false       # true: alpha0..2 >= 0 (the bound-constrained estimate)

@@ -169,6 +169,12 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._init_compiled(self.horizon)
+        nh, h = self.n * self.horizon, self.horizon
+        size = nh * (2 + nh + h) + h * (h + 1)
+        # The window update of the last step lives in one of two buffers (the kernel writes the other, so a
+        # refused step leaves the last one intact for window()).
+        self._update_buffers = (np.zeros(size), np.zeros(size))
+        self._update_index = 0
 
     def step(self, y, u=None, Q=None) -> GaussianEstimate:
         taken = self._compiled_input(y, u)
@@ -182,15 +188,19 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
         process_cov = self._process_cov(Q)
         bounds = self.bounds
         mean, cov = self._writable_state()
-        (mean, cov, nis, innovation, chain_means, chain_covs, length, measurements, M, S, cov_yx, factor_yy, white,
-         window_mean, status, repairs) = kernels.rukf_step(
-            mean, cov, self._chain_means, self._chain_covs, self._length, self._measurements, process_cov, torque, dt,
-            y_value, self._constants, self._vectors)
+        target = 1 - self._update_index
+        (mean, cov, nis, innovation, chain_means, chain_covs, length, measurements, status,
+         repairs) = kernels.rukf_step(
+            mean, cov, self._chain_means, self._chain_covs, self._length, self._measurements,
+            self._update_buffers[target], process_cov, torque, dt, y_value, self._constants, self._vectors)
         self.repair_count += int(repairs)
         if status != OK:
             self._raise_for(status, nis)
+        self._update_index = target
         window = None
         if bounds is not None:
+            M, S, cov_yx, factor_yy, white, window_mean = kernels.update_regions(self._update_buffers[target], self.n,
+                                                                                length)
             window_bounds = self._window_bounds(length)
             if not feasible(window_mean, window_bounds):
                 gain_root = solve_lower(factor_yy, cov_yx)
@@ -206,7 +216,22 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
         self._measurements = measurements
         self._length = int(length)
         self._window = window
-        self._window_update = (M, S, cov_yx, factor_yy, white)
+        self.__dict__['_given_update'] = None              # window() reads the update from the buffer
+        self._update_source = (self._update_buffers[target], int(length))
+
+    @property
+    def _window_update(self):
+        """The last step's window update (M, S, P_yx, factor of P_yy, white) as the reference keeps it: views of the
+        update buffer, made when window() asks."""
+        given = self.__dict__.get('_given_update')
+        if given is not None:
+            return given
+        buffer, length = self._update_source
+        return kernels.update_regions(buffer, self.n, length)[:5]
+
+    @_window_update.setter
+    def _window_update(self, value):
+        self.__dict__['_given_update'] = value
 
 
 def _window_attribute(name):

@@ -92,16 +92,17 @@ def ukf_step(mean, cov, process_cov, torque, dt, y, constants, vectors):
 
 
 @njit(cache=True)
-def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_cov, torque, dt, y, constants,
-              vectors):
+def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_out, process_cov, torque, dt, y,
+              constants, vectors):
     """One step of the paper's RUKF (``RecedingHorizonUKF.step``, pipelined chains) with a linear measurement of
     the first state. ``chain_means`` (C-1, nh), ``chain_covs`` (C-1, nh, nh) the open chains, right-aligned;
     ``measurements`` (h, 1); ``length`` the previous window length.
 
     Returns (filtered mean (n,), filtered cov (n, n), nis, innovation (scaled back, the reference's
     last_innovation), new chain means (C, nh), new chain covs (C, nh, nh), window length L, measurements (h, 1),
-    window prior mean M (nL,), its covariance S (nL, nL), P_yx (L, nL), factor of P_yy (L, L), whitened window
-    innovation (L,), window mean (nL,) with bounds (else zeros), status, repairs).
+    status, repairs). The window's update goes into ``update_out`` (flat, at least nh (2 + nh + h) + h (h + 1)), one
+    after the other for d = nL: the prior mean M (d,), its covariance S (d, d), P_yx (L, d), the factor of P_yy
+    (L, L), the whitened window innovation (L,) and, with bounds, the window mean (d,) (see ``update_regions``).
     """
     n = mean.shape[0]
     R, model, wm, wc, scale, reference_variance, nis_gate, _, _ = unpack(constants, vectors, n)
@@ -127,19 +128,16 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_
         heads[c] = block
         if status != OK:
             break
-    dummy = np.zeros(0)
     if status != OK:
         return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
-                measurements.copy(), dummy, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), dummy, dummy, status,
-                counter[0])
+                measurements.copy(), status, counter[0])
     sigma = np.empty((n, chains * m))
     for c in range(chains):
         sigma[:, c * m:(c + 1) * m] = sigma_points(heads_mean[c], factors[c], scale)
     images, status = propagate(sigma, torque, dt, model)
     if status != OK:
         return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
-                measurements.copy(), dummy, np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)), dummy, dummy, status,
-                counter[0])
+                measurements.copy(), status, counter[0])
     new_means = np.zeros((chains, nh))
     new_covs = np.zeros((chains, nh, nh))
     for c in range(chains):
@@ -201,9 +199,24 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_
             window_mean[j] = M[j] + t
     innovation = factor_yy[window_length - 1, window_length - 1] * newest
     first = 1 if window_length == h else 0
+    o = 0
+    for values in (M, S.ravel(), cov_yx.ravel(), factor_yy.ravel(), white, window_mean):
+        update_out[o:o + values.size] = values
+        o += values.size
     return (filtered_mean, symmetrised(filtered_cov), nis, innovation, new_means[first:].copy(),
-            new_covs[first:].copy(), window_length, new_measurements, M, S, cov_yx, factor_yy, white, window_mean,
-            status, counter[0])
+            new_covs[first:].copy(), window_length, new_measurements, status, counter[0])
+
+
+def update_regions(buffer, n: int, length: int) -> tuple:
+    """Views (M, S, P_yx, factor of P_yy, white, window mean) of a ``rukf_step`` update buffer for a window of
+    ``length`` samples."""
+    d = n * length
+    views, o = [], 0
+    for rows, columns in ((d, 0), (d, d), (length, d), (length, length), (length, 0), (d, 0)):
+        size = rows * (columns or 1)
+        views.append(buffer[o:o + size].reshape((rows, columns) if columns else (rows,)))
+        o += size
+    return tuple(views)
 
 
 @njit(cache=True)
