@@ -7,6 +7,7 @@ reaches the monitor (no first samples lost to discovery). It spins in a thread o
 """
 import math
 import threading
+import time
 from typing import Dict
 
 from rukf_ros.cdr import CdrError
@@ -78,7 +79,19 @@ class Monitor:
         while not self._stop.is_set() and self.context.ok():
             self.executor.spin_once(timeout_sec=0.05)
 
-    def close(self):
+    def close(self, settle: float = 0.3, limit: float = 5.0):
+        """Take what has reached the monitor before closing: spin until nothing new arrived for ``settle`` s
+        (at most ``limit`` s). The publishers wait for their messages to be acknowledged before they exit, so a
+        monitor behind when the run ends (a loaded machine) still counts every message."""
+        deadline = time.monotonic() + limit
+        last, quiet_since = sum(self.received.values()), time.monotonic()
+        while time.monotonic() < deadline and self._thread.is_alive():
+            time.sleep(0.05)
+            count = sum(self.received.values())
+            if count != last:
+                last, quiet_since = count, time.monotonic()
+            elif time.monotonic() - quiet_since >= settle:
+                break
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.executor.shutdown(timeout_sec=1.0)
