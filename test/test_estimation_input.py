@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 
 N, P = 3, 2
 A = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]])
@@ -20,6 +20,8 @@ def hx(X):
 GOOD = dict(fx=fx, hx=hx, Q=0.01 * np.eye(N), R=0.1 * np.eye(P), x0=np.zeros(N), P0=np.eye(N))
 FILTERS = [pytest.param(UnscentedKalmanFilter, {}, id='UKF'),
            pytest.param(RecedingHorizonUKF, {'horizon': 3}, id='RUKF')]
+ALL_FILTERS = FILTERS + [pytest.param(IteratedWindowUKF, {'horizon': 3, 'iterations': 3}, id='IRUKF'),
+                         pytest.param(IteratedWindowUKF, {'horizon': 1, 'iterations': 1}, id='IRUKF-M1')]
 NAN, INF = float('nan'), float('inf')
 NOT_SYMMETRIC = np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 INDEFINITE = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -170,19 +172,70 @@ def test_collapsed_covariance_is_repaired_counted_and_never_nan(cls, extra):
     np.testing.assert_allclose(filt.mean[[0, 2]], 1.0, atol=1e-2)
 
 
-@pytest.mark.parametrize('cls,extra', FILTERS)
-def test_indefinite_per_step_noise_is_repaired_and_counted(cls, extra):
-    """A per-step Q passes the cheap hot-path check (symmetric, non-negative diagonal) but is indefinite."""
-    filt = cls(**GOOD, **extra)
+GROSSLY_INDEFINITE = np.array([[1.0, 5.0, 0.0], [5.0, 1.0, 0.0], [0.0, 0.0, 1.0]])   # eigenvalue -4
+
+
+def _state(filt):
+    return filt.mean.copy(), filt.cov.copy(), filt.last_nis, filt.repair_count
+
+
+def _assert_unchanged(filt, before):
+    np.testing.assert_array_equal(filt.mean, before[0])
+    np.testing.assert_array_equal(filt.cov, before[1])
+    assert filt.last_nis == before[2] and filt.repair_count == before[3]
+
+
+@pytest.mark.parametrize('cls,extra', ALL_FILTERS)
+@pytest.mark.parametrize('Q', [INDEFINITE, GROSSLY_INDEFINITE, np.diag([1.0, 1.0, -1e-3])],
+                         ids=['eigenvalue -1', 'eigenvalue -4', 'negative diagonal'])
+def test_indefinite_per_step_noise_is_refused_like_the_constructors(cls, extra, Q):
+    """A per-step Q is held to the constructor's rule (positive semi-definite): refused by name, state unchanged,
+    and the filter runs on as if the step had not been asked for."""
+    filt, twin = cls(**GOOD, **extra), cls(**GOOD, **extra)
     rng = np.random.default_rng(1)
-    for k in range(500):
-        Q = INDEFINITE if k % 7 == 0 else GOOD['Q']  # eigenvalue -1 outweighs P
-        est = filt.step(rng.standard_normal(P), 0.1, Q=Q)
-        assert np.isfinite(est.mean).all() and np.isfinite(est.cov).all()
-    assert filt.repair_count > 0
-    counted = filt.repair_count
-    filt.reset()
-    assert filt.repair_count == counted  # cumulative over the filter's life
+    for k in range(40):
+        y = rng.standard_normal(P)
+        twin.step(y, 0.1)
+        if k % 7 == 3:
+            before = _state(filt)
+            with pytest.raises(ValueError, match=r'^Q is not positive semi-definite \(smallest eigenvalue -'):
+                filt.step(y, 0.1, Q=Q)
+            _assert_unchanged(filt, before)
+        filt.step(y, 0.1)
+        np.testing.assert_array_equal(filt.mean, twin.mean)
+    assert filt.repair_count == 0
+
+
+@pytest.mark.parametrize('cls,extra', ALL_FILTERS)
+def test_semi_definite_per_step_noise_is_accepted(cls, extra):
+    """Singular Q (a deterministic state) and an eigenvalue rounding left slightly below zero pass, as in the
+    constructor (tolerance 1e-9 of the largest entry)."""
+    eigenvalues, eigenvectors = np.linalg.eigh(GOOD['Q'] + 0.02 * np.ones((N, N)))
+    eigenvalues[0] = -1e-12 * eigenvalues[-1]
+    rounded = (eigenvectors * eigenvalues) @ eigenvectors.T
+    rounded = 0.5 * (rounded + rounded.T)
+    filt = cls(**GOOD, **extra)
+    for Q in (SINGULAR, np.zeros((N, N)), rounded):
+        est = filt.step(np.array([0.1, 0.2]), 0.1, Q=Q)
+        assert np.isfinite(est.mean).all()
+
+
+@pytest.mark.parametrize('cls,extra', ALL_FILTERS)
+def test_a_read_only_per_step_noise_is_checked_once_and_then_trusted(cls, extra):
+    """The filter remembers the last per-step Q it checked when it cannot change (a read-only array owning its
+    data): a stream at one off-nominal rate pays the check once. A writable array is checked every step."""
+    filt = cls(**GOOD, **extra)
+    Q = 0.02 * np.eye(N)
+    Q.flags.writeable = False
+    first = filt._process_cov(Q)
+    assert filt._process_cov(Q) is first
+    np.testing.assert_array_equal(first, Q)
+    writable = GROSSLY_INDEFINITE.copy()
+    writable[0, 1] = writable[1, 0] = 0.0
+    filt._process_cov(writable)
+    writable[0, 1] = writable[1, 0] = 5.0                # changed in place: checked again, and refused
+    with pytest.raises(ValueError, match=r'^Q is not positive semi-definite'):
+        filt._process_cov(writable)
 
 
 @pytest.mark.parametrize('cls,extra', FILTERS)

@@ -139,3 +139,27 @@ def test_friction_std_against_monte_carlo(omega, omega_std):
     mc = np.std(friction_torque(samples[1], samples[2:5], 2.4))
     # The closed form is first order plus a sign-flip term: within 15 % of the sampled spread.
     assert friction_torque_std(mean, cov, 2.4) == pytest.approx(mc, rel=0.15)
+
+
+@pytest.mark.parametrize('backend', ['reference', 'compiled'])
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_an_off_nominal_rate_checks_its_process_noise_once(monkeypatch, backend, estimator):
+    """Per-step Q is held to the constructor's rule (a Cholesky test per step); the estimator's own Q(dt) is
+    computed once per interval and handed over read-only, so a stream at another constant rate is checked once
+    per rate, not per sample."""
+    from rukf_ros.estimation import validation
+    checked = []
+    original = validation.step_covariance
+
+    def counting(name, value, size):
+        checked.append(name)
+        return original(name, value, size)
+    monkeypatch.setattr(validation, 'step_covariance', counting)
+    est = FrictionEstimator(FrictionEstimatorConfig(estimator=estimator, backend=backend))
+    dt = 1.5 * est.config.dt
+    for k in range(50):
+        est.step(k * dt, 0.001 * k, 0.1)
+    later = 49 * dt
+    for k in range(20):                                  # a second rate: one more check
+        est.step(later + (k + 1) * 2 * dt, 0.05, 0.1)
+    assert checked == ['Q', 'Q']

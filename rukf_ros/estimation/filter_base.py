@@ -81,6 +81,7 @@ class UnscentedFilterBase:
         self._dQ = (np.zeros((n, n)) if dQ is None
                     else validation.covariance('dQ', dQ, n, definite=False, size_from=f'x0 (n = {n})'))
         self._Q_total = self._Q + self._dQ
+        self._checked_step_Q = None          # (the last read-only per-step Q checked, Q + dQ): _process_cov
         alpha = validation.finite_real('alpha', alpha, 0.0, strict=True)
         beta = validation.finite_real('beta', beta)
         kappa = validation.finite_real('kappa', kappa)
@@ -141,6 +142,7 @@ class UnscentedFilterBase:
         new_R = self._R if R is None else validation.covariance('R', R, self.p, definite=True)
         self._Q, self._dQ, self._R = new_Q, new_dQ, new_R
         self._Q_total = new_Q + new_dQ
+        self._checked_step_Q = None          # its Q + dQ holds the old dQ
         self._noise_changed()
 
     def _noise_changed(self) -> None:
@@ -232,9 +234,19 @@ class UnscentedFilterBase:
             raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
 
     def _process_cov(self, Q) -> np.ndarray:
+        """The step's process covariance: the constructor's ``Q + dQ``, or the given ``Q`` checked
+        (``validation.step_covariance``: the constructor's rule) plus ``dQ``. A read-only array that owns its
+        data cannot change, so the last one checked is remembered and trusted again (an estimator passing
+        one cached Q(dt) per interval pays the check once)."""
         if Q is None:
             return self._Q_total
-        return validation.step_covariance('Q', Q, self.n) + self._dQ
+        checked = self._checked_step_Q
+        if checked is not None and checked[0] is Q:
+            return checked[1]
+        total = validation.step_covariance('Q', Q, self.n) + self._dQ
+        if type(Q) is np.ndarray and not Q.flags.writeable and Q.base is None:
+            self._checked_step_Q = (Q, total)
+        return total
 
     def _factor(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower Cholesky factor of ``cov``; repairs (and counts) a matrix that is not positive definite.

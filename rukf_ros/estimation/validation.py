@@ -3,6 +3,7 @@ import math
 import numbers
 
 import numpy as np
+from scipy.linalg import lapack
 
 # Relative tolerance of the symmetry check of covariance arguments.
 SYMMETRY_RTOL = 1e-9
@@ -81,9 +82,12 @@ def matrix(name: str, value, shape: tuple[int, int], size_from: str = '') -> np.
 
 
 def step_covariance(name: str, value, size: int) -> np.ndarray:
-    """Cheap hot-path check of a per-step covariance: shape, finite, symmetric, non-negative diagonal.
+    """Hot-path check of a per-step covariance, to the constructor's rule: shape, finite, symmetric, positive
+    semi-definite (smallest eigenvalue >= -1e-9 x the largest entry, as ``covariance(definite=False)``).
 
-    (No eigenvalue test per step: a slightly indefinite matrix is repaired by the filter and counted.)
+    Cheap first: a Cholesky factorisation of ``value`` + 1e-9 x (largest entry) I, which succeeds for every
+    matrix the rule accepts but those at its edge; only when it fails are the eigenvalues computed, to decide
+    and to name the smallest. Returns ``value`` as a float array (not copied).
     """
     array = np.asarray(value, dtype=float)
     if array.shape != (size, size):
@@ -91,10 +95,16 @@ def step_covariance(name: str, value, size: int) -> np.ndarray:
     if not np.isfinite(array).all():
         raise ValueError(f'{name} contains NaN or Inf')
     scale = float(np.abs(array).max())
-    if np.abs(array - array.T).max() > SYMMETRY_RTOL * max(scale, 1e-300):
+    tolerance = SYMMETRY_RTOL * max(scale, 1e-300)
+    if np.abs(array - array.T).max() > tolerance:
         raise ValueError(f'{name} is not symmetric')
-    if (np.diagonal(array) < 0.0).any():
-        raise ValueError(f'{name} is not positive semi-definite (negative diagonal entry)')
+    shifted = array.copy()
+    shifted.flat[::size + 1] += tolerance
+    _, info = lapack.dpotrf(shifted, lower=1, clean=0, overwrite_a=1)
+    if info != 0:
+        smallest = float(np.linalg.eigvalsh(0.5 * (array + array.T))[0])
+        if smallest < -tolerance:
+            raise ValueError(f'{name} is not positive semi-definite (smallest eigenvalue {smallest:.3g})')
     return array
 
 

@@ -336,9 +336,14 @@ class FrictionEstimator:
         ``dt`` is the nominal step up to stamp round-off -- that skips a per-step matrix check."""
         if abs(dt - self.config.dt) <= 1e-9 * self.config.dt:
             return None
-        if dt != self._last_dt:   # a stream at another constant rate computes Q once
+        last = self._last_dt
+        # A stream at another constant rate computes (and the filter checks) Q once: intervals equal up to stamp
+        # round-off share it, as they share an fx call (batch_motor_inputs).
+        if last is None or abs(dt - last) > 1e-9 * last:
             self._last_dt = dt
-            self._last_Q = self._noise_model.process_noise(dt)
+            Q = self._noise_model.process_noise(dt)
+            Q.flags.writeable = False   # immutable: the filter checks it once and then trusts it (_process_cov)
+            self._last_Q = Q
         return self._last_Q
 
     def step(self, stamp: float, angle: float, torque: float) -> FrictionEstimate:
