@@ -356,3 +356,32 @@ def test_without_numba_the_estimators_run_on_the_reference_path_and_say_so_once(
     assert done.stdout.split() == ['IteratedWindowUKF', 'True']
     warnings = [line for line in done.stderr.splitlines() if 'numba cannot be imported' in line]
     assert len(warnings) == 1 and 'numba hidden by the test' in warnings[0], done.stderr
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_refused_steps_are_refused_alike_and_change_nothing(bag_inputs, estimator):
+    """The refusals of a step, on both paths with the same message and the state unchanged, then both go on
+    equal: an indefinite per-step Q (the constructor's rule) and, with no NIS gate, a measurement whose NIS is
+    beyond what the covariance can represent (NIS > 1e30 or inf)."""
+    stamps, angles, torques = (values[:400] for values in bag_inputs)
+    ref, com = pair(estimator, horizon=3, iterations=3)
+    indefinite = np.eye(5)
+    indefinite[1, 2] = indefinite[2, 1] = 5.0
+    refusals = {100: dict(y=np.array([1e200])), 200: dict(y=np.array([-1e20])),
+                300: dict(y=np.array([0.0]), Q=indefinite)}
+    for k, (stamp, angle, torque) in enumerate(zip(stamps, angles, torques)):
+        if k in refusals:
+            messages = []
+            for est in (ref, com):
+                before = np.array(est.filter.mean), np.array(est.filter.cov), est.filter.repair_count
+                kwargs = dict(refusals[k])
+                with pytest.raises(ValueError) as caught:
+                    est.filter.step(kwargs.pop('y'), u=(torque, stamp - est.last_stamp), **kwargs)
+                messages.append(str(caught.value))
+                assert np.array_equal(est.filter.mean, before[0]) and np.array_equal(est.filter.cov, before[1])
+                assert est.filter.repair_count == before[2]
+            assert messages[0] == messages[1], messages
+            assert messages[0].startswith('Q is not positive semi-definite' if k == 300 else 'y rejected: NIS')
+        ref.step(stamp, angle, torque)
+        com.step(stamp, angle, torque)
+        compare_filters(ref.filter, com.filter, f'{estimator} sample {k}')

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
+from rukf_ros.estimation.filter_base import OutlierRejected
 
 N, P = 3, 2
 A = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 0.9]])
@@ -236,6 +237,23 @@ def test_a_read_only_per_step_noise_is_checked_once_and_then_trusted(cls, extra)
     writable[0, 1] = writable[1, 0] = 5.0                # changed in place: checked again, and refused
     with pytest.raises(ValueError, match=r'^Q is not positive semi-definite'):
         filt._process_cov(writable)
+
+
+@pytest.mark.parametrize('cls,extra', ALL_FILTERS)
+@pytest.mark.parametrize('y', [np.array([1e200, 0.0]), np.array([0.0, -1e160]), np.array([1e20, 0.0])],
+                         ids=['1e200', '-1e160', '1e20'])
+def test_a_measurement_beyond_what_the_covariance_can_represent_is_refused_without_a_gate(cls, extra, y):
+    """No nis_gate set: a measurement 1e15 standard deviations off (NIS > 1e30, or overflowing to inf) is still
+    refused -- OutlierRejected, a ValueError naming y -- and the state is unchanged."""
+    filt = cls(**GOOD, **extra)
+    assert filt.nis_gate is None
+    filt.step(np.array([0.3, -0.1]), 0.5)
+    before = _state(filt)
+    with pytest.raises(OutlierRejected, match=r'^y rejected: NIS \S+ is beyond what the covariance can represent'):
+        filt.step(y, 0.5)
+    _assert_unchanged(filt, before)
+    est = filt.step(np.array([1e3, 0.0]), 0.5)        # a large but representable innovation is absorbed
+    assert np.isfinite(est.mean).all() and 1e5 < filt.last_nis <= 1e30
 
 
 @pytest.mark.parametrize('cls,extra', FILTERS)

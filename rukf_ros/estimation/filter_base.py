@@ -28,8 +28,15 @@ from .linalg import repair_covariance, solve_lower
 from .sigma_points import MerweScaledSigmaPoints
 
 
+#: The NIS above which a measurement is refused even without ``nis_gate``: an innovation of more than 1e15
+#: standard deviations of its prediction, about where float64 stops resolving the prediction's spread at the
+#: measurement's magnitude (and where NIS itself soon overflows); absorbing it would move the state by as much.
+REPRESENTABLE_NIS = 1e30
+
+
 class OutlierRejected(ValueError):
-    """A measurement refused by the NIS gate (``nis_gate``); the filter's state is unchanged."""
+    """A measurement refused by the NIS gate (``nis_gate``), or one whose NIS exceeds ``REPRESENTABLE_NIS`` (no
+    gate needed); the filter's state is unchanged."""
 
 
 class UnscentedFilterBase:
@@ -232,6 +239,9 @@ class UnscentedFilterBase:
     def _gate(self, nis: float) -> None:
         if self.nis_gate is not None and not nis <= self.nis_gate:
             raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
+        if not nis <= REPRESENTABLE_NIS:
+            raise OutlierRejected(f'y rejected: NIS {nis:.3g} is beyond what the covariance can represent '
+                                  f'(> {REPRESENTABLE_NIS:g}, an innovation of more than 1e15 standard deviations)')
 
     def _process_cov(self, Q) -> np.ndarray:
         """The step's process covariance: the constructor's ``Q + dQ``, or the given ``Q`` checked

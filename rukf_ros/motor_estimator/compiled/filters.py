@@ -20,7 +20,7 @@ import numpy as np
 
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
-from rukf_ros.estimation.filter_base import OutlierRejected, feasible
+from rukf_ros.estimation.filter_base import REPRESENTABLE_NIS, OutlierRejected, feasible
 from rukf_ros.estimation.gaussian import GaussianEstimate, WindowEstimate
 from rukf_ros.estimation.linalg import solve_lower
 
@@ -29,8 +29,6 @@ from .algebra import COVARIANCE_NOT_FINITE, GATED, IMAGE_NOT_FINITE, OK, STATE_N
 from .motor_field import model_constants
 
 __all__ = ['CompiledIteratedUKF', 'CompiledRUKF', 'CompiledUKF']
-
-_INF = math.inf
 
 
 def _motor_input(u, nominal_dt):
@@ -80,7 +78,9 @@ class _CompiledStep:
         constants = getattr(self, '_constants', None)
         if constants is not None:
             constants[kernels.R_] = self._R[0, 0]
-            constants[kernels.NIS_GATE] = _INF if self._nis_gate is None else self._nis_gate
+            # The kernels gate at the stricter of the user's gate and the representable NIS (the message says which).
+            gate = REPRESENTABLE_NIS if self._nis_gate is None else min(self._nis_gate, REPRESENTABLE_NIS)
+            constants[kernels.NIS_GATE] = gate
 
     @property
     def nis_gate(self):
@@ -131,7 +131,8 @@ class _CompiledStep:
         if status == COVARIANCE_NOT_FINITE:
             raise FloatingPointError('covariance is not finite; it cannot be repaired')
         if status == GATED:
-            raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
+            self._gate(nis)             # the reference's message (the user's gate, or the representable NIS)
+            raise OutlierRejected(f'y rejected: NIS {nis:.3g}')   # (unreachable: the kernel gated on the same test)
 
 
 class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):

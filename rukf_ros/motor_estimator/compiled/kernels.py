@@ -354,7 +354,7 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
     _, cov_pred = weighted_moments(images, wm, wc, process_cov)
     new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
     if status == OK and not nis <= nis_gate:
-        status = GATED
+        return failed[:2] + (nis,) + failed[3:] + (GATED, counter[0])   # (the NIS, for the refusal's message)
     if status != OK:
         return failed + (status, counter[0])
     slopes_w = np.empty((new_length, n, n))
