@@ -385,3 +385,47 @@ def test_refused_steps_are_refused_alike_and_change_nothing(bag_inputs, estimato
         ref.step(stamp, angle, torque)
         com.step(stamp, angle, torque)
         compare_filters(ref.filter, com.filter, f'{estimator} sample {k}')
+
+
+
+def test_a_published_covariance_rounding_broke_is_repaired_alike(bag_inputs):
+    """A very wide prior on the angle (std 1e5 rad against the encoder's R ~ 2e-7: the first update cancels ~22
+    digits) leaves the UKF's first filtered covariance indefinite: both paths repair it before publishing it
+    (counted), so every published covariance is positive definite, and they stay equal. (The window filters
+    from such a prior amplify the two paths' different rounding beyond 1e-10 -- as they do from std 1e3 without
+    any repair -- so their repair is compared below on the matrices themselves.)"""
+    stamps, angles, torques = (values[:200] for values in bag_inputs)
+    ref, com = pair('ukf', initial_std=(1e5, 1.0, 0.1, 0.1, 0.01))
+    for k, sample in enumerate(zip(stamps, angles, torques)):
+        ref.step(*sample)
+        com.step(*sample)
+        compare_filters(ref.filter, com.filter, f'sample {k}')
+        np.linalg.cholesky(com.filter.cov)
+    assert com.filter.repair_count >= 1
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_the_publish_check_equals_the_reference(estimator):
+    """The kernels' last check before publishing (algebra.publishable) against the reference's _publishable: an
+    indefinite covariance repaired to the same matrix and counted once, a positive definite one kept as it is, a
+    non-finite mean refused with the same message."""
+    from rukf_ros.estimation.linalg import NonFiniteEstimate
+    ref, _ = pair(estimator)
+    reference_variance = ref.filter._reference_variance
+    rng = np.random.default_rng(5)
+    root = rng.standard_normal((5, 5))
+    for matrix in (root @ root.T - 2.0 * np.eye(5), root @ root.T + np.eye(5)):
+        matrix = 0.5 * (matrix + matrix.T)
+        before = ref.filter.repair_count
+        expected = ref.filter._publishable(np.zeros(5), matrix.copy())
+        counted = ref.filter.repair_count - before
+        work = matrix.copy()
+        counter = np.zeros(1, dtype=np.int64)
+        assert algebra.publishable(np.zeros(5), work, reference_variance, counter) == algebra.OK
+        assert counter[0] == counted == (1 if np.linalg.eigvalsh(matrix)[0] <= 0 else 0)
+        np.testing.assert_allclose(work, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    counter = np.zeros(1, dtype=np.int64)
+    assert algebra.publishable(np.array([0.0, math.inf, 0, 0, 0]), np.eye(5), 1.0, counter) == algebra.MEAN_NOT_FINITE
+    with pytest.raises(NonFiniteEstimate, match='the updated mean is not finite'):
+        ref.filter._publishable(np.array([0.0, math.inf, 0, 0, 0]), np.eye(5))
+    assert issubclass(NonFiniteEstimate, ValueError)

@@ -146,17 +146,33 @@ class RecordingFx:
 _value = st.floats(-3.0, 3.0, allow_nan=False)
 
 
+# Abusive inputs mixed into the fuzzed stream: each is refused (ValueError, state unchanged) or, for a valid
+# per-step Q, taken -- and the published estimate keeps its invariants either way.
+_INDEFINITE_Q = np.array([[1e-6, 1e-2, 0.0], [1e-2, 1e-4, 0.0], [0.0, 0.0, 1e-3]])
+_ABUSE = {'huge_y': dict(y=1e200), 'huge_negative_y': dict(y=-1e40), 'indefinite_Q': dict(Q=_INDEFINITE_Q),
+          'psd_Q': dict(Q=np.diag([0.0, 1e-3, 1e-2]))}
+
+
 @settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(FILTERS)), measurement=st.sampled_from(['hx', 'matrix']),
        stream=st.lists(st.tuples(_value, _value), min_size=20, max_size=40),
-       prior_c=st.floats(-2.0, 2.0), truth_offset=st.floats(-1.0, 1.0))
-def test_published_estimate_never_violates_the_bounds(name, measurement, stream, prior_c, truth_offset):
+       prior_c=st.floats(-2.0, 2.0), truth_offset=st.floats(-1.0, 1.0),
+       abuse=st.dictionaries(st.integers(0, 39), st.sampled_from(sorted(_ABUSE)), max_size=6))
+def test_published_estimate_never_violates_the_bounds(name, measurement, stream, prior_c, truth_offset, abuse):
     fx = RecordingFx()
     kw = common(measurement, fx=fx)
     kw['x0'] = np.array([0.0, 0.0, prior_c])          # the prior may start outside the bounds
     filt = FILTERS[name](bounds=BOUNDS, **kw)
-    for y, u in stream:
-        estimate = filt.step(np.array([y + truth_offset]), u)
+    for k, (y, u) in enumerate(stream):
+        bad = _ABUSE.get(abuse.get(k), {})
+        if 'y' in bad or bad.get('Q') is _INDEFINITE_Q:
+            before = filt.mean.copy(), filt.cov.copy()
+            with pytest.raises(ValueError, match=r'^(y rejected: NIS|Q is not positive semi-definite)'):
+                filt.step(np.array([bad.get('y', y)]), u, Q=bad.get('Q'))
+            assert np.array_equal(filt.mean, before[0]) and np.array_equal(filt.cov, before[1])
+        taken_Q = None if bad.get('Q') is _INDEFINITE_Q else bad.get('Q')
+        estimate = filt.step(np.array([y + truth_offset]), u, Q=taken_Q)
+        np.linalg.cholesky(estimate.cov)                 # published covariances are positive definite
         assert BOUNDS.satisfied(estimate.mean), estimate.mean
         assert BOUNDS.satisfied(filt.mean)
         if name != 'ukf':

@@ -263,3 +263,35 @@ def test_well_posed_runs_need_no_repair(cls, extra):
     for _ in range(500):
         filt.step(rng.standard_normal(P), 0.1)
     assert filt.repair_count == 0
+
+
+def _sine_fx(X, u):
+    return np.vstack([X[0] + 0.1 * X[1], X[1] + 0.1 * np.sin(X[0]), 0.9 * X[2]])
+
+
+@pytest.mark.parametrize('cls,extra', ALL_FILTERS)
+@pytest.mark.parametrize('model', ['linear', 'sine'])
+@pytest.mark.parametrize('prior_variance', [1e14, 1e16, 1e20])
+def test_every_published_covariance_is_positive_definite_even_from_a_very_wide_prior(cls, extra, model,
+                                                                                       prior_variance):
+    """P0 = 1e16 I against R = 0.01: the update P - K P_yy K^T cancels 18 digits, and the RUKF and the iterated
+    filter published covariances with eigenvalues down to -2 (the UKF at P0 = 1e20). Every published covariance
+    is now positive definite (its Cholesky factorisation succeeds) -- repaired and counted where rounding broke
+    it -- or the step is refused by a ValueError with the state unchanged."""
+    fx_ = fx if model == 'linear' else _sine_fx
+    filt = cls(fx=fx_, hx=hx, Q=0.01 * np.eye(N), R=0.01 * np.eye(P), x0=np.zeros(N), P0=prior_variance * np.eye(N),
+               **extra)
+    rng = np.random.default_rng(0)
+    published = 0
+    for _ in range(200):
+        before = _state(filt)
+        try:
+            est = filt.step(rng.standard_normal(P))
+        except ValueError:                               # (repair_count also counts a refused step's repairs)
+            np.testing.assert_array_equal(filt.mean, before[0])
+            np.testing.assert_array_equal(filt.cov, before[1])
+            continue
+        published += 1
+        np.linalg.cholesky(est.cov)                      # raises LinAlgError if not positive definite
+        assert np.isfinite(est.mean).all()
+    assert published > 0

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.friction import friction_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
@@ -163,3 +164,45 @@ def test_an_off_nominal_rate_checks_its_process_noise_once(monkeypatch, backend,
     for k in range(20):                                  # a second rate: one more check
         est.step(later + (k + 1) * 2 * dt, 0.05, 0.1)
     assert checked == ['Q', 'Q']
+
+
+@pytest.mark.parametrize('omega, alpha', [(1e200, (1e200, 1e200, 1e200)), (-1e160, (1.0, 1e160, 0.0)),
+                                          (1e-3, (1e200, 1e200, 0.0)), (1e155, (0.1, 0.1, 0.01))])
+def test_the_published_numbers_of_a_huge_estimate_overflow_to_inf_not_to_an_exception(omega, alpha):
+    """An estimate with huge (finite) velocity or friction parameters -- a filter run from a very wide prior
+    gets there -- used to raise OverflowError (34, 'Numerical result out of range') from a float ** 2 in
+    friction_torque_std. Its std is now inf (or a finite number), never NaN, never an exception; the compiled
+    row gives the same."""
+    mean = np.array([0.0, omega, *alpha])
+    cov = np.eye(5)
+    std = friction_torque_std(mean, cov, 2.4)
+    assert std == math.inf or math.isfinite(std)
+    point = stribeck_torque(omega, *alpha, 2.4)
+    assert not math.isnan(point)
+    from rukf_ros.motor_estimator import compiled
+    if compiled.available():
+        from rukf_ros.motor_estimator.compiled.kernels import published_row
+        row = published_row(mean, cov, 2.4, False)
+        assert row[5] == std and row[2] == point
+
+
+@pytest.mark.parametrize('backend', ['reference', 'compiled'])
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_a_very_wide_prior_fails_only_with_value_errors(backend, estimator):
+    """initial_std = 1e4 on every state: the filters lose precision (the UKF used to end in OverflowError, others
+    in FloatingPointError 'covariance is not finite'). Whatever happens, a step returns numbers or raises a
+    ValueError with the estimator unchanged -- nothing a caller catching ValueError does not expect."""
+    est = FrictionEstimator(FrictionEstimatorConfig(estimator=estimator, backend=backend, initial_std=(1e4,) * 5))
+    rng = np.random.default_rng(0)
+    refused = 0
+    for k in range(1500):
+        t = k * est.config.dt
+        before = np.array(est.filter.mean), est.steps
+        try:
+            row = est.step_values(t, 0.5 * math.sin(t) + 1e-4 * rng.standard_normal(), 0.3 * math.cos(t))
+        except ValueError:
+            refused += 1
+            assert np.array_equal(est.filter.mean, before[0]) and est.steps == before[1]
+            continue
+        assert not any(math.isnan(v) for v in row[3:6] + row[9:12]), row   # stds: numbers or inf
+    assert refused < 1500

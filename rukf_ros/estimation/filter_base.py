@@ -24,7 +24,7 @@ from scipy.linalg import lapack
 from . import validation
 from .constraints import Bounds, project_mean
 from .gaussian import FilterResult, GaussianEstimate
-from .linalg import repair_covariance, solve_lower
+from .linalg import NonFiniteEstimate, repair_covariance, solve_lower
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -257,6 +257,15 @@ class UnscentedFilterBase:
         if type(Q) is np.ndarray and not Q.flags.writeable and Q.base is None:
             self._checked_step_Q = (Q, total)
         return total
+
+    def _publishable(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """The filtered covariance (n, n) as it may be published: positive definite, tested by its Cholesky
+        factorisation; one that rounding left indefinite (a very wide prior against a small R) is repaired and
+        counted here, so no published covariance is indefinite. A non-finite ``mean`` or ``cov`` refuses the
+        step (``NonFiniteEstimate``, a ValueError; state unchanged)."""
+        if not validation.all_finite(mean):
+            raise NonFiniteEstimate('the updated mean is not finite; the step is refused')
+        return self._factor(cov)[0]
 
     def _factor(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower Cholesky factor of ``cov``; repairs (and counts) a matrix that is not positive definite.

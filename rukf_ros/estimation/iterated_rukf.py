@@ -196,7 +196,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
         window = None
         if bounds is not None:
             mean, cov, window = self._bounded_window(prior, transitions, observations, measurements)
-        cov = 0.5 * (cov + cov.T)
+        cov = self._publishable(mean, 0.5 * (cov + cov.T))
 
         # 4. Commit (nothing above changed the filter's state).
         self._commit(mean, cov, nis, innovation)

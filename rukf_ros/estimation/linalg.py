@@ -13,6 +13,11 @@ _REPAIR_GROWTH = 100.0
 _REPAIR_ATTEMPTS = 8
 
 
+class NonFiniteEstimate(FloatingPointError, ValueError):
+    """A step's covariance (or mean) became NaN/Inf: nothing sensible to repair, so the step is refused and
+    the filter's state is unchanged. A ``ValueError`` like every refused step (and a ``FloatingPointError``)."""
+
+
 def symmetrise(matrix: np.ndarray) -> np.ndarray:
     """(A + A^T) / 2, shape (d, d): removes the asymmetry that round-off adds to covariances."""
     return 0.5 * (matrix + matrix.T)
@@ -30,10 +35,10 @@ def repair_covariance(matrix: np.ndarray, reference_scale: float = 1.0) -> tuple
     Eigenvalues below ``floor = 1e-12 * max(largest |eigenvalue|, reference_scale)`` are raised to
     the floor (the floor grows if round-off still defeats the factorisation). ``reference_scale``
     (a typical variance, e.g. mean(diag(P0))) keeps an all-zero matrix from getting a zero floor.
-    Raises ``FloatingPointError`` if the matrix is not finite (nothing sensible to repair).
+    Raises ``NonFiniteEstimate`` (a ``FloatingPointError``) if the matrix is not finite (nothing to repair).
     """
     if not np.isfinite(matrix).all():
-        raise FloatingPointError('covariance is not finite; it cannot be repaired')
+        raise NonFiniteEstimate('covariance is not finite; it cannot be repaired')
     sym = symmetrise(matrix)
     eigenvalues, eigenvectors = np.linalg.eigh(sym)
     floor = REPAIR_RELATIVE_FLOOR * max(float(np.abs(eigenvalues).max(initial=0.0)), reference_scale, 1e-300)

@@ -267,7 +267,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             filtered_mean = window_mean[-n:].copy()
             gain_root = gain_root[:, -n:]
         filtered_cov = S[-n:, -n:] - gain_root.T @ gain_root
-        filtered_cov = 0.5 * (filtered_cov + filtered_cov.T)
+        filtered_cov = self._publishable(filtered_mean, 0.5 * (filtered_cov + filtered_cov.T))
 
         # Commit (nothing above changed the filter's state).
         # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).

@@ -67,7 +67,7 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
         mean, cov, nis, innovation = self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
-        cov = 0.5 * (cov + cov.T)
+        cov = self._publishable(mean, 0.5 * (cov + cov.T))
         if bounds is not None and not feasible(mean, bounds):
             mean = self._project(mean, cov, bounds)
         self._commit(mean, cov, nis, innovation)

@@ -447,16 +447,23 @@ def friction_torque_std(mean: np.ndarray, cov: np.ndarray, omega_s: float) -> fl
     dominant term is the chance ``p = Phi(-|omega| / sigma_omega)`` that the sign is wrong, a jump of
     ``2 (alpha0 + alpha1)``: its variance ``p (1 - p) (2 (alpha0 + alpha1))^2`` is added. Closed form
     because it runs at every sample (a sigma-point set here costs more than the rest of the packaging).
+    Never raises: an estimate whose std is beyond float range gets ``inf``.
     """
     omega, a0, a1, a2 = (float(v) for v in mean[1:5])
     var_omega = max(float(cov[1, 1]), 0.0)
     sign = 1.0 if omega > 0 else (-1.0 if omega < 0 else 0.0)
-    bump = math.exp(-(omega / omega_s) ** 2)
-    grad = np.array([sign * a1 * bump * (-2.0 * omega / omega_s ** 2) + a2, sign, sign * bump, omega])
+    # (Products, not ``** 2``: a float power raises OverflowError where a product overflows to inf.)
+    r = omega / omega_s
+    bump = math.exp(-(r * r))
+    grad = np.array([sign * a1 * bump * (-2.0 * omega / (omega_s * omega_s)) + a2, sign, sign * bump, omega])
     var = float(grad @ cov[1:5, 1:5] @ grad)
     if var_omega > 0.0:
         p_wrong = 0.5 * math.erfc(abs(omega) / math.sqrt(2.0 * var_omega))
-        var += p_wrong * (1.0 - p_wrong) * (2.0 * (a0 + a1)) ** 2
+        if p_wrong > 0.0:                  # (0 x an overflowed jump would be NaN)
+            jump = 2.0 * (a0 + a1)
+            var += p_wrong * (1.0 - p_wrong) * (jump * jump)
+    if math.isnan(var):                    # inf - inf of an estimate beyond float range: its std is too
+        return math.inf
     return math.sqrt(max(var, 0.0))
 
 

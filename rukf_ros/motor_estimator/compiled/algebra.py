@@ -19,6 +19,7 @@ STATE_NOT_FINITE = 1          # a sigma point is NaN/Inf (the process model refu
 IMAGE_NOT_FINITE = 2          # the process model returned NaN/Inf
 COVARIANCE_NOT_FINITE = 3     # a covariance to repair is not finite
 GATED = 4                     # the NIS exceeded the gate
+MEAN_NOT_FINITE = 5           # the updated mean is NaN/Inf
 
 # The reference's repair constants (rukf_ros.estimation.linalg).
 _REPAIR_RELATIVE_FLOOR = 1e-12
@@ -95,6 +96,17 @@ def factor_or_repair(a, reference_variance, factor, counter):
     status = repair_into(a, reference_variance, used, factor)
     a[:, :] = used
     return status
+
+
+@njit(cache=True)
+def publishable(mean, cov, reference_variance, counter):
+    """The reference's ``_publishable``: a non-finite mean refuses the step; ``cov`` (symmetric) is factored and, if
+    not positive definite, repaired in place and counted. Returns a status."""
+    for value in mean:
+        if not math.isfinite(value):
+            return MEAN_NOT_FINITE
+    factor = np.empty_like(cov)
+    return factor_or_repair(cov, reference_variance, factor, counter)
 
 
 @njit(cache=True)

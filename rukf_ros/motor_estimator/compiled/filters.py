@@ -22,10 +22,10 @@ from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.filter_base import REPRESENTABLE_NIS, OutlierRejected, feasible
 from rukf_ros.estimation.gaussian import GaussianEstimate, WindowEstimate
-from rukf_ros.estimation.linalg import solve_lower
+from rukf_ros.estimation.linalg import NonFiniteEstimate, solve_lower
 
 from . import kernels
-from .algebra import COVARIANCE_NOT_FINITE, GATED, IMAGE_NOT_FINITE, OK, STATE_NOT_FINITE
+from .algebra import COVARIANCE_NOT_FINITE, GATED, IMAGE_NOT_FINITE, MEAN_NOT_FINITE, OK, STATE_NOT_FINITE
 from .motor_field import model_constants
 
 __all__ = ['CompiledIteratedUKF', 'CompiledRUKF', 'CompiledUKF']
@@ -129,7 +129,9 @@ class _CompiledStep:
         if status == IMAGE_NOT_FINITE:
             raise ValueError('fx returned NaN or Inf')
         if status == COVARIANCE_NOT_FINITE:
-            raise FloatingPointError('covariance is not finite; it cannot be repaired')
+            raise NonFiniteEstimate('covariance is not finite; it cannot be repaired')
+        if status == MEAN_NOT_FINITE:
+            raise NonFiniteEstimate('the updated mean is not finite; the step is refused')
         if status == GATED:
             self._gate(nis)             # the reference's message (the user's gate, or the representable NIS)
             raise OutlierRejected(f'y rejected: NIS {nis:.3g}')   # (unreachable: the kernel gated on the same test)

@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .algebra import (GATED, OK, factor_or_repair, matmul, matmul_transposed, matvec, minus_gram, regression,
-                      regression_slope, sigma_points, solve_lower_into, weighted_moments)
+from .algebra import (GATED, OK, factor_or_repair, matmul, matmul_transposed, matvec, minus_gram, publishable,
+                      regression, regression_slope, sigma_points, solve_lower_into, weighted_moments)
 from .motor_field import LOG_OMEGA_S_LIMIT, propagate, propagate_into
 
 
@@ -88,7 +88,10 @@ def ukf_step(mean, cov, process_cov, torque, dt, y, constants, vectors):
     new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
     if status == OK and not nis <= nis_gate:
         status = GATED
-    return new_mean, symmetrised(new_cov), nis, innovation, status, counter[0]
+    new_cov = symmetrised(new_cov)
+    if status == OK:
+        status = publishable(new_mean, new_cov, reference_variance, counter)
+    return new_mean, new_cov, nis, innovation, status, counter[0]
 
 
 @njit(cache=True)
@@ -201,7 +204,10 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, process_
             window_mean[j] = M[j] + t
     innovation = factor_yy[window_length - 1, window_length - 1] * newest
     first = 1 if window_length == h else 0
-    return (filtered_mean, symmetrised(filtered_cov), nis, innovation, new_means[first:].copy(),
+    filtered_cov = symmetrised(filtered_cov)
+    if status == OK:
+        status = publishable(filtered_mean, filtered_cov, reference_variance, counter)
+    return (filtered_mean, filtered_cov, nis, innovation, new_means[first:].copy(),
             new_covs[first:].copy(), window_length, new_measurements, M, S, cov_yx, factor_yy, white, window_mean,
             status, counter[0])
 
@@ -431,7 +437,11 @@ def irukf_step(mean, cov, prior_mean, prior_cov, slopes, image_means, points, no
                 for a in range(new_length):
                     t += white[a] * gain_newest[a, i]
                 new_mean[i] += t
-    return (new_mean, symmetrised(new_cov), nis, innovation, arrival_mean, arrival_cov, slopes_w, image_means_w,
+    new_cov = symmetrised(new_cov)
+    status = publishable(new_mean, new_cov, reference_variance, counter)
+    if status != OK:
+        return failed + (status, counter[0])
+    return (new_mean, new_cov, nis, innovation, arrival_mean, arrival_cov, slopes_w, image_means_w,
             points_w, noises_w, step_covs_w, torques_w, dts_w, measurements_w, needs_projection, window_means,
             window_cov, OK, counter[0])
 
@@ -457,8 +467,9 @@ def published_row(mean, cov, omega_s, log_omega_s):
         torque = (magnitude if omega > 0.0 else -magnitude) + a2 * omega
     # friction_torque_std: first order in [omega, alpha] plus the wrong-sign chance near omega = 0.
     sign = 1.0 if omega > 0 else (-1.0 if omega < 0 else 0.0)
-    bump = math.exp(-(omega / omega_s) ** 2)
-    grad = np.array([sign * a1 * bump * (-2.0 * omega / omega_s ** 2) + a2, sign, sign * bump, omega])
+    r = omega / omega_s
+    bump = math.exp(-(r * r))
+    grad = np.array([sign * a1 * bump * (-2.0 * omega / (omega_s * omega_s)) + a2, sign, sign * bump, omega])
     var = 0.0
     for i in range(4):
         t = 0.0
@@ -468,9 +479,11 @@ def published_row(mean, cov, omega_s, log_omega_s):
     var_omega = max(cov[1, 1], 0.0)
     if var_omega > 0.0:
         p_wrong = 0.5 * math.erfc(abs(omega) / math.sqrt(2.0 * var_omega))
-        var += p_wrong * (1.0 - p_wrong) * (2.0 * (a0 + a1)) ** 2
+        if p_wrong > 0.0:
+            jump = 2.0 * (a0 + a1)
+            var += p_wrong * (1.0 - p_wrong) * (jump * jump)
     row[0], row[1], row[2], row[3], row[4] = mean[0], omega, torque, std[0], std[1]
-    row[5] = math.sqrt(max(var, 0.0))
+    row[5] = math.inf if math.isnan(var) else math.sqrt(max(var, 0.0))
     row[6], row[7], row[8] = a0, a1, a2
     row[9], row[10], row[11] = std[2], std[3], std[4]
     return row
