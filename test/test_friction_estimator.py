@@ -206,3 +206,16 @@ def test_a_very_wide_prior_fails_only_with_value_errors(backend, estimator):
             continue
         assert not any(math.isnan(v) for v in row[3:6] + row[9:12]), row   # stds: numbers or inf
     assert refused < 1500
+
+
+@pytest.mark.parametrize('backend', ['reference', 'compiled'])
+def test_an_interval_whose_process_noise_overflows_is_a_value_error(backend):
+    """A stamp 1e300 s after the previous one: Q(dt) has dt ** 3, which raised OverflowError (34, 'Numerical
+    result out of range'); now a ValueError naming dt, and the estimator goes on from where it was."""
+    est = FrictionEstimator(FrictionEstimatorConfig(backend=backend))
+    est.step(0.0, 0.0, 0.1)
+    before = np.array(est.filter.mean), est.last_stamp
+    with pytest.raises(ValueError, match=r'^dt 1e\+300 s is too long'):
+        est.step(1e300, 0.0, 0.1)
+    assert np.array_equal(est.filter.mean, before[0]) and est.last_stamp == before[1]
+    est.step(est.config.dt, 0.0, 0.1)

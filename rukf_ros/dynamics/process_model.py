@@ -238,8 +238,11 @@ class MotorProcessModel:
         Q = np.zeros((self.n, self.n))
         iw = self._iw
         if self._has_theta:
-            Q[0, 0] = self.q_theta * dt + self.q_omega * dt ** 3 / 3.0
-            Q[0, 1] = Q[1, 0] = self.q_omega * dt ** 2 / 2.0
+            try:
+                Q[0, 0] = self.q_theta * dt + self.q_omega * dt ** 3 / 3.0
+                Q[0, 1] = Q[1, 0] = self.q_omega * dt ** 2 / 2.0
+            except OverflowError:                # (a float power raises where a product would give inf)
+                raise ValueError(f'dt {dt!r} s is too long: the process noise over it overflows') from None
         Q[iw, iw] = self.q_omega * dt
         Q[iw + 1:iw + 4, iw + 1:iw + 4] = np.diag(self.q_alpha * dt)
         if self.estimates_omega_s:
