@@ -356,3 +356,76 @@ def test_without_numba_the_estimators_run_on_the_reference_path_and_say_so_once(
     assert done.stdout.split() == ['IteratedWindowUKF', 'True']
     warnings = [line for line in done.stderr.splitlines() if 'numba cannot be imported' in line]
     assert len(warnings) == 1 and 'numba hidden by the test' in warnings[0], done.stderr
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_refused_steps_are_refused_alike_and_change_nothing(bag_inputs, estimator):
+    """The refusals of a step, on both paths with the same message and the state unchanged, then both go on
+    equal: an indefinite per-step Q (the constructor's rule) and, with no NIS gate, a measurement whose NIS is
+    beyond what the covariance can represent (NIS > 1e30 or inf)."""
+    stamps, angles, torques = (values[:400] for values in bag_inputs)
+    ref, com = pair(estimator, horizon=3, iterations=3)
+    indefinite = np.eye(5)
+    indefinite[1, 2] = indefinite[2, 1] = 5.0
+    refusals = {100: dict(y=np.array([1e200])), 200: dict(y=np.array([-1e20])),
+                300: dict(y=np.array([0.0]), Q=indefinite)}
+    for k, (stamp, angle, torque) in enumerate(zip(stamps, angles, torques)):
+        if k in refusals:
+            messages = []
+            for est in (ref, com):
+                before = np.array(est.filter.mean), np.array(est.filter.cov), est.filter.repair_count
+                kwargs = dict(refusals[k])
+                with pytest.raises(ValueError) as caught:
+                    est.filter.step(kwargs.pop('y'), u=(torque, stamp - est.last_stamp), **kwargs)
+                messages.append(str(caught.value))
+                assert np.array_equal(est.filter.mean, before[0]) and np.array_equal(est.filter.cov, before[1])
+                assert est.filter.repair_count == before[2]
+            assert messages[0] == messages[1], messages
+            assert messages[0].startswith('Q is not positive semi-definite' if k == 300 else 'y rejected: NIS')
+        ref.step(stamp, angle, torque)
+        com.step(stamp, angle, torque)
+        compare_filters(ref.filter, com.filter, f'{estimator} sample {k}')
+
+
+
+def test_a_published_covariance_rounding_broke_is_repaired_alike(bag_inputs):
+    """A very wide prior on the angle (std 1e5 rad against the encoder's R ~ 2e-7: the first update cancels ~22
+    digits) leaves the UKF's first filtered covariance indefinite: both paths repair it before publishing it
+    (counted), so every published covariance is positive definite, and they stay equal. (The window filters
+    from such a prior amplify the two paths' different rounding beyond 1e-10 -- as they do from std 1e3 without
+    any repair -- so their repair is compared below on the matrices themselves.)"""
+    stamps, angles, torques = (values[:200] for values in bag_inputs)
+    ref, com = pair('ukf', initial_std=(1e5, 1.0, 0.1, 0.1, 0.01))
+    for k, sample in enumerate(zip(stamps, angles, torques)):
+        ref.step(*sample)
+        com.step(*sample)
+        compare_filters(ref.filter, com.filter, f'sample {k}')
+        np.linalg.cholesky(com.filter.cov)
+    assert com.filter.repair_count >= 1
+
+
+@pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
+def test_the_publish_check_equals_the_reference(estimator):
+    """The kernels' last check before publishing (algebra.publishable) against the reference's _publishable: an
+    indefinite covariance repaired to the same matrix and counted once, a positive definite one kept as it is, a
+    non-finite mean refused with the same message."""
+    from rukf_ros.estimation.linalg import NonFiniteEstimate
+    ref, _ = pair(estimator)
+    reference_variance = ref.filter._reference_variance
+    rng = np.random.default_rng(5)
+    root = rng.standard_normal((5, 5))
+    for matrix in (root @ root.T - 2.0 * np.eye(5), root @ root.T + np.eye(5)):
+        matrix = 0.5 * (matrix + matrix.T)
+        before = ref.filter.repair_count
+        expected = ref.filter._publishable(np.zeros(5), matrix.copy())
+        counted = ref.filter.repair_count - before
+        work = matrix.copy()
+        counter = np.zeros(1, dtype=np.int64)
+        assert algebra.publishable(np.zeros(5), work, reference_variance, counter) == algebra.OK
+        assert counter[0] == counted == (1 if np.linalg.eigvalsh(matrix)[0] <= 0 else 0)
+        np.testing.assert_allclose(work, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    counter = np.zeros(1, dtype=np.int64)
+    assert algebra.publishable(np.array([0.0, math.inf, 0, 0, 0]), np.eye(5), 1.0, counter) == algebra.MEAN_NOT_FINITE
+    with pytest.raises(NonFiniteEstimate, match='the updated mean is not finite'):
+        ref.filter._publishable(np.array([0.0, math.inf, 0, 0, 0]), np.eye(5))
+    assert issubclass(NonFiniteEstimate, ValueError)

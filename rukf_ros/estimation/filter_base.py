@@ -24,12 +24,19 @@ from scipy.linalg import lapack
 from . import validation
 from .constraints import Bounds, project_mean
 from .gaussian import FilterResult, GaussianEstimate
-from .linalg import repair_covariance, solve_lower
+from .linalg import NonFiniteEstimate, repair_covariance, solve_lower
 from .sigma_points import MerweScaledSigmaPoints
 
 
+#: The NIS above which a measurement is refused even without ``nis_gate``: an innovation of more than 1e15
+#: standard deviations of its prediction, about where float64 stops resolving the prediction's spread at the
+#: measurement's magnitude (and where NIS itself soon overflows); absorbing it would move the state by as much.
+REPRESENTABLE_NIS = 1e30
+
+
 class OutlierRejected(ValueError):
-    """A measurement refused by the NIS gate (``nis_gate``); the filter's state is unchanged."""
+    """A measurement refused by the NIS gate (``nis_gate``), or one whose NIS exceeds ``REPRESENTABLE_NIS`` (no
+    gate needed); the filter's state is unchanged."""
 
 
 class UnscentedFilterBase:
@@ -81,6 +88,7 @@ class UnscentedFilterBase:
         self._dQ = (np.zeros((n, n)) if dQ is None
                     else validation.covariance('dQ', dQ, n, definite=False, size_from=f'x0 (n = {n})'))
         self._Q_total = self._Q + self._dQ
+        self._checked_step_Q = None          # (the last read-only per-step Q checked, Q + dQ): _process_cov
         alpha = validation.finite_real('alpha', alpha, 0.0, strict=True)
         beta = validation.finite_real('beta', beta)
         kappa = validation.finite_real('kappa', kappa)
@@ -141,6 +149,7 @@ class UnscentedFilterBase:
         new_R = self._R if R is None else validation.covariance('R', R, self.p, definite=True)
         self._Q, self._dQ, self._R = new_Q, new_dQ, new_R
         self._Q_total = new_Q + new_dQ
+        self._checked_step_Q = None          # its Q + dQ holds the old dQ
         self._noise_changed()
 
     def _noise_changed(self) -> None:
@@ -230,11 +239,33 @@ class UnscentedFilterBase:
     def _gate(self, nis: float) -> None:
         if self.nis_gate is not None and not nis <= self.nis_gate:
             raise OutlierRejected(f'y rejected as an outlier: NIS {nis:.3g} exceeds nis_gate {self.nis_gate:g}')
+        if not nis <= REPRESENTABLE_NIS:
+            raise OutlierRejected(f'y rejected: NIS {nis:.3g} is beyond what the covariance can represent '
+                                  f'(> {REPRESENTABLE_NIS:g}, an innovation of more than 1e15 standard deviations)')
 
     def _process_cov(self, Q) -> np.ndarray:
+        """The step's process covariance: the constructor's ``Q + dQ``, or the given ``Q`` checked
+        (``validation.step_covariance``: the constructor's rule) plus ``dQ``. A read-only array that owns its
+        data cannot change, so the last one checked is remembered and trusted again (an estimator passing
+        one cached Q(dt) per interval pays the check once)."""
         if Q is None:
             return self._Q_total
-        return validation.step_covariance('Q', Q, self.n) + self._dQ
+        checked = self._checked_step_Q
+        if checked is not None and checked[0] is Q:
+            return checked[1]
+        total = validation.step_covariance('Q', Q, self.n) + self._dQ
+        if type(Q) is np.ndarray and not Q.flags.writeable and Q.base is None:
+            self._checked_step_Q = (Q, total)
+        return total
+
+    def _publishable(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """The filtered covariance (n, n) as it may be published: positive definite, tested by its Cholesky
+        factorisation; one that rounding left indefinite (a very wide prior against a small R) is repaired and
+        counted here, so no published covariance is indefinite. A non-finite ``mean`` or ``cov`` refuses the
+        step (``NonFiniteEstimate``, a ValueError; state unchanged)."""
+        if not validation.all_finite(mean):
+            raise NonFiniteEstimate('the updated mean is not finite; the step is refused')
+        return self._factor(cov)[0]
 
     def _factor(self, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower Cholesky factor of ``cov``; repairs (and counts) a matrix that is not positive definite.
