@@ -16,7 +16,9 @@ sample loop spins the executor, so every callback of the three runs on that thre
 
 The nodes are the same classes as the separate executables, with the same parameters, topics and
 ``RUKF_STATS`` lines (one per node); a parameter meant for one of them is ``-p <node>:<name>:=<value>`` or its
-section of a parameter file. The recorder keeps its own spin thread (it takes messages in batches and sleeps
+section of a parameter file. All of them run on one clock: motor_sim's when it is there, else the
+``use_sim_time`` given to any of them; a contradicting ``use_sim_time`` is refused (shared_clock).
+The recorder keeps its own spin thread (it takes messages in batches and sleeps
 between them), on the same context.
 """
 import sys

@@ -399,6 +399,10 @@ class MotorSimNode(RukfNode):
         self.done = True
 
     # -- reporting ----------------------------------------------------------------------------
+    def stamps_sim_time(self) -> bool:
+        """Simulated time with publish_clock, else the node clock: composed nodes follow (shared_clock)."""
+        return self.clock_pub is not None
+
     def diagnostics_stamp(self) -> int:
         """The simulated time of the newest sample (before the first: start_time) when this node
         drives /clock: the graph's time, as the other nodes stamp theirs."""

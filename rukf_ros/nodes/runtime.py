@@ -23,11 +23,13 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads
 from rukf_ros.nodes import lifeline
 from rukf_ros.nodes.parameters import ParameterError
+from rukf_ros.nodes.shared_clock import USE_SIM_TIME, plan_clock
 from rukf_ros.nodes.stats import MessageCounters, format_stats_line
 
 EXIT_OK = 0
@@ -67,6 +69,11 @@ class GraphNode(Node):
     def stats(self) -> dict:
         """The ``RUKF_STATS`` payload; nodes add their own keys."""
         return self.counters.as_dict(self.get_name())
+
+    def stamps_sim_time(self) -> Optional[bool]:
+        """A node whose stamps are its process's time (motor_sim): whether they are simulated time; else None.
+        Composed nodes run on that clock (shared_clock)."""
+        return None
 
     def run(self, executor: Executor, stop: threading.Event) -> None:
         """Process callbacks until ``stop`` is set or the node is done."""
@@ -161,7 +168,8 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
     ``own_thread``: node classes that keep their own spin loop (the recorder's batch taking sleeps
     between takes, which would stall the others) and run it in a thread of their own, on the same context.
     Each node reads its own section of a ``--params-file`` and ``-p <node>:<name>:=<value>`` arguments.
-    Each prints its own ``RUKF_STATS`` line on shutdown.
+    All run on one clock: motor_sim's if it is one of them, else the ``use_sim_time`` given (shared_clock); a
+    ``use_sim_time`` contradicting it is refused in one line. Each prints its own ``RUKF_STATS`` line on shutdown.
     """
     argv: List[str] = list(sys.argv if args is None else args)
     classes = list(node_classes) + list(own_thread)
@@ -185,13 +193,10 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
     executors: List[Executor] = []
     threads: List[threading.Thread] = []
     try:
-        for node_class in classes:
-            try:
-                nodes.append(node_class(context=context))
-            except ParameterError as exc:
-                print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}', file=sys.stderr,
-                      flush=True)
-                return EXIT_BAD_PARAMETER
+        built = _build_on_one_clock(classes, context, name)
+        if built is None:
+            return EXIT_BAD_PARAMETER
+        nodes.extend(built)
         for node in nodes:
             summary = getattr(node, 'startup_summary', None)
             if summary is not None:
@@ -226,6 +231,69 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
         rclpy.try_shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _build(node_class, context, overrides=None) -> Optional[GraphNode]:
+    """``node_class`` on ``context``, or None after its one-line refusal on stderr."""
+    try:
+        return node_class(context=context, parameter_overrides=overrides)
+    except ParameterError as exc:
+        print(f'{getattr(node_class, "NODE_NAME", node_class.__name__)}: {exc}', file=sys.stderr, flush=True)
+        return None
+
+
+def _given_use_sim_time(node: Node) -> Optional[bool]:
+    """``use_sim_time`` as the command line or a parameter file gave it to ``node`` (None: not given)."""
+    given = node._parameter_overrides.get(USE_SIM_TIME)   # rclpy's record of exactly that, per node
+    return given.value if given is not None and isinstance(given.value, bool) else None
+
+
+def _probe_use_sim_time(node_name: str, context) -> Optional[bool]:
+    """What ``use_sim_time`` the node called ``node_name`` is given, read before it is built (a bare node of
+    that name reads the same arguments; the real one is then built with the clock it must have)."""
+    try:
+        probe = Node(node_name, context=context, start_parameter_services=False, enable_rosout=False)
+    except Exception:   # a malformed value: the real node refuses it in its own words
+        return None
+    try:
+        return _given_use_sim_time(probe)
+    finally:
+        probe.destroy_node()
+
+
+def _build_on_one_clock(classes, context, process_name: str) -> Optional[List[GraphNode]]:
+    """Build ``classes`` (in that order) so that they all run on one clock (shared_clock): the node that drives
+    the loop first, then the others with the ``use_sim_time`` its stamps need. None after a one-line refusal."""
+    if len(classes) == 1:
+        node = _build(classes[0], context)
+        return None if node is None else [node]
+    order = sorted(range(len(classes)), key=lambda i: not getattr(classes[i], 'DRIVES_LOOP', False))
+    nodes: dict = {}
+    driver = None
+    if getattr(classes[order[0]], 'DRIVES_LOOP', False):
+        nodes[order[0]] = _build(classes[order[0]], context)
+        if nodes[order[0]] is None:
+            return None
+        lead = nodes[order[0]]
+        if lead.stamps_sim_time() is not None:
+            driver = (lead.get_name(), lead.stamps_sim_time(), _given_use_sim_time(lead))
+        order = order[1:]
+    names = {i: getattr(classes[i], 'NODE_NAME', classes[i].__name__) for i in order}
+    plan, reason = plan_clock(driver, {names[i]: _probe_use_sim_time(names[i], context) for i in order})
+    if reason:
+        print(f'{process_name}: {reason}', file=sys.stderr, flush=True)
+        for node in nodes.values():
+            node.destroy_node()
+        return None
+    for i in order:
+        told = [Parameter(USE_SIM_TIME, value=plan[names[i]])] if names[i] in plan else None
+        nodes[i] = _build(classes[i], context, told)
+        if nodes[i] is None:
+            for node in nodes.values():
+                if node is not None:
+                    node.destroy_node()
+            return None
+    return [nodes[i] for i in range(len(classes))]
 
 
 def _deliver_pending(executor: Executor) -> None:
