@@ -182,6 +182,26 @@ def test_paced_mode_publishes_every_sample_with_regular_stamps(ros_context):
         probe.close()
 
 
+def test_paced_mode_reports_its_deadlines(ros_context):
+    # Each paced sample waits for its deadline on the wall-time grid (rukf_ros.nodes.pacer); how late each went
+    # out, however busy the machine, is counted and reported, and no sample goes out before its deadline.
+    sim = _sim(ros_context, duration=0.03, real_time_factor=2.0, wait_for_subscribers=['/motor/encoder:1'])
+    probe, _, encoder, _, _ = _answering_probe(
+        ros_context, sim, lambda k, stamp: joint_state(stamp_ns(stamp), ['motor_joint'], effort=[0.0]))
+    try:
+        _run(probe, sim)
+        assert probe.spin_until(lambda: len(encoder) == 30)
+        pacing = sim.stats()['pacing']
+        assert pacing['samples'] == 29 and 0 <= pacing['late'] <= 29 and 0 <= pacing['skipped'] <= pacing['late']
+        assert pacing['late_fraction'] == pacing['late'] / 29
+        assert 0.0 <= pacing['lateness']['p50'] <= pacing['lateness']['p99'] <= pacing['lateness']['max']
+        assert sim.stats()['wall_time'] >= 29 * DT / 2.0
+        _, _, values = sim._report()
+        assert values['late_samples'] == pacing['late'] and values['skipped_deadlines'] == pacing['skipped']
+    finally:
+        probe.close()
+
+
 def test_paced_drive_times_out_on_old_commands_and_applies_zero_torque(ros_context):
     # Each sample is answered, but by a command for a sample 30 ms earlier (a backed-up graph): a drive
     # with max_command_age 20 ms applies zero torque, and the encoder's effort says so.

@@ -10,7 +10,10 @@ def _stats(lock_step: bool):
     sim = {'node': 'motor_sim', 'published': {}, 'received': {}, 'dropped': {}, 'samples': 1001,
            'commands_due': 1000, 'late_commands': 25, 'lock_step': lock_step, 'wall_time': 1.0, 'sim_time': 1.0,
            'command_latency': {} if lock_step else {'p50': 4e-4, 'p99': 9e-4, 'max': 2e-3, 'count': 975},
-           'truth': {'alpha': [0.3, 0.2, 0.02]}}
+           'truth': {'alpha': [0.3, 0.2, 0.02]},
+           'pacing': {} if lock_step else {'samples': 1000, 'late': 12, 'late_fraction': 0.012, 'skipped': 2,
+                                           'late_tolerance': 1e-4,
+                                           'lateness': {'p50': 1.5e-5, 'p99': 3e-4, 'max': 2.5e-3}}}
     estimator = {'node': 'rukf_estimator', 'published': {}, 'received': {}, 'dropped': {},
                  'latency': {'p50': 0.0, 'p99': 0.0, 'max': 0.0, 'count': 1000} if lock_step else
                  {'p50': 3e-4, 'p99': 8e-4, 'max': 1e-3, 'count': 1000}}
@@ -31,6 +34,9 @@ def test_paced_run_reports_late_fraction_and_both_latencies():
     assert 'late torque commands: 25 of 1000 (2.50 %)' in text
     assert 'encoder -> command latency (motor_sim, wall clock): p50 0.400 ms, p99 0.900 ms, max 2.000 ms' in text
     assert 'estimator latency' in text and 'not applicable' not in text
+    assert ('samples late on their deadline (> 0.10 ms): 12 of 1000 (1.20 %), grid skipped ahead 2; '
+            'lateness p50 0.015 ms, p99 0.300 ms, max 2.500 ms') in text
+    assert summary['pacing']['skipped'] == 2
 
 
 def test_lock_step_says_latency_is_not_applicable():

@@ -9,8 +9,13 @@ hold) plus an optional seeded torque disturbance.
 
 Pacing, from ``real_time_factor``:
 
-* ``> 0``: sample ``k`` goes out at wall time ``k / (sample_rate * real_time_factor)``; the newest
-  command (by stamp) that arrived by then is applied (a command for an older sample counts as late).
+* ``> 0``: sample ``k`` goes out at its deadline ``k / (sample_rate * real_time_factor)`` on a monotonic
+  wall-time grid (:class:`rukf_ros.nodes.pacer.Pacer`: the executor is served while the sample's command is
+  awaited, then the loop sleeps to the deadline instead of relying on executor timeouts, which overshoot);
+  the newest command (by stamp) that arrived by then is applied (a command for an older sample counts as
+  late). A sample that goes out late keeps the grid (the loop catches up); one more than a period late skips
+  the grid ahead. Late samples, their fraction, grid skips and lateness percentiles are in ``/diagnostics``
+  and the stats line (``pacing``).
 * ``<= 0``: lock-step, as fast as the graph keeps up: after sample ``k`` it waits for the torque
   command stamped ``t_k`` (at most ``command_timeout`` s of wall time; on timeout it holds the last
   torque and counts a late command). No sample is ever skipped.
@@ -57,6 +62,7 @@ from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
+from rukf_ros.nodes.pacer import Pacer, tighten_timer_slack
 from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
 from rukf_ros.nodes.runtime import EXIT_FAILURE, run_node
@@ -231,7 +237,8 @@ class MotorSimNode(RukfNode):
         # are timed too (timing only the command of the newest sample would count the on-time ones alone).
         self._published_walls: Dict[int, float] = {}
         self.clamped_commands = 0
-        self.overruns = 0
+        # Paced: the wall-time deadline grid, its waits and lateness figures (rebuilt when real_time_factor changes).
+        self.pacer = Pacer(self.period_ns)
         self.pacing_changed = threading.Event()
         self.wall_started = None
         self.wall_finished = None       # end of the sample loop (the flush on exit is not counted)
@@ -339,12 +346,14 @@ class MotorSimNode(RukfNode):
                 break
             executor.spin_once(timeout_sec=min(remaining, 0.1))
 
-    def _spin_until(self, executor, stop, wall_time: float) -> None:
-        while not stop.is_set():
-            remaining = wall_time - time.monotonic()
-            if remaining <= 0 or self.pacing_changed.is_set():
-                return
-            executor.spin_once(timeout_sec=remaining)
+    def _wall_period_ns(self, rtf: float) -> int:
+        return int(round(self.period_ns / rtf))
+
+    def _pace(self, executor, stop, stamp_ns: int) -> None:
+        """Paced: serve the graph until sample ``stamp_ns``'s deadline on the wall-time grid (Pacer)."""
+        self.pacer.wait(lambda timeout: executor.spin_once(timeout_sec=timeout),
+                        lambda: self.torque_stamp_ns == stamp_ns,
+                        lambda: stop.is_set() or self.pacing_changed.is_set())
 
     def run(self, executor, stop) -> None:
         if not self._wait_for_graph(executor, stop):
@@ -355,10 +364,12 @@ class MotorSimNode(RukfNode):
             self.start_ns = self.get_clock().now().nanoseconds
         start_ns = self.start_ns
         self.hold.start_ns = start_ns
+        tighten_timer_slack()   # this thread's sleeps end on their deadline, not 50 us after
         self.wall_started = time.monotonic()
-        anchor_k, anchor_wall = 0, self.wall_started
         k = 0
         self._publish_sample(0, start_ns)
+        if self.params['real_time_factor'] > 0:
+            self.pacer.start(self._wall_period_ns(self.params['real_time_factor']))
         while not stop.is_set():
             stamp_ns = start_ns + k * self.period_ns
             rtf = self.params['real_time_factor']
@@ -371,11 +382,8 @@ class MotorSimNode(RukfNode):
             if not lock_step:
                 if self.pacing_changed.is_set():
                     self.pacing_changed.clear()
-                    anchor_k, anchor_wall = k, time.monotonic()
-                due = anchor_wall + (k + 1 - anchor_k) * self.dt / rtf
-                if time.monotonic() > due:
-                    self.overruns += 1
-                self._spin_until(executor, stop, due)
+                    self.pacer.start(self._wall_period_ns(rtf))
+                self._pace(executor, stop, stamp_ns)
                 if self.pacing_changed.is_set():
                     continue
             elif self.pacing_changed.is_set():
@@ -446,7 +454,10 @@ class MotorSimNode(RukfNode):
             'future_commands': self.hold.future_commands,
             'command_timeouts': self.hold.timeouts,
             'timed_out_samples': self.hold.timed_out_samples,
-            'overruns': self.overruns,
+            'late_samples': self.pacer.late,
+            'late_sample_fraction': self.pacer.report()['late_fraction'],
+            'skipped_deadlines': self.pacer.skipped,
+            'lateness_p99': (self.pacer.report().get('lateness') or {}).get('p99', 0.0),
             'torque': self.torque,
             'commands_dropped': self.counters.dropped_total(),
             'time_since_last_sample': since,
@@ -477,7 +488,7 @@ class MotorSimNode(RukfNode):
             clamped_commands=self.clamped_commands, stale_commands=self.hold.stale_commands,
             future_commands=self.hold.future_commands,
             command_timeouts=self.hold.timeouts, timed_out_samples=self.hold.timed_out_samples,
-            overruns=self.overruns, wall_time=wall, sim_time=samples * self.dt,
+            pacing=self.pacer.report() if self.pacer.samples else {}, wall_time=wall, sim_time=samples * self.dt,
             truth={'J': self.truth.J, 'alpha': list(self.params['alpha']),
                    'omega_s': self.params['omega_s']})
 

@@ -109,6 +109,8 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'commands_due': sim.get('commands_due'),
         'lock_step': sim.get('lock_step'),
         'command_latency': sim.get('command_latency') or {},
+        # Paced: how late motor_sim's samples went out against their wall-time deadlines (rukf_ros.nodes.pacer).
+        'pacing': sim.get('pacing') or {},
         'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
         # The rules for a graph that falls behind (docs/launch.md): how often each hop refused old data.
         'behind': {'estimates_not_published': estimator.get('estimates_not_published'),
@@ -153,6 +155,13 @@ def print_summary(s: dict, out=None) -> None:
             if latency:
                 p(f'{label}: p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
                   f'max {latency["max"] * 1e3:.3f} ms')
+        pacing = s.get('pacing') or {}
+        if pacing.get('lateness'):
+            lateness = pacing['lateness']
+            p(f'samples late on their deadline (> {pacing["late_tolerance"] * 1e3:.2f} ms): {pacing["late"]} of '
+              f'{pacing["samples"]} ({pacing["late_fraction"] * 100:.2f} %), grid skipped ahead {pacing["skipped"]}; '
+              f'lateness p50 {lateness["p50"] * 1e3:.3f} ms, p99 {lateness["p99"] * 1e3:.3f} ms, '
+              f'max {lateness["max"] * 1e3:.3f} ms')
         if s.get('late_fraction') is not None:
             p(f'late torque commands: {s["late_commands"]} of {s["commands_due"]} ({s["late_fraction"] * 100:.2f} %)')
     p(f'tracking RMS (theta - theta_r): {s["tracking_rms"]:.5f} rad   max {s["tracking_max"]:.5f} rad')
