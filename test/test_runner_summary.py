@@ -3,7 +3,7 @@ lock-step 'not applicable' instead of latencies of 0.000 ms (there every sample 
 import io
 import math
 
-from rukf_ros.runner.summary import print_summary, summarise
+from rukf_ros.runner.summary import print_summary, succeeded, summarise
 
 
 def _stats(lock_step: bool):
@@ -43,3 +43,33 @@ def test_lock_step_says_latency_is_not_applicable():
     text, _ = _printed(lock_step=True)
     assert 'latency: not applicable in lock-step' in text
     assert '0.000 ms' not in text
+
+
+def _recorded_run(recorder_received: dict) -> dict:
+    published = {'/clock': 3000, '/motor/encoder': 3000, '/diagnostics': 4}
+    stats = {'motor_sim': {'node': 'motor_sim', 'published': published, 'received': {}, 'dropped': {},
+                           'samples': 3000, 'sim_time': 3.0, 'wall_time': 1.0, 'lock_step': True},
+             'controller': {'node': 'controller', 'published': {'/diagnostics': 3}, 'received': {}, 'dropped': {}},
+             'recorder': {'node': 'recorder', 'published': {}, 'received': recorder_received, 'dropped': {}}}
+    monitor = {'tracking_rms': 0.01, 'tracking_max': 0.02, 'tracking_samples': 3000, 'received': {}}
+    summary = summarise(stats, monitor, {'motor_sim': 0, 'recorder': 0}, 1.0, '/tmp/out', None)
+    summary['interrupted'] = False
+    out = io.StringIO()
+    print_summary(summary, out)
+    return summary, out.getvalue()
+
+
+def test_every_topic_of_the_bag_is_counted_and_a_lost_clock_tick_fails_the_run():
+    # The recorder got 2952 of 3000 /clock ticks: listed, counted as lost, and the run fails.
+    summary, text = _recorded_run({'/clock': 2952, '/motor/encoder': 3000, '/diagnostics': 7})
+    rows = {m['topic']: m for m in summary['messages'] if m['subscriber'] == 'recorder'}
+    assert rows['/clock'] == {'topic': '/clock', 'publisher': 'motor_sim', 'published': 3000,
+                              'subscriber': 'recorder', 'received': 2952, 'lost': 48}
+    assert rows['/diagnostics']['publisher'] == 'controller+motor_sim' and rows['/diagnostics']['lost'] == 0
+    assert summary['lost_total'] == 48 and not succeeded(summary)
+    assert '/clock' in text and 'lost messages: 48' in text
+
+
+def test_a_complete_bag_passes():
+    summary, _ = _recorded_run({'/clock': 3000, '/motor/encoder': 3000, '/diagnostics': 7})
+    assert summary['lost_total'] == 0 and succeeded(summary)

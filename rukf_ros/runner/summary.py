@@ -15,7 +15,8 @@ from typing import Dict, List, Mapping, Optional, Sequence
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import MONITOR
 
-#: Topics whose every message must reach every subscriber (the clock is sampled, not counted).
+#: Topics whose every message must reach every subscriber. Every other topic the recorder holds (/clock,
+#: /diagnostics) is counted too, for the recorder: the bag must hold all that was published.
 COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
            topics.FRICTION_PARAMETERS, topics.REFERENCE)
 
@@ -76,9 +77,11 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
               wall: float, output: Path, bag_dir: Optional[Path]) -> dict:
     """Message accounting and figures from the nodes' stats lines and the monitor."""
     publisher_of = {}
+    published_by: Dict[str, Dict[str, int]] = {}     # topic -> {node: count}, /diagnostics has several
     for name, s in stats.items():
         for topic, n in (s or {}).get('published', {}).items():
             publisher_of[topic] = (name, n)
+            published_by.setdefault(topic, {})[name] = n
     receivers = {name: (s or {}).get('received', {}) for name, s in stats.items()}
     receivers[MONITOR] = monitor['received']
     messages = []
@@ -91,6 +94,12 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
                 # counted apart (its stats' watchdog_commands), so a subscriber may get more.
                 messages.append({'topic': topic, 'publisher': source, 'published': published,
                                  'subscriber': name, 'received': got, 'lost': max(0, published - got)})
+    in_bag = (stats.get('recorder') or {}).get('received') or {}
+    for topic in sorted(set(in_bag) - set(COUNTED)):
+        sources = published_by.get(topic, {})
+        published, got = sum(sources.values()), in_bag[topic]
+        messages.append({'topic': topic, 'publisher': '+'.join(sorted(sources)) or None, 'published': published,
+                         'subscriber': 'recorder', 'received': got, 'lost': max(0, published - got)})
     sim = stats.get('motor_sim') or {}
     truth = (sim.get('truth') or {}).get('alpha')
     estimator = stats.get('rukf_estimator') or {}
