@@ -118,7 +118,8 @@ def bench_recorder(seconds: float, work: Path):
               f'{done.stderr.strip().splitlines()[-1:]}')
         return
     summary = json.loads(summary_path.read_text())
-    to_recorder = [m for m in summary.get('messages', []) if m.get('subscriber') == 'recorder']
+    to_recorder = [m for m in summary.get('messages', []) if m.get('subscriber') == 'recorder'
+                   and m.get('lost') is not None]   # /diagnostics: listed, not counted
     lost = sum(max(0, m.get('published', 0) - m.get('received', 0)) for m in to_recorder)
     published = sum(m.get('published', 0) for m in to_recorder)
     others = sum(max(0, m.get('published', 0) - m.get('received', 0)) for m in summary.get('messages', [])

@@ -65,11 +65,12 @@ def test_every_topic_of_the_bag_is_counted_and_a_lost_clock_tick_fails_the_run()
     rows = {m['topic']: m for m in summary['messages'] if m['subscriber'] == 'recorder'}
     assert rows['/clock'] == {'topic': '/clock', 'publisher': 'motor_sim', 'published': 3000,
                               'subscriber': 'recorder', 'received': 2952, 'lost': 48}
-    assert rows['/diagnostics']['publisher'] == 'controller+motor_sim' and rows['/diagnostics']['lost'] == 0
+    # Status on wall-time timers is listed, never counted as lost (some goes out before the recorder subscribed).
+    assert rows['/diagnostics']['publisher'] == 'controller+motor_sim' and rows['/diagnostics']['lost'] is None
     assert summary['lost_total'] == 48 and not succeeded(summary)
     assert '/clock' in text and 'lost messages: 48' in text
 
 
 def test_a_complete_bag_passes():
-    summary, _ = _recorded_run({'/clock': 3000, '/motor/encoder': 3000, '/diagnostics': 7})
+    summary, _ = _recorded_run({'/clock': 3000, '/motor/encoder': 3000, '/diagnostics': 5})
     assert summary['lost_total'] == 0 and succeeded(summary)

@@ -229,7 +229,8 @@ def test_link_fault_in_real_time(tmp_path, hosts):
     # Loss is accounted per topic and subscriber (RELIABLE writers keep 1000 samples, so after a short
     # outage at 250 Hz they repair what the link dropped: the count may well be 0).
     for row in summary['messages']:
-        assert row['lost'] == max(0, row['published'] - row['received']), row
+        if row['topic'] != topics.DIAGNOSTICS:   # listed, not counted (runner.summary.NOT_COUNTED)
+            assert row['lost'] == max(0, row['published'] - row['received']), row
     lost_encoder = _lost(summary, topics.ENCODER, 'rukf_estimator')
 
     bag = Path(summary['recording'])

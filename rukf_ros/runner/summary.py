@@ -15,10 +15,13 @@ from typing import Dict, List, Mapping, Optional, Sequence
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import MONITOR
 
-#: Topics whose every message must reach every subscriber. Every other topic the recorder holds (/clock,
-#: /diagnostics) is counted too, for the recorder: the bag must hold all that was published.
+#: Topics whose every message must reach every subscriber. Every other topic the recorder holds (/clock) is
+#: counted too, for the recorder: the bag must hold all that was published.
 COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
            topics.FRICTION_PARAMETERS, topics.REFERENCE)
+#: In the bag, listed, but no loss: status on wall-time timers from each node's start to its end, so some go
+#: out before the recorder has found the topic or after it stopped.
+NOT_COUNTED = (topics.DIAGNOSTICS,)
 
 
 #: Bytes taken for summary.json at the start of a run (a summary is ~10 kB).
@@ -99,7 +102,8 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         sources = published_by.get(topic, {})
         published, got = sum(sources.values()), in_bag[topic]
         messages.append({'topic': topic, 'publisher': '+'.join(sorted(sources)) or None, 'published': published,
-                         'subscriber': 'recorder', 'received': got, 'lost': max(0, published - got)})
+                         'subscriber': 'recorder', 'received': got,
+                         'lost': None if topic in NOT_COUNTED else max(0, published - got)})
     sim = stats.get('motor_sim') or {}
     truth = (sim.get('truth') or {}).get('alpha')
     estimator = stats.get('rukf_estimator') or {}
@@ -136,7 +140,7 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'alpha_final': final.get('alpha'),
         'alpha_final_std': final.get('alpha_std'),
         'messages': messages,
-        'lost_total': sum(max(0, m['lost']) for m in messages),
+        'lost_total': sum(max(0, m['lost']) for m in messages if m['lost'] is not None),
         'dropped': {name: (s or {}).get('dropped', {}) for name, s in stats.items()},
         'exit_codes': exit_codes,
         'missing_stats': sorted(name for name, s in stats.items() if s is None),
@@ -183,7 +187,9 @@ def print_summary(s: dict, out=None) -> None:
     p(f'  {"topic":28s} {"publisher":15s} {"published":>9s}  {"subscriber":20s} {"received":>9s} {"lost":>5s}')
     for m in s['messages']:
         p(f'  {m["topic"]:28s} {str(m["publisher"]):15s} {m["published"]:9d}  '
-          f'{m["subscriber"]:20s} {m["received"]:9d} {m["lost"]:5d}')
+          f'{m["subscriber"]:20s} {m["received"]:9d} ' + (f'{m["lost"]:5d}' if m['lost'] is not None else '    -'))
+    if any(m['lost'] is None for m in s['messages']):
+        p('  (-: status on wall-time timers, some from before the recorder found the topic: listed, not counted)')
     p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}   '
       f'watchdog torque commands (not counted above): {s.get("watchdog_commands")}')
     behind = {k: v for k, v in (s.get('behind') or {}).items() if v}
