@@ -12,7 +12,7 @@ recorder:
     flush_interval: 0.5         # s between chunk flush + fsync = the most a SIGKILL can lose
     max_bag_size: 0             # bytes per .mcap file before splitting; 0 = one file
     max_bag_duration: 0.0       # s per .mcap file before splitting; 0 = one file
-    queue_depth: 1000           # KEEP_LAST depth of each subscription
+    queue_depth: 10000          # KEEP_LAST depth of each subscription (as deep as the writers' history)
     batch_period: 0.005         # s between takes: messages queue up and are taken in one go
     discovery_period: 0.1       # s between looks for publishers of topics not yet subscribed
     drain_time: 0.3             # s of taking queued messages after SIGINT/SIGTERM

@@ -41,7 +41,11 @@ def test_composed_graphs_equal_separate_processes_bit_for_bit(tmp_path):
     separate = _run(tmp_path / 'separate')
     for summary in (composed, whole_loop, separate):
         assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
-        assert summary['lost_total'] == 0 and not summary['missing_stats'], summary
+        assert summary['lost_total'] == 0 and not summary['missing_stats'], (
+            [m for m in summary['messages'] if m['lost']], summary['missing_stats'])
+        # Every topic of the bag is counted, the clock too: lock-step loses no tick in any layout.
+        clock, = [m for m in summary['messages'] if m['topic'] == topics.CLOCK]
+        assert clock['subscriber'] == 'recorder' and clock['received'] == clock['published'] >= SECONDS * 1000, clock
     assert set(composed['exit_codes']) == set(composed['cpu_seconds']) == {'motor_sim', 'estimation_container'}
     assert set(whole_loop['exit_codes']) == set(whole_loop['cpu_seconds']) == {'closed_loop_container', 'recorder'}
     assert {row['publisher'] for row in whole_loop['messages']} >= {'motor_sim', 'rukf_estimator', 'controller'}

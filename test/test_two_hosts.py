@@ -226,7 +226,7 @@ def test_link_fault_in_real_time(tmp_path, hosts):
     # Nothing crashed: every node stopped cleanly with its stats line.
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
     assert not summary['missing_stats'], summary['missing_stats']
-    # Loss is accounted per topic and subscriber (RELIABLE writers keep 1000 samples, so after a short
+    # Loss is accounted per topic and subscriber (RELIABLE writers keep 10000 samples, so after a short
     # outage at 250 Hz they repair what the link dropped: the count may well be 0).
     for row in summary['messages']:
         if row['topic'] != topics.DIAGNOSTICS:   # listed, not counted (runner.summary.NOT_COUNTED)

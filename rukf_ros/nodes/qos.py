@@ -1,16 +1,20 @@
 """QoS profiles of the rukf_ros graph, chosen on purpose (docs/ros_interface.md).
 
 Data topics (encoder, true state, torque command, estimates, reference): RELIABLE, VOLATILE,
-KEEP_LAST depth 1000. Reliable because the estimator must see every encoder sample and the lock-step
+KEEP_LAST depth 10000. Reliable because the estimator must see every encoder sample and the lock-step
 simulation waits for every torque command. The depth is what a reliable writer keeps for a reader
-that has not acknowledged yet: 1000 samples = 1 s at 1 kHz, so a subscriber starved of CPU for up to
-a second (a recorder on a loaded 2-core machine) still gets everything; with depth 100 such stalls
-lost samples. VOLATILE: a late joiner has no use for old samples. A recorder must subscribe RELIABLE
-(a BEST_EFFORT subscription also matches, but may drop), VOLATILE, and keep up on average.
+that has not acknowledged yet (and the recorder's subscription is as deep): 10000 samples = 10 s at
+1 kHz, what a recorder in a process of its own may fall behind a lock-step loop that runs faster than
+it for a while (the whole loop in one process, a loaded 2-core machine). With 1000 a 10 s
+``--compose all`` lock-step run lost 11149 messages to the recorder and the runner's monitor, 0 with
+10000. A buffer, not flow control: a recorder slower than the loop for longer than that still loses.
+VOLATILE: a late joiner has no use for old samples. A recorder must subscribe RELIABLE (a BEST_EFFORT
+subscription also matches, but may drop), VOLATILE, and keep up on average.
 
-``/clock``: RELIABLE, KEEP_LAST 100. rclpy's time source subscribes BEST_EFFORT depth 1, which matches
-a reliable publisher and only needs the newest time; the depth is for a recorder, which wants every
-tick (with 10, a recorder stalled on a loaded machine lost 2 of 20000 ticks).
+``/clock``: RELIABLE, KEEP_LAST 10000, as deep as the data for the same reason. rclpy's time source
+subscribes BEST_EFFORT depth 1, which matches a reliable publisher and only needs the newest time; the
+depth is for a recorder, which wants every tick (with 100, a 3 s lock-step run's recorder lost 554 of
+3000 ticks).
 
 ``/diagnostics``: RELIABLE, KEEP_LAST 10, like the diagnostic_aggregator expects.
 """
@@ -20,14 +24,14 @@ DATA_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=10000,
 )
 
 CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=10000,
 )
 
 DIAGNOSTICS_QOS = QoSProfile(

@@ -51,7 +51,8 @@ PARAMETERS = (
                   minimum=0, maximum=1 << 50),
     ParameterSpec('max_bag_duration', 0.0, 'split when a file spans this many seconds; 0 = never',
                   minimum=0.0, maximum=1e7),
-    ParameterSpec('queue_depth', 1000, 'KEEP_LAST depth of each subscription', minimum=1,
+    ParameterSpec('queue_depth', 10000, 'KEEP_LAST depth of each subscription (as deep as the writers\' '
+                  'history: what a recorder stalled behind a fast lock-step loop catches up on)', minimum=1,
                   maximum=100000),
     ParameterSpec('discovery_period', 0.1, 'seconds between looks for publishers of missing topics',
                   minimum=0.01, maximum=60.0),
