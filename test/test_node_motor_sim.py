@@ -313,3 +313,13 @@ def test_paced_latency_counts_late_commands_too(ros_context):
         assert latency['p50'] >= 2 * DT * 0.99
     finally:
         probe.close()
+
+
+@pytest.mark.parametrize('publish_clock', [True, False])
+def test_the_grid_skips_ahead_only_when_stamps_are_simulated_time(ros_context, publish_clock):
+    # Wall-clock stamps that fell behind the wall clock would make every estimate too old for the graph.
+    sim = _sim(ros_context, publish_clock=publish_clock)
+    try:
+        assert sim.pacer.skip_ahead is publish_clock
+    finally:
+        sim.destroy_node()

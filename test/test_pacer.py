@@ -129,3 +129,20 @@ def test_a_stop_ends_the_wait_at_once():
     start = loop.now
     assert pacer.wait(loop.serve, loop.answered, stop=lambda: True) == 0
     assert loop.now == start
+
+
+def test_without_skip_ahead_a_stalled_loop_catches_up_on_the_grid():
+    # Samples stamped with the wall clock: their grid must stay on it, so the loop bursts to catch up.
+    loop = FakeLoop()
+    pacer = _pacer(loop, skip_ahead=False)
+    origin = loop.now
+    pacer.start()
+    pacer.wait(loop.serve, loop.answered)
+    loop.publish()
+    loop.now += 3_500_000
+    assert pacer.wait(loop.serve, loop.answered) == 2_500_000
+    assert pacer.wait(loop.serve, loop.answered) == 1_500_000     # at once: the third deadline is past too
+    assert pacer.wait(loop.serve, loop.answered) == 500_000
+    assert pacer.wait(loop.serve, loop.answered) == 0 and loop.now == origin + 5 * PERIOD
+    report = pacer.report()
+    assert report['skipped'] == 2 and report['late'] == 3

@@ -14,7 +14,8 @@ Pacing, from ``real_time_factor``:
   awaited, then the loop sleeps to the deadline instead of relying on executor timeouts, which overshoot);
   the newest command (by stamp) that arrived by then is applied (a command for an older sample counts as
   late). A sample that goes out late keeps the grid (the loop catches up); one more than a period late skips
-  the grid ahead. Late samples, their fraction, grid skips and lateness percentiles are in ``/diagnostics``
+  the grid ahead with ``publish_clock`` (without, the stamps are wall time and must stay on it: the loop
+  catches up however late). Late samples, their fraction, grid skips and lateness percentiles are in ``/diagnostics``
   and the stats line (``pacing``).
 * ``<= 0``: lock-step, as fast as the graph keeps up: after sample ``k`` it waits for the torque
   command stamped ``t_k`` (at most ``command_timeout`` s of wall time; on timeout it holds the last
@@ -238,7 +239,9 @@ class MotorSimNode(RukfNode):
         self._published_walls: Dict[int, float] = {}
         self.clamped_commands = 0
         # Paced: the wall-time deadline grid, its waits and lateness figures (rebuilt when real_time_factor changes).
-        self.pacer = Pacer(self.period_ns)
+        # Simulated stamps may lag the wall clock (the grid skips ahead past a stall); wall stamps must stay on it,
+        # so a loop stamped with its node clock catches up instead.
+        self.pacer = Pacer(self.period_ns, skip_ahead=self.clock_pub is not None)
         self.pacing_changed = threading.Event()
         self.wall_started = None
         self.wall_finished = None       # end of the sample loop (the flush on exit is not counted)

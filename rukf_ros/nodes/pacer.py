@@ -8,10 +8,12 @@ absolute ``clock_nanosleep``; the thread's timer slack is cut to 1 ns where Linu
 :func:`tighten_timer_slack`). Executor timeouts alone overshoot every period.
 
 A sample published late keeps the grid: the next deadline is still one period after the missed one, so the
-loop catches up instead of drifting. One more than a period late is counted as ``skipped`` and the grid skips
-ahead to the next deadline after now (simulated time then lags the wall clock by the periods skipped; no
-simulated sample is dropped). Late (more than ``late_tolerance``, a tenth of the period) samples, their
-fraction, and the lateness percentiles are the pacing's report.
+loop catches up instead of drifting. One more than a period late is counted as ``skipped`` and, with
+``skip_ahead``, the grid skips ahead to the next deadline after now instead of bursting to catch up
+(simulated time then lags the wall clock by the periods skipped; no simulated sample is dropped). Without it
+(samples stamped with the wall clock, whose stamps must stay on it) the loop catches up however late.
+Late (more than ``late_tolerance``, a tenth of the period) samples, their fraction, grid skips (periods more
+than one late) and the lateness percentiles are the pacing's report.
 
 Pure: the clock and the sleep are injected, so a fake clock makes it deterministic (test/test_pacer.py).
 """
@@ -48,8 +50,10 @@ class Pacer:
     """The deadline grid of a paced loop, its waiting, and its lateness figures (see the module docstring)."""
 
     def __init__(self, period_ns: int, *, margin_ns: int = DEFAULT_MARGIN_NS,
-                 now_ns: Callable[[], int] = time.monotonic_ns, sleep_ns: Callable[[int], None] = _sleep_ns):
+                 now_ns: Callable[[], int] = time.monotonic_ns, sleep_ns: Callable[[int], None] = _sleep_ns,
+                 skip_ahead: bool = True):
         self.now_ns = now_ns
+        self.skip_ahead = skip_ahead
         self.sleep_ns = sleep_ns
         self.margin_ns = margin_ns
         self.period_ns = int(period_ns)
@@ -101,8 +105,9 @@ class Pacer:
         if lateness > self.late_tolerance_ns:
             self.late += 1
         if lateness > self.period_ns:
-            # Too late to catch up within one period: the grid moves on to the next deadline after now.
             self.skipped += 1
+        if lateness > self.period_ns and self.skip_ahead:
+            # Too late to catch up within one period: the grid moves on to the next deadline after now.
             self.deadline_ns += (lateness // self.period_ns + 1) * self.period_ns
         else:
             self.deadline_ns += self.period_ns
