@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from rukf_ros.nodes import topics
 from rukf_ros.runner import closed_loop, orchestration
 from rukf_ros.runner.summary import COUNTED, summarise
 
@@ -71,7 +72,9 @@ def test_main_job_with_the_recorder_as_fourth_process(tmp_path):
     assert summary['exit_codes'] == {'motor_sim': 0, 'rukf_estimator': 0, 'controller': 0,
                                      'recorder': 0}
     recorded = {m['topic']: m for m in summary['messages'] if m['subscriber'] == 'recorder'}
-    assert set(recorded) == set(COUNTED)
+    # Every topic of the bag: the counted data, the clock, and /diagnostics (listed, not counted).
+    assert set(recorded) == set(COUNTED) | {topics.CLOCK, topics.DIAGNOSTICS}
+    assert recorded.pop(topics.DIAGNOSTICS)['lost'] is None
     assert all(m['received'] == m['published'] == 2000 for m in recorded.values()), recorded
     assert summary['lost_total'] == 0
     bag = Path(summary['recording'])
