@@ -15,9 +15,13 @@ from typing import Dict, List, Mapping, Optional, Sequence
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import MONITOR
 
-#: Topics whose every message must reach every subscriber (the clock is sampled, not counted).
+#: Topics whose every message must reach every subscriber. Every other topic the recorder holds (/clock) is
+#: counted too, for the recorder: the bag must hold all that was published.
 COUNTED = (topics.ENCODER, topics.TRUE_STATE, topics.TORQUE_COMMAND, topics.STATE_ESTIMATE,
            topics.FRICTION_PARAMETERS, topics.REFERENCE)
+#: In the bag, listed, but no loss: status on wall-time timers from each node's start to its end, so some go
+#: out before the recorder has found the topic or after it stopped.
+NOT_COUNTED = (topics.DIAGNOSTICS,)
 
 
 #: Bytes taken for summary.json at the start of a run (a summary is ~10 kB).
@@ -76,9 +80,11 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
               wall: float, output: Path, bag_dir: Optional[Path]) -> dict:
     """Message accounting and figures from the nodes' stats lines and the monitor."""
     publisher_of = {}
+    published_by: Dict[str, Dict[str, int]] = {}     # topic -> {node: count}, /diagnostics has several
     for name, s in stats.items():
         for topic, n in (s or {}).get('published', {}).items():
             publisher_of[topic] = (name, n)
+            published_by.setdefault(topic, {})[name] = n
     receivers = {name: (s or {}).get('received', {}) for name, s in stats.items()}
     receivers[MONITOR] = monitor['received']
     messages = []
@@ -91,6 +97,13 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
                 # counted apart (its stats' watchdog_commands), so a subscriber may get more.
                 messages.append({'topic': topic, 'publisher': source, 'published': published,
                                  'subscriber': name, 'received': got, 'lost': max(0, published - got)})
+    in_bag = (stats.get('recorder') or {}).get('received') or {}
+    for topic in sorted(set(in_bag) - set(COUNTED)):
+        sources = published_by.get(topic, {})
+        published, got = sum(sources.values()), in_bag[topic]
+        messages.append({'topic': topic, 'publisher': '+'.join(sorted(sources)) or None, 'published': published,
+                         'subscriber': 'recorder', 'received': got,
+                         'lost': None if topic in NOT_COUNTED else max(0, published - got)})
     sim = stats.get('motor_sim') or {}
     truth = (sim.get('truth') or {}).get('alpha')
     estimator = stats.get('rukf_estimator') or {}
@@ -109,6 +122,8 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'commands_due': sim.get('commands_due'),
         'lock_step': sim.get('lock_step'),
         'command_latency': sim.get('command_latency') or {},
+        # Paced: how late motor_sim's samples went out against their wall-time deadlines (rukf_ros.nodes.pacer).
+        'pacing': sim.get('pacing') or {},
         'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
         # The rules for a graph that falls behind (docs/launch.md): how often each hop refused old data.
         'behind': {'estimates_not_published': estimator.get('estimates_not_published'),
@@ -125,7 +140,7 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'alpha_final': final.get('alpha'),
         'alpha_final_std': final.get('alpha_std'),
         'messages': messages,
-        'lost_total': sum(max(0, m['lost']) for m in messages),
+        'lost_total': sum(max(0, m['lost']) for m in messages if m['lost'] is not None),
         'dropped': {name: (s or {}).get('dropped', {}) for name, s in stats.items()},
         'exit_codes': exit_codes,
         'missing_stats': sorted(name for name, s in stats.items() if s is None),
@@ -153,6 +168,13 @@ def print_summary(s: dict, out=None) -> None:
             if latency:
                 p(f'{label}: p50 {latency["p50"] * 1e3:.3f} ms, p99 {latency["p99"] * 1e3:.3f} ms, '
                   f'max {latency["max"] * 1e3:.3f} ms')
+        pacing = s.get('pacing') or {}
+        if pacing.get('lateness'):
+            lateness = pacing['lateness']
+            p(f'samples late on their deadline (> {pacing["late_tolerance"] * 1e3:.2f} ms): {pacing["late"]} of '
+              f'{pacing["samples"]} ({pacing["late_fraction"] * 100:.2f} %), grid skipped ahead {pacing["skipped"]}; '
+              f'lateness p50 {lateness["p50"] * 1e3:.3f} ms, p99 {lateness["p99"] * 1e3:.3f} ms, '
+              f'max {lateness["max"] * 1e3:.3f} ms')
         if s.get('late_fraction') is not None:
             p(f'late torque commands: {s["late_commands"]} of {s["commands_due"]} ({s["late_fraction"] * 100:.2f} %)')
     p(f'tracking RMS (theta - theta_r): {s["tracking_rms"]:.5f} rad   max {s["tracking_max"]:.5f} rad')
@@ -165,7 +187,9 @@ def print_summary(s: dict, out=None) -> None:
     p(f'  {"topic":28s} {"publisher":15s} {"published":>9s}  {"subscriber":20s} {"received":>9s} {"lost":>5s}')
     for m in s['messages']:
         p(f'  {m["topic"]:28s} {str(m["publisher"]):15s} {m["published"]:9d}  '
-          f'{m["subscriber"]:20s} {m["received"]:9d} {m["lost"]:5d}')
+          f'{m["subscriber"]:20s} {m["received"]:9d} ' + (f'{m["lost"]:5d}' if m['lost'] is not None else '    -'))
+    if any(m['lost'] is None for m in s['messages']):
+        p('  (-: status on wall-time timers, some from before the recorder found the topic: listed, not counted)')
     p(f'lost messages: {s["lost_total"]}   late torque commands: {s["late_commands"]}   '
       f'watchdog torque commands (not counted above): {s.get("watchdog_commands")}')
     behind = {k: v for k, v in (s.get('behind') or {}).items() if v}
