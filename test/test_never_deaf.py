@@ -7,6 +7,7 @@ import sys
 import threading
 import time
 
+import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
@@ -33,15 +34,16 @@ ANSWER_WITHIN = 1.0
 
 SLOW_ESTIMATOR = f'''
 import sys, time
+from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.rukf_estimator import EstimatorNode
-from rukf_ros.nodes.runtime import run_node
+from rukf_ros.nodes.runtime import run_nodes
 
 class SlowEstimator(EstimatorNode):
     def _process(self, *args, **kwargs):
         time.sleep({STEP_SLEEP})
         return super()._process(*args, **kwargs)
 
-sys.exit(run_node(SlowEstimator))
+sys.exit(run_nodes([SlowEstimator] + ([ControllerNode] if sys.argv[1] == 'container' else []), sys.argv))
 '''
 
 
@@ -67,9 +69,12 @@ def _feed(context, stop: threading.Event, sent: list) -> None:
         node.destroy_node()
 
 
-def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tmp_path):
-    code = SLOW_ESTIMATOR
-    argv = [sys.executable, '-c', code, '--ros-args', '-p', f'diagnostics_period:={DIAGNOSTICS_PERIOD}']
+@pytest.mark.parametrize('layout, asked', [('node', 'rukf_estimator'), ('container', 'controller')])
+def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tmp_path, layout, asked):
+    # container: estimation_container's layout (estimator and controller on one executor): the controller
+    # is asked, and must not go deaf behind the estimator's backlog either.
+    argv = [sys.executable, '-c', SLOW_ESTIMATOR, layout, '--ros-args',
+            '-p', f'diagnostics_period:={DIAGNOSTICS_PERIOD}']
     estimator = NodeProcess('rukf_estimator', argv, tmp_path, child_environment())
     feeder_context, context = rclpy.Context(), rclpy.Context()
     rclpy.init(context=feeder_context, signal_handler_options=SignalHandlerOptions.NO)
@@ -77,12 +82,16 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
     client_node = Node('deaf_probe', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(client_node)
-    diagnostics = []       # (monotonic arrival, values) of the estimator's statuses
-    client_node.create_subscription(
-        DiagnosticArray, topics.DIAGNOSTICS, lambda a: diagnostics.append(
-            (time.monotonic(), diagnostic_values(a, 'rukf_estimator'))) if diagnostic_values(
-            a, 'rukf_estimator') is not None else None, DIAGNOSTICS_QOS)
-    client = client_node.create_client(GetParameters, '/rukf_estimator/get_parameters')
+    diagnostics = {'rukf_estimator': [], asked: []}     # per node: (monotonic arrival, values)
+
+    def on_diagnostics(array):
+        for name, received in diagnostics.items():
+            values = diagnostic_values(array, name)
+            if values is not None:
+                received.append((time.monotonic(), values))
+
+    client_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
+    client = client_node.create_client(GetParameters, f'/{asked}/get_parameters')
     stop, sent = threading.Event(), [0]
     feeder = threading.Thread(target=_feed, args=(feeder_context, stop, sent), daemon=True)
 
@@ -94,13 +103,13 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
 
     def ask() -> float:
         """Seconds until get_parameters(diagnostics_period) is answered (inf: not within ANSWER_WITHIN)."""
-        asked = time.monotonic()
+        sent_at = time.monotonic()
         future = client.call_async(GetParameters.Request(names=['diagnostics_period']))
         if not spin_until(future.done, ANSWER_WITHIN):
             client.remove_pending_request(future)
             return float('inf')
         assert future.result().values[0].double_value == DIAGNOSTICS_PERIOD
-        return time.monotonic() - asked
+        return time.monotonic() - sent_at
 
     try:
         assert spin_until(lambda: client.service_is_ready() or not estimator.running(), TIMEOUT), \
@@ -114,13 +123,15 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
             answers.append(ask())
             spin_until(lambda: False, 0.3)
         fed_for = time.monotonic() - fed_from
-        during = [values for arrived, values in diagnostics if fed_from <= arrived]
+        during = {name: [values for arrived, values in received if fed_from <= arrived]
+                  for name, received in diagnostics.items()}
         stop.set()
         feeder.join(TIMEOUT)
         assert all(answer <= ANSWER_WITHIN for answer in answers), answers
         # /diagnostics kept its period while fed: at least one status per two periods.
-        assert len(during) >= int(fed_for / (2 * DIAGNOSTICS_PERIOD)), (len(during), fed_for)
-        assert any(int(values['samples_shed']) > 0 for values in during)
+        for name, statuses in during.items():
+            assert len(statuses) >= int(fed_for / (2 * DIAGNOSTICS_PERIOD)), (name, len(statuses), fed_for)
+        assert any(int(values['samples_shed']) > 0 for values in during['rukf_estimator'])
         # Fed no more, it catches up and says so.
         assert spin_until(lambda: 'caught up' in estimator.stderr_text() or not estimator.running(), TIMEOUT), \
             estimator.stderr_text()
@@ -136,9 +147,10 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
     warn, info = log.find('behind:'), log.find('caught up')
     assert 0 <= warn < info, log
     assert log.count('behind:') == 1, log       # throttled: one WARN for one stretch behind
-    stats = estimator.stats
-    print(f'answers {["%.3f" % a for a in answers]} s; {len(during)} diagnostics in {fed_for:.1f} s; stats '
-          f'received {stats["received"][topics.ENCODER]}, estimates {stats["estimates"]}, shed {stats["samples_shed"]}')
+    stats = estimator.stats_by_node['rukf_estimator']
+    print(f'answers {["%.3f" % a for a in answers]} s; {len(during[asked])} diagnostics of {asked} in '
+          f'{fed_for:.1f} s; stats received {stats["received"][topics.ENCODER]}, estimates {stats["estimates"]}, '
+          f'shed {stats["samples_shed"]}')
     assert stats['samples_shed'] > 0
     # Every sample received is filtered, shed, dropped, or (one at most) held.
     assert stats['received'][topics.ENCODER] >= stats['samples_shed'] + stats['estimates']

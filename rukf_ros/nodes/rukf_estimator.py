@@ -22,15 +22,15 @@ samples, WARN when its NIS leaves the chi-square band for long).
 When it has fallen behind (a loaded machine, or a stream faster than the filter), an estimate whose sample is
 already ``max_publish_age`` old on the node clock is not published (:mod:`rukf_ros.motor_estimator.publish_gate`;
 counted ``estimates_not_published``): the backlog drains at the cost of the filter alone instead of flooding
-the controller and the drive with estimates too old to act on. And the node never goes deaf: once a sample
-arrives older than ``max_publish_age`` on the node clock (or a turn of the filter on queued samples outlasts
-TURN_TIME), the encoder callback only queues samples and the filter works the backlog off in turns
-of at most TURN_TIME, so that parameter services, ``/diagnostics`` and the torque input are served between
-turns. At each turn the samples of the backlog that are already too old to publish are shed (``samples_shed``),
-all but the newest: the filter sees the samples it keeps in order and predicts across the gap. One WARN
-(throttled) while behind, one INFO once caught up. In lock-step (``/clock``) the age is about 0: nothing is
-shed and every estimate goes out; without a deadline (``max_publish_age`` 0, or stamps on another clock)
-nothing is shed either, the filter only works in turns.
+the controller and the drive with estimates too old to act on. And the node does not go deaf: once a sample
+arrives older than ``max_publish_age`` on the node clock, the encoder callback only queues samples and the
+filter works the backlog off in turns of at most TURN_TIME, so that parameter services, ``/diagnostics`` and
+the torque input are served between turns. At each turn the queued samples already too old to publish are
+shed (``samples_shed``), all but the newest: the filter sees the samples it keeps in order and predicts across
+the gap. One WARN (throttled) while behind, one INFO once caught up. In lock-step (``/clock``) the age is
+about 0: nothing is shed, nothing deferred, every estimate goes out. Without the deadline (``max_publish_age``
+0, or stamps on another clock) the node cannot tell it is behind (rclpy 7.1's EventsExecutor cannot pass a
+raw message's reception time) and processes every sample in its callback, as before.
 """
 import dataclasses
 import math
@@ -118,9 +118,11 @@ NODE_PARAMETERS = (
                   'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
                   maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
-                  'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
-                  'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
-                  'on the node clock; 0 = publish every estimate', minimum=0.0, maximum=3600.0, runtime=True),
+                  'clock is not published (estimates_not_published); a sample this old on arrival puts the node '
+                  'behind: it filters its backlog in turns of at most 10 ms (services and /diagnostics run '
+                  'between them) and sheds the queued samples this old but the newest (samples_shed, a gap the '
+                  'filter predicts across); engages once the encoder stamps are seen on the node clock; 0 = '
+                  'publish every estimate, shed nothing', minimum=0.0, maximum=3600.0, runtime=True),
     diagnostics.PERIOD_PARAMETER,
 )
 PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
@@ -409,8 +411,8 @@ class EstimatorNode(RukfNode):
         """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
         for the torque command of the sample before it, which travels on another topic and can
         arrive second; once a wait has timed out, samples stop waiting until a command matches
-        again (a controller that is not there costs one wait, not one per sample). A turn lasts at most
-        TURN_TIME (at least one sample); what is left is taken by the next turn of the drain timer."""
+        again (a controller that is not there costs one wait, not one per sample). Behind, a turn lasts at
+        most TURN_TIME (at least one sample); what is left is taken by the next turn of the drain timer."""
         start = time.monotonic()
         while self.pending:
             stamp, angle, applied, arrived = self.pending[0]
@@ -419,8 +421,6 @@ class EstimatorNode(RukfNode):
                 if self.drain_timer.is_canceled():
                     self.drain_timer.reset()
                 return
-            if time.monotonic() - start >= TURN_TIME and not self.behind:
-                self._fall_behind(stamp)
             if self.behind and time.monotonic() - start >= TURN_TIME:
                 return      # yield: services, timers and inputs run before the next turn
             self.pending.popleft()
