@@ -27,7 +27,8 @@ arrives older than ``max_publish_age`` on the node clock, the encoder callback o
 filter works the backlog off in turns of at most TURN_TIME, so that parameter services, ``/diagnostics`` and
 the torque input are served between turns. At each turn the queued samples already too old to publish are
 shed (``samples_shed``), all but the newest: the filter sees the samples it keeps in order and predicts across
-the gap. One WARN (throttled) while behind, one INFO once caught up. In lock-step (``/clock``) the age is
+the gap. One WARN (throttled) while behind, one INFO once caught up (queue empty, no sample late for
+CAUGHT_UP_AFTER). In lock-step (``/clock``) the age is
 about 0: nothing is shed, nothing deferred, every estimate goes out. Without the deadline (``max_publish_age``
 0, or stamps on another clock) the node cannot tell it is behind (rclpy 7.1's EventsExecutor cannot pass a
 raw message's reception time) and processes every sample in its callback, as before.
@@ -77,6 +78,9 @@ DRAIN_PERIOD = 0.002
 #: Longest a turn of the filter on a backlog lasts (wall s; at least one sample): the node then yields to the
 #: executor, so parameter services, /diagnostics and the other inputs are served between turns.
 TURN_TIME = 0.01
+#: Behind, the node is caught up once its queue is empty and no sample has arrived late for this long (wall s):
+#: a node just keeping up, late now and then, stays behind instead of logging caught up / behind every turn.
+CAUGHT_UP_AFTER = 1.0
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
 LATENCY_SAMPLES = 200_000
 
@@ -193,7 +197,7 @@ class EstimatorNode(RukfNode):
         # Behind: the encoder callback only queues, the drain timer works the backlog off (module docstring).
         self.behind = False
         self.behind_since: Optional[float] = None   # monotonic time the node fell behind
-        self.arrived_in_turn = False     # a sample arrived since the last turn (not caught up yet)
+        self.late_at = 0.0               # monotonic time of the latest sample that arrived late
         self.samples_shed = 0
         self.shed_reported = 0           # samples_shed at the last diagnostics report
 
@@ -357,12 +361,12 @@ class EstimatorNode(RukfNode):
             return
         self.refusals.accepted()
         self.pending.append((stamp, angle, applied, self.wall_last_input))
-        if self.behind:
-            self.arrived_in_turn = True      # the next turn takes it
-        elif self._late(stamp):
-            self._fall_behind(stamp)
-        else:
-            self._drain()
+        if self._late(stamp):
+            self.late_at = time.monotonic()
+            if not self.behind:
+                self._fall_behind(stamp)
+        elif not self.behind or len(self.pending) == 1:
+            self._drain()        # on time, nothing queued before it
 
     def _late(self, stamp: int) -> bool:
         """Whether a sample shows the node behind: too old to publish on the node clock (rclpy 7.1's
@@ -372,7 +376,7 @@ class EstimatorNode(RukfNode):
         return not gate.observe(stamp, now) and gate.on_clock and gate.rule.stale(stamp, now)
 
     def _fall_behind(self, stamp: int) -> None:
-        self.behind, self.behind_since, self.arrived_in_turn = True, time.monotonic(), True
+        self.behind, self.behind_since = True, time.monotonic()
         age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
         self.get_logger().warning(
             f'behind: encoder sample {age * 1e3:.1f} ms old on arrival; working the backlog off in turns of at '
@@ -432,18 +436,18 @@ class EstimatorNode(RukfNode):
         if not self.behind:
             self._drain()
             return
-        if not self.pending and not self.arrived_in_turn:
-            self._catch_up()       # the backlog is worked off and nothing came in since the last turn
+        if not self.pending:
+            if time.monotonic() - self.late_at >= CAUGHT_UP_AFTER:
+                self._catch_up()       # the backlog is worked off and no sample has come late for a while
             return
-        self.arrived_in_turn = False
         self._shed()
         self._drain()
 
     def _catch_up(self) -> None:
         self.behind = False
         self.drain_timer.cancel()
-        self.get_logger().info(f'caught up after {time.monotonic() - self.behind_since:.1f} s behind '
-                               f'({self.samples_shed} samples shed so far)')
+        self.get_logger().info(f'caught up: behind for {max(0.0, self.late_at - self.behind_since):.1f} s, '
+                               f'{self.samples_shed} samples shed so far')
 
     def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
         wraps = self.rules.wrap_suspects
