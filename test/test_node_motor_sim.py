@@ -1,6 +1,7 @@
 """motor_sim in-process: lock-step and paced stepping, stamps, /clock, zero-order hold, bad commands,
 discovery gate, parameters."""
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -203,7 +204,9 @@ def test_a_timed_out_drive_brakes_a_moving_motor_to_rest(ros_context):
 
 def test_paced_drive_ignores_a_command_older_than_the_newest(ros_context):
     # Sample k is answered (+0.5 N m), then a command for sample k-1 arrives (-0.5 N m): stale, ignored.
-    sim = _sim(ros_context, duration=0.02, real_time_factor=0.5, command_timeout=0.2,
+    # The drive's timeout is 1 s of samples: on a starved machine the answers may come many samples late, and
+    # the brake must not engage (timed_out_samples) for a reason this test is not about.
+    sim = _sim(ros_context, duration=0.02, real_time_factor=0.5, command_timeout=0.2, max_command_age=1.0,
                wait_for_subscribers=['/motor/encoder:1'])
     probe = Probe(ros_context, sim)
     command = probe.publisher(topics.TORQUE_COMMAND, JointState)
@@ -260,17 +263,25 @@ def test_parameters_at_start_and_at_runtime(ros_context):
 def test_paced_latency_counts_late_commands_too(ros_context):
     # Every sample is answered only by a command for the sample two before it (a graph two samples behind).
     # Timing only the command of the newest sample counted none of these (count 0, no figure at all); each
-    # is timed from its own sample's publication, which the pacing puts at least 2 periods earlier.
+    # is timed from its own sample's publication, so at least from the probe taking sample k-2 to it taking
+    # sample k (when it answers k-2): 2 periods of the pacing on a quiet machine, checked per command. (A
+    # starved machine may publish samples in a burst, so 2 periods as such are not assured.)
     sim = _sim(ros_context, duration=0.03, real_time_factor=1.0, command_timeout=0.2,
                wait_for_subscribers=['/motor/encoder:1'])
-    probe, _, encoder, _, _ = _answering_probe(
-        ros_context, sim, lambda k, stamp: (joint_state(stamp_ns(stamp) - stamp_of(2 * DT), ['motor_joint'],
-                                                        effort=[0.0]) if k >= 2 else None))
+    taken = []      # wall time at which the probe took each sample
+
+    def answer(k, stamp):
+        taken.append(time.monotonic())
+        return joint_state(stamp_ns(stamp) - stamp_of(2 * DT), ['motor_joint'], effort=[0.0]) if k >= 2 else None
+
+    probe, _, encoder, _, _ = _answering_probe(ros_context, sim, answer)
     try:
         _run(probe, sim)
-        assert probe.spin_until(lambda: len(encoder) == 30)
+        assert probe.spin_until(lambda: len(encoder) == 30 and len(sim.command_latencies) == 28)
         latency = sim.command_latency()
-        assert latency and latency['count'] >= 20
-        assert latency['p50'] >= 2 * DT * 0.99
+        assert latency and latency['count'] == 28         # samples 0..27, each answered once, two samples on
+        # Command j left the probe when it took sample j + 2, and sample j was published before the probe took it.
+        lower_bounds = np.asarray(taken[2:]) - np.asarray(taken[:-2])
+        assert np.all(np.asarray(sim.command_latencies) >= lower_bounds)
     finally:
         probe.close()
