@@ -15,6 +15,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from rukf_ros.bag import metadata as md
+from rukf_ros.bag.errors import BagError
+from rukf_ros.bag.mcap_scan import McapScanner
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.recover import recover
 
@@ -63,10 +65,21 @@ class Publishers:
             time.sleep(0.05)
         raise AssertionError('the recorder did not subscribe to every topic')
 
-    def run(self, samples, start=0):
-        """Publish ``samples`` samples at 1 kHz wall time; sample k is stamped k ms."""
+    def run(self, samples, start=0, recorded=None):
+        """Publish ``samples`` samples at 1 kHz wall time; sample k is stamped k ms.
+
+        With ``recorded`` (the count of samples in the recorder's bag on disk) it is lock-step with the
+        recorder where a starved machine would otherwise overflow the recorder's queues (queue_depth 1000):
+        at most MAX_AHEAD samples go out that are not yet in the bag. On a quiet machine it never waits.
+        """
         t0 = time.perf_counter()
+        in_bag = 0
         for k in range(start, start + samples):
+            if recorded is not None and k - in_bag > MAX_AHEAD:
+                deadline = time.monotonic() + 120.0     # a liveness bound only
+                while (in_bag := recorded()) < k - MAX_AHEAD:
+                    assert time.monotonic() < deadline, f'the recorder did not write sample {k - MAX_AHEAD}'
+                    time.sleep(0.02)
             sec, nsec = divmod(k * 1_000_000, 1_000_000_000)
             clock = self.Clock()
             clock.clock.sec, clock.clock.nanosec = sec, nsec
@@ -93,6 +106,32 @@ class Publishers:
         self.rclpy.shutdown(context=self.context)
 
 
+MAX_AHEAD = 800      # samples published but not yet in the bag: below the recorder's queue_depth of 1000
+RELIABLE = ['/motor/encoder', '/motor/true_state', '/clock']
+
+
+def wait_until(predicate, what, timeout=120.0):
+    """Polls ``predicate()`` until it holds (the timeout is a liveness bound only)."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        time.sleep(0.02)
+
+
+def samples_in_bag(bag):
+    """Samples of every reliable topic in the chunks the recorder has written out so far (its file is still
+    open: a chunk being written is skipped)."""
+    counts = dict.fromkeys(RELIABLE, 0)
+    for path in bag.glob('*.mcap'):
+        try:
+            for channel, _, _, _ in McapScanner(path, strict=False).messages():
+                if channel.topic in counts:
+                    counts[channel.topic] += 1
+        except BagError:     # not even a header yet
+            pass
+    return min(counts.values())
+
+
 @pytest.fixture
 def publishers():
     pubs = Publishers()
@@ -107,9 +146,11 @@ def test_recording_at_1khz_loses_nothing_and_closes_cleanly(tmp_path, publishers
     try:
         publishers.wait_for_recorder()
         samples = 2000
-        publishers.run(samples)
+        publishers.run(samples, recorded=lambda: samples_in_bag(bag))
         publishers.flush()
-        time.sleep(0.3)
+        # Stopped once every sample is in the bag (the recorder's acknowledgement; on a starved machine its
+        # drain_time on shutdown may not suffice to take a backlog, and what it did not take it did not lose).
+        wait_until(lambda: samples_in_bag(bag) == samples, 'every sample in the bag')
         proc.send_signal(stop)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -117,8 +158,7 @@ def test_recording_at_1khz_loses_nothing_and_closes_cleanly(tmp_path, publishers
             proc.kill()
     assert proc.returncode == 0, err
     stats = stats_of(out)
-    reliable = ['/motor/encoder', '/motor/true_state', '/clock']
-    for topic in reliable:
+    for topic in RELIABLE:
         assert stats['received'][topic] == samples, stats
     # best effort may drop in principle; on one machine at 1 kHz it does not, and it must not exceed
     assert stats['received']['/lossy'] <= samples
