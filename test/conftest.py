@@ -4,12 +4,16 @@ DDS isolation happens here, before any test imports rclpy: every pytest run take
 own and discovery stays on localhost, so concurrent runs on one machine never see each other's topics.
 The domain is claimed with an exclusive lock file (held for the whole run), so two runs cannot pick the
 same one; RUKF_TEST_DOMAIN_ID forces a domain instead.
+
+The tiers (markers slow, integration, fuzz) are given per module from the table in tiers.py, at collection.
 """
 import fcntl
 import os
 import tempfile
 
 import pytest
+
+import tiers
 
 # Fast DDS derives UDP ports from the domain id; ids up to 101 keep them below Linux's ephemeral range.
 _DOMAIN_IDS = range(1, 102)
@@ -48,3 +52,10 @@ def ros_context():
     from ros_helpers import context_scope  # imported here: rclpy must load after the environment above
     with context_scope() as context:
         yield context
+
+
+def pytest_collection_modifyitems(config, items):
+    """Marks each test with its tier markers from tiers.py (by module, plus the single slow tests)."""
+    for item in items:
+        for name in tiers.markers_of(item.path.stem, getattr(item, 'originalname', None) or item.name):
+            item.add_marker(name)
