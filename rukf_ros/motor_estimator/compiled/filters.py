@@ -123,6 +123,18 @@ class _CompiledStep:
             return None
         return (float(self._measurement(y)[0]),) + motor
 
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        """The reference's ``step``, compiled where the kernels cover it (see the module docstring)."""
+        taken = self._compiled_input(y, u)
+        if taken is None or not self._kernels_take():
+            return super().step(y, u, Q)
+        self.step_motor(*taken, Q)
+        return GaussianEstimate(self._mean, self._cov)
+
+    def _kernels_take(self) -> bool:
+        """Hook: whether the state lets the kernels take the step (the iterated filter's window may not)."""
+        return True
+
     def _raise_for(self, status, nis) -> None:
         if status == STATE_NOT_FINITE:
             raise ValueError('X contains NaN/Inf')
@@ -143,13 +155,6 @@ class CompiledUKF(_CompiledStep, UnscentedKalmanFilter):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._init_compiled()
-
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        taken = self._compiled_input(y, u)
-        if taken is None:
-            return super().step(y, u, Q)
-        self.step_motor(*taken, Q)
-        return GaussianEstimate(self._mean, self._cov)
 
     def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
         """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
@@ -178,13 +183,6 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
         # refused step leaves the last one intact for window()).
         self._update_buffers = (np.zeros(size), np.zeros(size))
         self._update_index = 0
-
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        taken = self._compiled_input(y, u)
-        if taken is None:
-            return super().step(y, u, Q)
-        self.step_motor(*taken, Q)
-        return GaussianEstimate(self._mean, self._cov)
 
     def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
         """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
@@ -337,12 +335,8 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
         self._views = None
         return True
 
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        taken = self._compiled_input(y, u)
-        if taken is None or not self._take_over():
-            return super().step(y, u, Q)
-        self.step_motor(*taken, Q)
-        return GaussianEstimate(self._mean, self._cov)
+    def _kernels_take(self) -> bool:
+        return self._take_over()
 
     def step_motor(self, y_value: float, torque: float, dt: float, Q=None) -> None:
         """``step(y, (torque, dt), Q)`` for a finite angle ``y_value``, torque and ``dt >= 0`` already checked."""
