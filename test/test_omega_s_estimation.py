@@ -188,3 +188,24 @@ def test_the_omega_s_estimate_stays_within_its_bounds(estimator):
 def test_bad_omega_s_bounds_are_refused_naming_them(settings, message):
     with pytest.raises(ValueError, match=message):
         FrictionEstimatorConfig(**settings)
+
+
+# ---- the bounds are not a trap (issue 23 item 6, issue 24 item 4) -------------------------------------------------
+
+def _held_at_a_bound(omega_s_hat, config, factor=1.5):
+    return bool(np.all(omega_s_hat <= factor * config.omega_s_min)
+                or np.all(omega_s_hat >= config.omega_s_max / factor))
+
+
+@pytest.mark.parametrize('seed', [1, 5])
+def test_the_ukf_from_the_biased_start_is_not_held_at_the_lower_bound(seed):
+    # Seeds 1 and 5 of the paper's task are two where the UKF, started at the biased 0.01, drove alpha1 to about
+    # -0.7 within a second and omega_s to its 1e-3 bound, where it stayed (0.0011-0.0013 over the last 10 s of
+    # 40 s before log_omega_s_memory; 20 s at the bound gave its log std 0.04-0.06, the data nothing). With the
+    # memory the variance returns to the prior's once the data stop informing omega_s and the estimate leaves
+    # the bound (at 40 s: 0.037 and 0.0035; back to 2.4 it is not, alpha1 < 0 still hides it: see the docs).
+    config = make_config('ukf', omega_s=BIASED_OMEGA_S, duration=40.0, seed=seed, estimate_omega_s=True)
+    trace = run_closed_loop(config)
+    last = trace['omega_s_hat'][trace['t'] >= 30.0]
+    print(f'seed {seed}: omega_s_hat over the last 10 s {last.min():.4g} .. {last.max():.4g}')
+    assert not _held_at_a_bound(last, config.estimator)

@@ -22,6 +22,7 @@ from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
+from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
 from rukf_ros.motor_estimator.settings import setting
 
 #: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
@@ -78,6 +79,13 @@ class FrictionEstimatorConfig:
                                      'error at 2 std)', positive=True, maximum=20.0)
     log_omega_s_noise_density: float = setting(1e-3, 'random-walk rate of log omega_s (1/s; estimate_omega_s)',
                                                minimum=0.0, maximum=1e3, runtime=True)
+    # What holds the variances up where the data say nothing about omega_s (docs/algorithms.md, "The Stribeck
+    # velocity's memory"): 10 s is several passes of the task's velocity through the Stribeck range.
+    log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and alpha1 are kept at or above what the '
+                                        'prior and the last this many seconds of data support, so that where the '
+                                        'data say nothing of omega_s (at a bound, or omega_s far from the velocities '
+                                        'seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
+                                        minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
     # (The offered ranges do not overlap the other bound's default, so that each can be set on its own.)
@@ -131,7 +139,8 @@ class FrictionEstimatorConfig:
             raise ValueError(f'estimate_omega_s must be true or false, got {self.estimate_omega_s!r}')
         positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std', 'omega_s_min',
                     'omega_s_max')
-        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density')
+        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density',
+                        'log_omega_s_memory')
         finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
         for name in positive + non_negative + finite:
             value = getattr(self, name)
@@ -279,6 +288,13 @@ class FrictionEstimator:
         self._last_dt = None
         self._last_Q = None
         self.steps = 0
+        # log omega_s, and alpha1 (which omega_s hides when it is far from the velocities seen, and which hides
+        # omega_s when near 0), are never held where the data say nothing about them (parameter_memory.py).
+        self.omega_s_memory = None
+        if c.estimate_omega_s and c.log_omega_s_memory > 0:
+            indices = [3, 5]
+            self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices])
+            self._reset_memory()
         # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
         self._compiled_row = None
         if getattr(self.filter, 'compiled', False):
@@ -295,6 +311,11 @@ class FrictionEstimator:
         self.filter.reset(x0=self._x0 if x0 is None else x0, P0=self._P0 if P0 is None else P0)
         self._last_stamp = None
         self.steps = 0
+        self._reset_memory()
+
+    def _reset_memory(self) -> None:
+        if self.omega_s_memory is not None:
+            self.omega_s_memory.reset(np.diag(self.filter.cov)[self.omega_s_memory.indices])
 
     def retune(self, config: FrictionEstimatorConfig) -> None:
         """New noise levels at runtime, keeping the filter's whole state (mean, covariance, window,
@@ -403,12 +424,24 @@ class FrictionEstimator:
             dt = stamp - self._last_stamp
             if not dt > 0.0:
                 raise ValueError(f'stamp {stamp!r} is not after the previous stamp {self._last_stamp!r}')
+        Q = self._process_noise(dt)
+        memory = self.omega_s_memory
+        if memory is not None:
+            start = None
+            if self.config.estimator == 'ukf':      # its time update clips the sigma points onto the bounds
+                bounds = self.filter.bounds
+                start = clipped_variances(self.filter.mean, self.filter.cov, self.filter._points, bounds.lower,
+                                          bounds.upper, memory.indices)
+            raised = memory.process_noise(self._Q_nominal if Q is None else Q, start)
+            Q = Q if raised is self._Q_nominal else raised
         if self._compiled_row is not None:
-            self.filter.step_motor(angle, torque, dt, self._process_noise(dt))
+            self.filter.step_motor(angle, torque, dt, Q)
             mean, cov = self.filter._state      # (the writable arrays behind the filter's read-only views)
         else:
-            est = self.filter.step(np.array([angle]), u=(torque, dt), Q=self._process_noise(dt))
+            est = self.filter.step(np.array([angle]), u=(torque, dt), Q=Q)
             mean, cov = est.mean, est.cov
+        if memory is not None:
+            memory.record(stamp, cov)
         self._last_stamp = stamp
         self.steps += 1
         return mean, cov
