@@ -429,3 +429,30 @@ def test_the_publish_check_equals_the_reference(estimator):
     with pytest.raises(NonFiniteEstimate, match='the updated mean is not finite'):
         ref.filter._publishable(np.array([0.0, math.inf, 0, 0, 0]), np.eye(5))
     assert issubclass(NonFiniteEstimate, ValueError)
+
+
+def test_the_set_up_leaves_nothing_to_compile():
+    """scripts/bootstrap.sh compiled the kernels into numba's cache: a new process loads them and compiles nothing
+    (python -m rukf_ros.motor_estimator.compiled prints a line only when it had to compile)."""
+    done = subprocess.run([sys.executable, '-m', 'rukf_ros.motor_estimator.compiled'], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert 'compiled the estimation kernels' not in done.stderr, \
+        f'the cache was cold: the first node start would compile ({done.stderr.strip()})'
+
+
+def test_the_estimator_node_says_when_it_had_to_compile(ros_context, monkeypatch):
+    """A node that must compile the kernels logs one line saying so and how long it took; loading them from the
+    cache says nothing."""
+    from ros_helpers import overrides
+    from rukf_ros.nodes import rukf_estimator
+    lines = []
+    for compiled_count in (3, 0):
+        monkeypatch.setattr(compiled, 'warm_up_report',
+                            lambda estimators, count=compiled_count: compiled.WarmUp(42.0, count, 3 - count))
+        node = rukf_estimator.EstimatorNode(context=ros_context, parameter_overrides=overrides())
+        monkeypatch.setattr(type(node.get_logger()), 'info', lambda self, message, **kw: lines.append(message),
+                            raising=False)
+        node._prepare_backend()
+        node.destroy_node()
+    assert lines == ['compiled the estimation kernels in 42.0 s (first run; cached from now on)']
