@@ -21,3 +21,23 @@ def test_none_is_written_as_the_metadata_value_and_read_back():
     assert read_none(FrictionEstimatorConfig, {'measurement_variance': 0.0, 'other': 0.0}) == \
         {'measurement_variance': None, 'other': 0.0}
     assert read_none(FrictionEstimatorConfig, {'measurement_variance': 1e-7}) == {'measurement_variance': 1e-7}
+
+
+def test_the_config_is_validated_by_its_declarations():
+    """One range per field: the value just past each numeric field's declared end is refused by the
+    dataclass itself, naming the field, and each declared end is accepted (the offline experiment and
+    `rukf-bag replay` accept no more than the node does)."""
+    import pytest
+    from rukf_ros.motor_estimator.settings import settings
+    checked = 0
+    for name, default, spec in settings(FrictionEstimatorConfig):
+        if not isinstance(default, (int, float)) or isinstance(default, bool) or spec.maximum is None:
+            continue
+        if name in ('omega_s_min', 'omega_s_max', 'omega_s'):
+            continue          # tied to each other by the cross-field rules
+        beyond = spec.maximum + 1 if isinstance(default, int) else spec.maximum * 2
+        with pytest.raises(ValueError, match=f'^{name}: must be'):
+            FrictionEstimatorConfig(**{name: beyond})
+        FrictionEstimatorConfig(**{name: spec.maximum})
+        checked += 1
+    assert checked >= 15

@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 
 from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
 from rukf_ros.runner.processes import child_environment, node_command
-from rukf_ros.nodes import controller, motor_sim, recorder, rukf_estimator
+from rukf_ros.nodes import controller, motor_sim, parameters, recorder, rukf_estimator
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
 
 SPECS = (
@@ -165,7 +165,7 @@ def test_descriptor_ranges_are_honest(node, spec):
     """No ``Min value: -1e+300``: a strictly positive float starts at the smallest positive double
     (inclusive ranges: that is exactly "> 0"), an unbounded end is infinite, and the ends are the
     table's."""
-    descriptor = spec.descriptor()
+    descriptor = parameters.descriptor(spec)
     for r in descriptor.floating_point_range:
         assert abs(r.from_value) != 1e300 and abs(r.to_value) != 1e300
         if spec.positive:

@@ -23,7 +23,7 @@ from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
 from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
-from rukf_ros.motor_estimator.settings import setting
+from rukf_ros.motor_estimator.settings import setting, validate_fields
 
 #: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
 #: estimate of k - h: h interleaved recursions); 'irukf' the single-chain iterated window UKF (one
@@ -37,10 +37,6 @@ STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
 #: numbers, ``alpha``/``alpha_std`` spread over three columns each).
 ESTIMATE_COLUMNS = ('theta', 'omega', 'friction_torque', 'theta_std', 'omega_std', 'friction_std',
                     'alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -122,59 +118,18 @@ class FrictionEstimatorConfig:
     sigma_kappa: float = setting(0.0, 'sigma-point kappa (Merwe scaled set)', minimum=-100.0, maximum=100.0)
 
     def __post_init__(self):
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f'estimator must be one of {ESTIMATORS}, got {self.estimator!r}')
-        if self.backend not in BACKENDS:
-            raise ValueError(f'backend must be one of {BACKENDS}, got {self.backend!r}')
-        if not isinstance(self.horizon, (int, np.integer)) or isinstance(self.horizon, bool) or self.horizon < 1:
-            raise ValueError(f'horizon must be an integer >= 1, got {self.horizon!r}')
-        if (not isinstance(self.iterations, (int, np.integer)) or isinstance(self.iterations, bool)
-                or self.iterations < 1):
-            raise ValueError(f'iterations must be an integer >= 1, got {self.iterations!r}')
-        if not isinstance(self.constrain_alpha, (bool, np.bool_)):
-            raise ValueError(f'constrain_alpha must be true or false, got {self.constrain_alpha!r}')
-        if not isinstance(self.counts_per_rev, (int, np.integer)) or self.counts_per_rev < 1:
-            raise ValueError(f'counts_per_rev must be an integer >= 1, got {self.counts_per_rev!r}')
-        if not isinstance(self.estimate_omega_s, (bool, np.bool_)):
-            raise ValueError(f'estimate_omega_s must be true or false, got {self.estimate_omega_s!r}')
-        positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std', 'omega_s_min',
-                    'omega_s_max')
-        non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density',
-                        'log_omega_s_memory')
-        finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
-        for name in positive + non_negative + finite:
-            value = getattr(self, name)
-            if not _is_number(value) or not math.isfinite(value):
-                raise ValueError(f'{name} must be a finite number, got {value!r}')
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f'{name} must be > 0, got {getattr(self, name)!r}')
-        for name in non_negative:
-            if getattr(self, name) < 0:
-                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
-        if self.measurement_variance is not None:
-            v = self.measurement_variance
-            if not _is_number(v) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f'measurement_variance must be a finite number > 0 (or None), got {v!r}')
+        validate_fields(self)      # type, range, choices and length of every field, from its setting(...)
+        # What the declarations cannot say: the written 0 means None, so a config never holds it, and the rules
+        # between fields.
+        if self.measurement_variance is not None and self.measurement_variance <= 0:
+            raise ValueError(f'measurement_variance must be > 0 (or None), got {self.measurement_variance!r}')
         if self.omega_s_min > self.omega_s_max:
             raise ValueError(f'omega_s_min ({self.omega_s_min!r}) must not exceed omega_s_max ({self.omega_s_max!r})')
         if self.estimate_omega_s and not self.omega_s_min <= self.omega_s <= self.omega_s_max:
             raise ValueError(f'omega_s (the initial estimate, {self.omega_s!r}) must lie within [omega_s_min, '
                              f'omega_s_max] = [{self.omega_s_min!r}, {self.omega_s_max!r}]')
-        for name, size, lower in (('alpha_noise_density', 3, 0.0), ('initial_alpha', 3, None),
-                                  ('initial_std', 5, 0.0)):
-            value = getattr(self, name)
-            try:
-                arr = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f'{name} must be {size} numbers, got {value!r}') from None
-            if arr.shape != (size,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f'{name} must be {size} finite numbers, got {value!r}')
-            if lower is not None and np.any(arr < lower):
-                raise ValueError(f'{name} must be >= {lower}, got {value!r}')
-            if name == 'initial_std' and np.any(arr <= 0):
-                raise ValueError(f'initial_std must be > 0, got {value!r}')
-            object.__setattr__(self, name, tuple(float(x) for x in arr))
+        for name in ('alpha_noise_density', 'initial_alpha', 'initial_std'):   # lists and arrays are kept as tuples
+            object.__setattr__(self, name, tuple(float(x) for x in getattr(self, name)))
 
     @property
     def resolution(self) -> float:

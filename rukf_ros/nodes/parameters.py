@@ -1,6 +1,8 @@
 """Declared, described and validated node parameters.
 
-Each node lists its parameters as :class:`ParameterSpec` rows. :func:`declare_validated` declares
+Each node lists its parameters as :class:`ParameterSpec` rows: the ROS-free declaration
+:class:`rukf_ros.motor_estimator.settings.Setting` (the estimator's configuration fields are the same
+type). :func:`descriptor` is the ROS side of one; :func:`declare_validated` declares
 them with ROS descriptors (description, range, read-only unless marked ``runtime``), checks the
 values given at start-up (``--params-file``/``-p``) and raises :class:`ParameterError` with one line
 naming the parameter if one is invalid. It then guards runtime ``set_parameters``: a request with an
@@ -21,7 +23,6 @@ Conventions (docs/ros_interface.md):
 """
 import difflib
 import math
-from dataclasses import dataclass
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -29,7 +30,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from rukf_ros.motor_estimator.settings import settings
+from rukf_ros.motor_estimator.settings import Setting, declarations
 
 #: The smallest positive double: the inclusive lower end of a strictly positive range.
 POSITIVE_FLOOR = math.ulp(0.0)
@@ -43,112 +44,34 @@ class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter."""
 
 
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One parameter: default (which fixes the ROS type), meaning, allowed values.
-
-    ``minimum``/``maximum`` become the descriptor's range (inclusive). ``positive`` additionally
-    excludes zero. ``choices`` restricts a string. ``length`` fixes the size of an array.
-    ``runtime`` marks a change that is safe while running (gains, noise levels); everything else is
-    read-only after start-up.
-    """
-
-    name: str
-    default: Any
-    description: str
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
-    positive: bool = False
-    choices: Sequence[str] = ()
-    length: Optional[int] = None
-    runtime: bool = False
-
-    def descriptor(self) -> ParameterDescriptor:
-        text = self.description
-        if self.choices:
-            text += f' (one of: {", ".join(self.choices)})'
-        descriptor = ParameterDescriptor(name=self.name, description=text,
-                                         read_only=not self.runtime)
-        has_range = self.minimum is not None or self.maximum is not None or self.positive
-        low = -math.inf if self.minimum is None else float(self.minimum)
-        if self.positive and low <= 0.0:
-            low = POSITIVE_FLOOR if self.is_float else 1
-        high = math.inf if self.maximum is None else float(self.maximum)
-        if has_range and isinstance(self.default, bool):
-            raise TypeError(f'{self.name}: a bool parameter has no range')
-        if has_range and isinstance(self.default, int):
-            descriptor.integer_range = [IntegerRange(from_value=int(max(low, -2**63)),
-                                                     to_value=int(min(high, 2**63 - 1)), step=1)]
-        elif has_range and isinstance(self.default, float):
-            descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
-                                                                  step=0.0)]
-        if has_range:
-            descriptor.additional_constraints = _range_text(self)
-        return descriptor
-
-    @property
-    def is_float(self) -> bool:
-        """A float or a list of floats: an integer given for it is converted."""
-        if isinstance(self.default, (list, tuple)):
-            return bool(self.default) and all(isinstance(v, float) for v in self.default)
-        return isinstance(self.default, float)
-
-    @property
-    def is_empty_list(self) -> bool:
-        return isinstance(self.default, (list, tuple)) and not self.default
-
-    def check(self, value: Any) -> Optional[str]:
-        """Why ``value`` is not allowed, or None if it is."""
-        expected = type(self.default)
-        if expected is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if isinstance(self.default, (list, tuple)):
-            if not isinstance(value, (list, tuple)) and not hasattr(value, 'tolist'):
-                return f'expected a list, got {value!r}'
-            items = list(value)
-            if self.length is not None and len(items) != self.length:
-                return f'expected {self.length} values, got {len(items)}'
-            numbers = [v for v in items if isinstance(v, (int, float)) and not isinstance(v, bool)]
-            for v in numbers:
-                reason = self._check_number(float(v))
-                if reason:
-                    return reason
-            return None
-        if expected is bool:
-            return None if isinstance(value, bool) else f'expected a bool, got {value!r}'
-        if expected in (int, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return f'expected a number, got {value!r}'
-            return self._check_number(value)
-        if expected is str:
-            if not isinstance(value, str):
-                return f'expected a string, got {value!r}'
-            if self.choices and value not in self.choices:
-                return f'must be one of {", ".join(self.choices)} (got {value!r})'
-        return None
-
-    def _check_number(self, value: float) -> Optional[str]:
-        if not math.isfinite(value):
-            return f'must be finite (got {value})'
-        too_low = self.minimum is not None and value < self.minimum
-        too_high = self.maximum is not None and value > self.maximum
-        if too_low or too_high or (self.positive and value <= 0):
-            return f'must be {_range_text(self)} (got {value})'
-        return None
+#: A node parameter is declared as a :class:`rukf_ros.motor_estimator.settings.Setting` (ROS-free: name,
+#: default, unit, description, range); this is the name the node modules use for it.
+ParameterSpec = Setting
 
 
-def _range_text(spec: ParameterSpec) -> str:
-    low = '>' if spec.positive and (spec.minimum is None or spec.minimum <= 0) else '>='
-    parts = []
-    if spec.minimum is not None or spec.positive:
-        parts.append(f'{low} {_number(0 if spec.minimum is None or low == ">" else spec.minimum)}')
-    if spec.maximum is not None:
-        parts.append(f'<= {_number(spec.maximum)}')
-    return ' and '.join(parts) if parts else 'any value'
-
-
-def _number(value) -> str:
-    return str(value) if isinstance(value, int) else f'{value:g}'
+def descriptor(spec: Setting) -> ParameterDescriptor:
+    """The ROS descriptor of ``spec``: description (unit and choices included), read-only unless
+    ``runtime``, the range as ``FloatingPointRange``/``IntegerRange`` (a strictly positive float from
+    :data:`POSITIVE_FLOOR`) and in words in ``additional_constraints``."""
+    text = spec.text
+    if spec.choices:
+        text += f' (one of: {", ".join(spec.choices)})'
+    result = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.runtime)
+    has_range = spec.minimum is not None or spec.maximum is not None or spec.positive
+    low = -math.inf if spec.minimum is None else float(spec.minimum)
+    if spec.positive and low <= 0.0:
+        low = POSITIVE_FLOOR if spec.is_float else 1
+    high = math.inf if spec.maximum is None else float(spec.maximum)
+    if has_range and isinstance(spec.default, bool):
+        raise TypeError(f'{spec.name}: a bool parameter has no range')
+    if has_range and isinstance(spec.default, int):
+        result.integer_range = [IntegerRange(from_value=int(max(low, -2**63)),
+                                             to_value=int(min(high, 2**63 - 1)), step=1)]
+    elif has_range and isinstance(spec.default, float):
+        result.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    if has_range:
+        result.additional_constraints = spec.range_text()
+    return result
 
 
 def _plain(value: Any) -> Any:
@@ -187,16 +110,16 @@ def _declare_empty_list(node: Node, spec: ParameterSpec) -> Parameter:
     rclpy infers no type from ``[]`` (it would say BYTE_ARRAY), so the parameter is declared by type,
     given ``[]`` unless a non-empty list was passed (``topics:=[]`` arrives NOT_SET, like no value),
     and only then made read-only."""
-    descriptor = spec.descriptor()
-    descriptor.type = Parameter.Type.STRING_ARRAY.value
-    writable = ParameterDescriptor(name=spec.name, description=descriptor.description,
+    declared = descriptor(spec)
+    declared.type = Parameter.Type.STRING_ARRAY.value
+    writable = ParameterDescriptor(name=spec.name, description=declared.description,
                                    read_only=False)
     parameter = node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, writable)
     if parameter.type_ == Parameter.Type.NOT_SET:
         result, = node.set_parameters([Parameter(spec.name, Parameter.Type.STRING_ARRAY, [])])
         if not result.successful:
             raise ParameterError(f"invalid parameter '{spec.name}': {result.reason}")
-    node.set_descriptor(spec.name, descriptor)
+    node.set_descriptor(spec.name, declared)
     return node.get_parameter(spec.name)
 
 
@@ -220,7 +143,7 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
             if spec.is_empty_list:
                 parameter = _declare_empty_list(node, spec)
             else:
-                parameter = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+                parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except ParameterError:
             raise
         except Exception as exc:  # rclpy raises several exception types here; all mean "invalid"
@@ -302,11 +225,6 @@ def _one_line(exc: BaseException) -> str:
 
 
 def specs_from_settings(cls) -> tuple:
-    """One :class:`ParameterSpec` per field of the configuration dataclass ``cls``, from the field's
-    default and :class:`rukf_ros.motor_estimator.settings.Setting` (a new field becomes a parameter
-    by itself; lists get the default's length)."""
-    return tuple(
-        ParameterSpec(name, default, info.description, minimum=info.minimum, maximum=info.maximum,
-                      positive=info.positive, choices=tuple(info.choices),
-                      length=len(default) if isinstance(default, list) else None, runtime=info.runtime)
-        for name, default, info in settings(cls))
+    """One parameter per field of the configuration dataclass ``cls``: its
+    :func:`rukf_ros.motor_estimator.settings.declarations` (a new field becomes a parameter by itself)."""
+    return declarations(cls)
