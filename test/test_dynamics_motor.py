@@ -268,3 +268,63 @@ def test_process_model_constructor_is_validated():
         MotorProcessModel(omega_s=0.0)
     with pytest.raises(ValueError, match='q_alpha'):
         MotorProcessModel(q_alpha=(-1.0, 0.0, 0.0))
+
+
+# The motor's constants are written once (rukf_ros/dynamics/motor_constants.py); everything else refers to MOTOR.
+_MOTOR_NAMES = {'J', 'omega_s', 'true_omega_s', 'counts_per_rev', 'true_alpha', 'TRUE_ALPHA', 'UNBIASED',
+                'UNBIASED_OMEGA_S'}
+
+
+def _typed_out_motor_constants(source: str):
+    """Lines of ``source`` that type the motor's J, omega_s, counts_per_rev or alpha out as numbers: a literal
+    (0.3, 0.2, 0.02), or a number given to (or as the default of) one of the motor's names,
+    as an argument, keyword, annotated field or parameter declaration ``('J', 0.01, ...)``."""
+    import ast
+    found = set()
+    motor_alpha = (0.3, 0.2, 0.02)
+
+    def number(node):
+        return isinstance(node, ast.Constant) and type(node.value) in (int, float)
+
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Tuple, ast.List)) and len(node.elts) == 3 and all(map(number, node.elts)) \
+                and tuple(e.value for e in node.elts) == motor_alpha:
+            found.add(node.lineno)
+        elif isinstance(node, ast.keyword) and node.arg in _MOTOR_NAMES and number(node.value):
+            found.add(node.lineno)
+        elif isinstance(node, (ast.AnnAssign, ast.Assign)):
+            targets = [node.target] if isinstance(node, ast.AnnAssign) else node.targets
+            if any(isinstance(t, ast.Name) and t.id in _MOTOR_NAMES for t in targets) and node.value is not None:
+                value = node.value
+                if isinstance(value, ast.Call) and value.args:        # J: float = setting(0.01, ...)
+                    value = value.args[0]
+                if number(value):
+                    found.add(node.lineno)
+        elif isinstance(node, ast.arguments):
+            named = node.args[len(node.args) - len(node.defaults):] + node.kwonlyargs
+            defaults = list(node.defaults) + list(node.kw_defaults)
+            for arg, default in zip(named, defaults):
+                if arg.arg in _MOTOR_NAMES and default is not None and number(default):
+                    found.add(default.lineno)
+        elif isinstance(node, ast.Call) and len(node.args) >= 2 and isinstance(node.args[0], ast.Constant) \
+                and node.args[0].value in _MOTOR_NAMES and number(node.args[1]):
+            found.add(node.lineno)                                   # ParameterSpec('J', 0.01, ...)
+    return sorted(found)
+
+
+def test_the_motor_constants_are_written_once():
+    from pathlib import Path
+    package = Path(__file__).resolve().parents[1] / 'rukf_ros'
+    offenders = []
+    for path in sorted(package.rglob('*.py')):
+        if path.name == 'motor_constants.py' or path.parts[-3:-1] == ('rukf_ros', 'bag'):
+            continue      # the bag layer may not import dynamics: its synthetic test bag states its own numbers
+        offenders += [f'{path.relative_to(package.parent)}:{line}'
+                      for line in _typed_out_motor_constants(path.read_text(encoding='utf-8'))]
+    assert not offenders, 'the motor constants typed out again (use rukf_ros.dynamics.MOTOR): ' + ', '.join(offenders)
+
+
+def test_the_constant_finder_finds_what_it_is_for():
+    assert _typed_out_motor_constants('x = (0.3, 0.2, 0.02)\nf(J=0.01)\ndef g(omega_s=2.4): pass\n'
+                                      "P('counts_per_rev', 4096)\nclass C:\n    J: float = setting(0.01, 'J')\n"
+                                      "y = MOTOR.J\nz = f(J=MOTOR.J)\n") == [1, 2, 3, 4, 6]

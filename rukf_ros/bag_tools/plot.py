@@ -18,6 +18,7 @@ from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.paths import resolved
 from rukf_ros.bag.reader import BagReader, JointStateSeries
 from rukf_ros.bag.types import JOINT_STATE
+from rukf_ros.dynamics.motor_constants import MOTOR
 
 TOPICS = {
     'encoder': '/motor/encoder',
@@ -52,7 +53,7 @@ def load(bag) -> Dict[str, JointStateSeries]:
     return {key: series[topic] for key, topic in TOPICS.items() if topic in series and len(series[topic])}
 
 
-def plot_bag(bag, output, true_alpha: Sequence[float] = (0.3, 0.2, 0.02), joint: str = 'motor_joint') -> List[Path]:
+def plot_bag(bag, output, true_alpha: Sequence[float] = MOTOR.alpha, joint: str = 'motor_joint') -> List[Path]:
     """Write the PNGs into ``output`` (created); returns their paths."""
     import matplotlib
     matplotlib.use('Agg')

@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 
+from .motor_constants import MOTOR
+
 __all__ = ['Encoder']
 
 
@@ -14,7 +16,7 @@ class Encoder:
     (``noise_variance``) and no bias -- the measurement noise an estimator should assume.
     """
 
-    def __init__(self, counts_per_rev=4096):
+    def __init__(self, counts_per_rev=MOTOR.counts_per_rev):
         if isinstance(counts_per_rev, bool) or int(counts_per_rev) != counts_per_rev or counts_per_rev < 1:
             raise ValueError(f'counts_per_rev must be a positive integer, got {counts_per_rev!r}')
         self.counts_per_rev = int(counts_per_rev)

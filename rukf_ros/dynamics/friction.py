@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .motor_constants import MOTOR
+
 __all__ = ['StribeckFriction', 'friction_torque', 'stribeck_basis']
 
 
@@ -56,10 +58,10 @@ def friction_torque(omega, alpha, omega_s):
 class StribeckFriction:
     """Friction parameters of eq. (29); defaults are the project's motor (docs/algorithms.md)."""
 
-    alpha0: float = 0.3
-    alpha1: float = 0.2
-    alpha2: float = 0.02
-    omega_s: float = 2.4
+    alpha0: float = MOTOR.alpha[0]
+    alpha1: float = MOTOR.alpha[1]
+    alpha2: float = MOTOR.alpha[2]
+    omega_s: float = MOTOR.omega_s
 
     def __post_init__(self):
         for name in ('alpha0', 'alpha1', 'alpha2'):

@@ -25,6 +25,7 @@ import numpy as np
 
 from .filippov import DiscontinuitySurface, FilippovSystem
 from .friction import StribeckFriction
+from .motor_constants import MOTOR
 
 __all__ = ['MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max', 'motor_max_substep']
 
@@ -38,9 +39,9 @@ BAND_LIMIT = 1.0
 class MotorParameters:
     """Inertia J (kg m^2), friction alpha = (alpha0, alpha1, alpha2), Stribeck velocity omega_s (rad/s)."""
 
-    J: float = 0.01
-    alpha: tuple = (0.3, 0.2, 0.02)
-    omega_s: float = 2.4
+    J: float = MOTOR.J
+    alpha: tuple = MOTOR.alpha
+    omega_s: float = MOTOR.omega_s
 
     def __post_init__(self):
         J = float(self.J)

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from .filippov import DiscontinuitySurface, FilippovSystem
+from .motor_constants import MOTOR
 
 __all__ = ['MotorProcessModel']
 
@@ -77,7 +78,7 @@ class MotorProcessModel:
     (its layout only).
     """
 
-    def __init__(self, J=0.01, omega_s=2.4, dt=1e-3, max_substep=1e-3, layout='theta_omega_alpha', *,
+    def __init__(self, J=MOTOR.J, omega_s=MOTOR.omega_s, dt=1e-3, max_substep=1e-3, layout='theta_omega_alpha', *,
                  q_theta=1e-8, q_omega=1e-2, q_alpha=(1e-4, 1e-4, 1e-6), q_log_omega_s=1e-3):
         if layout not in _LAYOUTS:
             raise ValueError(f'layout must be one of {sorted(_LAYOUTS)}, got {layout!r}')

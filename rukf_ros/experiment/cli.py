@@ -43,11 +43,11 @@ from pathlib import Path  # noqa: E402
 from typing import Optional  # noqa: E402
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
+from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR  # noqa: E402
 from rukf_ros.motor_estimator.compiled import BACKENDS  # noqa: E402
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS  # noqa: E402
 
-UNBIASED_OMEGA_S = 2.4
-BIASED_OMEGA_S = 0.01
+UNBIASED_OMEGA_S = MOTOR.omega_s
 
 
 class _OneLineParser(argparse.ArgumentParser):

@@ -24,6 +24,7 @@ from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.experiment.traces import COLUMNS, Trace
 
@@ -37,10 +38,10 @@ class ClosedLoopConfig:
     duration: float = 400.0                      # s
     dt: float = 1e-3                             # sample time (s)
     plant_substep: float = 1e-4                  # plant integration step (s)
-    J: float = 0.01                              # kg m^2
-    true_alpha: Tuple[float, float, float] = (0.3, 0.2, 0.02)
-    true_omega_s: float = 2.4                    # rad/s
-    counts_per_rev: int = 4096
+    J: float = MOTOR.J                           # kg m^2
+    true_alpha: Tuple[float, float, float] = MOTOR.alpha
+    true_omega_s: float = MOTOR.omega_s          # rad/s
+    counts_per_rev: int = MOTOR.counts_per_rev
     disturbance_std: float = 0.005               # N m, per-sample white torque disturbance
     seed: int = 0
     estimator: FrictionEstimatorConfig = field(default_factory=FrictionEstimatorConfig)

@@ -6,8 +6,10 @@ A record is what ``rukf-experiment paper`` saves per run (settings under ``confi
 from collections import OrderedDict
 from typing import NamedTuple
 
-UNBIASED = 2.4
-BIASED = 0.01
+from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR
+
+UNBIASED = MOTOR.omega_s
+BIASED = BIASED_OMEGA_S
 #: The default alpha process noise densities; the sensitivity runs scale all three by one factor.
 DEFAULT_ALPHA_NOISE = (1e-4, 1e-4, 1e-6)
 ESTIMATOR_ORDER = ('ukf', 'rukf', 'irukf')

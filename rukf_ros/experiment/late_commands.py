@@ -20,10 +20,11 @@ from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import InputRules
 
-TRUE_ALPHA = (0.3, 0.2, 0.02)
+TRUE_ALPHA = MOTOR.alpha
 
 
 @dataclass(frozen=True)
@@ -43,10 +44,10 @@ def run_late_commands(torque_source: str, duration: float = 20.0, late_probabili
         raise ValueError(f"torque_source must be 'effort' or 'command', got {torque_source!r}")
     rng = np.random.default_rng(seed)
     steps = int(round(duration / dt))
-    plant = MotorPlant(MotorParameters(J=0.01, alpha=TRUE_ALPHA, omega_s=2.4), substep=1e-4)
-    encoder = Encoder(counts_per_rev=4096)
+    plant = MotorPlant(MotorParameters(J=MOTOR.J, alpha=TRUE_ALPHA, omega_s=MOTOR.omega_s), substep=1e-4)
+    encoder = Encoder(counts_per_rev=MOTOR.counts_per_rev)
     rules = InputRules(FrictionEstimator(FrictionEstimatorConfig(estimator=estimator, dt=dt)))
-    law = FrictionCompensatingPD(ControllerGains(), J=0.01, omega_s=2.4)
+    law = FrictionCompensatingPD(ControllerGains(), J=MOTOR.J, omega_s=MOTOR.omega_s)
     reference = PaperReference().evaluate(np.arange(steps) * dt)
     delays = np.where(rng.random(steps) < late_probability, rng.integers(1, max_delay + 1, steps), 0)
     disturbance = rng.normal(0.0, disturbance_std, steps)

@@ -19,6 +19,7 @@ from typing import Mapping, Optional, Tuple
 import numpy as np
 
 from rukf_ros.control.law import stribeck_torque
+from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
@@ -65,9 +66,10 @@ class FrictionEstimatorConfig:
     constrain_alpha: bool = setting(False, 'keep the friction estimates alpha0, alpha1, alpha2 >= 0: the published '
                                     'estimate is the most probable non-negative point of the posterior (rukf, '
                                     'irukf: of the whole window; ukf: also clips sigma points before the model)')
-    J: float = setting(0.01, 'model moment of inertia (kg m^2)', positive=True, maximum=1e3)
-    omega_s: float = setting(2.4, "Stribeck velocity of the estimator's friction basis (rad/s): 2.4 unbiased, "
-                             '0.01 biased; with estimate_omega_s the initial estimate', positive=True, maximum=1e3)
+    J: float = setting(MOTOR.J, 'model moment of inertia', unit='kg m^2', positive=True, maximum=1e3)
+    omega_s: float = setting(MOTOR.omega_s, "Stribeck velocity of the estimator's friction basis (rad/s): "
+                             f'{MOTOR.omega_s} unbiased, {BIASED_OMEGA_S} biased; with estimate_omega_s the initial '
+                             'estimate', positive=True, maximum=1e3)
     estimate_omega_s: bool = setting(False, 'estimate the Stribeck velocity too (state log omega_s); false: omega_s '
                                      'is held fixed')
     # ln(2.4 / 0.01) = 5.5: a prior std of 2.75 puts the true 2.4 two standard deviations from the biased start.
@@ -92,8 +94,8 @@ class FrictionEstimatorConfig:
     dt: float = setting(1e-3, 'nominal sample time, used for the first sample (s)', positive=True, maximum=1.0)
     max_substep: float = setting(1e-3, 'process-model integration step over long intervals (s)',
                                  positive=True, maximum=1.0)
-    counts_per_rev: int = setting(4096, 'encoder counts per revolution (sets the default measurement variance)',
-                                  minimum=1, maximum=1 << 30)
+    counts_per_rev: int = setting(MOTOR.counts_per_rev, 'encoder counts per revolution (sets the default measurement '
+                                  'variance)', minimum=1, maximum=1 << 30)
     measurement_variance: Optional[float] = setting(
         None, 'angle measurement variance (rad^2); 0 = the encoder quantisation variance '
         '(2 pi / counts_per_rev)^2 / 12', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
@@ -108,8 +110,8 @@ class FrictionEstimatorConfig:
     initial_theta: float = setting(0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6)
     initial_omega: float = setting(0.0, 'initial velocity estimate (rad/s)', minimum=-1e4, maximum=1e4)
     initial_alpha: Tuple[float, float, float] = setting(
-        (0.15, 0.1, 0.01), 'initial friction parameter estimate [alpha0, alpha1, alpha2] (half the true '
-        '[0.3, 0.2, 0.02])', minimum=-1e3, maximum=1e3)
+        tuple(a / 2 for a in MOTOR.alpha), 'initial friction parameter estimate [alpha0, alpha1, alpha2] (half '
+        f'the true {list(MOTOR.alpha)})', minimum=-1e3, maximum=1e3)
     initial_std: Tuple[float, float, float, float, float] = setting(
         (0.01, 0.1, 0.3, 0.2, 0.02), 'initial std of [theta, omega, alpha0, alpha1, alpha2]', positive=True,
         maximum=1e6)

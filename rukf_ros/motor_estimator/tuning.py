@@ -28,6 +28,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from rukf_ros.dynamics.motor_constants import MOTOR
+
 from .friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 #: Settings the fit can adjust, each through its logarithm. ``alpha_noise_scale`` multiplies the three alpha
@@ -322,7 +324,7 @@ def _log_std(log_likelihood: Callable[[np.ndarray], float], x: np.ndarray, notes
 
 
 def simulate_stream(duration: float, velocity_noise_density: float, measurement_variance: float,
-                    config: Optional[FrictionEstimatorConfig] = None, alpha=(0.3, 0.2, 0.02), seed: int = 0,
+                    config: Optional[FrictionEstimatorConfig] = None, alpha=MOTOR.alpha, seed: int = 0,
                     torque_amplitude: float = 0.8, torque_hz: float = 0.5) -> SampleStream:
     """A stream from the estimator's own process model with known noise: the motor (``config``'s J and
     omega_s, friction ``alpha``) driven by a sinusoidal torque through velocity reversals, white noise of

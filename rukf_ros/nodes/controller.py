@@ -69,6 +69,7 @@ from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (DUPLICATE, IMPLAUSIBLE, OUT_OF_ORDER, STAGE_NO_COMPENSATION, STAGE_NORMAL,
                                          STAGE_ZERO_TORQUE, EstimateAge, Plausibility, StampTimeline,
                                          ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
+from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, check_joint, decode_joint_state, read_joint_cdr
@@ -110,9 +111,9 @@ PARAMETERS = (
     ParameterSpec('compensation_velocity', 'estimate', 'velocity at which friction is '
                   'compensated', choices=COMPENSATION_VELOCITIES, runtime=True),
     ParameterSpec('feedforward', True, 'add J * alpha_r', runtime=True),
-    ParameterSpec('J', 0.01, 'model moment of inertia for the feed-forward (kg m^2)',
+    ParameterSpec('J', MOTOR.J, 'model moment of inertia for the feed-forward', unit='kg m^2',
                   minimum=MIN_INERTIA, maximum=1e3),
-    ParameterSpec('omega_s', 2.4, 'Stribeck velocity of the compensation model (rad/s); use the '
+    ParameterSpec('omega_s', MOTOR.omega_s, 'Stribeck velocity of the compensation model (rad/s); use the '
                   'estimator\'s', positive=True, maximum=1e3),
     ParameterSpec('amplitude', 2.8, 'reference amplitude (rad)', minimum=-1e3, maximum=1e3),
     ParameterSpec('envelope_hz', 0.01, 'reference envelope frequency (Hz)', minimum=0.0,

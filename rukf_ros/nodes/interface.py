@@ -163,7 +163,7 @@ def parameter_table(specs: Iterable[ParameterSpec]) -> List[str]:
              '|---|---|---|---|---|---|']
     for spec in specs:
         lines.append(f'| `{spec.name}` | {_type(spec)} | `{_value(spec.default)}` | {_cell(_range(spec))} '
-                     f'| {"yes" if spec.runtime else ""} | {_cell(spec.description)} |')
+                     f'| {"yes" if spec.runtime else ""} | {_cell(spec.text)} |')
     return lines
 
 

@@ -60,6 +60,7 @@ from rukf_ros.cdr import JointStateWriter, encode_clock
 from rukf_ros.dynamics.drive import CommandHold
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
+from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
@@ -105,14 +106,14 @@ PARAMETERS = (
     ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
                   'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
                   'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
-    ParameterSpec('J', 0.01, 'true moment of inertia (kg m^2)', minimum=MIN_INERTIA, maximum=1e3),
-    ParameterSpec('alpha', [0.3, 0.2, 0.02], 'true friction parameters [alpha0 (N m), alpha1 (N m), '
+    ParameterSpec('J', MOTOR.J, 'true moment of inertia', unit='kg m^2', minimum=MIN_INERTIA, maximum=1e3),
+    ParameterSpec('alpha', list(MOTOR.alpha), 'true friction parameters [alpha0 (N m), alpha1 (N m), '
                   'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
-    ParameterSpec('omega_s', 2.4, 'true Stribeck velocity (rad/s)', positive=True, maximum=1e3),
+    ParameterSpec('omega_s', MOTOR.omega_s, 'true Stribeck velocity', unit='rad/s', positive=True, maximum=1e3),
     ParameterSpec('substep', 1e-4, 'plant integration step (s); shortened where a light rotor under a large '
                   'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
                   minimum=1e-7, maximum=1.0),
-    ParameterSpec('counts_per_rev', 4096, 'encoder counts per revolution', minimum=1,
+    ParameterSpec('counts_per_rev', MOTOR.counts_per_rev, 'encoder counts per revolution', minimum=1,
                   maximum=1 << 30),
     ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity (rad/s)', minimum=-1e4, maximum=1e4),
