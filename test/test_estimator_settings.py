@@ -41,3 +41,30 @@ def test_the_config_is_validated_by_its_declarations():
         FrictionEstimatorConfig(**{name: spec.maximum})
         checked += 1
     assert checked >= 15
+
+
+def test_the_input_rule_parameters_are_declared_once():
+    """time_jump_threshold, max_gap and input_period: the node's parameters are the input rules' own field
+    declarations (default, range, description), and the bag tools and the controller start from the same
+    defaults; a value the node refuses is refused by the rules too."""
+    import dataclasses
+
+    import pytest
+    from rukf_ros.bag_tools.estimator_run import ReplaySettings
+    from rukf_ros.bag_tools.play import PlaySettings
+    from rukf_ros.motor_estimator.input_rules import InputRuleSettings
+    from rukf_ros.nodes.controller import PARAMETERS as CONTROLLER_PARAMETERS
+    node = {spec.name: spec for spec in PARAMETERS}
+    fields = {f.name: f for f in dataclasses.fields(InputRuleSettings)}
+    for name in ('time_jump_threshold', 'max_gap', 'input_period'):
+        declared = fields[name].metadata['setting']
+        assert (node[name].default, node[name].minimum, node[name].maximum, node[name].description) == \
+            (getattr(InputRuleSettings(), name), declared.minimum, declared.maximum, declared.description), name
+    defaults = InputRuleSettings()
+    for settings in (ReplaySettings(), PlaySettings()):
+        assert (settings.time_jump_threshold, settings.max_gap) == (defaults.time_jump_threshold, defaults.max_gap)
+    controller = {spec.name: spec for spec in CONTROLLER_PARAMETERS}
+    assert controller['time_jump_threshold'].default == defaults.time_jump_threshold
+    assert node['max_gap'].check(0.005) is not None
+    with pytest.raises(ValueError, match='^max_gap: must be'):
+        InputRuleSettings(max_gap=0.005)

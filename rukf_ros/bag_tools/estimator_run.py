@@ -16,9 +16,10 @@ import yaml
 
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import JointStateSeries
+from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
 from rukf_ros.motor_estimator.settings import read_none
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
-from rukf_ros.motor_estimator.input_rules import InputRules, InputRuleSettings
+from rukf_ros.motor_estimator.input_rules import MAX_GAP, InputRules, InputRuleSettings
 
 from .comparison import QUANTITIES
 
@@ -33,8 +34,8 @@ class ReplaySettings:
     estimate_topic: str = '/rukf/state_estimate'
     parameters_topic: str = '/rukf/friction_parameters'
     joint: str = 'motor_joint'
-    time_jump_threshold: float = 0.1    # s, as the node's parameter
-    max_gap: float = 30.0               # s, as the node's parameter
+    time_jump_threshold: float = TIME_JUMP_THRESHOLD    # s, as the node's parameter
+    max_gap: float = MAX_GAP                           # s, as the node's parameter
     torque_source: str = 'auto'         # as the node's parameter: effort, command, or effort where recorded
 
     def rules(self) -> InputRuleSettings:

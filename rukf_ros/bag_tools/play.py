@@ -26,7 +26,8 @@ from typing import Dict, List, Optional, Sequence
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader, series_from_messages
 from rukf_ros.bag.types import JOINT_STATE
-from rukf_ros.motor_estimator.stamp_rules import USE, StampRules
+from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
+from rukf_ros.motor_estimator.stamp_rules import MAX_GAP, USE, StampRules
 
 from .comparison import compare, difference_table, recorded_quantities
 from .replay_writer import ESTIMATOR_OUTPUTS
@@ -53,8 +54,8 @@ class PlaySettings:
     lock_step_settle: float = 0.002
     joint: str = 'motor_joint'
     # The live estimator's stamp rules (its parameters time_jump_threshold, max_gap, dt).
-    time_jump_threshold: float = 0.1
-    max_gap: float = 30.0
+    time_jump_threshold: float = TIME_JUMP_THRESHOLD
+    max_gap: float = MAX_GAP
     dt: float = 1e-3
 
     def __post_init__(self):

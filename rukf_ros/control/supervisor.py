@@ -46,6 +46,9 @@ STAMP_JUMP = 'stamp_jump'
 IMPLAUSIBLE = 'implausible'
 
 _NS = 1_000_000_000
+#: The default stamp-jump threshold (s) of the controller's StampTimeline and the estimator's input rules (their
+#: ``time_jump_threshold`` parameters): a step back up to it is a reordering, past it a jump.
+TIME_JUMP_THRESHOLD = 0.1
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:

@@ -86,10 +86,12 @@ from typing import Callable, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
+from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
 from rukf_ros.estimation.filter_base import OutlierRejected
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
+from rukf_ros.motor_estimator.settings import setting, validate_fields
 from rukf_ros.motor_estimator.nis_monitor import NIS_WINDOW, NisMonitor, nis_band  # noqa: F401 (re-exported)
-from rukf_ros.motor_estimator.stamp_rules import DROP, RESET, USE, StampRules  # noqa: F401 (re-exported)
+from rukf_ros.motor_estimator.stamp_rules import DROP, MAX_GAP, RESET, USE, StampRules  # noqa: F401 (re-exported)
 
 #: Default NIS gate (1 measurement dimension): gross errors only (module docstring).
 NIS_GATE = 1e5
@@ -133,27 +135,31 @@ WRAP_TOLERANCE = 0.5
 class InputRuleSettings:
     """The rules' settings (SI units); validated, ``ValueError`` names the field."""
 
-    time_jump_threshold: float = 0.1     # s: a smaller step back is dropped as reordered, a larger one held
-    max_gap: float = 30.0                # s: a longer forward step is held (<= MAX_GAP_LIMIT)
+    # Declared once here; the estimator node's parameters of the same names are these declarations.
+    time_jump_threshold: float = setting(
+        TIME_JUMP_THRESHOLD, 'a stamp this much (s) before the previous one is held and resets the filter if the '
+        'next sample confirms it; a smaller step back is dropped as reordered', positive=True,
+        maximum=MAX_GAP_LIMIT, runtime=True)
+    max_gap: float = setting(
+        MAX_GAP, 'longest gap (s) bridged by prediction; a longer one is held and resets the filter if the next '
+        'sample confirms it; at least 10 samples at 1 kHz (keep it well above the sample period, or every sample '
+        'is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT, runtime=True)
     nis_gate: Optional[float] = NIS_GATE  # None: no gate
     lost_after: int = LOST_AFTER
     torque_history: Optional[int] = 256  # commands remembered for pairing (None: all)
-    input_period: float = 0.0            # s: the stream's sample interval; 0 = learned from the stream
+    input_period: float = setting(
+        0.0, "the encoder stream's sample interval (s) that samples_missed and the diagnostics count against; "
+        '0 = learned from the stream (the median of its recent steps: any rate, with jitter); the filter itself '
+        'always steps by the stamps', minimum=0.0, maximum=MAX_GAP_LIMIT, runtime=True)
     continuous: bool = False             # the joint's position wraps at +-pi: unwrap it
 
     def __post_init__(self):
-        for name, upper in (('time_jump_threshold', MAX_GAP_LIMIT), ('max_gap', MAX_GAP_LIMIT)):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not 0.0 < value <= upper:
-                raise ValueError(f'{name} must be in (0, {upper:g}] s, got {value!r}')
+        validate_fields(self)       # the declared fields (time_jump_threshold, max_gap, input_period)
         if self.nis_gate is not None and not (isinstance(self.nis_gate, (int, float)) and self.nis_gate > 0
                                               and math.isfinite(self.nis_gate)):
             raise ValueError(f'nis_gate must be a finite number > 0 or None, got {self.nis_gate!r}')
         if not isinstance(self.lost_after, int) or self.lost_after < 1:
             raise ValueError(f'lost_after must be an integer >= 1, got {self.lost_after!r}')
-        if not isinstance(self.input_period, (int, float)) or not 0.0 <= self.input_period <= MAX_GAP_LIMIT:
-            raise ValueError(f'input_period must be in [0, {MAX_GAP_LIMIT:g}] s (0: learned), '
-                             f'got {self.input_period!r}')
         if self.torque_history is not None and (not isinstance(self.torque_history, int) or self.torque_history < 1):
             raise ValueError(f'torque_history must be an integer >= 1 or None, got {self.torque_history!r}')
 

@@ -16,6 +16,8 @@ INTERVAL_STEPS = 64
 
 # Actions of StampRules.offer.
 USE, DROP, RESET = 'use', 'drop', 'reset'
+#: Default of ``max_gap`` (s, the estimator's parameter): the longest gap bridged by prediction.
+MAX_GAP = 30.0
 
 
 class StampRules:

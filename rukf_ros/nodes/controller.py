@@ -67,8 +67,8 @@ from rukf_ros.cdr import JointStateWriter
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (DUPLICATE, IMPLAUSIBLE, OUT_OF_ORDER, STAGE_NO_COMPENSATION, STAGE_NORMAL,
-                                         STAGE_ZERO_TORQUE, EstimateAge, Plausibility, StampTimeline,
-                                         ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
+                                         STAGE_ZERO_TORQUE, TIME_JUMP_THRESHOLD, EstimateAge, Plausibility,
+                                         StampTimeline, ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
 from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
@@ -134,7 +134,7 @@ PARAMETERS = (
                   maximum=10.0, runtime=True),
     ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock); at least one sample '
                   'at 1 kHz (a shorter one only spins the CPU)', minimum=1e-3, maximum=10.0),
-    ParameterSpec('time_jump_threshold', 0.1, 'an estimate this much (s) before the previous one '
+    ParameterSpec('time_jump_threshold', TIME_JUMP_THRESHOLD, 'an estimate this much (s) before the previous one '
                   'restarts the reference; a smaller step back is dropped', positive=True,
                   maximum=1e6, runtime=True),
     ParameterSpec('recovery_time', 0.2, 'after the watchdog dropped friction compensation, estimates '
@@ -185,10 +185,8 @@ def _plausibility(values) -> Plausibility:
 
 
 def _cross_check(values) -> Optional[str]:
-    if values['zero_torque_timeout'] < values['stale_timeout']:
-        return "'zero_torque_timeout' must be >= 'stale_timeout'"
-    if any(low > high for low, high in zip(values['alpha_min'], values['alpha_max'])):
-        return "'alpha_min' must be <= 'alpha_max', element by element"
+    # The rules between parameters (zero_torque_timeout >= stale_timeout, alpha_min <= alpha_max) are the core
+    # types' own: each is written once, in the dataclass that needs it.
     try:
         _gains(values)
         _timeouts(values)

@@ -40,8 +40,8 @@ from sensor_msgs.msg import JointState
 from rukf_ros.cdr import JointStateWriter
 from rukf_ros.motor_estimator import compiled as compiled_core
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
-from rukf_ros.motor_estimator.settings import from_parameters
-from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
+from rukf_ros.motor_estimator.settings import declaration, from_parameters
+from rukf_ros.motor_estimator.input_rules import InputRules, InputRuleSettings
 from rukf_ros.motor_estimator.publish_gate import PublishGate
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
@@ -83,9 +83,7 @@ NODE_PARAMETERS = (
                   'never resets the filter; the published angle then counts whole turns'),
     ParameterSpec('publish_window', False, 'also publish the smoothed window (irukf and rukf)',
                   runtime=True),
-    ParameterSpec('time_jump_threshold', 0.1, 'a stamp this much (s) before the previous one '
-                  'is held and resets the filter if the next sample confirms it; a smaller step back '
-                  'is dropped as reordered', positive=True, maximum=MAX_GAP_LIMIT, runtime=True),
+    declaration(InputRuleSettings, 'time_jump_threshold'),
     ParameterSpec('torque_source', 'auto', 'where the torque applied before each sample comes from: effort = the '
                   'effort field of the encoder message (what the drive applied over the interval), command = '
                   'the torque command topic, paired by stamp with the previous sample; auto = effort when the '
@@ -99,14 +97,8 @@ NODE_PARAMETERS = (
     ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
                   'command of the sample before it (they travel on different topics)',
                   minimum=0.0, maximum=10.0, runtime=True),
-    ParameterSpec('max_gap', 30.0, 'longest gap (s) bridged by prediction; a longer one is held and '
-                  'resets the filter if the next sample confirms it; at least 10 samples at 1 kHz (keep it well '
-                  'above the sample period, or every sample is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT,
-                  runtime=True),
-    ParameterSpec('input_period', 0.0, "the encoder stream's sample interval (s) that samples_missed and the "
-                  'diagnostics count against; 0 = learned from the stream (the median of its recent steps: any '
-                  'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
-                  maximum=MAX_GAP_LIMIT, runtime=True),
+    declaration(InputRuleSettings, 'max_gap'),
+    declaration(InputRuleSettings, 'input_period'),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
                   'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
                   'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
