@@ -134,6 +134,11 @@ def described(field: dataclasses.Field) -> bool:
     return isinstance(field.metadata.get(METADATA_KEY), Setting)
 
 
+def described_field(cls, name: str) -> bool:
+    """Whether the field ``name`` of the dataclass ``cls`` is declared with :func:`setting`."""
+    return any(f.name == name and described(f) for f in dataclasses.fields(cls))
+
+
 def declarations(cls) -> Tuple[Setting, ...]:
     """One :class:`Setting` per field of the dataclass ``cls``, in order, named after the field, with the
     default as written (a ``None`` default as ``none_as``, tuples as lists whose length is fixed).
