@@ -383,3 +383,12 @@ def test_the_robot_example_sets_declared_parameters_to_values_the_estimator_acce
     config_fields = {k: v for k, v in values.items() if k in FrictionEstimatorConfig.__dataclass_fields__}
     estimator = FrictionEstimator(FrictionEstimatorConfig.from_mapping(config_fields))
     assert estimator.config.estimate_omega_s and estimator.filter.mean.shape == (6,)
+
+
+def test_the_unit_is_part_of_the_description_users_read():
+    """A declaration's unit is its own field; `ros2 param describe` shows it after the description, as before."""
+    kp = _spec('controller', 'kp')
+    assert kp.unit == 'N m/rad' and parameters.descriptor(kp).description == 'proportional gain (N m/rad)'
+    mode = _spec('controller', 'compensation_velocity')
+    assert parameters.descriptor(mode).description == 'velocity at which friction is compensated (one of: estimate, ' \
+        'reference)'

@@ -91,15 +91,15 @@ class FrictionEstimatorConfig:
                                  positive=True, maximum=1e2)
     omega_s_max: float = setting(1e2, 'upper bound of the estimated Stribeck velocity (rad/s; estimate_omega_s)',
                                  minimum=1e-3, maximum=1e3)
-    dt: float = setting(1e-3, 'nominal sample time, used for the first sample (s)', positive=True, maximum=1.0)
-    max_substep: float = setting(1e-3, 'process-model integration step over long intervals (s)',
+    dt: float = setting(1e-3, 'nominal sample time, used for the first sample', unit='s', positive=True, maximum=1.0)
+    max_substep: float = setting(1e-3, 'process-model integration step over long intervals', unit='s',
                                  positive=True, maximum=1.0)
     counts_per_rev: int = setting(MOTOR.counts_per_rev, 'encoder counts per revolution (sets the default measurement '
                                   'variance)', minimum=1, maximum=1 << 30)
     measurement_variance: Optional[float] = setting(
         None, 'angle measurement variance (rad^2); 0 = the encoder quantisation variance '
         '(2 pi / counts_per_rev)^2 / 12', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
-    angle_noise_density: float = setting(1e-8, 'process noise spectral density of the angle (rad^2/s)',
+    angle_noise_density: float = setting(1e-8, 'process noise spectral density of the angle', unit='rad^2/s',
                                          minimum=0.0, maximum=1e6, runtime=True)
     velocity_noise_density: float = setting(1e-2, 'process noise spectral density of the velocity '
                                             '((rad/s)^2/s, white noise on d omega / dt)',
@@ -107,8 +107,8 @@ class FrictionEstimatorConfig:
     alpha_noise_density: Tuple[float, float, float] = setting(
         (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '
         '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
-    initial_theta: float = setting(0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6)
-    initial_omega: float = setting(0.0, 'initial velocity estimate (rad/s)', minimum=-1e4, maximum=1e4)
+    initial_theta: float = setting(0.0, 'initial angle estimate', unit='rad', minimum=-1e6, maximum=1e6)
+    initial_omega: float = setting(0.0, 'initial velocity estimate', unit='rad/s', minimum=-1e4, maximum=1e4)
     initial_alpha: Tuple[float, float, float] = setting(
         tuple(a / 2 for a in MOTOR.alpha), 'initial friction parameter estimate [alpha0, alpha1, alpha2] (half '
         f'the true {list(MOTOR.alpha)})', minimum=-1e3, maximum=1e3)

@@ -96,16 +96,17 @@ WATCHDOG_PARAMETERS = ('stale_timeout', 'zero_torque_timeout', 'recovery_time')
 PLAUSIBILITY_PARAMETERS = ('max_angle', 'max_velocity', 'alpha_min', 'alpha_max')
 TIMELINE_PARAMETERS = ('time_jump_threshold', 'jump_confirmations')
 
-# Gains default to the core law's (the offline experiment's tuned values), so both loops agree.
+# Gains and the reference default to the core's (the offline experiment's tuned values), so both loops agree.
 _GAINS = ControllerGains()
+_REFERENCE = PaperReference()
 
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the estimate and the command'),
-    ParameterSpec('kp', _GAINS.kp, 'proportional gain (N m/rad)', minimum=0.0, maximum=1e6,
+    ParameterSpec('kp', _GAINS.kp, 'proportional gain', unit='N m/rad', minimum=0.0, maximum=1e6,
                   runtime=True),
-    ParameterSpec('kd', _GAINS.kd, 'derivative gain (N m s/rad)', minimum=0.0, maximum=1e6,
+    ParameterSpec('kd', _GAINS.kd, 'derivative gain', unit='N m s/rad', minimum=0.0, maximum=1e6,
                   runtime=True),
-    ParameterSpec('torque_limit', _GAINS.torque_limit, 'symmetric torque saturation (N m)', positive=True,
+    ParameterSpec('torque_limit', _GAINS.torque_limit, 'symmetric torque saturation', unit='N m', positive=True,
                   maximum=1e6, runtime=True),
     ParameterSpec('compensation', True, 'add the estimated friction torque', runtime=True),
     ParameterSpec('compensation_velocity', 'estimate', 'velocity at which friction is '
@@ -115,10 +116,11 @@ PARAMETERS = (
                   minimum=MIN_INERTIA, maximum=1e3),
     ParameterSpec('omega_s', MOTOR.omega_s, 'Stribeck velocity of the compensation model (rad/s); use the '
                   'estimator\'s', positive=True, maximum=1e3),
-    ParameterSpec('amplitude', 2.8, 'reference amplitude (rad)', minimum=-1e3, maximum=1e3),
-    ParameterSpec('envelope_hz', 0.01, 'reference envelope frequency (Hz)', minimum=0.0,
+    ParameterSpec('amplitude', _REFERENCE.amplitude, 'reference amplitude', unit='rad', minimum=-1e3, maximum=1e3),
+    ParameterSpec('envelope_hz', _REFERENCE.envelope_hz, 'reference envelope frequency', unit='Hz', minimum=0.0,
                   maximum=1e3),
-    ParameterSpec('carrier_hz', 1.0, 'reference carrier frequency (Hz)', minimum=0.0, maximum=1e3),
+    ParameterSpec('carrier_hz', _REFERENCE.carrier_hz, 'reference carrier frequency', unit='Hz', minimum=0.0,
+                  maximum=1e3),
     ParameterSpec('stale_timeout', 0.05, 'estimate age (s) past which friction compensation '
                   'stops', positive=True, maximum=3600.0, runtime=True),
     ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',

@@ -78,7 +78,7 @@ MAX_PLANT_SUBSTEPS = 2000
 
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the JointState messages'),
-    ParameterSpec('sample_rate', 1000.0, 'encoder sample rate (Hz)', minimum=1.0, maximum=100000.0),
+    ParameterSpec('sample_rate', 1000.0, 'encoder sample rate', unit='Hz', minimum=1.0, maximum=100000.0),
     ParameterSpec('real_time_factor', 1.0, 'simulated seconds per wall second; <= 0: lock-step, '
                   'as fast as the estimator and controller answer', minimum=-1.0, maximum=1000.0,
                   runtime=True),
@@ -88,7 +88,7 @@ PARAMETERS = (
                   'the other nodes then see time in steps of clock_decimation / sample_rate, which must stay '
                   'well below the controller\'s stale_timeout, and a recorder\'s receive times get as coarse',
                   minimum=1, maximum=10000),
-    ParameterSpec('start_time', 0.0, 'simulated time of the first sample (s)', minimum=0.0,
+    ParameterSpec('start_time', 0.0, 'simulated time of the first sample', unit='s', minimum=0.0,
                   maximum=1e9),
     ParameterSpec('duration', 0.0, 'simulated seconds to run, then exit; 0 = until stopped',
                   minimum=0.0, maximum=1e7),
@@ -115,8 +115,8 @@ PARAMETERS = (
                   minimum=1e-7, maximum=1.0),
     ParameterSpec('counts_per_rev', MOTOR.counts_per_rev, 'encoder counts per revolution', minimum=1,
                   maximum=1 << 30),
-    ParameterSpec('initial_theta', 0.0, 'initial angle (rad)', minimum=-1e6, maximum=1e6),
-    ParameterSpec('initial_omega', 0.0, 'initial velocity (rad/s)', minimum=-1e4, maximum=1e4),
+    ParameterSpec('initial_theta', 0.0, 'initial angle', unit='rad', minimum=-1e6, maximum=1e6),
+    ParameterSpec('initial_omega', 0.0, 'initial velocity', unit='rad/s', minimum=-1e4, maximum=1e4),
     ParameterSpec('max_torque', 50.0, 'actuator limit (N m): larger commands are clamped to it '
                   '(and counted), so a wild command cannot blow the simulation up', positive=True,
                   maximum=1e6, runtime=True),
