@@ -457,3 +457,11 @@ def test_info_reports_a_message_count_that_disagrees_with_the_files(tmp_path, ca
     assert len(problems) == 1, out
     assert f'500 messages in the file{"s" if where == "bag" else ""}, 999999 in metadata.yaml' in problems[0]
     assert ('bag_0.mcap' in problems[0]) == (where == 'file')
+
+
+def test_the_cli_module_loads_without_numpy():
+    """Building the parser must not import the numerical core: every command, --help included, would wait for
+    numpy first (the --true-alpha default, the motor's, once cost that)."""
+    probe = 'import sys, rukf_ros.bag_tools.cli as cli; cli.build_parser(); print("numpy" in sys.modules)'
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == 'False', done.stderr

@@ -22,7 +22,6 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 
 from rukf_ros.bag.errors import BagError  # noqa: E402
-from rukf_ros.dynamics.motor_constants import MOTOR  # noqa: E402
 
 EXIT_BAD_INPUT = 2
 
@@ -175,8 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('plot', help='PNG figures: tracking, estimated parameters vs truth, friction torque')
     p.add_argument('bag')
     p.add_argument('--output', '-o', help='directory for the PNGs (default: <bag>_plots beside the bag)')
-    p.add_argument('--true-alpha', type=float, nargs=3, default=MOTOR.alpha, metavar=('A0', 'A1', 'A2'),
-                   help='true friction parameters drawn as reference (default 0.3 0.2 0.02)')
+    # Default None, the motor's (plot_bag's default): importing rukf_ros.dynamics here would cost every command
+    # numpy's import time.
+    p.add_argument('--true-alpha', type=float, nargs=3, default=None, metavar=('A0', 'A1', 'A2'),
+                   help="true friction parameters drawn as reference (default: the project's motor, 0.3 0.2 0.02)")
     p.set_defaults(func=_cmd_plot)
     return parser
 

@@ -164,6 +164,7 @@ def main_plot(args) -> int:
     bag_dir = resolved(args.bag)
     if resolved(output) == bag_dir or bag_dir in resolved(output).parents:
         raise BagError(output, 'the figures must not go into the input bag')
-    for path in plot_bag(args.bag, output, true_alpha=args.true_alpha):
+    true_alpha = MOTOR.alpha if args.true_alpha is None else args.true_alpha
+    for path in plot_bag(args.bag, output, true_alpha=true_alpha):
         print(path)
     return 0
