@@ -19,6 +19,7 @@ default is ``None`` ("derive it") is written as this value instead (e.g. ``measu
 the encoder quantisation variance); :func:`from_parameters` turns it back into ``None``.
 """
 import dataclasses
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -139,6 +140,7 @@ def described_field(cls, name: str) -> bool:
     return any(f.name == name and described(f) for f in dataclasses.fields(cls))
 
 
+@functools.lru_cache(maxsize=None)
 def declarations(cls) -> Tuple[Setting, ...]:
     """One :class:`Setting` per field of the dataclass ``cls``, in order, named after the field, with the
     default as written (a ``None`` default as ``none_as``, tuples as lists whose length is fixed).
@@ -180,13 +182,13 @@ def validate_fields(config) -> None:
     """Check every field of the dataclass instance ``config`` against its :class:`Setting` (type, range,
     choices, length); raise ``ValueError`` naming the first field that fails. ``None`` is accepted where
     the default is ``None`` (the field's own ``__post_init__`` judges what else it needs)."""
-    for field in dataclasses.fields(config):
+    for field, spec in zip(dataclasses.fields(config), declarations(type(config))):   # declared once per class
         if not described(field):
             continue
         value = getattr(config, field.name)
         if value is None and field.default is None:
             continue
-        reason = _declaration(type(config), field).check(value)
+        reason = spec.check(value)
         if reason:
             raise ValueError(f'{field.name}: {reason}')
 
