@@ -4,13 +4,17 @@ numerical core and the storage never import ROS (rclpy or message packages).
 
 Layers, lowest first: the numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
 cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner ->
-bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator)."""
+bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator).
+
+The table below is the one source: docs/architecture.md's layer table must say the same (checked here)."""
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / 'rukf_ros'
+ARCHITECTURE = PACKAGE.parent / 'docs' / 'architecture.md'
 CORE = {'estimation', 'dynamics', 'control'}
 
 #: Layer package -> the layer packages it may import.
@@ -110,6 +114,49 @@ def find_cycle(graph):
     return None
 
 
+_TABLE_START = '<!-- layer table: checked against test/test_layering.py (ALLOWED, ROS_FREE) -->'
+_TABLE_END = '<!-- end of layer table -->'
+_NAME = re.compile(r'`([a-z_]+)`')
+
+
+def documented_layers(text: str):
+    """The layer table of docs/architecture.md as ``[(package, {packages it may import}, ros_free)]``, in
+    its row order. Parenthesised remarks in a cell are prose, not names."""
+    if _TABLE_START not in text or _TABLE_END not in text:
+        raise ValueError('docs/architecture.md has no layer table between its markers')
+    body = text.split(_TABLE_START, 1)[1].split(_TABLE_END, 1)[0]
+    rows = []
+    for line in body.strip().splitlines()[2:]:           # after the header and the |---| line
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        if len(cells) != 4:
+            raise ValueError(f'layer table row without 4 cells: {line!r}')
+        package = _NAME.findall(cells[1])
+        imports = set(_NAME.findall(re.sub(r'\([^)]*\)', '', cells[2])))
+        rows.append((package[0] if package else cells[1], imports, cells[3] == 'no'))
+    return rows
+
+
+def table_disagreements(rows, allowed=ALLOWED, ros_free=ROS_FREE):
+    """Where the documented rows differ from the table of this module (``[message]``, empty if none)."""
+    problems = []
+    documented = [package for package, _, _ in rows]
+    for package in sorted(set(allowed) - set(documented)):
+        problems.append(f'{package}: not in the documented table')
+    seen = set()
+    for package, imports, free in rows:
+        if package not in allowed:
+            problems.append(f'{package}: documented but not a layer package')
+            continue
+        if imports != allowed[package]:
+            problems.append(f'{package}: documented imports {sorted(imports)}, allowed {sorted(allowed[package])}')
+        if imports - seen:
+            problems.append(f'{package}: imports {sorted(imports - seen)} listed below it (lowest first)')
+        if free != (package in ros_free):
+            problems.append(f'{package}: documented ROS use disagrees ({"no" if free else "ROS"} documented)')
+        seen.add(package)
+    return problems
+
+
 @pytest.fixture(scope='module')
 def imports():
     return package_imports()
@@ -151,3 +198,22 @@ def test_the_checks_catch_what_they_are_for(tmp_path):
         ('bag', 'nodes'), ('dynamics', 'motor_estimator')]
     assert [name for _, layer, name in found if layer == 'dynamics' and name == 'rclpy'] == ['rclpy']
     assert find_cycle({'bag': {'nodes'}, 'nodes': {'bag'}}) in (['bag', 'nodes', 'bag'], ['nodes', 'bag', 'nodes'])
+
+
+def test_the_architecture_page_states_this_table():
+    problems = table_disagreements(documented_layers(ARCHITECTURE.read_text(encoding='utf8')))
+    assert not problems, 'docs/architecture.md disagrees with test_layering.ALLOWED:\n' + '\n'.join(problems)
+
+
+def test_a_stale_architecture_table_is_found():
+    rows = documented_layers(ARCHITECTURE.read_text(encoding='utf8'))
+    # A layer missing (the stale page had no cdr), an import dropped, a row out of order, ROS claimed.
+    no_cdr = [(p, i - {'cdr'}, f) for p, i, f in rows if p != 'cdr']
+    assert 'cdr: not in the documented table' in table_disagreements(no_cdr)
+    assert any(m.startswith('bag: documented imports') for m in table_disagreements(no_cdr))
+    swapped = [r for r in rows if r[0] != 'estimation'] + [r for r in rows if r[0] == 'estimation']
+    assert any(m.startswith('dynamics: imports') for m in table_disagreements(swapped))
+    ros = [(p, i, False if p == 'bag' else f) for p, i, f in rows]
+    assert table_disagreements(ros) == ['bag: documented ROS use disagrees (ROS documented)']
+    with pytest.raises(ValueError, match='no layer table'):
+        documented_layers('# a page without the table')
