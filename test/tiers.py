@@ -48,6 +48,7 @@ MODULE_MARKERS = {
     'test_estimator_settings': (),
     'test_experiment_cli': SLOW,
     'test_experiment_closed_loop': SLOW,
+    'test_experiment_figures': SLOW,
     'test_friction_estimator': (),
     'test_friction_estimator_batch': (),
     'test_fuzz_estimator_node': SLOW + FUZZ,
