@@ -273,15 +273,40 @@ class FilippovSystem:
     def evaluate(self, X, t=0.0, u=None):
         """Averaged field with its diagnostics; X (n,) or (n,m). See FieldEvaluation."""
         X, squeeze = self._columns(X)
-        n, m = X.shape
-        N = self.num_surfaces
+        m = X.shape[1]
         base = self._base(X, t, u)
         sig, grad, jump = self._surface_terms(X, t, u)
         norm2 = self._norm2(grad)                                 # (N, m)
+        eps = self._band_widths(X, t, u, sig, grad, norm2)
+        active = np.abs(sig) < eps
+        with np.errstate(over='ignore', invalid='ignore'):
+            A = _rowdot(grad[:, None], jump[None, :])           # (N, N, m): grad_i . Delta_j
+            # Scale for the singularity and repulsion tests and for the identity rows of the other surfaces.
+            scale = np.sqrt(norm2).max(axis=0) * np.sqrt(self._norm2(jump)).max(axis=0)
+        if active.any():
+            self._check_finite(active.any(axis=0), (A, scale[None]), 'eq. (11) system')
+        scale = np.where(np.isfinite(scale), scale, 0.0)          # (used only where active, and finite there)
+        mu, sliding, singular = self._sliding_candidates(sig, active, A, scale)
+        mu, sliding = self._solve_sliding(base, grad, jump, A, scale, mu, sliding, singular)
+        with np.errstate(over='ignore', invalid='ignore'):
+            field = base
+            for k in range(self.num_surfaces):
+                field = field + jump[k] * mu[k]
+            if sliding.any():
+                field = field - self._attraction(sig, grad, norm2, sliding)
+        self._check_finite(np.ones(m, dtype=bool), (field,), 'averaged field')
+        if squeeze:
+            field = field[:, 0]
+        return FieldEvaluation(field, mu, eps, active, sliding, singular)
+
+    def _band_widths(self, X, t, u, sig, grad, norm2):
+        """Each surface's band half-width eps per column (N, m): the fixed ``eps``, or the one-sided eq. (6)
+        bound (0 where the gradient is unusable off the band). A column inside a band whose gradient cannot
+        be projected onto is an error."""
+        N, m = sig.shape
         if self.eps is not None:
             eps = np.repeat(self.eps[:, None], m, axis=1)
-            usable = self._usable(norm2)
-            needed = ~usable & (np.abs(sig) < eps)
+            needed = ~self._usable(norm2) & (np.abs(sig) < eps)
         else:
             eps, usable = np.empty((N, m)), np.empty((N, m), dtype=bool)
             for i in range(N):
@@ -291,18 +316,15 @@ class FilippovSystem:
         for i in range(N):
             if needed[i].any():
                 raise self._vanishing_gradient_error(i, np.flatnonzero(needed[i]), norm2[i])
-        active = np.abs(sig) < eps
+        return eps
+
+    def _sliding_candidates(self, sig, active, A, scale):
+        """Step 2 of the field: (mu by the sign rule, the active surfaces that may slide, singular columns).
+
+        Only attracting surfaces, grad_i . Delta_i < 0, can slide. A repelling one (> 0) takes its own side's
+        field; a tangential one (0 to rounding) allows no sliding mode: eq. (8), as singular."""
         mu = (np.sign(sig) + 1.0) * 0.5
-        singular = np.zeros(m, dtype=bool)
-        with np.errstate(over='ignore', invalid='ignore'):
-            A = _rowdot(grad[:, None], jump[None, :])           # (N, N, m): grad_i . Delta_j
-            # Scale for the singularity and repulsion tests and for the identity rows of the other surfaces.
-            scale = np.sqrt(norm2).max(axis=0) * np.sqrt(self._norm2(jump)).max(axis=0)
-        if active.any():
-            self._check_finite(active.any(axis=0), (A, scale[None]), 'eq. (11) system')
-        scale = np.where(np.isfinite(scale), scale, 0.0)          # (used only where active, and finite there)
-        # Step 2: only attracting surfaces, grad_i . Delta_i < 0, can slide. A repelling one (> 0) takes its
-        # own side's field; a tangential one (0 to rounding) allows no sliding mode: eq. (8), as singular.
+        singular = np.zeros(sig.shape[1], dtype=bool)
         diagonal = np.einsum('iim->im', A)
         tol = self.singular_tol * scale
         repelling = active & (diagonal > tol)
@@ -315,7 +337,13 @@ class FilippovSystem:
                 raise ValueError(f'eq. (11) system is singular at column(s) {columns.tolist()} '
                                  '(jump tangential to its surface or zero)')
             singular[columns] = True
-        sliding = active & ~repelling & ~tangential
+        return mu, active & ~repelling & ~tangential, singular
+
+    def _solve_sliding(self, base, grad, jump, A, scale, mu, sliding, singular):
+        """Eq. (11) over each column's sliding set: (mu, the surfaces that stay sliding). A solution outside
+        [0, 1] takes that surface off the set (sign rule) and the rest is solved again; a singular system
+        falls back to eq. (8) in its column (``singular`` marked in place) unless ``on_singular`` raises."""
+        N = self.num_surfaces
         eye = np.eye(N)[:, :, None]
         # Each pass either ends or removes at least one surface from the sliding set: terminates.
         while sliding.any():
@@ -347,16 +375,7 @@ class FilippovSystem:
             sliding = sliding & ~outside
             if not outside.any():
                 break
-        with np.errstate(over='ignore', invalid='ignore'):
-            field = base
-            for k in range(N):
-                field = field + jump[k] * mu[k]
-            if sliding.any():
-                field = field - self._attraction(sig, grad, norm2, sliding)
-        self._check_finite(np.ones(m, dtype=bool), (field,), 'averaged field')
-        if squeeze:
-            field = field[:, 0]
-        return FieldEvaluation(field, mu, eps, active, sliding, singular)
+        return mu, sliding
 
     def _attraction(self, sig, grad, norm2, sliding):
         """(gain / dt) g (g^T g)^{-1} sigma over each column's sliding set: (n, m).
