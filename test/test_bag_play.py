@@ -140,3 +140,60 @@ def test_lock_step_play_into_a_live_estimator_reproduces_the_recorded_estimates(
         assert d.max_abs <= 1e-9 * max(1.0, d.recorded_rms), d
     live = [jsc.decode(data).stamp_ns for _, data in result.live['/rukf/state_estimate']]
     assert live == list(np.arange(400) * 1_000_000)
+
+
+def test_lock_step_with_no_estimator_listening_is_an_error(tmp_path):
+    write_run(tmp_path / 'bag', samples=20)
+    from rukf_ros.bag.errors import BagError
+    settings = PlaySettings(lock_step=True, start_delay=0.3, remap={'/motor/encoder': '/nobody/encoder'})
+    with pytest.raises(BagError, match='lock-step: nothing subscribes to /nobody/encoder'):
+        play(tmp_path / 'bag', settings)
+
+
+class SilentEstimator:
+    """Listens on the encoder topic and offers an estimate topic, but never answers."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from rukf_ros.nodes.qos import DATA_QOS
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('silent_estimator', context=self.context)
+        self.samples = 0
+        self.node.create_subscription(JointState, '/motor/encoder', self._count, DATA_QOS)
+        self.node.create_publisher(JointState, '/rukf/state_estimate', DATA_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _count(self, message):
+        self.samples += 1
+
+    def _spin(self):
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+def test_lock_step_ends_after_ten_unanswered_samples_in_a_row(tmp_path):
+    # Starvation only makes answers later, never earlier: with an estimator that never answers the run
+    # must end at the tenth sample, whatever the load.
+    write_run(tmp_path / 'bag', samples=50, with_estimates=False)
+    from rukf_ros.bag.errors import BagError
+    silent = SilentEstimator()
+    try:
+        settings = PlaySettings(lock_step=True, start_delay=30.0, lock_step_timeout=0.05, lock_step_settle=0.0)
+        with pytest.raises(BagError, match='lock-step: 10 samples in a row got no estimate on /rukf/state_estimate'):
+            play(tmp_path / 'bag', settings)
+    finally:
+        silent.close()

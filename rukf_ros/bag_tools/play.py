@@ -193,13 +193,16 @@ def _qos(record, depth=DEFAULT_DEPTH):
                       durability=durability)
 
 
-def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_args: Sequence[str] = ()) -> PlayResult:
-    """Publish ``bag`` (module docstring). ``progress(done, total)`` per message. Validates the bag and
-    the settings before any ROS entity exists."""
-    reader = BagReader(bag)
-    chosen = select_topics(reader, settings)
-    # Read the bag once up front: a truncated or corrupted file fails here, before anything is sent.
-    from rukf_ros.cdr import joint_state as jsc
+@dataclass(frozen=True)
+class _BagScan:
+    """What one read of the bag found: its message count and, in lock-step, the command and sample stamps."""
+    total: int
+    commanded: set
+    sampled: set
+
+
+def _scan(reader: BagReader, chosen: Sequence[str], settings: PlaySettings) -> _BagScan:
+    """Read the bag once up front: a truncated or corrupted file fails here, before anything is sent."""
     total = 0
     commanded, sampled = set(), set()
     for topic, _, data in reader.messages(chosen):
@@ -208,138 +211,186 @@ def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_arg
             commanded.add(_stamp_of(data, reader, topic))
         elif settings.lock_step and topic == settings.encoder_topic:
             sampled.add(_stamp_of(data, reader, topic))
+    return _BagScan(total, commanded, sampled)
+
+
+def play(bag, settings: PlaySettings = PlaySettings(), *, progress=None, ros_args: Sequence[str] = ()) -> PlayResult:
+    """Publish ``bag`` (module docstring). ``progress(done, total)`` per message. Validates the bag and
+    the settings before any ROS entity exists."""
+    reader = BagReader(bag)
+    chosen = select_topics(reader, settings)
+    scan = _scan(reader, chosen, settings)
 
     import rclpy
-    from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-    from rukf_ros.cdr import encode_clock
-
-    from rukf_ros.nodes.recorder import message_class
-
     context = rclpy.Context()
     rclpy.init(args=['rukf-bag', *ros_args], context=context)
-    result = PlayResult()
     node = None
     try:
         node = rclpy.create_node('rukf_bag_player', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        publishers = {}
-        for name in chosen:
-            record = reader.metadata.topic(name)
-            publishers[name] = node.create_publisher(message_class(record.type), settings.remap.get(name, name),
-                                                     _qos(record))
-        clock_pub = None
-        if settings.publish_clock:
-            from rukf_ros.nodes.qos import CLOCK_QOS
-            clock_pub = node.create_publisher(Clock, settings.clock_topic, CLOCK_QOS)
-        answered = {}
-        if settings.lock_step:
-            from rukf_ros.nodes.qos import DATA_QOS
-            from sensor_msgs.msg import JointState
-            for topic in (settings.estimate_topic, settings.parameters_topic):
-                result.live[topic] = []
-
-                def on_estimate(data, info=None, topic=topic):
-                    result.live[topic].append((time.monotonic_ns(), bytes(data)))
-                    if topic == settings.estimate_topic:
-                        answered[jsc.decode(data).stamp_ns] = True
-                node.create_subscription(JointState, topic, on_estimate, DATA_QOS, raw=True)
-
-        # Give discovery a moment (in lock-step: until the estimator listens and answers).
-        deadline = time.monotonic() + settings.start_delay
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-            if settings.lock_step and publishers[settings.encoder_topic].get_subscription_count() > 0 \
-                    and node.count_publishers(settings.estimate_topic) > 0:
-                break
-        if settings.lock_step and publishers[settings.encoder_topic].get_subscription_count() == 0:
-            encoder_topic = settings.remap.get(settings.encoder_topic, settings.encoder_topic)
-            raise BagError(bag, f'lock-step: nothing subscribes to {encoder_topic} '
-                                f'(is the estimator running?)')
-
-        started = time.monotonic()
-        done = 0
-        unanswered_in_row = 0
-        answers = stamp_rules(settings)   # which samples the estimator answers, and when
-
-        def wait_for_answer(stamp):
-            nonlocal unanswered_in_row
-            if stamp is None:
-                return
-            wait_until = time.monotonic() + settings.lock_step_timeout
-            while stamp not in answered and time.monotonic() < wait_until:
-                executor.spin_once(timeout_sec=0.01)
-            if stamp in answered:
-                unanswered_in_row = 0
-                return
-            result.lock_step_timeouts += 1
-            unanswered_in_row += 1
-            if unanswered_in_row >= 10:
-                raise BagError(bag, f'lock-step: {unanswered_in_row} samples in a row got no estimate on '
-                                    f'{settings.estimate_topic}')
-        while True:
-            wall_start = time.monotonic()
-            first_log = None
-            last_clock = None
-            pending = set()
-            messages = reader.messages(chosen)
-            if settings.lock_step:
-                messages = lock_step_order(messages, settings, commanded, sampled)
-            for topic, log_time, data in messages:
-                if first_log is None:
-                    first_log = log_time
-                if not settings.lock_step:
-                    target = wall_start + (log_time - first_log) * 1e-9 / settings.rate
-                    while True:
-                        left = target - time.monotonic()
-                        if left <= 0:
-                            break
-                        if left > 0.002:
-                            executor.spin_once(timeout_sec=min(left - 0.001, 0.05))
-                        else:
-                            time.sleep(left)
-                if clock_pub is not None and (last_clock is None or log_time > last_clock):
-                    clock_pub.publish(encode_clock(log_time))
-                    result.clock_published += 1
-                    last_clock = log_time
-                is_sample = settings.lock_step and topic == settings.encoder_topic
-                if is_sample and pending:
-                    # Give what went out since the last sample (the torque command, sent only after the
-                    # answer, as in the loop) time to be taken by the idle estimator before the sample
-                    # it must be paired with. DDS orders messages per writer only; acknowledgements
-                    # come too late to wait for.
-                    settle_until = time.monotonic() + settings.lock_step_settle
-                    while time.monotonic() < settle_until:
-                        executor.spin_once(timeout_sec=max(0.0, settle_until - time.monotonic()))
-                    pending.clear()
-                publishers[topic].publish(bytes(data))
-                result.published[topic] += 1
-                done += 1
-                if is_sample:
-                    for action in answers.offer(jsc.decode(data).stamp_ns):
-                        if action[0] is USE:
-                            wait_for_answer(action[1])
-                elif settings.lock_step:
-                    pending.add(topic)
-                if progress is not None and done % 1000 == 0:
-                    progress(done, total * (result.loops + 1))
-            result.loops += 1
-            if not settings.loop or (settings.passes and result.loops >= settings.passes):
-                break
-        # Let the last answers arrive.
-        deadline = time.monotonic() + (0.3 if settings.lock_step else 0.05)
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        for publisher in publishers.values():
-            publisher.wait_for_all_acked(Duration(seconds=1.0))
-        result.wall_time = time.monotonic() - started
-        return result
+        return _Player(bag, reader, chosen, settings, node, context).run(scan, progress)
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+class _Player:
+    """One play of a bag through one node: its publishers, the lock-step estimate listener, the passes."""
+
+    def __init__(self, bag, reader: BagReader, chosen: Sequence[str], settings: PlaySettings, node, context):
+        from rclpy.executors import SingleThreadedExecutor
+        self.bag, self.reader, self.chosen, self.settings, self.node = bag, reader, chosen, settings, node
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(node)
+        self.result = PlayResult()
+        self.publishers, self.clock_pub = self._create_publishers()
+        self.answered = {}                      # stamps of the samples the live estimator answered
+        if settings.lock_step:
+            self._listen_to_estimates()
+        self.answers = stamp_rules(settings)    # which samples the estimator answers, and when
+        self.unanswered_in_row = 0
+
+    def _create_publishers(self):
+        from rosgraph_msgs.msg import Clock
+        from rukf_ros.nodes.recorder import message_class
+        publishers = {}
+        for name in self.chosen:
+            record = self.reader.metadata.topic(name)
+            publishers[name] = self.node.create_publisher(
+                message_class(record.type), self.settings.remap.get(name, name), _qos(record))
+        clock_pub = None
+        if self.settings.publish_clock:
+            from rukf_ros.nodes.qos import CLOCK_QOS
+            clock_pub = self.node.create_publisher(Clock, self.settings.clock_topic, CLOCK_QOS)
+        return publishers, clock_pub
+
+    def _listen_to_estimates(self):
+        """Collect the live estimator's outputs (receive time, bytes); note the stamps it answered."""
+        from sensor_msgs.msg import JointState
+        from rukf_ros.cdr import joint_state as jsc
+        from rukf_ros.nodes.qos import DATA_QOS
+        settings, result, answered = self.settings, self.result, self.answered
+        for topic in (settings.estimate_topic, settings.parameters_topic):
+            result.live[topic] = []
+
+            def on_estimate(data, info=None, topic=topic):
+                result.live[topic].append((time.monotonic_ns(), bytes(data)))
+                if topic == settings.estimate_topic:
+                    answered[jsc.decode(data).stamp_ns] = True
+            self.node.create_subscription(JointState, topic, on_estimate, DATA_QOS, raw=True)
+
+    def run(self, scan: _BagScan, progress) -> PlayResult:
+        settings = self.settings
+        self._await_discovery()
+        started = time.monotonic()
+        done = 0
+        while True:
+            done = self._play_pass(scan, progress, done)
+            self.result.loops += 1
+            if not settings.loop or (settings.passes and self.result.loops >= settings.passes):
+                break
+        self._drain()
+        self.result.wall_time = time.monotonic() - started
+        return self.result
+
+    def _await_discovery(self):
+        """Give discovery a moment (in lock-step: until the estimator listens and answers)."""
+        settings = self.settings
+        encoder = self.publishers.get(settings.encoder_topic)
+        deadline = time.monotonic() + settings.start_delay
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+            if settings.lock_step and encoder.get_subscription_count() > 0 \
+                    and self.node.count_publishers(settings.estimate_topic) > 0:
+                break
+        if settings.lock_step and encoder.get_subscription_count() == 0:
+            encoder_topic = settings.remap.get(settings.encoder_topic, settings.encoder_topic)
+            raise BagError(self.bag, f'lock-step: nothing subscribes to {encoder_topic} '
+                                     f'(is the estimator running?)')
+
+    def _play_pass(self, scan: _BagScan, progress, done: int) -> int:
+        """One pass over the bag; returns the messages published so far (all passes)."""
+        from rukf_ros.cdr import encode_clock
+        from rukf_ros.cdr import joint_state as jsc
+        settings, result = self.settings, self.result
+        wall_start = time.monotonic()
+        first_log = None
+        last_clock = None
+        pending = set()            # topics sent since the last sample (lock-step)
+        messages = self.reader.messages(self.chosen)
+        if settings.lock_step:
+            messages = lock_step_order(messages, settings, scan.commanded, scan.sampled)
+        for topic, log_time, data in messages:
+            if first_log is None:
+                first_log = log_time
+            if not settings.lock_step:
+                self._pace_until(wall_start + (log_time - first_log) * 1e-9 / settings.rate)
+            if self.clock_pub is not None and (last_clock is None or log_time > last_clock):
+                self.clock_pub.publish(encode_clock(log_time))
+                result.clock_published += 1
+                last_clock = log_time
+            is_sample = settings.lock_step and topic == settings.encoder_topic
+            if is_sample and pending:
+                self._settle()
+                pending.clear()
+            self.publishers[topic].publish(bytes(data))
+            result.published[topic] += 1
+            done += 1
+            if is_sample:
+                for action in self.answers.offer(jsc.decode(data).stamp_ns):
+                    if action[0] is USE:
+                        self._wait_for_answer(action[1])
+            elif settings.lock_step:
+                pending.add(topic)
+            if progress is not None and done % 1000 == 0:
+                progress(done, scan.total * (result.loops + 1))
+        return done
+
+    def _pace_until(self, target: float):
+        """Wait for the wall time ``target``, spinning the node while there is time to."""
+        while True:
+            left = target - time.monotonic()
+            if left <= 0:
+                return
+            if left > 0.002:
+                self.executor.spin_once(timeout_sec=min(left - 0.001, 0.05))
+            else:
+                time.sleep(left)
+
+    def _settle(self):
+        """Give what went out since the last sample (the torque command, sent only after the answer, as in
+        the loop) time to be taken by the idle estimator before the sample it must be paired with. DDS
+        orders messages per writer only; acknowledgements come too late to wait for."""
+        settle_until = time.monotonic() + self.settings.lock_step_settle
+        while time.monotonic() < settle_until:
+            self.executor.spin_once(timeout_sec=max(0.0, settle_until - time.monotonic()))
+
+    def _wait_for_answer(self, stamp):
+        """Wait (at most ``lock_step_timeout``) for the estimate stamped ``stamp``; ten misses in a row end
+        the run."""
+        settings = self.settings
+        if stamp is None:
+            return
+        wait_until = time.monotonic() + settings.lock_step_timeout
+        while stamp not in self.answered and time.monotonic() < wait_until:
+            self.executor.spin_once(timeout_sec=0.01)
+        if stamp in self.answered:
+            self.unanswered_in_row = 0
+            return
+        self.result.lock_step_timeouts += 1
+        self.unanswered_in_row += 1
+        if self.unanswered_in_row >= 10:
+            raise BagError(self.bag, f'lock-step: {self.unanswered_in_row} samples in a row got no estimate on '
+                                     f'{settings.estimate_topic}')
+
+    def _drain(self):
+        """Let the last answers arrive and the reliable subscribers acknowledge what went out."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + (0.3 if self.settings.lock_step else 0.05)
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+        for publisher in self.publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=1.0))
 
 
 def live_differences(reader: BagReader, result: PlayResult, settings: PlaySettings):
