@@ -99,15 +99,31 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(prog='rukf-bag', description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+    _add_info(sub)
+    _add_recover(sub)
+    _add_replay(sub)
+    _add_tune(sub)
+    _add_play(sub)
+    _add_plot(sub)
+    return parser
 
+
+def _add_info(sub):
+    """``info``: what a bag holds."""
     p = sub.add_parser('info', help='topics, types, counts, duration and rate per topic')
     p.add_argument('bag', help='bag directory (holding metadata.yaml)')
     p.set_defaults(func=_cmd_info)
 
+
+def _add_recover(sub):
+    """``recover``: a bag after a crash."""
     p = sub.add_parser('recover', help='rebuild metadata.yaml (and complete the .mcap files) after a crash')
     p.add_argument('bag')
     p.set_defaults(func=_cmd_recover)
 
+
+def _add_replay(sub):
+    """``replay``: the estimator offline over a bag."""
     p = sub.add_parser('replay', help='run the estimator offline over a bag, write a new bag, compare')
     p.add_argument('bag')
     p.add_argument('--output', '-o', help='new bag directory (default: <bag>_replay)')
@@ -128,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
     p.set_defaults(func=_cmd_replay)
 
+
+def _add_tune(sub):
+    """``tune``: noise densities fitted to a bag."""
     p = sub.add_parser('tune', help='fit the noise densities to a bag (innovation likelihood), write a params YAML')
     p.add_argument('bag')
     p.add_argument('--output', '-o', help='parameter file to write (default: <bag>_tuned.yaml beside the bag)')
@@ -146,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--overwrite', action='store_true', help='replace an existing parameter file')
     p.set_defaults(func=_cmd_tune)
 
+
+def _add_play(sub):
+    """``play``: a bag published into a live graph."""
     p = sub.add_parser('play', help="publish a bag's topics on their recorded timing")
     p.add_argument('bag')
     p.add_argument('--rate', '-r', type=float, default=1.0, help='playback speed factor (default 1)')
@@ -171,13 +193,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help='also record the live estimates answered in lock-step into this new bag')
     p.set_defaults(func=_cmd_play)
 
+
+def _add_plot(sub):
+    """``plot``: figures of a recorded run."""
     p = sub.add_parser('plot', help='PNG figures: tracking, estimated parameters vs truth, friction torque')
     p.add_argument('bag')
     p.add_argument('--output', '-o', help='directory for the PNGs (default: <bag>_plots beside the bag)')
     p.add_argument('--true-alpha', type=float, nargs=3, default=(0.3, 0.2, 0.02), metavar=('A0', 'A1', 'A2'),
                    help='true friction parameters drawn as reference (default 0.3 0.2 0.02)')
     p.set_defaults(func=_cmd_plot)
-    return parser
 
 
 def main(argv=None) -> int:
