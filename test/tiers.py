@@ -103,6 +103,9 @@ MODULE_MARKERS = {
 
 # module -> {test function (all its parameter sets) -> markers added to the module's}
 TEST_MARKERS = {
+    'test_docs': {
+        'test_the_readme_example_prints_what_the_readme_says': SLOW,
+    },
     'test_bag_play': {
         'test_lock_step_play_into_a_live_estimator_reproduces_the_recorded_estimates': SLOW,
     },
