@@ -115,7 +115,39 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
     chains = chain_means.shape[0] + 1
     m = 2 * n + 1
     counter = np.zeros(1, dtype=np.int64)
-    # Factor the chains' newest blocks (the open chains' heads and the current estimate for the new chain).
+    heads, heads_mean, factors, status = _factor_heads(chain_means, chain_covs, mean, cov, reference_variance,
+                                                       counter)
+    if status != OK:
+        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
+                measurements.copy(), status, counter[0])
+    sigma = np.empty((n, chains * m))
+    for c in range(chains):
+        sigma[:, c * m:(c + 1) * m] = sigma_points(heads_mean[c], factors[c], scale)
+    images, status = propagate(sigma, torque, dt, model)
+    if status != OK:
+        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
+                measurements.copy(), status, counter[0])
+    new_means, new_covs = _advance_chains(chain_means, chain_covs, heads, factors, images, wm, wc, process_cov,
+                                          scale)
+    window_length = min(length + 1, h)
+    new_measurements = np.empty_like(measurements)
+    new_measurements[:h - 1] = measurements[1:]
+    new_measurements[h - 1, 0] = y
+    filtered_mean, filtered_cov, nis, innovation, status = _update_window(
+        new_means[0], new_covs[0], new_measurements, window_length, n, R, reference_variance, nis_gate,
+        whole_window, update_out, counter)
+    first = 1 if window_length == h else 0
+    return (filtered_mean, filtered_cov, nis, innovation, new_means[first:].copy(),
+            new_covs[first:].copy(), window_length, new_measurements, status, counter[0])
+
+
+@njit(cache=True)
+def _factor_heads(chain_means, chain_covs, mean, cov, reference_variance, counter):
+    """The chains' newest blocks (the open chains' heads and the current estimate for the new chain), each
+    factored (repaired where needed): (heads as used, their means, factors, status)."""
+    n = mean.shape[0]
+    nh = chain_means.shape[1]
+    chains = chain_means.shape[0] + 1
     heads = np.empty((chains, n, n))
     heads_mean = np.empty((chains, n))
     for c in range(chains - 1):
@@ -131,16 +163,17 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
         heads[c] = block
         if status != OK:
             break
-    if status != OK:
-        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
-                measurements.copy(), status, counter[0])
-    sigma = np.empty((n, chains * m))
-    for c in range(chains):
-        sigma[:, c * m:(c + 1) * m] = sigma_points(heads_mean[c], factors[c], scale)
-    images, status = propagate(sigma, torque, dt, model)
-    if status != OK:
-        return (mean.copy(), cov.copy(), math.nan, math.nan, chain_means.copy(), chain_covs.copy(), length,
-                measurements.copy(), status, counter[0])
+    return heads, heads_mean, factors, status
+
+
+@njit(cache=True)
+def _advance_chains(chain_means, chain_covs, heads, factors, images, wm, wc, process_cov, scale):
+    """Every chain one sample on: its window shifted by a block, the new block's moments from its sigma-point
+    images and, for the open chains, its cross-covariances by regression on the previous block."""
+    n = heads.shape[1]
+    nh = chain_means.shape[1]
+    chains = chain_means.shape[0] + 1
+    m = 2 * n + 1
     new_means = np.zeros((chains, nh))
     new_covs = np.zeros((chains, nh, nh))
     for c in range(chains):
@@ -158,10 +191,20 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
             new_covs[c, :nh - n, nh - n:] = rows.T
         new_covs[c, nh - n:, nh - n:] = block_cov
         new_means[c, nh - n:] = means_next
-    window_length = min(length + 1, h)
+    return new_means, new_covs
+
+
+@njit(cache=True)
+def _update_window(chain_mean, chain_cov, measurements, window_length, n, R, reference_variance, nis_gate,
+                   whole_window, update_out, counter):
+    """The oldest chain's window (its last ``window_length`` blocks) updated by the linear measurements of each
+    block's first state: (filtered mean of the newest block, its cov, nis, innovation, status). The update's
+    pieces go into ``update_out`` (see ``rukf_step``)."""
+    nh = chain_mean.shape[0]
+    h = measurements.shape[0]
     d = n * window_length
-    M = new_means[0, nh - d:].copy()
-    S = new_covs[0, nh - d:, nh - d:].copy()
+    M = chain_mean[nh - d:].copy()
+    S = chain_cov[nh - d:, nh - d:].copy()
     # Linear measurement of the first state of every block: rows 0, n, 2n, ... of the window.
     cov_yx = np.empty((window_length, d))
     for a in range(window_length):
@@ -172,13 +215,10 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
             cov_yy[a, b] = cov_yx[a, b * n] + (R if a == b else 0.0)
     factor_yy = np.empty((window_length, window_length))
     status = factor_or_repair(cov_yy, reference_variance, factor_yy, counter)
-    new_measurements = np.empty_like(measurements)
-    new_measurements[:h - 1] = measurements[1:]
-    new_measurements[h - 1, 0] = y
     solved = np.empty((window_length, d + 1))
     for a in range(window_length):
         solved[a, :d] = cov_yx[a]
-        solved[a, d] = new_measurements[h - window_length + a, 0] - M[a * n]
+        solved[a, d] = measurements[h - window_length + a, 0] - M[a * n]
     solve_lower_into(factor_yy, solved)
     white = solved[:, d].copy()
     newest = white[window_length - 1]
@@ -201,7 +241,6 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
                 t += white[a] * solved[a, j]
             window_mean[j] = M[j] + t
     innovation = factor_yy[window_length - 1, window_length - 1] * newest
-    first = 1 if window_length == h else 0
     filtered_cov = symmetrised(filtered_cov)
     if status == OK:
         status = publishable(filtered_mean, filtered_cov, reference_variance, counter)
@@ -209,8 +248,7 @@ def rukf_step(mean, cov, chain_means, chain_covs, length, measurements, update_o
     for values in (M, S.ravel(), cov_yx.ravel(), factor_yy.ravel(), white, window_mean):
         update_out[o:o + values.size] = values
         o += values.size
-    return (filtered_mean, filtered_cov, nis, innovation, new_means[first:].copy(),
-            new_covs[first:].copy(), window_length, new_measurements, status, counter[0])
+    return filtered_mean, filtered_cov, nis, innovation, status
 
 
 def update_regions(buffer, n: int, length: int) -> tuple:
@@ -378,63 +416,24 @@ def irukf_step(mean, cov, source, target, length, window_out, process_cov, torqu
     horizon, iterations = int(constants[HORIZON]), int(constants[ITERATIONS])
     batch_dt, bounded = constants[BATCH_DT] != 0.0, constants[BOUNDED] != 0.0
     counter = np.zeros(1, dtype=np.int64)
-    (prior_mean, prior_cov, slopes, noises, step_covs, image_means, points, torques, dts,
-     measurements) = _regions(source, n, horizon)
-    arrival_mean = prior_mean.copy()
-    arrival_cov = prior_cov.copy()
     # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
-    first = 0
-    if length == horizon:
-        A = slopes[0]
-        mean_pred = image_means[0] + matvec(A, arrival_mean - points[0])
-        cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + noises[0]
-        arrival_mean, slide_cov, _, _, status = scalar_update(mean_pred, cov_pred, measurements[0, 0], R,
-                                                              reference_variance, counter)
-        if status != OK:
-            return mean.copy(), cov.copy(), math.nan, math.nan, length, False, status, counter[0]
-        arrival_cov = symmetrised(slide_cov)
-        first = 1
+    arrival_mean, arrival_cov, first, status = _slide(source, n, horizon, length, R, reference_variance, counter)
+    if status != OK:
+        return mean.copy(), cov.copy(), math.nan, math.nan, length, False, status, counter[0]
     kept = length - first
     new_length = kept + 1
     # 2. The new sample: SLR of F at the current estimate, the UKF's update (and the gate).
-    work = cov.copy()
-    factor = np.empty((n, n))
-    status = factor_or_repair(work, reference_variance, factor, counter)
-    images = np.empty((n, 2 * n + 1))
-    if status == OK:
-        images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
+    slope, mean_pred, residual, new_mean, new_cov, nis, innovation, status = _new_sample(
+        mean, cov, process_cov, torque, dt, y, model, wm, wc, scale, R, reference_variance, nis_gate, counter)
     if status != OK:
-        return mean.copy(), cov.copy(), math.nan, math.nan, length, False, status, counter[0]
-    slope, mean_pred, residual = regression(images, factor, scale, wm, wc[0])
-    _, cov_pred = weighted_moments(images, wm, wc, process_cov)
-    new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
-    if status == OK and not nis <= nis_gate:
-        status = GATED
-    if status != OK:      # (the NIS, for the refusal's message)
         return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
-    (out_prior_mean, out_prior_cov, slopes_w, noises_w, step_covs_w, image_means_w, points_w, torques_w, dts_w,
+    _write_window(source, target, n, horizon, first, length, arrival_mean, arrival_cov, slope, residual,
+                  process_cov, mean_pred, mean, torque, dt, y)
+    # 3. Further passes: condition the window, relinearise at its smoothed marginals, condition again.
+    (_, _, slopes_w, noises_w, step_covs_w, image_means_w, points_w, torques_w, dts_w,
      measurements_w) = _regions(target, n, horizon)
-    slopes_w[:kept] = slopes[first:length]
-    noises_w[:kept] = noises[first:length]
-    step_covs_w[:kept] = step_covs[first:length]
-    image_means_w[:kept] = image_means[first:length]
-    points_w[:kept] = points[first:length]
-    torques_w[:kept] = torques[first:length]
-    dts_w[:kept] = dts[first:length]
-    measurements_w[:kept] = measurements[first:length]
-    slopes_w[kept] = slope
-    noises_w[kept] = residual + process_cov
-    step_covs_w[kept] = process_cov
-    image_means_w[kept] = mean_pred
-    points_w[kept] = mean
-    torques_w[kept] = torque
-    dts_w[kept] = dt
-    measurements_w[kept, 0] = y
-    out_prior_mean[:] = arrival_mean
-    out_prior_cov[:, :] = arrival_cov
     slopes_l, noises_l, image_means_l = slopes_w[:new_length], noises_w[:new_length], image_means_w[:new_length]
     points_l, measurements_l = points_w[:new_length], measurements_w[:new_length]
-    # 3. Further passes: condition the window, relinearise at its smoothed marginals, condition again.
     conditioned = False
     for _ in range(iterations - 1):
         joint_mean, joint_cov, solved, status = condition_window(arrival_mean, arrival_cov, slopes_l, image_means_l,
@@ -459,40 +458,122 @@ def irukf_step(mean, cov, source, target, length, window_out, process_cov, torqu
                                                                  reference_variance, counter)
         if status != OK:
             return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
-        d = joint_mean.shape[0]
-        white = solved[:, d]
-        gain_newest = solved[:, d - n:d]
-        new_cov = minus_gram(joint_cov[d - n:, d - n:], gain_newest)
-        if bounded:
-            window_means = window_out[:d - n]
-            window_means[:] = joint_mean[n:]
-            for j in range(d - n):
-                t = 0.0
-                for a in range(new_length):
-                    t += white[a] * solved[a, n + j]
-                window_means[j] += t
-            new_mean = window_means[d - 2 * n:].copy()
-            for j in range(d - n):
-                bound = j % n
-                if window_means[j] < lower[bound] or window_means[j] > upper[bound]:
-                    needs_projection = True
-            if needs_projection:
-                gain = solved[:, n:d]
-                offset = n * horizon
-                window_out[offset:offset + (d - n) * (d - n)].reshape((d - n, d - n))[:, :] = symmetrised(
-                    minus_gram(joint_cov[n:, n:], gain))
-        else:
-            new_mean = joint_mean[d - n:].copy()
-            for i in range(n):
-                t = 0.0
-                for a in range(new_length):
-                    t += white[a] * gain_newest[a, i]
-                new_mean[i] += t
+        new_mean, new_cov, needs_projection = _window_estimate(joint_mean, joint_cov, solved, n, horizon, bounded,
+                                                               lower, upper, window_out)
     new_cov = symmetrised(new_cov)
     status = publishable(new_mean, new_cov, reference_variance, counter)
     if status != OK:
         return mean.copy(), cov.copy(), nis, innovation, length, False, status, counter[0]
     return new_mean, new_cov, nis, innovation, new_length, needs_projection, OK, counter[0]
+
+
+@njit(cache=True)
+def _slide(source, n, horizon, length, R, reference_variance, counter):
+    """The arrival prior after the oldest sample leaves a full window (its Kalman step), else as it was:
+    (mean, cov, index of the first sample kept, status)."""
+    prior_mean, prior_cov, slopes, noises, _, image_means, points, _, _, measurements = _regions(source, n, horizon)
+    arrival_mean = prior_mean.copy()
+    arrival_cov = prior_cov.copy()
+    if length != horizon:
+        return arrival_mean, arrival_cov, 0, OK
+    A = slopes[0]
+    mean_pred = image_means[0] + matvec(A, arrival_mean - points[0])
+    cov_pred = matmul_transposed(matmul(A, arrival_cov), A) + noises[0]
+    arrival_mean, slide_cov, _, _, status = scalar_update(mean_pred, cov_pred, measurements[0, 0], R,
+                                                          reference_variance, counter)
+    if status != OK:
+        return arrival_mean, arrival_cov, 1, status
+    return arrival_mean, symmetrised(slide_cov), 1, OK
+
+
+@njit(cache=True)
+def _new_sample(mean, cov, process_cov, torque, dt, y, model, wm, wc, scale, R, reference_variance, nis_gate,
+                counter):
+    """The new sample's transition (SLR of F at the current estimate) and the UKF's update with its gate:
+    (slope, image mean, residual cov, updated mean, updated cov, nis, innovation, status)."""
+    n = mean.shape[0]
+    work = cov.copy()
+    factor = np.empty((n, n))
+    status = factor_or_repair(work, reference_variance, factor, counter)
+    images = np.empty((n, 2 * n + 1))
+    if status == OK:
+        images, status = propagate(sigma_points(mean, factor, scale), torque, dt, model)
+    if status != OK:
+        empty = np.empty((0, 0))
+        return empty, np.empty(0), empty, mean, cov, math.nan, math.nan, status
+    slope, mean_pred, residual = regression(images, factor, scale, wm, wc[0])
+    _, cov_pred = weighted_moments(images, wm, wc, process_cov)
+    new_mean, new_cov, nis, innovation, status = scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter)
+    if status == OK and not nis <= nis_gate:
+        status = GATED
+    return slope, mean_pred, residual, new_mean, new_cov, nis, innovation, status
+
+
+@njit(cache=True)
+def _write_window(source, target, n, horizon, first, length, arrival_mean, arrival_cov, slope, residual, process_cov,
+                  mean_pred, point, torque, dt, y):
+    """The new window into ``target``: the samples kept from ``source`` (from ``first``), then the new one."""
+    (_, _, slopes, noises, step_covs, image_means, points, torques, dts,
+     measurements) = _regions(source, n, horizon)
+    (out_prior_mean, out_prior_cov, slopes_w, noises_w, step_covs_w, image_means_w, points_w, torques_w, dts_w,
+     measurements_w) = _regions(target, n, horizon)
+    kept = length - first
+    slopes_w[:kept] = slopes[first:length]
+    noises_w[:kept] = noises[first:length]
+    step_covs_w[:kept] = step_covs[first:length]
+    image_means_w[:kept] = image_means[first:length]
+    points_w[:kept] = points[first:length]
+    torques_w[:kept] = torques[first:length]
+    dts_w[:kept] = dts[first:length]
+    measurements_w[:kept] = measurements[first:length]
+    slopes_w[kept] = slope
+    noises_w[kept] = residual + process_cov
+    step_covs_w[kept] = process_cov
+    image_means_w[kept] = mean_pred
+    points_w[kept] = point
+    torques_w[kept] = torque
+    dts_w[kept] = dt
+    measurements_w[kept, 0] = y
+    out_prior_mean[:] = arrival_mean
+    out_prior_cov[:, :] = arrival_cov
+
+
+@njit(cache=True)
+def _window_estimate(joint_mean, joint_cov, solved, n, horizon, bounded, lower, upper, window_out):
+    """The newest block of the conditioned window: (mean, cov (not symmetrised), needs_projection). With bounds
+    the whole window's mean goes into ``window_out`` and, when it leaves them, its covariance after it."""
+    d = joint_mean.shape[0]
+    new_length = solved.shape[0]
+    white = solved[:, d]
+    gain_newest = solved[:, d - n:d]
+    new_cov = minus_gram(joint_cov[d - n:, d - n:], gain_newest)
+    needs_projection = False
+    if not bounded:
+        new_mean = joint_mean[d - n:].copy()
+        for i in range(n):
+            t = 0.0
+            for a in range(new_length):
+                t += white[a] * gain_newest[a, i]
+            new_mean[i] += t
+        return new_mean, new_cov, needs_projection
+    window_means = window_out[:d - n]
+    window_means[:] = joint_mean[n:]
+    for j in range(d - n):
+        t = 0.0
+        for a in range(new_length):
+            t += white[a] * solved[a, n + j]
+        window_means[j] += t
+    new_mean = window_means[d - 2 * n:].copy()
+    for j in range(d - n):
+        bound = j % n
+        if window_means[j] < lower[bound] or window_means[j] > upper[bound]:
+            needs_projection = True
+    if needs_projection:
+        gain = solved[:, n:d]
+        offset = n * horizon
+        window_out[offset:offset + (d - n) * (d - n)].reshape((d - n, d - n))[:, :] = symmetrised(
+            minus_gram(joint_cov[n:, n:], gain))
+    return new_mean, new_cov, needs_projection
 
 
 @njit(cache=True)
