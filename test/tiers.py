@@ -48,6 +48,7 @@ MODULE_MARKERS = {
     'test_estimator_settings': (),
     'test_experiment_cli': SLOW,
     'test_experiment_closed_loop': SLOW,
+    'test_experiment_figures': SLOW,
     'test_friction_estimator': (),
     'test_friction_estimator_batch': (),
     'test_fuzz_estimator_node': SLOW + FUZZ,
@@ -102,6 +103,9 @@ MODULE_MARKERS = {
 
 # module -> {test function (all its parameter sets) -> markers added to the module's}
 TEST_MARKERS = {
+    'test_docs': {
+        'test_the_readme_example_prints_what_the_readme_says': SLOW,
+    },
     'test_bag_play': {
         'test_lock_step_play_into_a_live_estimator_reproduces_the_recorded_estimates': SLOW,
     },
