@@ -65,6 +65,7 @@ MODULE_MARKERS = {
     'test_lint': (),
     'test_loop_delay': (),
     'test_namespaces': INTEGRATION,
+    'test_never_deaf': SLOW + INTEGRATION,
     'test_node_controller': INTEGRATION,
     'test_node_estimator': INTEGRATION,
     'test_node_interface': INTEGRATION,
