@@ -40,10 +40,18 @@ class PublishGate:
         """A new timeline (filter reset): its stamps must show again that they are on the node clock."""
         self.on_clock = False
 
+    def observe(self, stamp_ns: int, now_ns: int) -> bool:
+        """A sample stamped ``stamp_ns`` arrived at ``now_ns``: whether its stamp shows the node clock (then the
+        rule engages). Looked at on arrival too, not only once estimated: a node behind from its first sample
+        sees its stamps on the clock only there."""
+        if not self.rule.on_clock(stamp_ns, now_ns):
+            return False
+        self.on_clock = True
+        self.clock_seen_ns = stamp_ns if self.clock_seen_ns is None else max(self.clock_seen_ns, stamp_ns)
+        return True
+
     def publish(self, stamp_ns: int, now_ns: int) -> bool:
-        if self.rule.on_clock(stamp_ns, now_ns):
-            self.on_clock = True
-            self.clock_seen_ns = stamp_ns if self.clock_seen_ns is None else max(self.clock_seen_ns, stamp_ns)
+        if self.observe(stamp_ns, now_ns):
             return True
         if not self.on_clock and self.clock_seen_ns is not None and self.clock_seen_ns <= stamp_ns <= now_ns:
             self.on_clock = self.rule.max_age_ns > 0     # after a reset: the same clock, behind

@@ -19,11 +19,19 @@ re-initialisation from the data) is :mod:`rukf_ros.motor_estimator.input_rules`,
 ``rukf-bag replay`` runs. The diagnostics level follows the filter's health (ERROR while it rejects
 samples, WARN when its NIS leaves the chi-square band for long).
 
-When it has fallen behind (a loaded machine), every sample is still processed in order, but an estimate
-whose sample is already ``max_publish_age`` old on the node clock is not published
-(:mod:`rukf_ros.motor_estimator.publish_gate`; counted ``estimates_not_published``, WARN while it grows):
-the backlog drains at the cost of the filter alone instead of flooding the controller and the drive with
-estimates too old to act on. In lock-step (``/clock``) the age is about 0 and every estimate goes out.
+When it has fallen behind (a loaded machine, or a stream faster than the filter), an estimate whose sample is
+already ``max_publish_age`` old on the node clock is not published (:mod:`rukf_ros.motor_estimator.publish_gate`;
+counted ``estimates_not_published``): the backlog drains at the cost of the filter alone instead of flooding
+the controller and the drive with estimates too old to act on. And the node does not go deaf: once a sample
+arrives older than ``max_publish_age`` on the node clock, the encoder callback only queues samples and the
+filter works the backlog off in turns of at most TURN_TIME, so that parameter services, ``/diagnostics`` and
+the torque input are served between turns. At each turn the queued samples already too old to publish are
+shed (``samples_shed``), all but the newest: the filter sees the samples it keeps in order and predicts across
+the gap. One WARN (throttled) while behind, one INFO once caught up (queue empty, no sample late for
+CAUGHT_UP_AFTER). In lock-step (``/clock``) the age is
+about 0: nothing is shed, nothing deferred, every estimate goes out. Without the deadline (``max_publish_age``
+0, or stamps on another clock) the node cannot tell it is behind (rclpy 7.1's EventsExecutor cannot pass a
+raw message's reception time) and processes every sample in its callback, as before.
 """
 import dataclasses
 import math
@@ -65,8 +73,14 @@ OMEGA_S_NAMES = ('omega_s', 'omega_s_std')
 #: Stribeck hump is only seen in data that pass through low velocities; from a fast start the filter drove
 #: omega_s to its lower bound and alpha1 confidently wrong (-2.6 +- 0.2 for a truth of 0).
 OMEGA_S_START_FACTOR = 3.0
-#: How often samples waiting for their torque command are looked at (wall s).
+#: How often samples waiting for their torque command, or a backlog, are looked at (wall s).
 DRAIN_PERIOD = 0.002
+#: Longest a turn of the filter on a backlog lasts (wall s; at least one sample): the node then yields to the
+#: executor, so parameter services, /diagnostics and the other inputs are served between turns.
+TURN_TIME = 0.01
+#: Behind, the node is caught up once its queue is empty and no sample has arrived late for this long (wall s):
+#: a node just keeping up, late now and then, stays behind instead of logging caught up / behind every turn.
+CAUGHT_UP_AFTER = 1.0
 #: Latencies kept for the percentiles in the stats line (the most recent ones).
 LATENCY_SAMPLES = 200_000
 
@@ -108,9 +122,11 @@ NODE_PARAMETERS = (
                   'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
                   maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
-                  'clock is computed (the filter needs every sample) but not published: a backed-up estimator '
-                  'drains its queue without passing old estimates on; engages once the encoder stamps are seen '
-                  'on the node clock; 0 = publish every estimate', minimum=0.0, maximum=3600.0, runtime=True),
+                  'clock is not published (estimates_not_published); a sample this old on arrival puts the node '
+                  'behind: it filters its backlog in turns of at most 10 ms (services and /diagnostics run '
+                  'between them) and sheds the queued samples this old but the newest (samples_shed, a gap the '
+                  'filter predicts across); engages once the encoder stamps are seen on the node clock; 0 = '
+                  'publish every estimate, shed nothing', minimum=0.0, maximum=3600.0, runtime=True),
     diagnostics.PERIOD_PARAMETER,
 )
 PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
@@ -178,6 +194,12 @@ class EstimatorNode(RukfNode):
         self.rate_mark = (time.monotonic(), 0)
         self._skipped_reported = 0   # estimates_not_published at the last report (WARN while it grows)
         self.rate = 0.0
+        # Behind: the encoder callback only queues, the drain timer works the backlog off (module docstring).
+        self.behind = False
+        self.behind_since: Optional[float] = None   # monotonic time the node fell behind
+        self.late_at = 0.0               # monotonic time of the latest sample that arrived late
+        self.samples_shed = 0
+        self.shed_reported = 0           # samples_shed at the last diagnostics report
 
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
         # when both are waiting it is taken first (the bounded wait in _drain covers the rest).
@@ -320,7 +342,7 @@ class EstimatorNode(RukfNode):
         refused = self.rules.torque(stamp, effort)
         if refused is not None:
             self.counters.drop(self.torque_topic, refused)
-        elif self.pending:
+        elif self.pending and not self.behind:    # behind, the drain timer's turns take the samples
             self._drain()
 
     def _on_encoder(self, data: bytes) -> None:
@@ -339,7 +361,40 @@ class EstimatorNode(RukfNode):
             return
         self.refusals.accepted()
         self.pending.append((stamp, angle, applied, self.wall_last_input))
-        self._drain()
+        if self._late(stamp):
+            self.late_at = time.monotonic()
+            if not self.behind:
+                self._fall_behind(stamp)
+        elif not self.behind or len(self.pending) == 1:
+            self._drain()        # on time, nothing queued before it
+
+    def _late(self, stamp: int) -> bool:
+        """Whether a sample shows the node behind: too old to publish on the node clock (rclpy 7.1's
+        EventsExecutor cannot pass a raw message's reception time, which would show a queue without a clock)."""
+        now = self.get_clock().now().nanoseconds
+        gate = self.publish_gate
+        return not gate.observe(stamp, now) and gate.on_clock and gate.rule.stale(stamp, now)
+
+    def _fall_behind(self, stamp: int) -> None:
+        self.behind, self.behind_since = True, time.monotonic()
+        age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
+        self.get_logger().warning(
+            f'behind: encoder sample {age * 1e3:.1f} ms old on arrival; working the backlog off in turns of at '
+            f'most {TURN_TIME * 1e3:g} ms, shedding samples older than max_publish_age ({self.samples_shed} '
+            'shed so far)', throttle_duration_sec=LOG_PERIOD)
+        if self.drain_timer.is_canceled():
+            self.drain_timer.reset()
+
+    def _shed(self) -> None:
+        """Drop the backlog's samples too old to publish, all but the newest (a gap the filter predicts
+        across); only with a deadline on the node clock (never in lock-step, where the age is about 0)."""
+        gate = self.publish_gate
+        if not gate.on_clock or gate.rule.max_age_ns <= 0:
+            return
+        now = self.get_clock().now().nanoseconds
+        while len(self.pending) > 1 and gate.rule.stale(self.pending[0][0], now):
+            self.pending.popleft()
+            self.samples_shed += 1
 
     def _applied_torque(self, parts) -> Optional[float]:
         """The effort the drive reports for the joint, or None (then the command topic is used). ``effort``
@@ -360,7 +415,9 @@ class EstimatorNode(RukfNode):
         """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
         for the torque command of the sample before it, which travels on another topic and can
         arrive second; once a wait has timed out, samples stop waiting until a command matches
-        again (a controller that is not there costs one wait, not one per sample)."""
+        again (a controller that is not there costs one wait, not one per sample). Behind, a turn lasts at
+        most TURN_TIME (at least one sample); what is left is taken by the next turn of the drain timer."""
+        start = time.monotonic()
         while self.pending:
             stamp, angle, applied, arrived = self.pending[0]
             if (applied is None and self.rules.awaiting_torque(stamp)
@@ -368,12 +425,29 @@ class EstimatorNode(RukfNode):
                 if self.drain_timer.is_canceled():
                     self.drain_timer.reset()
                 return
+            if self.behind and time.monotonic() - start >= TURN_TIME:
+                return      # yield: services, timers and inputs run before the next turn
             self.pending.popleft()
             self._process(stamp, angle, applied)
-        self.drain_timer.cancel()
+        if not self.behind:
+            self.drain_timer.cancel()
 
     def _on_drain_timer(self) -> None:
+        if not self.behind:
+            self._drain()
+            return
+        if not self.pending:
+            if time.monotonic() - self.late_at >= CAUGHT_UP_AFTER:
+                self._catch_up()       # the backlog is worked off and no sample has come late for a while
+            return
+        self._shed()
         self._drain()
+
+    def _catch_up(self) -> None:
+        self.behind = False
+        self.drain_timer.cancel()
+        self.get_logger().info(f'caught up: behind for {max(0.0, self.late_at - self.behind_since):.1f} s, '
+                               f'{self.samples_shed} samples shed so far')
 
     def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
         wraps = self.rules.wrap_suspects
@@ -492,10 +566,14 @@ class EstimatorNode(RukfNode):
             level, message = diagnostics.WARN, problem
         elif dropped:
             level, message = diagnostics.WARN, f'{dropped} input messages dropped'
+        elif self.behind or self.samples_shed > self.shed_reported:
+            level, message = diagnostics.WARN, (f'behind: {self.samples_shed} samples shed, '
+                                                f'{self.publish_gate.skipped} estimates not published so far')
         elif self.publish_gate.skipped > self._skipped_reported:
             level, message = diagnostics.WARN, ('behind: estimates older than max_publish_age not published '
                                                 f'({self.publish_gate.skipped} so far)')
         self._skipped_reported = self.publish_gate.skipped
+        self.shed_reported = self.samples_shed
         values = {
             'estimator': self.config.estimator,
             'horizon': self.config.horizon if self.config.estimator in WINDOW_ESTIMATORS else 1,
@@ -526,6 +604,9 @@ class EstimatorNode(RukfNode):
             'time_since_last_input': since,
             'dropped_total': dropped,
             'estimates_not_published': self.publish_gate.skipped,
+            'behind': self.behind,
+            'samples_shed': self.samples_shed,
+            'backlog': len(self.pending),
         }
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
         values.update({f'resets {cause}': n for cause, n in sorted(self.rules.resets.items())})
@@ -559,6 +640,7 @@ class EstimatorNode(RukfNode):
                                      torque_unknown=self.rules.torque_unknown,
                                      samples_missed=self.samples_missed,
                                      estimates_not_published=self.publish_gate.skipped,
+                                     samples_shed=self.samples_shed,
                                      reset_causes=dict(self.rules.resets),
                                      covariance_repairs=int(self.estimator.filter.repair_count))
 

@@ -126,7 +126,8 @@ def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[
         'pacing': sim.get('pacing') or {},
         'watchdog_commands': (stats.get('controller') or {}).get('watchdog_commands'),
         # The rules for a graph that falls behind (docs/launch.md): how often each hop refused old data.
-        'behind': {'estimates_not_published': estimator.get('estimates_not_published'),
+        'behind': {'samples_shed': estimator.get('samples_shed'),
+                   'estimates_not_published': estimator.get('estimates_not_published'),
                    'stale_estimates': (stats.get('controller') or {}).get('stale_estimates'),
                    'stale_commands': sim.get('stale_commands'), 'future_commands': sim.get('future_commands'),
                    'command_timeouts': sim.get('command_timeouts'),
