@@ -127,7 +127,7 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
                   for name, received in diagnostics.items()}
         stop.set()
         feeder.join(TIMEOUT)
-        assert all(answer <= ANSWER_WITHIN for answer in answers), answers
+        assert all(answer <= ANSWER_WITHIN for answer in answers), (answers, estimator.stderr_text()[-2000:])
         # /diagnostics kept its period while fed: at least one status per two periods.
         for name, statuses in during.items():
             assert len(statuses) >= int(fed_for / (2 * DIAGNOSTICS_PERIOD)), (name, len(statuses), fed_for)

@@ -16,6 +16,7 @@ INTEGRATION = ('integration',)
 FUZZ = ('fuzz',)
 
 MODULE_MARKERS = {
+    'test_backlog': (),
     'test_bag_cli': (),
     'test_bag_format': (),
     'test_bag_fuzz': SLOW + FUZZ,

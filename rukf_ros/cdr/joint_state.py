@@ -177,6 +177,15 @@ def decode(data: bytes) -> JointStateFields:
     return _tuple_new(JointStateFields, decode_tuple(data))
 
 
+def header_stamp(data: bytes):
+    """The header stamp (integer ns) of serialized bytes, without decoding the rest; None when they are too
+    short or not little-endian CDR (a message read in full later is refused with its reason)."""
+    if len(data) < 12 or data[0:2] != LITTLE_ENDIAN:
+        return None
+    sec, nanosec = STAMP.unpack_from(data, 4)
+    return sec * NS_PER_S + nanosec
+
+
 def decode_tuple(data: bytes) -> tuple:
     """:func:`decode` as a plain tuple in the order of :class:`JointStateFields`, for the nodes' 1 kHz
     inputs (a plain tuple unpacks faster than a named one). The arrays are read inline, not through

@@ -22,16 +22,22 @@ samples, WARN when its NIS leaves the chi-square band for long).
 When it has fallen behind (a loaded machine, or a stream faster than the filter), an estimate whose sample is
 already ``max_publish_age`` old on the node clock is not published (:mod:`rukf_ros.motor_estimator.publish_gate`;
 counted ``estimates_not_published``): the backlog drains at the cost of the filter alone instead of flooding
-the controller and the drive with estimates too old to act on. And the node does not go deaf: once a sample
-arrives older than ``max_publish_age`` on the node clock, the encoder callback only queues samples and the
-filter works the backlog off in turns of at most TURN_TIME, so that parameter services, ``/diagnostics`` and
-the torque input are served between turns. At each turn the queued samples already too old to publish are
-shed (``samples_shed``), all but the newest: the filter sees the samples it keeps in order and predicts across
-the gap. One WARN (throttled) while behind, one INFO once caught up (queue empty, no sample late for
-CAUGHT_UP_AFTER). In lock-step (``/clock``) the age is
-about 0: nothing is shed, nothing deferred, every estimate goes out. Without the deadline (``max_publish_age``
-0, or stamps on another clock) the node cannot tell it is behind (rclpy 7.1's EventsExecutor cannot pass a
-raw message's reception time) and processes every sample in its callback, as before.
+the controller and the drive with estimates too old to act on.
+
+And the node does not go deaf. The executor (rclpy's EventsExecutor) runs its events first in, first out: a
+parameter request waits behind every encoder message queued before it. Shedding after the executor is too
+late: at 5 kHz on a loaded machine the callbacks alone (decode, checks, the clock) cost more CPU than the node
+got, so the queue, and every request's wait, grew without bound. So the node is behind as soon as its input
+queues -- a sample ``max_publish_age`` old on arrival, or, after a sample, more input already waiting in the
+subscription than one turn of TURN_TIME works off (whatever the stamps' clock; a node that keeps up, lock-step
+among them, never finds any waiting). Behind, the node takes the encoder messages off the subscription itself
+as they come into a bounded :class:`~rukf_ros.motor_estimator.backlog.Backlog`, undecoded (a take and a stamp
+each, at most TURN_TIME per take; the executor's events for them then find nothing), sheds the waiting samples
+too old to publish, all but the newest (``samples_shed``; the filter predicts across the gap), and filters in
+turns of at most TURN_TIME, at least TURN_REST apart, from the drain timer: requests, ``/diagnostics`` and the
+torque input are served between turns. One WARN (throttled) on falling behind, one INFO once caught up (backlog
+empty, nothing late for CAUGHT_UP_AFTER). In lock-step (``/clock``) nothing waits and the age is about 0:
+nothing is shed, nothing deferred, every estimate goes out, byte for byte as before.
 """
 import dataclasses
 import math
@@ -46,7 +52,9 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
+from rukf_ros.cdr.joint_state import header_stamp
 from rukf_ros.motor_estimator import compiled as compiled_core
+from rukf_ros.motor_estimator.backlog import Backlog
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.settings import from_parameters
 from rukf_ros.motor_estimator.input_rules import MAX_GAP_LIMIT, InputRules, InputRuleSettings
@@ -78,6 +86,16 @@ DRAIN_PERIOD = 0.002
 #: Longest a turn of the filter on a backlog lasts (wall s; at least one sample): the node then yields to the
 #: executor, so parameter services, /diagnostics and the other inputs are served between turns.
 TURN_TIME = 0.01
+#: Behind, a turn starts at least this long after the previous one ended (wall s), and at least as long as
+#: that turn lasted (a starved process overruns TURN_TIME several times: 60 ms measured at load 14): the filter
+#: takes at most about half of the node's wall time, the other half is slack for requests, timers and intake
+#: to catch up after the process was starved of CPU, so that a request does not wait behind a queue.
+TURN_REST = 0.01
+#: Behind, at most this many encoder messages wait undecoded in the backlog (the oldest are shed beyond it).
+BACKLOG_LIMIT = 10_000
+#: Behind, a backlog whose newest stamp is at most this old on the node clock (s) is a live stream, late: its
+#: samples more than max_publish_age before that newest one are shed even before a stamp was seen on time.
+LIVE_WINDOW = 10.0
 #: Behind, the node is caught up once its queue is empty and no sample has arrived late for this long (wall s):
 #: a node just keeping up, late now and then, stays behind instead of logging caught up / behind every turn.
 CAUGHT_UP_AFTER = 1.0
@@ -122,11 +140,12 @@ NODE_PARAMETERS = (
                   'rate, with jitter); the filter itself always steps by the stamps', minimum=0.0,
                   maximum=MAX_GAP_LIMIT, runtime=True),
     ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
-                  'clock is not published (estimates_not_published); a sample this old on arrival puts the node '
-                  'behind: it filters its backlog in turns of at most 10 ms (services and /diagnostics run '
-                  'between them) and sheds the queued samples this old but the newest (samples_shed, a gap the '
-                  'filter predicts across); engages once the encoder stamps are seen on the node clock; 0 = '
-                  'publish every estimate, shed nothing', minimum=0.0, maximum=3600.0, runtime=True),
+                  'clock is not published (estimates_not_published); behind (a sample this old on arrival, or more '
+                  'input waiting than a 10 ms turn works off) the node takes its input as it comes, filters in '
+                  'turns of at most 10 ms (services and /diagnostics run between them) and sheds the waiting '
+                  'samples this much older than the node clock, or than the newest sample of a late live stream, '
+                  'all but the newest (samples_shed, a gap the filter predicts across); 0 = publish every '
+                  'estimate, shed nothing by age', minimum=0.0, maximum=3600.0, runtime=True),
     diagnostics.PERIOD_PARAMETER,
 )
 PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS
@@ -198,7 +217,10 @@ class EstimatorNode(RukfNode):
         self.behind = False
         self.behind_since: Optional[float] = None   # monotonic time the node fell behind
         self.late_at = 0.0               # monotonic time of the latest sample that arrived late
-        self.samples_shed = 0
+        self.turn_ended = 0.0            # monotonic time the last turn behind ended
+        self.turn_rest = TURN_REST       # how long after it the next may start
+        self.backlog = Backlog(BACKLOG_LIMIT)   # behind: raw messages taken off the subscription
+        self.pending_shed = 0            # decoded samples shed (the backlog counts its own)
         self.shed_reported = 0           # samples_shed at the last diagnostics report
 
         # Torque subscription first: the command of sample k-1 is sent before encoder sample k, and
@@ -345,9 +367,44 @@ class EstimatorNode(RukfNode):
         elif self.pending and not self.behind:    # behind, the drain timer's turns take the samples
             self._drain()
 
+    @property
+    def samples_shed(self) -> int:
+        return self.pending_shed + self.backlog.shed
+
     def _on_encoder(self, data: bytes) -> None:
         self.counters.received[self.encoder_topic] += 1
         self.wall_last_input = time.monotonic()
+        if self.behind or self.backlog:   # it joins the backlog, with those waiting in the subscription
+            self.backlog.add(header_stamp(data), data, self.wall_last_input)
+            self._take_backlog()
+            if not self.behind:   # a short queue behind a sample that waits for its torque command
+                self._turn('encoder messages')
+            return      # behind: the drain timer's turns filter
+        sample = self._accept(data, self.wall_last_input)
+        if sample is not None:
+            self.pending.append(sample)
+            stamp = sample[0]
+            if self._late(stamp):
+                self.late_at = time.monotonic()
+                self._fall_behind(f'encoder sample {(self.get_clock().now().nanoseconds - stamp) * 1e-6:.1f} ms '
+                                  'old on arrival')
+                self._take_backlog()
+                return
+            self._drain()
+        # More input already waiting (a queue, whatever the stamps' clock): one turn on it, else behind.
+        if self._take_backlog():
+            self._turn('encoder messages')
+
+    def _turn(self, what: str) -> None:
+        """Not behind, with a backlog: one turn on it; the node falls behind if the turn does not finish it."""
+        if self._drain(bounded=True):
+            self.late_at = time.monotonic()
+            self._fall_behind(f'{len(self.pending) + len(self.backlog)} {what} still waiting after a '
+                              f'{TURN_TIME * 1e3:g} ms turn')
+
+    def _accept(self, data: bytes, arrived: float):
+        """A serialized encoder message as a pending sample ``(stamp, angle, applied, arrived)``, or None
+        (refused: counted and reported as a dropped message)."""
         parts = None
         try:
             parts = decode_joint_state(data)
@@ -358,15 +415,37 @@ class EstimatorNode(RukfNode):
             self.refusals.refused(bad, parts[2] if parts is not None else ())
             if self.refusals.whole_stream:
                 self.get_logger().warning(self.refusals.explanation(), throttle_duration_sec=LOG_PERIOD)
-            return
+            return None
         self.refusals.accepted()
-        self.pending.append((stamp, angle, applied, self.wall_last_input))
-        if self._late(stamp):
+        return stamp, angle, applied, arrived
+
+    def _take_backlog(self) -> int:
+        """Take every message waiting in the encoder subscription into the backlog (a take and a stamp each;
+        the executor's events for them then find nothing to take), shed what is too old; returns how many.
+        Not behind, it finds none (one sample at a time: lock-step, a node keeping up). A take lasts at most
+        TURN_TIME too."""
+        subscription, backlog = self.encoder_sub, self.backlog
+        taken, start = 0, time.monotonic()
+        with subscription.handle:
+            take = subscription.handle.take_message
+            while True:
+                got = take(subscription.msg_type, True)
+                if got is None:
+                    break
+                now = time.monotonic()
+                backlog.add(header_stamp(got[0]), got[0], now)
+                taken += 1
+                if now - start >= TURN_TIME:
+                    break   # a starved process may take slower than messages come: the rest waits in DDS
+        if taken:
+            self.counters.received[self.encoder_topic] += taken
+            self.wall_last_input = time.monotonic()
+        newest = backlog.newest_stamp()
+        if newest is not None and self._late(newest):
             self.late_at = time.monotonic()
-            if not self.behind:
-                self._fall_behind(stamp)
-        elif not self.behind or len(self.pending) == 1:
-            self._drain()        # on time, nothing queued before it
+        if self.behind:
+            self._shed()
+        return taken
 
     def _late(self, stamp: int) -> bool:
         """Whether a sample shows the node behind: too old to publish on the node clock (rclpy 7.1's
@@ -375,26 +454,50 @@ class EstimatorNode(RukfNode):
         gate = self.publish_gate
         return not gate.observe(stamp, now) and gate.on_clock and gate.rule.stale(stamp, now)
 
-    def _fall_behind(self, stamp: int) -> None:
+    def _fall_behind(self, why: str) -> None:
         self.behind, self.behind_since = True, time.monotonic()
-        age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
         self.get_logger().warning(
-            f'behind: encoder sample {age * 1e3:.1f} ms old on arrival; working the backlog off in turns of at '
+            f'behind: {why}; taking input as it comes, working the backlog off in turns of at '
             f'most {TURN_TIME * 1e3:g} ms, shedding samples older than max_publish_age ({self.samples_shed} '
             'shed so far)', throttle_duration_sec=LOG_PERIOD)
         if self.drain_timer.is_canceled():
             self.drain_timer.reset()
 
     def _shed(self) -> None:
-        """Drop the backlog's samples too old to publish, all but the newest (a gap the filter predicts
-        across); only with a deadline on the node clock (never in lock-step, where the age is about 0)."""
-        gate = self.publish_gate
-        if not gate.on_clock or gate.rule.max_age_ns <= 0:
+        """Behind: drop the waiting samples too old to publish, all but the newest (a gap the filter predicts
+        across). Too old: stamped more than ``max_publish_age`` before the node clock's now once the stamps are
+        seen on it; before that (a node behind from its start, or so starved that no sample reaches it within
+        ``max_publish_age``), more than ``max_publish_age`` before the newest waiting stamp if that one is on
+        the node clock but late (at most LIVE_WINDOW old). Stamps on another clock (a bag's, a test's from 0)
+        shed nothing: every sample is filtered, in turns. ``max_publish_age`` 0: nothing is shed (but beyond
+        BACKLOG_LIMIT)."""
+        gate, backlog, pending = self.publish_gate, self.backlog, self.pending
+        max_age = gate.rule.max_age_ns
+        if max_age <= 0:
             return
         now = self.get_clock().now().nanoseconds
-        while len(self.pending) > 1 and gate.rule.stale(self.pending[0][0], now):
-            self.pending.popleft()
-            self.samples_shed += 1
+        newest = backlog.newest_stamp() if backlog else (pending[-1][0] if pending else None)
+        if gate.on_clock:
+            cutoff = now - max_age
+        elif newest is not None and -max_age <= now - newest <= LIVE_WINDOW * 1e9:
+            cutoff = newest - max_age
+        else:
+            return
+        while (len(pending) > 1 or (pending and backlog)) and pending[0][0] < cutoff:
+            pending.popleft()
+            self.pending_shed += 1
+        if not pending:
+            backlog.shed_stale(lambda stamp: stamp < cutoff)
+
+    def _next_from_backlog(self) -> bool:
+        """Decode backlog messages, oldest first, until one is a pending sample; False once none is left."""
+        while self.backlog:
+            _, data, arrived = self.backlog.pop()
+            sample = self._accept(data, arrived)
+            if sample is not None:
+                self.pending.append(sample)
+                return True
+        return False
 
     def _applied_torque(self, parts) -> Optional[float]:
         """The effort the drive reports for the joint, or None (then the command topic is used). ``effort``
@@ -411,37 +514,45 @@ class EstimatorNode(RukfNode):
                 return None
             raise
 
-    def _drain(self) -> None:
+    def _drain(self, bounded: bool = False) -> bool:
         """Process pending encoder samples in order. A sample waits (at most ``torque_wait`` s)
         for the torque command of the sample before it, which travels on another topic and can
         arrive second; once a wait has timed out, samples stop waiting until a command matches
-        again (a controller that is not there costs one wait, not one per sample). Behind, a turn lasts at
-        most TURN_TIME (at least one sample); what is left is taken by the next turn of the drain timer."""
+        again (a controller that is not there costs one wait, not one per sample). Behind (or ``bounded``), a
+        turn lasts at most TURN_TIME (at least one sample); what is left is taken by the drain timer's turns.
+        Returns whether the turn ran out of time with samples left."""
         start = time.monotonic()
-        while self.pending:
+        while self.pending or (self.backlog and self._next_from_backlog()):
             stamp, angle, applied, arrived = self.pending[0]
             if (applied is None and self.rules.awaiting_torque(stamp)
                     and time.monotonic() - arrived < self.params['torque_wait']):
                 if self.drain_timer.is_canceled():
                     self.drain_timer.reset()
-                return
-            if self.behind and time.monotonic() - start >= TURN_TIME:
-                return      # yield: services, timers and inputs run before the next turn
+                return False
+            if (bounded or self.behind) and time.monotonic() - start >= TURN_TIME:
+                return True      # yield: services, timers and inputs run before the next turn
             self.pending.popleft()
             self._process(stamp, angle, applied)
         if not self.behind:
             self.drain_timer.cancel()
+        return False
 
     def _on_drain_timer(self) -> None:
         if not self.behind:
             self._drain()
             return
-        if not self.pending:
+        self._take_backlog()     # what waits in the subscription (its events are queued behind this turn)
+        if not self.pending and not self.backlog:
             if time.monotonic() - self.late_at >= CAUGHT_UP_AFTER:
                 self._catch_up()       # the backlog is worked off and no sample has come late for a while
             return
-        self._shed()
-        self._drain()
+        start = time.monotonic()
+        if start - self.turn_ended < self.turn_rest:
+            return
+        if self._drain():
+            self.late_at = time.monotonic()     # not worked off in a turn: still behind, whatever the clock
+        self.turn_ended = time.monotonic()
+        self.turn_rest = max(TURN_REST, self.turn_ended - start)
 
     def _catch_up(self) -> None:
         self.behind = False
@@ -606,7 +717,7 @@ class EstimatorNode(RukfNode):
             'estimates_not_published': self.publish_gate.skipped,
             'behind': self.behind,
             'samples_shed': self.samples_shed,
-            'backlog': len(self.pending),
+            'backlog': len(self.pending) + len(self.backlog),
         }
         values.update({f'dropped {key}': n for key, n in sorted(self.counters.dropped.items())})
         values.update({f'resets {cause}': n for cause, n in sorted(self.rules.resets.items())})
