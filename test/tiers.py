@@ -16,6 +16,7 @@ INTEGRATION = ('integration',)
 FUZZ = ('fuzz',)
 
 MODULE_MARKERS = {
+    'test_backlog': (),
     'test_bag_cli': (),
     'test_bag_format': (),
     'test_bag_fuzz': SLOW + FUZZ,
@@ -66,6 +67,7 @@ MODULE_MARKERS = {
     'test_lint': (),
     'test_loop_delay': (),
     'test_namespaces': INTEGRATION,
+    'test_never_deaf': SLOW + INTEGRATION,
     'test_node_controller': INTEGRATION,
     'test_node_estimator': INTEGRATION,
     'test_node_interface': INTEGRATION,
