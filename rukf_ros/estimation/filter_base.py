@@ -15,8 +15,14 @@ publishes a mean inside them, the most probable bound-feasible point of its post
 (:func:`~rukf_ros.estimation.constraints.project_mean`); how each filter applies them is in its class. The
 covariance is left as it is (the projection moves the mean only). Without bounds (``None``) nothing is
 computed for them and the filters are exactly as without the option.
+
+One step, one frame (:meth:`UnscentedFilterBase.step`): the base checks the arguments, calls the filter's
+``_step_impl`` -- the only part that differs between the filters, and which changes nothing on ``self`` but the
+repair count -- and then makes the filtered covariance publishable and commits the step. A step that raises
+therefore leaves the filter's state as it was.
 """
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
@@ -24,7 +30,7 @@ from scipy.linalg import lapack
 from . import validation
 from .constraints import Bounds, project_mean
 from .gaussian import FilterResult, GaussianEstimate
-from .linalg import NonFiniteEstimate, repair_covariance, solve_lower
+from .linalg import NonFiniteEstimate, repair_covariance, solve_lower, symmetrise
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -39,8 +45,21 @@ class OutlierRejected(ValueError):
     gate needed); the filter's state is unchanged."""
 
 
+class StepUpdate(NamedTuple):
+    """What a filter's ``_step_impl`` computed, for :meth:`UnscentedFilterBase.step` to commit: the filtered
+    ``mean`` (n,) and covariance ``cov`` (n, n) (not yet symmetrised), the newest measurement's ``nis`` and
+    ``innovation`` (p,), and ``window``: the filter's own state after the step (None for the UKF), handed to its
+    ``_commit_window``."""
+
+    mean: np.ndarray
+    cov: np.ndarray
+    nis: float
+    innovation: np.ndarray
+    window: Any = None
+
+
 class UnscentedFilterBase:
-    """Common state and checks; subclasses implement ``step``."""
+    """Common state, checks and the step frame; each filter implements ``_step_impl``."""
 
     #: Attributes holding reusable work arrays with views into them (rebuilt, not copied, by copy and pickle:
     #: numpy copies a view as an array of its own, which would cut the view from the matrix it belongs to).
@@ -295,9 +314,38 @@ class UnscentedFilterBase:
             raise ValueError('hx returned NaN or Inf')
         return images
 
-    # ---- batch ---------------------------------------------------------------------------------------
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:  # pragma: no cover - abstract
+    # ---- the step frame ------------------------------------------------------------------------------
+    def step(self, y, u=None, Q=None) -> GaussianEstimate:
+        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
+        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
+
+        Returns the filtered estimate (for the window filters: the newest window block); also sets
+        ``last_innovation`` (p,) and ``last_nis`` (what innovation each filter reports is in its class).
+        Raises ``ValueError`` (state unchanged) on bad input or non-finite model output.
+        """
+        y = self._measurement(y)
+        self._check_input(u)
+        update = self._step_impl(y, u, self._process_cov(Q))
+        cov = self._publishable(update.mean, symmetrise(update.cov))
+        mean = self._constrained(update.mean, cov)
+        self._commit(mean, cov, update.nis, update.innovation)
+        self._commit_window(update.window)
+        return GaussianEstimate(self._mean, self._cov)
+
+    def _step_impl(self, y: np.ndarray, u, process_cov: np.ndarray) -> StepUpdate:  # pragma: no cover - abstract
+        """One step on checked arguments (``process_cov`` is the step's Q + dQ). Changes nothing on ``self`` but
+        ``repair_count``: the frame commits what it returns."""
         raise NotImplementedError
+
+    def _constrained(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """Hook: the published mean given the publishable ``cov``; the window filters project inside
+        ``_step_impl`` (on the whole window), so by default ``mean`` as it is."""
+        return mean
+
+    def _commit_window(self, window) -> None:
+        """Hook: keep a filter's own state after a step (``StepUpdate.window``); the UKF has none."""
+
+    # ---- batch ---------------------------------------------------------------------------------------
 
     def filter(self, ys, us=None, Qs=None) -> FilterResult:
         """Filter a whole sequence: ``ys`` (T, p), ``us`` a sequence of T inputs (or None), ``Qs`` (T, n, n).

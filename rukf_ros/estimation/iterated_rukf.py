@@ -41,15 +41,73 @@ sigma sets through fx in ONE call, give ``input_batch(us, m)``, which returns th
 ``fx`` maps column block i (m columns) with us[i] (or None when these inputs cannot be combined). Without
 it (or when it returns None), runs of identical inputs share a call.
 """
+from typing import NamedTuple, Optional
+
 import numpy as np
 from scipy.linalg import lapack
 
 from . import validation
-from .filter_base import UnscentedFilterBase, feasible
-from .gaussian import GaussianEstimate, WindowEstimate
-from .linalg import solve_lower
-from .rukf import _diagonal_blocks
+from .filter_base import StepUpdate, UnscentedFilterBase, feasible
+from .gaussian import WindowEstimate
+from .linalg import block_cholesky, block_diagonal, block_view, solve_lower, symmetrise
 from .unscented import statistical_linear_regression
+
+
+class TransitionSLR(NamedTuple):
+    """The SLR x[j] ~ A_j x[j-1] + b_j + e_j of one transition j-1 -> j, or a stack (L, ...) of them, oldest first:
+    ``slope`` A (n, n), ``image_mean`` z (n,), ``point`` (n,) the mean of x[j-1] it was taken at (b = z - A point),
+    ``noise`` Lambda + Q (n, n) the covariance of e, and ``step_cov`` Q (n, n) the step's own process covariance."""
+
+    slope: np.ndarray
+    image_mean: np.ndarray
+    point: np.ndarray
+    noise: np.ndarray
+    step_cov: np.ndarray
+
+
+class MeasurementSLR(NamedTuple):
+    """The SLR y[j] ~ H_j x[j] + c_j + v_j of one measurement function ``hx``, or a stack (L, ...) of them:
+    ``slope`` H_j (p, n), ``image_mean`` (p,), ``point`` (n,) the mean of x[j] it was taken at, ``residual``
+    Omega_j (p, p) (v ~ N(0, Omega_j + R))."""
+
+    slope: np.ndarray
+    image_mean: np.ndarray
+    point: np.ndarray
+    residual: np.ndarray
+
+
+class SlidingWindow(NamedTuple):
+    """The iterated filter's window state: the arrival ``prior`` (mean (n,), cov (n, n)) = p(x[s] | y[1..s]); per
+    window sample, oldest first, its ``transitions`` (a stacked TransitionSLR), ``observations`` (a stacked
+    MeasurementSLR, empty with a linear measurement), ``inputs`` (the u's, a list) and ``measurements`` (L, p);
+    and ``projected``, the bound-projected window of the last step (None: conditioned on demand)."""
+
+    prior: tuple
+    transitions: TransitionSLR
+    observations: MeasurementSLR
+    inputs: list
+    measurements: np.ndarray
+    projected: Optional[WindowEstimate] = None
+
+    def appended(self, transition: TransitionSLR, observation: Optional[MeasurementSLR], u, y) -> 'SlidingWindow':
+        """The window with a new newest sample (``observation`` None: a linear measurement, none to keep)."""
+        return self._replace(transitions=_appended(self.transitions, transition),
+                             observations=(self.observations if observation is None
+                                           else _appended(self.observations, observation)),
+                             inputs=self.inputs + [u], measurements=np.concatenate((self.measurements, y[None])))
+
+
+def _oldest(stack):
+    """The oldest element of a stacked SLR (each field's first row)."""
+    return type(stack)._make(field[0] for field in stack)
+
+
+def _without_oldest(stack):
+    return type(stack)._make(field[1:] for field in stack)
+
+
+def _appended(stack, newest):
+    return type(stack)._make(np.concatenate((field, value[None])) for field, value in zip(stack, newest))
 
 
 class IteratedWindowUKF(UnscentedFilterBase):
@@ -106,10 +164,11 @@ class IteratedWindowUKF(UnscentedFilterBase):
         # (the mean of x[j-1] it was taken at), transition noise Lambda + Q, the step's Q and u; the
         # measurement; with hx also the measurement SLR (slope, image mean, point = mean of x[j], Omega).
         empty = np.empty
-        self._transitions = (empty((0, n, n)), empty((0, n)), empty((0, n)), empty((0, n, n)), empty((0, n, n)))
+        self._transitions = TransitionSLR(empty((0, n, n)), empty((0, n)), empty((0, n)), empty((0, n, n)),
+                                          empty((0, n, n)))
         self._inputs = []
         self._measurements = empty((0, p))
-        self._observations = (empty((0, p, n)), empty((0, p)), empty((0, n)), empty((0, p, p)))
+        self._observations = MeasurementSLR(empty((0, p, n)), empty((0, p)), empty((0, n)), empty((0, p, p)))
         self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
 
     def window(self) -> WindowEstimate:
@@ -128,84 +187,76 @@ class IteratedWindowUKF(UnscentedFilterBase):
         return self._window
 
     # ---- step ----------------------------------------------------------------------------------------
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
-        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
+    def _step_impl(self, y, u, process_cov) -> StepUpdate:
+        """The iterated window UKF's step (the module docstring's 1-4). ``last_innovation`` is the innovation of
+        y against its prediction from the previous estimate (the first pass, as in the UKF), ``last_nis`` its
+        normalised square."""
+        window = self._slid_window()
+        transition, observation, first_pass = self._new_sample(y, u, process_cov)
+        window = window.appended(transition, observation, u, y)
+        mean, cov = first_pass[:2]
+        # 3. Further passes: condition the window, relinearise at the smoothed marginals, condition again.
+        prior, measurements = window.prior, window.measurements
+        transitions, observations = window.transitions, window.observations
+        bounds = self.bounds
+        if self.iterations > 1:
+            for _ in range(self.iterations - 1):
+                means, covs = self._condition(prior, transitions, observations, measurements, 'marginals')
+                transitions, observations = self._relinearise(means, covs, transitions, observations, window.inputs)
+            if bounds is None:
+                mean, cov = self._condition(prior, transitions, observations, measurements, 'newest')
+        projected = None
+        if bounds is not None:
+            mean, cov, projected = self._bounded_window(prior, transitions, observations, measurements)
+        # 4. The frame commits (nothing above changed the filter's state).
+        window = window._replace(transitions=transitions, observations=observations, projected=projected)
+        return StepUpdate(mean, cov, first_pass[2], first_pass[3], window)
 
-        Returns the filtered estimate (newest window block); also sets ``last_innovation`` (p,) and
-        ``last_nis``: the innovation of y against its prediction from the previous estimate (the first
-        pass, as in the UKF) and its normalised square. Raises ``ValueError`` (state unchanged) on bad
-        input or non-finite model output.
-        """
-        y = self._measurement(y)
-        self._check_input(u)
-        process_cov = self._process_cov(Q)
-        h = self.horizon
+    def _commit_window(self, window: 'SlidingWindow') -> None:
+        self._prior = window.prior
+        self._transitions, self._observations = window.transitions, window.observations
+        self._inputs, self._measurements = window.inputs, window.measurements
+        self._length = window.measurements.shape[0]
+        self._window = window.projected         # None: conditioned on demand by window()
+
+    def _slid_window(self) -> 'SlidingWindow':
+        """1. Slide: when the window holds h samples, the oldest leaves; the arrival prior takes its Kalman step."""
+        window = SlidingWindow(self._prior, self._transitions, self._observations, self._inputs, self._measurements)
+        if self._length < self.horizon:
+            return window
+        oldest_observation = None if self._H is not None else _oldest(window.observations)
+        prior = self._kalman_step(window.prior, _oldest(window.transitions), oldest_observation,
+                                  window.measurements[0])
+        return SlidingWindow(prior, _without_oldest(window.transitions), _without_oldest(window.observations),
+                             window.inputs[1:], window.measurements[1:])
+
+    def _new_sample(self, y, u, process_cov):
+        """2. The new sample: SLR of fx at the current estimate of x[k-1] (the UKF's prediction), SLR of hx at the
+        predicted marginal of x[k] (None with a linear measurement), and the first pass's Kalman step (the UKF's
+        update): ``(transition, observation, (mean, cov, nis, innovation))``."""
         points = self._points
         wc = points.wc
-
-        # 1. Slide: the oldest sample leaves; the arrival prior takes its Kalman step.
-        prior = self._prior
-        transitions, observations = self._transitions, self._observations
-        inputs, measurements = self._inputs, self._measurements
-        if self._length == h:
-            oldest_observation = None if self._H is not None else tuple(a[0] for a in observations)
-            prior = self._kalman_step(prior, tuple(a[0] for a in transitions), oldest_observation, measurements[0])
-            transitions = tuple(a[1:] for a in transitions)
-            observations = tuple(a[1:] for a in observations)
-            inputs, measurements = inputs[1:], measurements[1:]
-
-        # 2. The new sample: SLR of fx at the current estimate of x[k-1] (the UKF's prediction) ...
         _, factor = self._factor(self._cov)
         images = self._propagate(self._mean[:, None] + points.spread(factor), u)
         slope, image_mean, residual = statistical_linear_regression(images[None], factor, points)
         dev = images - image_mean[0][:, None]
         mean_pred = image_mean[0]
         cov_pred = (dev * wc) @ dev.T + process_cov
-        new_transition = (slope[0], mean_pred, self._mean, residual[0] + process_cov, process_cov)
-        # ... SLR of hx at the predicted marginal of x[k], and the first pass's Kalman step (the UKF's update).
-        new_observation = None
+        transition = TransitionSLR(slope[0], mean_pred, self._mean, residual[0] + process_cov, process_cov)
+        observation = None
         if self._H is None:
             cov_pred, factor_pred = self._factor(cov_pred)
             spread = points.spread(factor_pred)
             obs = self._observe(mean_pred[:, None] + spread)
             h_slope, y_mean, h_residual = statistical_linear_regression(obs[None], factor_pred, points)
-            new_observation = (h_slope[0], y_mean[0], mean_pred, h_residual[0])
+            observation = MeasurementSLR(h_slope[0], y_mean[0], mean_pred, h_residual[0])
             y_pred = y_mean[0]
             dev_y_weighted = (obs - y_pred[:, None]) * wc
             cov_yx = dev_y_weighted @ spread.T                                  # P_yx, (p, n)
             cov_yy = dev_y_weighted @ (obs - y_pred[:, None]).T + self._R
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
-        mean, cov, nis, innovation = self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
-
-        transitions = tuple(np.concatenate((a, b[None])) for a, b in zip(transitions, new_transition))
-        if new_observation is not None:
-            observations = tuple(np.concatenate((a, b[None])) for a, b in zip(observations, new_observation))
-        inputs = inputs + [u]
-        measurements = np.concatenate((measurements, y[None]))
-
-        # 3. Further passes: condition the window, relinearise at the smoothed marginals, condition again.
-        bounds = self.bounds
-        if self.iterations > 1:
-            for _ in range(self.iterations - 1):
-                means, covs = self._condition(prior, transitions, observations, measurements, 'marginals')
-                transitions, observations = self._relinearise(means, covs, transitions, observations, inputs)
-            if bounds is None:
-                mean, cov = self._condition(prior, transitions, observations, measurements, 'newest')
-        window = None
-        if bounds is not None:
-            mean, cov, window = self._bounded_window(prior, transitions, observations, measurements)
-        cov = self._publishable(mean, 0.5 * (cov + cov.T))
-
-        # 4. Commit (nothing above changed the filter's state).
-        self._commit(mean, cov, nis, innovation)
-        self._prior = prior
-        self._transitions, self._observations = transitions, observations
-        self._inputs, self._measurements = inputs, measurements
-        self._length = measurements.shape[0]
-        self._window = window                   # None: conditioned on demand by window()
-        return GaussianEstimate(self._mean, self._cov)
+        return transition, observation, self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
 
     # ---- pieces --------------------------------------------------------------------------------------
     def _bounded_window(self, prior, transitions, observations, measurements):
@@ -221,8 +272,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
         if feasible(window_mean, window_bounds):
             return window_mean[-n:].copy(), newest_cov, None
         prior_cov, gain_root = joint
-        cov = prior_cov[n:, n:] - gain_root[:, n:].T @ gain_root[:, n:]
-        cov = 0.5 * (cov + cov.T)
+        cov = symmetrise(prior_cov[n:, n:] - gain_root[:, n:].T @ gain_root[:, n:])
         projected = self._project(window_mean, cov, window_bounds).reshape(length, n)
         projected.flags.writeable = False
         cov.flags.writeable = False
@@ -232,21 +282,20 @@ class IteratedWindowUKF(UnscentedFilterBase):
         """One Kalman step of ``prior`` (mean (n,), cov (n, n)) through one linearised transition and
         measurement; returns the filtered (mean, cov)."""
         mean, cov = prior
-        slope, image_mean, point, noise, _ = transition
-        mean_pred = image_mean + slope @ (mean - point)
-        cov_pred = slope @ cov @ slope.T + noise
+        slope = transition.slope
+        mean_pred = transition.image_mean + slope @ (mean - transition.point)
+        cov_pred = slope @ cov @ slope.T + transition.noise
         if self._H is None:
-            h_slope, y_mean, y_point, h_residual = observation
-            y_pred = y_mean + h_slope @ (mean_pred - y_point)
+            h_slope = observation.slope
+            y_pred = observation.image_mean + h_slope @ (mean_pred - observation.point)
             cov_yx = h_slope @ cov_pred
-            cov_yy = cov_yx @ h_slope.T + h_residual + self._R
+            cov_yy = cov_yx @ h_slope.T + observation.residual + self._R
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
         _, factor_yy = self._factor(cov_yy)
         solved = solve_lower(factor_yy, np.concatenate((cov_yx, (y - y_pred)[:, None]), axis=1))
         gain_root, white = solved[:, :-1], solved[:, -1]
-        cov = cov_pred - gain_root.T @ gain_root
-        return mean_pred + gain_root.T @ white, 0.5 * (cov + cov.T)
+        return mean_pred + gain_root.T @ white, symmetrise(cov_pred - gain_root.T @ gain_root)
 
     def _condition(self, prior, transitions, observations, measurements, what):
         """Gaussian of x[s..k] (L + 1 blocks) given the arrival prior, the window's linearised transitions
@@ -257,7 +306,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
         (n(L+1),), the cov (n, n) of x[k], and (prior covariance, L_yy^-1 P_yx) to form the joint one.
         """
         n, p = self.n, self.p
-        slopes, image_means, points, noises, _ = transitions
+        slopes = transitions.slope
         length = slopes.shape[0]
         d = n * (length + 1)
         # Joint prior of the linearised chain x[j] = A_j x[j-1] + b_j + e_j (b_j = z_j - A_j point_j): with
@@ -267,9 +316,9 @@ class IteratedWindowUKF(UnscentedFilterBase):
         chain, subdiagonal, rhs, diagonal = self._chain_buffers(length)
         subdiagonal[...] = -slopes
         diagonal[0] = prior[1]
-        diagonal[1:] = noises
+        diagonal[1:] = transitions.noise
         rhs[:n, d] = prior[0]
-        rhs[n:, d] = (image_means[:, :, None] - slopes @ points[:, :, None]).reshape(-1)
+        rhs[n:, d] = (transitions.image_mean[:, :, None] - slopes @ transitions.point[:, :, None]).reshape(-1)
         solved, _ = lapack.dtrtrs(chain, rhs, lower=1, unitdiag=1)
         prior_mean = solved[:, d]
         # U^-1 (U^-1 D)^T = S; LAPACK returns it in Fortran order, so its transpose (also S) is C-ordered.
@@ -277,14 +326,14 @@ class IteratedWindowUKF(UnscentedFilterBase):
         # Stacked measurement of blocks 1..L.
         R_joint = self._joint_R[length - 1]
         if self._H is None:
-            h_slopes, y_means, y_points, h_residuals = observations
+            h_slopes = observations.slope
             rows = prior_cov[n:].reshape(length, n, d)
             cov_yx = (h_slopes @ rows).reshape(length * p, d)                  # blockdiag(H_j) S, (pL, d)
-            y_pred = (y_means + (h_slopes @ (prior_mean[n:].reshape(length, n) - y_points)[:, :, None])[:, :, 0]
-                      ).reshape(-1)
+            deviations = prior_mean[n:].reshape(length, n) - observations.point
+            y_pred = (observations.image_mean + (h_slopes @ deviations[:, :, None])[:, :, 0]).reshape(-1)
             cov_yy = np.einsum('ajn,jqn->ajq', cov_yx[:, n:].reshape(length * p, length, n),
                                h_slopes).reshape(length * p, length * p) + R_joint
-            _diagonal_blocks(cov_yy, length, p)[...] += h_residuals
+            block_view(cov_yy, length, p)[...] += observations.residual
         elif self._joint_measured is None:
             H_joint = self._joint_H[length - 1]
             cov_yx = H_joint @ prior_cov[n:]
@@ -309,11 +358,10 @@ class IteratedWindowUKF(UnscentedFilterBase):
                     (prior_cov, gain_root))
         means = (prior_mean + white @ gain_root).reshape(length + 1, n)
         if what == 'joint':
-            cov = prior_cov - gain_root.T @ gain_root
-            return means, 0.5 * (cov + cov.T)
+            return means, symmetrise(prior_cov - gain_root.T @ gain_root)
         blocks = gain_root.reshape(length * p, length + 1, n).transpose(1, 0, 2)   # (L+1, pL, n)
         # (Not symmetrised: they are only factored, and LAPACK reads one triangle.)
-        return means, _diagonal_blocks(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
+        return means, block_view(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
 
     _SCRATCH = ('_buffers',)
 
@@ -330,24 +378,9 @@ class IteratedWindowUKF(UnscentedFilterBase):
             n = self.n
             d = n * (length + 1)
             chain, rhs = np.eye(d), np.zeros((d, d + 1))
-            buffers = (chain, _block_view(chain, length, n, n), rhs, _block_view(rhs, length + 1, n, 0))
+            buffers = (chain, block_view(chain, length, n, n), rhs, block_view(rhs, length + 1, n))
             self._buffers[length] = buffers
         return buffers
-
-    def _block_factor(self, covs):
-        """Lower Cholesky factors of the stack ``covs`` (K, n, n): (covs as used, factors (K, n, n),
-        blockdiag(factors) (Kn, Kn)); any block that is not positive definite is repaired and counted."""
-        count, n = covs.shape[0], self.n
-        blocks = np.zeros((count * n, count * n))
-        _diagonal_blocks(blocks, count, n)[...] = covs
-        block_factor, info = lapack.dpotrf(blocks, lower=1, clean=1)
-        if info != 0:
-            covs = covs.copy()
-            block_factor = np.zeros_like(blocks)
-            factors = _diagonal_blocks(block_factor, count, n)
-            for c in range(count):
-                covs[c], factors[c] = self._factor(covs[c])
-        return covs, _diagonal_blocks(block_factor, count, n), block_factor
 
     def _relinearise(self, means, covs, transitions, observations, inputs):
         """Every transition's SLR at the smoothed marginal of x[j-1] and (with hx) every measurement's at
@@ -356,17 +389,17 @@ class IteratedWindowUKF(UnscentedFilterBase):
         points = self._points
         m = points.num_points
         length = means.shape[0] - 1
-        covs, factors, block_factor = self._block_factor(covs)
+        _, factors, block_factor = block_cholesky(block_diagonal(covs), length + 1, n, self._factor)
         sigma = means[:, :, None] + points.spread(factors)                      # (L+1, n, m)
         images = self._propagate_stack(sigma[:-1], inputs)                     # (L, n, m)
         slope, image_mean, residual = statistical_linear_regression(images, block_factor[:-n, :-n], points)
-        step_covs = transitions[4]
-        transitions = (slope, image_mean, means[:-1], residual + step_covs, step_covs)
+        step_covs = transitions.step_cov
+        transitions = TransitionSLR(slope, image_mean, means[:-1], residual + step_covs, step_covs)
         if self._H is None:
             stacked = sigma[1:].transpose(1, 0, 2).reshape(n, length * m)
             obs = self._observe(stacked).reshape(self.p, length, m).transpose(1, 0, 2)
             h_slope, y_mean, h_residual = statistical_linear_regression(obs, block_factor[n:, n:], points)
-            observations = (h_slope, y_mean, means[1:], h_residual)
+            observations = MeasurementSLR(h_slope, y_mean, means[1:], h_residual)
         return transitions, observations
 
     def _propagate_stack(self, sigma, inputs):
@@ -382,14 +415,6 @@ class IteratedWindowUKF(UnscentedFilterBase):
             columns = sigma[start:stop].transpose(1, 0, 2).reshape(n, (stop - start) * m)
             out[start:stop] = self._propagate(columns, u).reshape(n, stop - start, m).transpose(1, 0, 2)
         return out
-
-
-def _block_view(matrix: np.ndarray, count: int, size: int, row_offset: int) -> np.ndarray:
-    """View (count, size, size) of the blocks (row_offset + i size, i size) of a C-contiguous 2-D matrix:
-    the diagonal blocks for row_offset 0, the blocks below them for row_offset = size."""
-    row, column = matrix.strides
-    return np.ndarray((count, size, size), dtype=matrix.dtype, buffer=matrix, offset=row_offset * row,
-                      strides=(size * (row + column), row, column))
 
 
 def _runs(inputs):

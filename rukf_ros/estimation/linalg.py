@@ -1,9 +1,12 @@
-"""Small dense linear algebra for the filters: Cholesky with repair, triangular solves, symmetrising.
+"""Small dense linear algebra for the filters: Cholesky with repair, triangular solves, symmetrising, and the
+block-diagonal form in which the filters factor a stack of covariances with one LAPACK call.
 
 The hot paths call LAPACK directly (``dpotrf``/``dtrtrs``): for the 5x5 .. 80x80 matrices
 of the filters the argument checking of ``scipy.linalg``/``numpy.linalg`` costs more than the
 factorisation itself.
 """
+from typing import Callable, NamedTuple, Optional
+
 import numpy as np
 from scipy.linalg import lapack
 
@@ -57,3 +60,50 @@ def solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve ``L X = rhs`` for lower-triangular ``L`` (d, d); ``rhs`` (d,) or (d, k)."""
     solution, _ = lapack.dtrtrs(factor, rhs, lower=1)
     return solution
+
+
+def block_view(matrix: np.ndarray, count: int, size: int, row_offset: int = 0) -> np.ndarray:
+    """View (count, size, size) of the blocks (row_offset + i size, i size), i < count, of a C-contiguous 2-D
+    ``matrix``: its diagonal blocks for ``row_offset`` 0, the blocks just below them for ``row_offset = size``.
+    Writing the view writes the matrix."""
+    row, column = matrix.strides
+    return np.ndarray((count, size, size), dtype=matrix.dtype, buffer=matrix, offset=row_offset * row,
+                      strides=(size * (row + column), row, column))
+
+
+def block_diagonal(blocks: np.ndarray) -> np.ndarray:
+    """blockdiag(blocks) (K n, K n) of a stack ``blocks`` (K, n, n), zero off the diagonal blocks."""
+    count, size = blocks.shape[0], blocks.shape[1]
+    matrix = np.zeros((count * size, count * size))
+    block_view(matrix, count, size)[...] = blocks
+    return matrix
+
+
+class BlockFactor(NamedTuple):
+    """:func:`block_cholesky`'s result: ``repaired`` (K, n, n) the blocks as used when one had to be repaired, else
+    None; ``factors`` (K, n, n) their lower Cholesky factors; ``block_factor`` (K n, K n) = blockdiag(factors)."""
+
+    repaired: Optional[np.ndarray]
+    factors: np.ndarray
+    block_factor: np.ndarray
+
+
+def block_cholesky(matrix: np.ndarray, count: int, size: int,
+                   factor_block: Callable[[np.ndarray], tuple]) -> BlockFactor:
+    """Lower Cholesky factors of the ``count`` diagonal blocks (size, size) of the block-diagonal ``matrix`` in ONE
+    LAPACK call: the factor of a block-diagonal matrix is the block diagonal of the blocks' factors (its zeros stay
+    exact), which also gives a triangular solve for all blocks at once. ``matrix`` is read, not written.
+
+    When a block is not positive definite, every block is factored on its own by ``factor_block(cov) -> (cov_used,
+    factor)`` (the filter's repairing and counting factorisation), and ``repaired`` holds the blocks as used.
+    """
+    block_factor, info = lapack.dpotrf(matrix, lower=1, clean=1)   # a fresh array
+    if info == 0:
+        return BlockFactor(None, block_view(block_factor, count, size), block_factor)
+    repaired = block_view(matrix, count, size).copy()
+    factors = np.empty_like(repaired)
+    for c in range(count):
+        repaired[c], factors[c] = factor_block(repaired[c])
+    block_factor = np.zeros_like(matrix)
+    block_view(block_factor, count, size)[...] = factors
+    return BlockFactor(repaired, factors, block_factor)

@@ -22,13 +22,15 @@ sample, with the same (u, Q), in ONE vectorised fx call over all their sigma poi
 then complete and is this sample's window prior. Each chain transition is computed exactly once, as
 before; only the order changes (so per-step inputs need not be stored and re-run).
 """
+from typing import NamedTuple, Optional
+
 import numpy as np
 from scipy.linalg import lapack
 
 from . import validation
-from .filter_base import UnscentedFilterBase, feasible
-from .gaussian import GaussianEstimate, WindowEstimate
-from .linalg import solve_lower
+from .filter_base import StepUpdate, UnscentedFilterBase, feasible
+from .gaussian import WindowEstimate
+from .linalg import BlockFactor, block_cholesky, block_view, solve_lower, symmetrise
 from .sigma_points import MerweScaledSigmaPoints
 
 
@@ -85,7 +87,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._head_blocks = []
         for chains in range(1, self.horizon + 1):
             blocks = np.zeros((chains * n, chains * n))
-            self._head_blocks.append((blocks, _diagonal_blocks(blocks, chains, n)))
+            self._head_blocks.append((blocks, block_view(blocks, chains, n)))
 
     def _noise_changed(self) -> None:
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, self.horizon + 1)]
@@ -113,56 +115,79 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             M, S, cov_yx, factor_yy, white_innovation = self._window_update
             gain_root = solve_lower(factor_yy, cov_yx)                         # L_yy^-1 P_yx, (pL, nL)
             window_mean = M + white_innovation @ gain_root
-            window_cov = S - gain_root.T @ gain_root
-            window_cov = 0.5 * (window_cov + window_cov.T)
+            window_cov = symmetrise(S - gain_root.T @ gain_root)
             window_means = window_mean.reshape(-1, self.n)
             window_means.flags.writeable = False
             window_cov.flags.writeable = False
             self._window = WindowEstimate(window_means, window_cov)
         return self._window
 
-    def _factor_heads(self, old_heads, newest):
+    def _factor_heads(self, old_heads, newest) -> BlockFactor:
         """Cholesky factors of the chains' newest blocks: the open chains' ``old_heads`` (C-1, n, n) and the
-        new chain's ``newest`` (n, n). Repairs (and counts) any that lost positive definiteness.
-
-        Returns ``(heads_used, factors, block_factor)``: ``heads_used`` (C, n, n) the blocks as used, or
-        None when none was repaired; ``factors`` (C, n, n); ``block_factor`` (Cn, Cn) = blockdiag(factors).
-        All chains are factored in ONE LAPACK call on the block-diagonal matrix (the Cholesky factor of a
-        block-diagonal matrix is the block diagonal of the blocks' factors, the zeros stay exact), which
-        also gives the regression its triangular block matrix for free.
-        """
-        n, chains = self.n, old_heads.shape[0] + 1
+        new chain's ``newest`` (n, n), in one LAPACK call on their block-diagonal matrix (``block_cholesky``: any
+        that lost positive definiteness is repaired and counted), which also gives the regression its triangular
+        block matrix for free."""
+        chains = old_heads.shape[0] + 1
         blocks, diagonal = self._head_blocks[chains - 1]   # off-diagonal blocks are zero and never written
         diagonal[:-1] = old_heads
         diagonal[-1] = newest
-        block_factor, info = lapack.dpotrf(blocks, lower=1, clean=1)   # a fresh array; blocks is kept
-        if info == 0:
-            return None, _diagonal_blocks(block_factor, chains, n), block_factor
-        heads = diagonal.copy()
-        heads_used, factors = heads.copy(), np.empty_like(heads)
-        for c in range(chains):
-            heads_used[c], factors[c] = self._factor(heads[c])
-        block_factor = np.zeros_like(blocks)
-        _diagonal_blocks(block_factor, chains, n)[...] = factors
-        return heads_used, factors, block_factor
+        return block_cholesky(blocks, chains, self.n, self._factor)
 
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
-        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
+    def _step_impl(self, y, u, process_cov) -> StepUpdate:
+        """The RUKF's step: every open chain (and a new one) takes the transition into this sample; the oldest
+        is the window prior, updated jointly by the window's measurements (paper eq. 27).
 
-        Returns the filtered estimate (newest window block); also sets ``last_innovation`` (p,) and
-        ``last_nis``: the innovation of y given all earlier measurements and its normalised square.
-        Raises ``ValueError`` (state unchanged) on bad input or non-finite model output.
-        """
-        y = self._measurement(y)
-        self._check_input(u)
-        process_cov = self._process_cov(Q)
+        ``last_innovation`` is the innovation of y given all earlier measurements, ``last_nis`` its normalised
+        square."""
+        chain_means, chain_covs = self._advance_chains(u, process_cov)
+        # The oldest chain is this sample's window prior: L = min(k, h) blocks.
         n, p, h = self.n, self.p, self.horizon
+        length = min(self._length + 1, h)
+        M = chain_means[0, -n * length:]
+        S = chain_covs[0, -n * length:, -n * length:]
+        S, y_pred, cov_yx, cov_yy = self._window_measurement(M, S, length)
+        _, factor_yy = self._factor(cov_yy)
+        measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
+        innovation = measurements[h - length:].reshape(-1) - y_pred
+        # The filtered estimate is the newest block, so only the newest n columns of the gain root are
+        # needed here; the whole window is conditioned when window() asks for it. One triangular solve
+        # gives both L_yy^-1 P_yx[:, newest] (pL, n) and the whitened window innovation L_yy^-1 e (pL,).
+        bounds = self.bounds
+        if bounds is None:
+            solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
+        else:  # the whole window's mean is needed to test it against the bounds
+            solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
+        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
+        newest = white_innovation[-p:]
+        nis = float(newest @ newest)
+        self._gate(nis)
+        window = None
+        if bounds is None:
+            filtered_mean = M[-n:] + white_innovation @ gain_root
+        else:
+            filtered_mean, window = self._bounded_window(M + white_innovation @ gain_root, S, gain_root, length)
+            gain_root = gain_root[:, -n:]
+        filtered_cov = S[-n:, -n:] - gain_root.T @ gain_root
+        first = 1 if length == h else 0                       # the complete chain is retired
+        # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
+        return StepUpdate(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest,
+                          _ChainState(chain_means[first:], chain_covs[first:], measurements, length, window,
+                                      (M, S, cov_yx, factor_yy, white_innovation)))
+
+    def _commit_window(self, state: '_ChainState') -> None:
+        self._chain_means, self._chain_covs = state.chain_means, state.chain_covs
+        self._measurements = state.measurements
+        self._length = state.length
+        self._window = state.window             # None: conditioned on demand by window()
+        self._window_update = state.window_update
+
+    def _advance_chains(self, u, process_cov):
+        """Time update: a new chain starts from the current filtered estimate (it will be the window prior
+        h - 1 samples from now); every open chain takes the transition into this sample, all in one ``fx`` call.
+        Returns the chains one block longer, right-aligned: means (C, nh), covariances (C, nh, nh)."""
+        n, h = self.n, self.horizon
         points = self._points
         wm, wc, m = points.wm, points.wc, points.num_points
-
-        # Time update: a new chain starts from the current filtered estimate (it will be the window prior
-        # h - 1 samples from now); every open chain takes the transition into this sample.
         old_means, old_covs = self._chain_means, self._chain_covs                # (C-1, nh), (C-1, nh, nh)
         chains = old_means.shape[0] + 1
         if chains > 1:
@@ -186,29 +211,36 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             chain_covs[:-1, :-n, :-n] = old_covs[:, n:, n:]
             if heads_used is not None:  # repaired: the window keeps the matrix actually used
                 chain_covs[:-1, -2 * n:-n, -2 * n:-n] = heads_used[:-1]
-            # Regression on the previous block: C = cov(x[i-1], x[i]), A = C^T S[i-1,i-1]^-1, and the new
-            # block's cross-covariances S[i, j] = A S[i-1, j] for all earlier blocks j at once. With the
-            # sigma points [0, sL, -sL] (S = L L^T, weights 1 / (2 s^2)) C = L D^T / (2s), D the differences
-            # of the images of the +/- points, so A^T = L^-T D^T / (2s): one triangular solve for all chains
-            # on the block-diagonal factor (no LU of S, no cross-covariance product).
-            # (Taken in fx's layout, D (n, C-1, n) read as (n, (C-1) n) and transposed IS the stacked D^T in
-            # Fortran order, and the solution read back the same way is A: no copies either side.)
-            old = (chains - 1) * n
-            differences = images_by_state[:, :-1, 1:n + 1] - images_by_state[:, :-1, n + 1:]  # D, (n, C-1, n)
-            gain_t, _ = lapack.dtrtrs(block_factor[:old, :old], differences.reshape(n, old).T, lower=1, trans=1)
-            gain = gain_t.T.reshape(n, chains - 1, n).transpose(1, 0, 2)          # 2s A, (C-1, n, n)
-            new_rows = (gain @ chain_covs[:-1, -2 * n:-n, :-n]) * self._regression_scale  # S[i, j], j < i
+            new_rows = self._regressed_rows(images_by_state, block_factor, chain_covs)   # S[i, j], j < i
             chain_covs[:-1, -n:, :-n] = new_rows
             chain_covs[:-1, :-n, -n:] = new_rows.transpose(0, 2, 1)  # (from the fresh array: 2x cheaper)
         # LAPACK reads one triangle, so the chain's blocks are symmetrised only at the end.
         chain_covs[:, -n:, -n:] = dev_weighted @ dev.transpose(0, 2, 1) + process_cov
         chain_means[:, -n:] = means_next
-        # The oldest chain is this sample's window prior: L = min(k, h) blocks.
-        length = min(self._length + 1, h)
-        M = chain_means[0, -n * length:]
-        S = chain_covs[0, -n * length:, -n * length:]
+        return chain_means, chain_covs
 
-        # Measurement update of the whole window (paper eq. 27).
+    def _regressed_rows(self, images_by_state, block_factor, chain_covs):
+        """The open chains' new block's cross-covariances S[i, j] = A S[i-1, j] with every earlier block j, (C-1, n,
+        n(h-1)), by regression on the previous block: C = cov(x[i-1], x[i]), A = C^T S[i-1,i-1]^-1. With the sigma
+        points [0, sL, -sL] (S = L L^T, weights 1 / (2 s^2)) C = L D^T / (2s), D the differences of the images of
+        the +/- points, so A^T = L^-T D^T / (2s): one triangular solve for all chains on the block-diagonal factor
+        (no LU of S, no cross-covariance product). (Taken in fx's layout, D (n, C-1, n) read as (n, (C-1) n) and
+        transposed IS the stacked D^T in Fortran order, and the solution read back the same way is A: no copies
+        either side.)"""
+        n = self.n
+        chains = images_by_state.shape[1]
+        old = (chains - 1) * n
+        differences = images_by_state[:, :-1, 1:n + 1] - images_by_state[:, :-1, n + 1:]  # D, (n, C-1, n)
+        gain_t, _ = lapack.dtrtrs(block_factor[:old, :old], differences.reshape(n, old).T, lower=1, trans=1)
+        gain = gain_t.T.reshape(n, chains - 1, n).transpose(1, 0, 2)          # 2s A, (C-1, n, n)
+        return (gain @ chain_covs[:-1, -2 * n:-n, :-n]) * self._regression_scale
+
+    def _window_measurement(self, M, S, length):
+        """The predicted moments of the window's stacked measurements given its prior N(M (nL,), S (nL, nL)):
+        ``(S as used, y_pred (pL,), P_yx (pL, nL), P_yy (pL, pL))``. With ``hx``: 2nL + 1 joint sigma points and
+        one ``hx`` call for all blocks; with a linear H^a = blockdiag(H): the closed form they give exactly."""
+        n, p = self.n, self.p
+        R_joint = self._joint_R[length - 1]
         if self._H is None:
             joint = self._joint_points[length - 1]
             m = joint.num_points
@@ -222,68 +254,43 @@ class RecedingHorizonUKF(UnscentedFilterBase):
             dev_y = obs - y_pred[:, None]
             dev_y_weighted = dev_y * joint.wc
             cov_yx = dev_y_weighted @ spread.T                                 # P_yx, (pL, nL)
-            cov_yy = dev_y_weighted @ dev_y.T + self._joint_R[length - 1]
+            cov_yy = dev_y_weighted @ dev_y.T + R_joint
         elif self._joint_measured is None:
-            # Linear measurement, H^a = blockdiag(H): what the 2nL + 1 sigma points would give exactly.
             H_joint = self._joint_H[length - 1]                                # (pL, nL)
             y_pred = H_joint @ M
             cov_yx = H_joint @ S                                               # P_yx = H^a S, (pL, nL)
-            cov_yy = cov_yx @ H_joint.T + self._joint_R[length - 1]            # H^a S H^a^T + R^a
+            cov_yy = cov_yx @ H_joint.T + R_joint                              # H^a S H^a^T + R^a
         else:
             # H picks states: the same products, as indexing.
             picked = self._joint_measured[length - 1]
             y_pred = M[picked]
             cov_yx = S[picked]
-            cov_yy = cov_yx[:, picked] + self._joint_R[length - 1]
-        _, factor_yy = self._factor(cov_yy)
-        measurements = np.concatenate((self._measurements[1:], y[None]))       # (h, p), oldest first
-        innovation = measurements[h - length:].reshape(-1) - y_pred
-        # The filtered estimate is the newest block, so only the newest n columns of the gain root are
-        # needed here; the whole window is conditioned when window() asks for it. One triangular solve
-        # gives both L_yy^-1 P_yx[:, newest] (pL, n) and the whitened window innovation L_yy^-1 e (pL,).
-        bounds = self.bounds
-        if bounds is None:
-            solved = solve_lower(factor_yy, np.concatenate((cov_yx[:, -n:], innovation[:, None]), axis=1))
-        else:  # the whole window's mean is needed to test it against the bounds
-            solved = solve_lower(factor_yy, np.concatenate((cov_yx, innovation[:, None]), axis=1))
-        gain_root, white_innovation = solved[:, :-1], solved[:, -1]
-        newest = white_innovation[-p:]
-        nis = float(newest @ newest)
-        self._gate(nis)
+            cov_yy = cov_yx[:, picked] + R_joint
+        return S, y_pred, cov_yx, cov_yy
+
+    def _bounded_window(self, window_mean, S, gain_root, length):
+        """The window's updated mean (nL,), projected onto ``bounds.tiled(L)`` in the metric of its joint posterior
+        covariance when it violates them: ``(the newest block (n,), the projected window or None)``."""
+        window_bounds = self._window_bounds(length)
         window = None
-        if bounds is None:
-            filtered_mean = M[-n:] + white_innovation @ gain_root
-        else:
-            window_mean = M + white_innovation @ gain_root
-            window_bounds = self._window_bounds(length)
-            if not feasible(window_mean, window_bounds):
-                window_cov = S - gain_root.T @ gain_root
-                window_cov = 0.5 * (window_cov + window_cov.T)
-                window_mean = self._project(window_mean, window_cov, window_bounds)
-                window_means = window_mean.reshape(length, n)
-                window_means.flags.writeable = False
-                window_cov.flags.writeable = False
-                window = WindowEstimate(window_means, window_cov)
-            filtered_mean = window_mean[-n:].copy()
-            gain_root = gain_root[:, -n:]
-        filtered_cov = S[-n:, -n:] - gain_root.T @ gain_root
-        filtered_cov = self._publishable(filtered_mean, 0.5 * (filtered_cov + filtered_cov.T))
-
-        # Commit (nothing above changed the filter's state).
-        # The innovation of y[k] given y[1..k-1]: the last block of L_yy z (conditioning on the earlier ones).
-        self._commit(filtered_mean, filtered_cov, nis, factor_yy[-p:, -p:] @ newest)
-        first = 1 if length == h else 0                       # the complete chain is retired
-        self._chain_means = chain_means[first:]
-        self._chain_covs = chain_covs[first:]
-        self._measurements = measurements
-        self._length = length
-        self._window = window                   # None: conditioned on demand by window()
-        self._window_update = (M, S, cov_yx, factor_yy, white_innovation)
-        return GaussianEstimate(self._mean, self._cov)
+        if not feasible(window_mean, window_bounds):
+            window_cov = symmetrise(S - gain_root.T @ gain_root)
+            window_mean = self._project(window_mean, window_cov, window_bounds)
+            window_means = window_mean.reshape(length, self.n)
+            window_means.flags.writeable = False
+            window_cov.flags.writeable = False
+            window = WindowEstimate(window_means, window_cov)
+        return window_mean[-self.n:].copy(), window
 
 
-def _diagonal_blocks(matrix: np.ndarray, count: int, size: int) -> np.ndarray:
-    """View (count, size, size) of the diagonal blocks of a contiguous (count size, count size) matrix."""
-    row, column = matrix.strides
-    return np.ndarray((count, size, size), dtype=matrix.dtype, buffer=matrix,
-                      strides=(size * (row + column), row, column))
+class _ChainState(NamedTuple):
+    """The RUKF's state after a step: the open chains (right-aligned means (C, nh), covariances (C, nh, nh)), the
+    last h measurements (h, p), the window length L, the projected window (or None) and the window update
+    ``(M, S, P_yx, factor of P_yy, L_yy^-1 e)`` that ``window()`` conditions on demand."""
+
+    chain_means: np.ndarray
+    chain_covs: np.ndarray
+    measurements: np.ndarray
+    length: int
+    window: Optional[WindowEstimate]
+    window_update: tuple

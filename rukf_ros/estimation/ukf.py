@@ -5,8 +5,7 @@ process noise ``Q`` enters the innovation covariance; this is the UKF the RUKF r
 """
 import numpy as np
 
-from .filter_base import UnscentedFilterBase, feasible
-from .gaussian import GaussianEstimate
+from .filter_base import StepUpdate, UnscentedFilterBase, feasible
 
 
 class UnscentedKalmanFilter(UnscentedFilterBase):
@@ -28,24 +27,16 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
     filter's state: the next step predicts from it.
     """
 
-    def step(self, y, u=None, Q=None) -> GaussianEstimate:
-        """Consume the measurement ``y`` (p,) of the next sample; ``u`` drives the transition to it and
-        ``Q`` (n, n), if given, replaces the constructor's Q for it (dQ is still added).
-
-        Returns the filtered estimate; also sets ``last_innovation`` (p,) and ``last_nis``.
-        Raises ``ValueError`` (state unchanged) on bad input or non-finite model output.
-        """
-        y = self._measurement(y)
-        self._check_input(u)
-        process_cov = self._process_cov(Q)
+    def _step_impl(self, y, u, process_cov) -> StepUpdate:
+        """The UKF's step: the time update through ``fx`` (sigma points clipped onto the bounds), then the
+        measurement update on sigma points redrawn from the prediction (or the closed-form linear one)."""
         points = self._points
         wm, wc = points.wm, points.wc
 
         # Time update.
         _, factor = self._factor(self._cov)
         sigma = self._mean[:, None] + points.spread(factor)
-        bounds = self.bounds
-        if bounds is not None:
+        if self.bounds is not None:
             lower, upper = self._bound_columns
             np.minimum(np.maximum(sigma, lower, out=sigma), upper, out=sigma)   # clip onto the bounds
         images = self._propagate(sigma, u)
@@ -53,8 +44,7 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
         dev = images - mean_pred[:, None]
         cov_pred = (dev * wc) @ dev.T + process_cov  # LAPACK reads one triangle: no symmetrising here
 
-        H = self._H
-        if H is None:
+        if self._H is None:
             # Measurement update on sigma points redrawn from the prediction.
             cov_pred, factor = self._factor(cov_pred)
             spread = points.spread(factor)
@@ -66,9 +56,11 @@ class UnscentedKalmanFilter(UnscentedFilterBase):
             cov_yy = dev_y_weighted @ dev_y.T + self._R
         else:
             y_pred, cov_yx, cov_yy = self._linear_measurement(mean_pred, cov_pred)
-        mean, cov, nis, innovation = self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy)
-        cov = self._publishable(mean, 0.5 * (cov + cov.T))
+        return StepUpdate(*self._gain_update(mean_pred, cov_pred, y, y_pred, cov_yx, cov_yy))
+
+    def _constrained(self, mean, cov) -> np.ndarray:
+        """With bounds, the filtered mean projected onto them in the metric of the publishable ``cov``."""
+        bounds = self.bounds
         if bounds is not None and not feasible(mean, bounds):
-            mean = self._project(mean, cov, bounds)
-        self._commit(mean, cov, nis, innovation)
-        return GaussianEstimate(self._mean, self._cov)
+            return self._project(mean, cov, bounds)
+        return mean

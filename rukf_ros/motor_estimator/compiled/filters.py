@@ -22,7 +22,8 @@ from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.filter_base import REPRESENTABLE_NIS, OutlierRejected, feasible
 from rukf_ros.estimation.gaussian import GaussianEstimate, WindowEstimate
-from rukf_ros.estimation.linalg import NonFiniteEstimate, solve_lower
+from rukf_ros.estimation.iterated_rukf import TransitionSLR
+from rukf_ros.estimation.linalg import NonFiniteEstimate, solve_lower, symmetrise
 
 from . import kernels
 from .algebra import COVARIANCE_NOT_FINITE, GATED, IMAGE_NOT_FINITE, MEAN_NOT_FINITE, OK, STATE_NOT_FINITE
@@ -205,8 +206,7 @@ class CompiledRUKF(_CompiledStep, RecedingHorizonUKF):
             window_bounds = self._window_bounds(length)
             if not feasible(window_mean, window_bounds):
                 gain_root = solve_lower(factor_yy, cov_yx)
-                window_cov = S - gain_root.T @ gain_root
-                window_cov = 0.5 * (window_cov + window_cov.T)
+                window_cov = symmetrise(S - gain_root.T @ gain_root)
                 window_means = self._project(window_mean, window_cov, window_bounds).reshape(length, self.n)
                 window_means.flags.writeable = False
                 window_cov.flags.writeable = False
@@ -303,8 +303,8 @@ class CompiledIteratedUKF(_CompiledStep, IteratedWindowUKF):
             length = self.__dict__['_buffer_length']
             self._views = {
                 '_prior': (r['prior_mean'], r['prior_cov']),
-                '_transitions': (r['slopes'][:length], r['image_means'][:length], r['points'][:length],
-                                 r['noises'][:length], r['step_covs'][:length]),
+                '_transitions': TransitionSLR(r['slopes'][:length], r['image_means'][:length], r['points'][:length],
+                                              r['noises'][:length], r['step_covs'][:length]),
                 '_inputs': list(zip(r['torques'][:length].tolist(), r['dts'][:length].tolist())),
                 '_measurements': r['measurements'][:length],
                 '_length': length}
