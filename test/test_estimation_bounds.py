@@ -12,7 +12,7 @@ from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.constraints import Bounds, project_mean
-from rukf_ros.estimation.rukf import _diagonal_blocks
+from rukf_ros.estimation.linalg import block_view
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 DT = 0.1
@@ -64,7 +64,7 @@ def unconstrained_twin(filt):
     twin = copy.deepcopy(filt)
     twin.bounds = None
     if isinstance(twin, RecedingHorizonUKF):
-        twin._head_blocks = [(blocks, _diagonal_blocks(blocks, chains, twin.n))
+        twin._head_blocks = [(blocks, block_view(blocks, chains, twin.n))
                              for chains, (blocks, _) in enumerate(twin._head_blocks, 1)]
     else:
         twin._buffers = {}
