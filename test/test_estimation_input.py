@@ -295,3 +295,46 @@ def test_every_published_covariance_is_positive_definite_even_from_a_very_wide_p
         np.linalg.cholesky(est.cov)                      # raises LinAlgError if not positive definite
         assert np.isfinite(est.mean).all()
     assert published > 0
+
+
+# ---- block linear algebra (estimation.linalg) -------------------------------------------------------------
+def test_block_cholesky_factors_every_block_and_repairs_each_on_its_own():
+    from rukf_ros.estimation.linalg import block_cholesky, block_diagonal, block_view, repair_covariance
+
+    rng = np.random.default_rng(5)
+    roots = rng.normal(size=(3, 4, 4))
+    blocks = roots @ roots.transpose(0, 2, 1) + 0.1 * np.eye(4)
+    matrix = block_diagonal(blocks)
+    assert np.array_equal(block_view(matrix, 3, 4), blocks) and np.count_nonzero(matrix) == 3 * 16
+    result = block_cholesky(matrix, 3, 4, lambda cov: pytest.fail('nothing to repair'))
+    assert result.repaired is None
+    np.testing.assert_allclose(result.factors @ result.factors.transpose(0, 2, 1), blocks, atol=1e-12)
+    assert np.array_equal(block_view(result.block_factor, 3, 4), result.factors)
+
+    # The middle block loses definiteness: that one is repaired, the others are factored as they are.
+    broken = blocks.copy()
+    broken[1] = -np.eye(4)
+    calls = []
+
+    def factor_block(cov):
+        """The filters' rule: the block as it is when it factorises, else repaired."""
+        calls.append(cov.copy())
+        if np.linalg.eigvalsh(cov)[0] > 0:
+            return cov, np.linalg.cholesky(cov)
+        return repair_covariance(cov)
+    result = block_cholesky(block_diagonal(broken), 3, 4, factor_block)
+    assert len(calls) == 3 and result.repaired is not None
+    assert np.array_equal(result.repaired[[0, 2]], blocks[[0, 2]])
+    assert np.linalg.eigvalsh(result.repaired[1])[0] > 0
+    np.testing.assert_allclose(result.factors @ result.factors.transpose(0, 2, 1), result.repaired, atol=1e-12)
+    assert np.array_equal(block_view(result.block_factor, 3, 4), result.factors)
+    assert np.count_nonzero(result.block_factor) == np.count_nonzero(result.factors)
+
+
+def test_block_view_below_the_diagonal_writes_the_matrix():
+    from rukf_ros.estimation.linalg import block_view
+
+    matrix = np.eye(6)
+    block_view(matrix, 2, 2, row_offset=2)[...] = [[[1, 2], [3, 4]], [[5, 6], [7, 8]]]
+    np.testing.assert_array_equal(matrix[2:4, 0:2], [[1, 2], [3, 4]])
+    np.testing.assert_array_equal(matrix[4:6, 2:4], [[5, 6], [7, 8]])

@@ -12,7 +12,7 @@ Pure numpy/scipy (no ROS). Models are callables vectorised over columns: ``fx(X 
 """
 from .blas_threads import limit_blas_threads
 from .gaussian import FilterResult, GaussianEstimate, WindowEstimate
-from .iterated_rukf import IteratedWindowUKF
+from .iterated_window_ukf import IteratedWindowUKF
 from .rukf import RecedingHorizonUKF
 from .sigma_points import MerweScaledSigmaPoints
 from .ukf import UnscentedKalmanFilter

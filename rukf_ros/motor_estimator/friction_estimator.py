@@ -14,7 +14,7 @@ report (docs/paper_report/report.md), the same for every filter.
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Mapping, Optional, Tuple
+from typing import Mapping, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -33,10 +33,37 @@ ESTIMATORS = ('ukf', 'rukf', 'irukf')
 NOISE_SETTINGS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density', 'alpha_noise_density',
                   'log_omega_s_noise_density')
 STATE_NAMES = ('theta', 'omega', 'alpha0', 'alpha1', 'alpha2')
-#: Columns of :meth:`FrictionEstimator.step_values` / :meth:`FrictionEstimator.run` (FrictionEstimate's
-#: numbers, ``alpha``/``alpha_std`` spread over three columns each).
-ESTIMATE_COLUMNS = ('theta', 'omega', 'friction_torque', 'theta_std', 'omega_std', 'friction_std',
-                    'alpha0', 'alpha1', 'alpha2', 'alpha0_std', 'alpha1_std', 'alpha2_std')
+
+
+class EstimateRow(NamedTuple):
+    """One estimate as :meth:`FrictionEstimator.step_values` gives it: FrictionEstimate's numbers as 12 floats,
+    ``alpha``/``alpha_std`` spread over three fields each (rad, rad/s, N m; N m s/rad for alpha2). A tuple, so a
+    sequence of rows is an array (T, 12) in ``ESTIMATE_COLUMNS`` order."""
+
+    theta: float
+    omega: float
+    friction_torque: float
+    theta_std: float
+    omega_std: float
+    friction_std: float
+    alpha0: float
+    alpha1: float
+    alpha2: float
+    alpha0_std: float
+    alpha1_std: float
+    alpha2_std: float
+
+    @property
+    def alpha(self) -> Tuple[float, float, float]:
+        return self[6:9]
+
+    @property
+    def alpha_std(self) -> Tuple[float, float, float]:
+        return self[9:12]
+
+
+#: Columns of :meth:`FrictionEstimator.step_values` / :meth:`FrictionEstimator.run` (the fields of EstimateRow).
+ESTIMATE_COLUMNS = EstimateRow._fields
 
 
 def _is_number(value) -> bool:
@@ -381,18 +408,19 @@ class FrictionEstimator:
         mean, cov = self._advance(stamp, angle, torque)
         return self._package(self._last_stamp, mean, cov)
 
-    def step_values(self, stamp: float, angle: float, torque: float) -> tuple:
-        """:meth:`step` for offline use: the same numbers, as a tuple of 12 floats in
-        ``ESTIMATE_COLUMNS`` order, without building a :class:`FrictionEstimate` (nor ``nis`` /
+    def step_values(self, stamp: float, angle: float, torque: float) -> EstimateRow:
+        """:meth:`step` for offline use: the same numbers, as an :class:`EstimateRow` (a tuple of 12 floats in
+        ``ESTIMATE_COLUMNS`` order), without building a :class:`FrictionEstimate` (nor ``nis`` /
         ``repair_count``, which the filter keeps). Raises like :meth:`step`."""
         mean, cov = self._advance(stamp, angle, torque)
         if self._compiled_row is not None:     # the same numbers, computed in one compiled call
-            return tuple(self._compiled_row(mean, cov, self.config.omega_s, self.config.estimate_omega_s).tolist())
+            return EstimateRow._make(
+                self._compiled_row(mean, cov, self.config.omega_s, self.config.estimate_omega_s).tolist())
         std = np.sqrt(np.maximum(np.diag(cov), 0.0)).tolist()
         theta, omega, a0, a1, a2 = mean[:5].tolist()
         omega_s = _omega_s_of(mean, cov, self.config)[0] if self.config.estimate_omega_s else self.config.omega_s
-        return (theta, omega, stribeck_torque(omega, a0, a1, a2, omega_s), std[0], std[1],
-                friction_torque_std(mean, cov, omega_s), a0, a1, a2, std[2], std[3], std[4])
+        return EstimateRow(theta, omega, stribeck_torque(omega, a0, a1, a2, omega_s), std[0], std[1],
+                           friction_torque_std(mean, cov, omega_s), a0, a1, a2, std[2], std[3], std[4])
 
     def run(self, stamps, angles, torques, out: Optional[np.ndarray] = None) -> np.ndarray:
         """:meth:`step_values` over many samples: stamps, angles, torques (T,) -> rows (T, 12) in

@@ -87,7 +87,7 @@ from typing import Callable, List, NamedTuple, Optional, Tuple
 import numpy as np
 
 from rukf_ros.estimation.filter_base import OutlierRejected
-from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
+from rukf_ros.motor_estimator.friction_estimator import EstimateRow, FrictionEstimator
 from rukf_ros.motor_estimator.nis_monitor import NIS_WINDOW, NisMonitor, nis_band  # noqa: F401 (re-exported)
 from rukf_ros.motor_estimator.stamp_rules import DROP, RESET, USE, StampRules  # noqa: F401 (re-exported)
 
@@ -162,18 +162,18 @@ class InputRuleSettings:
 
 
 class Estimated(NamedTuple):
-    """One estimate: the sample's stamp (ns), the 12 numbers in ``ESTIMATE_COLUMNS`` order
-    (friction_estimator), the caller's tag of the sample, the NIS of its update, and whether the torque it
-    used was known (module docstring)."""
+    """One estimate: the sample's stamp (ns), its 12 numbers (an ``EstimateRow`` of friction_estimator), the
+    caller's tag of the sample, the NIS of its update, and whether the torque it used was known (module
+    docstring)."""
     stamp_ns: int
-    values: tuple
+    values: EstimateRow
     tag: object
     nis: float
     torque_known: bool = True
 
 
-def plausible(values: tuple, angle: float) -> bool:
-    """Whether an estimate row (``ESTIMATE_COLUMNS`` order) is finite and within the plausible limits."""
+def plausible(values: EstimateRow, angle: float) -> bool:
+    """Whether an estimate row is finite and within the plausible limits."""
     theta, omega, friction, theta_std, omega_std, friction_std, a0, a1, a2, s0, s1, s2 = values
     return (abs(theta - angle) <= THETA_RESIDUAL_LIMIT and abs(omega) <= OMEGA_LIMIT
             and abs(a0) <= ALPHA_LIMIT and abs(a1) <= ALPHA_LIMIT and abs(a2) <= ALPHA_LIMIT
@@ -372,7 +372,7 @@ class InputRules:
         nis = float(self.estimator.filter.last_nis)
         self.nis.add(nis)
         if self._start_omegas is not None:
-            self._check_start(stamp, values[1])
+            self._check_start(stamp, values.omega)
         self.torque_unknown += int(not torque_known)
         return Estimated(stamp, values, tag, nis, torque_known)
 

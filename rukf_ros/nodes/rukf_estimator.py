@@ -415,16 +415,16 @@ class EstimatorNode(RukfNode):
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish(self, e) -> None:
-        """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (values in
-        ``ESTIMATE_COLUMNS`` order: theta, omega, friction torque, their stds, alpha (3), alpha stds (3))."""
+        """``e``: an :class:`~rukf_ros.motor_estimator.input_rules.Estimated` (its values an ``EstimateRow``)."""
         stamp, v = e.stamp_ns, e.values
         if e.torque_known:     # without a torque the friction parameters mean nothing: not published
             extra = self.estimator.omega_s_estimate() if self.publish_omega_s else ()
-            self.friction_pub.publish(self.friction_writer.encode(stamp, *v[6:], *extra))
+            self.friction_pub.publish(self.friction_writer.encode(stamp, *v.alpha, *v.alpha_std, *extra))
             self.counters.published[self.friction_topic] += 1
         else:
             self.friction_withheld += 1
-        self.estimate_pub.publish(self.estimate_writer.encode(stamp, v[0], v[3], v[1], v[4], v[2], v[5]))
+        self.estimate_pub.publish(self.estimate_writer.encode(stamp, v.theta, v.theta_std, v.omega, v.omega_std,
+                                                              v.friction_torque, v.friction_std))
         self.counters.published[self.estimate_topic] += 1
         self.latencies.append((self.get_clock().now().nanoseconds - stamp) * 1e-9)
         self._record(e)
@@ -434,7 +434,7 @@ class EstimatorNode(RukfNode):
     def _record(self, e) -> None:
         """Keep the estimate for the stats and diagnostics (published or not)."""
         if self.first_alpha is None:
-            self.first_alpha = list(e.values[6:9])
+            self.first_alpha = list(e.values.alpha)
         self.last_estimate = e
         self.estimates += 1
         self.last_nis = e.nis
@@ -549,8 +549,8 @@ class EstimatorNode(RukfNode):
         final = {}
         if self.last_estimate is not None:
             final = {'stamp': self.last_estimate.stamp_ns * 1e-9,
-                     'alpha': list(self.last_estimate.values[6:9]),
-                     'alpha_std': list(self.last_estimate.values[9:12]),
+                     'alpha': list(self.last_estimate.values.alpha),
+                     'alpha_std': list(self.last_estimate.values.alpha_std),
                      'alpha_first': self.first_alpha}
         return self.counters.as_dict(self.get_name(), resets=self.resets,
                                      estimates=self.estimates, final=final,

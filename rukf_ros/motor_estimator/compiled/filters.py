@@ -22,7 +22,7 @@ from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, RecedingHorizonUKF, UnscentedKalmanFilter
 from rukf_ros.estimation.filter_base import REPRESENTABLE_NIS, OutlierRejected, feasible
 from rukf_ros.estimation.gaussian import GaussianEstimate, WindowEstimate
-from rukf_ros.estimation.iterated_rukf import TransitionSLR
+from rukf_ros.estimation.iterated_window_ukf import TransitionSLR
 from rukf_ros.estimation.linalg import NonFiniteEstimate, solve_lower, symmetrise
 
 from . import kernels
