@@ -222,3 +222,19 @@ def test_throttled_log():
 def test_invalid_settings_name_what_is_wrong(make, word):
     with pytest.raises(ValueError, match=word):
         make()
+
+
+def test_the_estimator_and_the_controller_class_a_stamp_step_alike():
+    """Both stamp engines take the shared classification (rukf_ros.control.stamps): a repeated stamp and a small
+    step back get the same verdict, with the same name, from the estimator's StampRules and the controller's
+    StampTimeline."""
+    from rukf_ros.control.stamps import DUPLICATE, OUT_OF_ORDER
+    from rukf_ros.motor_estimator.stamp_rules import DROP, StampRules
+
+    for step_ns, verdict in ((0, DUPLICATE), (-50_000_000, OUT_OF_ORDER), (-100_000_000, OUT_OF_ORDER)):
+        rules = StampRules(time_jump_threshold=0.1, max_gap=30.0)
+        rules.offer(10_000_000_000, 'first')
+        assert rules.offer(10_000_000_000 + step_ns, 'next') == [(DROP, 'next', verdict)]
+        timeline = StampTimeline(0.1, 3)
+        timeline.admit(10_000_000_000, 10_000_000_000)
+        assert timeline.admit(10_000_000_000 + step_ns, 10_001_000_000).verdict == verdict

@@ -34,14 +34,13 @@ import math
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
+from .stamps import DUPLICATE, OUT_OF_ORDER, USE, classify_step
+
 STAGE_NORMAL = 'normal'
 STAGE_NO_COMPENSATION = 'no_compensation'
 STAGE_ZERO_TORQUE = 'zero_torque'
 STAGES = (STAGE_NORMAL, STAGE_NO_COMPENSATION, STAGE_ZERO_TORQUE)   # in order of severity
 
-USE = 'use'
-DUPLICATE = 'duplicate_stamp'
-OUT_OF_ORDER = 'out_of_order'
 STAMP_JUMP = 'stamp_jump'
 IMPLAUSIBLE = 'implausible'
 
@@ -117,20 +116,20 @@ class StampTimeline:
         if self.last is None:
             self._doubtful_origin = not on_clock
             return self._start(stamp_ns, arrival_ns, restarted=False)
-        step = stamp_ns - self.last[0]
-        if step == 0:
-            return Admission(DUPLICATE)
         continues = self._continues(self.last, stamp_ns, arrival_ns)
+        verdict = classify_step(stamp_ns - self.last[0], self.threshold_ns, continues or on_clock)
+        if verdict == DUPLICATE:
+            return Admission(DUPLICATE)
         if self._doubtful_origin and on_clock and not continues:     # the first estimate was a stray
             self._doubtful_origin = False
             self.restarts += 1
             return self._start(stamp_ns, arrival_ns, restarted=True)
-        if (step > 0 and on_clock) or continues:
+        if verdict == USE:
             self._candidate = None
             self._doubtful_origin = False
             self.last = (stamp_ns, arrival_ns)
             return Admission(USE, (stamp_ns - self.origin_ns) / _NS)
-        if -self.threshold_ns <= step < 0:
+        if verdict == OUT_OF_ORDER:
             return Admission(OUT_OF_ORDER)
         candidate = self._candidate
         if candidate is not None and self._continues(candidate[:2], stamp_ns, arrival_ns):

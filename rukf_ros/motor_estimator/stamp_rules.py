@@ -11,11 +11,14 @@ minority of lost samples). The first step of a stream counts nothing missed (the
 from collections import deque
 from typing import Optional
 
+from rukf_ros.control.stamps import USE, classify_step
+
 #: Forward steps the learned interval is the median of.
 INTERVAL_STEPS = 64
 
-# Actions of StampRules.offer.
-USE, DROP, RESET = 'use', 'drop', 'reset'
+# Actions of StampRules.offer (USE is the shared classification's, rukf_ros.control.stamps).
+DROP, RESET = 'drop', 'reset'
+__all__ = ['DROP', 'INTERVAL_STEPS', 'RESET', 'USE', 'StampRules']
 
 
 class StampRules:
@@ -60,14 +63,11 @@ class StampRules:
         return max(0, round(step / period) - 1) if step > 1.5 * period else 0
 
     def _reason(self, step: int) -> Optional[str]:
-        """None for a next sample, 'suspect', or the drop reason."""
-        if 0 < step <= self._gap_ns:
+        """None for a next sample, 'suspect' (a jump: held until the next sample decides), or the drop reason."""
+        verdict = classify_step(step, self._back_ns, step <= self._gap_ns)
+        if verdict is USE:
             return None
-        if step == 0:
-            return 'duplicate_stamp'
-        if step < 0 and -step <= self._back_ns:
-            return 'out_of_order'
-        return 'suspect'
+        return 'suspect' if verdict is None else verdict
 
     def offer(self, stamp: int, payload=None) -> list:
         last = self.last
