@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['StribeckFriction', 'friction_torque', 'stribeck_basis']
+__all__ = ['StribeckFriction', 'friction_torque', 'stribeck_basis', 'stribeck_magnitude']
 
 
 def _check_omega_s(omega_s):
@@ -22,6 +22,13 @@ def _check_omega_s(omega_s):
     if not (np.isfinite(omega_s) and omega_s > 0.0):
         raise ValueError(f'omega_s must be a finite positive Stribeck velocity, got {omega_s!r}')
     return omega_s
+
+
+def stribeck_magnitude(omega, alpha0, alpha1, neg_inv_ws2):
+    """The Coulomb + Stribeck magnitude ``alpha0 + alpha1 exp(-(omega/omega_s)^2)`` of eq. (29), numpy, with the
+    Stribeck velocity given as ``neg_inv_ws2 = -1 / omega_s^2`` (a constant, or one per column when omega_s is
+    estimated): the form the process model's field, its friction and its Filippov twin all evaluate."""
+    return alpha0 + alpha1 * np.exp(omega * omega * neg_inv_ws2)
 
 
 def stribeck_basis(omega, omega_s):

@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from .filippov import DiscontinuitySurface, FilippovSystem
+from .friction import stribeck_magnitude
 
 __all__ = ['MotorProcessModel']
 
@@ -185,7 +186,7 @@ class MotorProcessModel:
         """omega (m,) after one Euler substep h of the Filippov field; a0, a1, a2, eps (m,), torque
         scalar or (m,), h_over_J = h / J, neg_inv_ws2 = -1 / omega_s^2 (0-d or (m,))."""
         zero = self._zero
-        s = a0 + a1 * np.exp(omega * omega * neg_inv_ws2)
+        s = stribeck_magnitude(omega, a0, a1, neg_inv_ws2)
         num = torque - a2 * omega + s                           # J (f_orig)_omega
         two_s = s + s                                           # -J Delta_omega
         band = np.abs(omega) < eps
@@ -255,8 +256,8 @@ class MotorProcessModel:
         iw = self._iw
         omega = X[iw]
         sign = np.sign(omega)
-        decay = np.exp(omega * omega * self._neg_inverse_square_omega_s(X))
-        return (X[iw + 1] + X[iw + 2] * decay) * sign + X[iw + 3] * omega
+        magnitude = stribeck_magnitude(omega, X[iw + 1], X[iw + 2], self._neg_inverse_square_omega_s(X))
+        return magnitude * sign + X[iw + 3] * omega
 
     # -- the same model on the general machinery (for tests and as a reference) -------------------
     def filippov_system(self, dt=None, **options):
@@ -268,7 +269,7 @@ class MotorProcessModel:
         neg_inv_ws2 = self._neg_inverse_square_omega_s
 
         def stribeck(X):
-            return X[iw + 1] + X[iw + 2] * np.exp(X[iw] * X[iw] * neg_inv_ws2(X))
+            return stribeck_magnitude(X[iw], X[iw + 1], X[iw + 2], neg_inv_ws2(X))
 
         def f_orig(X, t, u):                                     # omega < 0 side
             f = np.zeros_like(X)
