@@ -110,28 +110,10 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
         seen.add(key)
         S = np.flatnonzero(held)
         F = np.flatnonzero(~held)
-        target = np.where(at_upper, upper, lower)
-        if S.size:
-            factor = cho_factor(P[np.ix_(S, S)], lower=True, check_finite=False)
-            nu = cho_solve(factor, target[S] - m[S], check_finite=False)
-            candidate = m.copy()
-            candidate[S] = target[S]
-            candidate[F] = m[F] + P[np.ix_(F, S)] @ nu
-        else:
-            nu = np.empty(0)
-            candidate = m.copy()
+        candidate, nu = _working_set_minimiser(m, P, S, F, np.where(at_upper, upper, lower))
         # Step from x toward the subproblem's minimiser, as far as the free components' bounds allow.
         step = candidate - x
-        ratio, blocking, blocking_upper = 1.0, -1, False
-        for i in F:
-            if step[i] < 0 and np.isfinite(lower[i]):
-                r = (lower[i] - x[i]) / step[i]
-                if r < ratio:
-                    ratio, blocking, blocking_upper = r, i, False
-            elif step[i] > 0 and np.isfinite(upper[i]):
-                r = (upper[i] - x[i]) / step[i]
-                if r < ratio:
-                    ratio, blocking, blocking_upper = r, i, True
+        ratio, blocking, blocking_upper = _blocking_bound(x, step, F, lower, upper)
         x = x + max(ratio, 0.0) * step
         if blocking >= 0:                              # a bound stopped the step: hold it
             x[blocking] = upper[blocking] if blocking_upper else lower[blocking]
@@ -146,3 +128,32 @@ def project_mean(mean: np.ndarray, cov: np.ndarray, bounds: Bounds, max_iteratio
         held[release] = False
         at_upper[release] = False
     raise ValueError(f'bound projection did not converge in {limit} iterations')
+
+
+def _working_set_minimiser(m, P, S, F, target):
+    """The minimiser of the metric distance to ``m`` with the components ``S`` held at ``target[S]`` (the others,
+    ``F``, free): the conditional mean of the free components, and the multipliers ``nu`` (|S|,) of the held ones."""
+    candidate = m.copy()
+    if not S.size:
+        return candidate, np.empty(0)
+    factor = cho_factor(P[np.ix_(S, S)], lower=True, check_finite=False)
+    nu = cho_solve(factor, target[S] - m[S], check_finite=False)
+    candidate[S] = target[S]
+    candidate[F] = m[F] + P[np.ix_(F, S)] @ nu
+    return candidate, nu
+
+
+def _blocking_bound(x, step, F, lower, upper):
+    """How far (ratio <= 1) ``x`` may step along ``step`` before a free component meets a bound: ``(ratio, the
+    blocking component or -1, whether it meets its upper bound)``."""
+    ratio, blocking, blocking_upper = 1.0, -1, False
+    for i in F:
+        if step[i] < 0 and np.isfinite(lower[i]):
+            r = (lower[i] - x[i]) / step[i]
+            if r < ratio:
+                ratio, blocking, blocking_upper = r, i, False
+        elif step[i] > 0 and np.isfinite(upper[i]):
+            r = (upper[i] - x[i]) / step[i]
+            if r < ratio:
+                ratio, blocking, blocking_upper = r, i, True
+    return ratio, blocking, blocking_upper

@@ -306,44 +306,9 @@ class IteratedWindowUKF(UnscentedFilterBase):
         (n(L+1),), the cov (n, n) of x[k], and (prior covariance, L_yy^-1 P_yx) to form the joint one.
         """
         n, p = self.n, self.p
-        slopes = transitions.slope
-        length = slopes.shape[0]
-        d = n * (length + 1)
-        # Joint prior of the linearised chain x[j] = A_j x[j-1] + b_j + e_j (b_j = z_j - A_j point_j): with
-        # U = I - (A_j on the block subdiagonal), U X = [m_s; b] + [x[s] - m_s; e], so the mean is
-        # U^-1 [m_s; b] and the covariance U^-1 D U^-T, D = blockdiag(P_s, Lambda_j + Q_j). Two unit-
-        # triangular solves for any L (no Python loop over the window).
-        chain, subdiagonal, rhs, diagonal = self._chain_buffers(length)
-        subdiagonal[...] = -slopes
-        diagonal[0] = prior[1]
-        diagonal[1:] = transitions.noise
-        rhs[:n, d] = prior[0]
-        rhs[n:, d] = (transitions.image_mean[:, :, None] - slopes @ transitions.point[:, :, None]).reshape(-1)
-        solved, _ = lapack.dtrtrs(chain, rhs, lower=1, unitdiag=1)
-        prior_mean = solved[:, d]
-        # U^-1 (U^-1 D)^T = S; LAPACK returns it in Fortran order, so its transpose (also S) is C-ordered.
-        prior_cov = lapack.dtrtrs(chain, solved[:, :d].T, lower=1, unitdiag=1)[0].T
-        # Stacked measurement of blocks 1..L.
-        R_joint = self._joint_R[length - 1]
-        if self._H is None:
-            h_slopes = observations.slope
-            rows = prior_cov[n:].reshape(length, n, d)
-            cov_yx = (h_slopes @ rows).reshape(length * p, d)                  # blockdiag(H_j) S, (pL, d)
-            deviations = prior_mean[n:].reshape(length, n) - observations.point
-            y_pred = (observations.image_mean + (h_slopes @ deviations[:, :, None])[:, :, 0]).reshape(-1)
-            cov_yy = np.einsum('ajn,jqn->ajq', cov_yx[:, n:].reshape(length * p, length, n),
-                               h_slopes).reshape(length * p, length * p) + R_joint
-            block_view(cov_yy, length, p)[...] += observations.residual
-        elif self._joint_measured is None:
-            H_joint = self._joint_H[length - 1]
-            cov_yx = H_joint @ prior_cov[n:]
-            y_pred = H_joint @ prior_mean[n:]
-            cov_yy = cov_yx[:, n:] @ H_joint.T + R_joint
-        else:
-            picked = self._joint_measured[length - 1]
-            cov_yx = prior_cov[picked]
-            y_pred = prior_mean[picked]
-            cov_yy = cov_yx[:, picked] + R_joint
+        length = transitions.slope.shape[0]
+        prior_mean, prior_cov = self._joint_prior(prior, transitions)
+        y_pred, cov_yx, cov_yy = self._stacked_measurement(prior_mean, prior_cov, observations, length)
         _, factor_yy = self._factor(cov_yy)
         innovation = measurements.reshape(-1) - y_pred
         if what == 'newest':
@@ -362,6 +327,52 @@ class IteratedWindowUKF(UnscentedFilterBase):
         blocks = gain_root.reshape(length * p, length + 1, n).transpose(1, 0, 2)   # (L+1, pL, n)
         # (Not symmetrised: they are only factored, and LAPACK reads one triangle.)
         return means, block_view(prior_cov, length + 1, n) - blocks.transpose(0, 2, 1) @ blocks
+
+    def _joint_prior(self, prior, transitions):
+        """Joint prior of x[s..k] under the linearised chain x[j] = A_j x[j-1] + b_j + e_j (b_j = z_j - A_j point_j):
+        mean (n(L+1),), covariance (n(L+1), n(L+1)). With U = I - (A_j on the block subdiagonal),
+        U X = [m_s; b] + [x[s] - m_s; e], so the mean is U^-1 [m_s; b] and the covariance U^-1 D U^-T,
+        D = blockdiag(P_s, Lambda_j + Q_j). Two unit-triangular solves for any L (no Python loop over the window)."""
+        n = self.n
+        slopes = transitions.slope
+        length = slopes.shape[0]
+        d = n * (length + 1)
+        chain, subdiagonal, rhs, diagonal = self._chain_buffers(length)
+        subdiagonal[...] = -slopes
+        diagonal[0] = prior[1]
+        diagonal[1:] = transitions.noise
+        rhs[:n, d] = prior[0]
+        rhs[n:, d] = (transitions.image_mean[:, :, None] - slopes @ transitions.point[:, :, None]).reshape(-1)
+        solved, _ = lapack.dtrtrs(chain, rhs, lower=1, unitdiag=1)
+        # U^-1 (U^-1 D)^T = S; LAPACK returns it in Fortran order, so its transpose (also S) is C-ordered.
+        return solved[:, d], lapack.dtrtrs(chain, solved[:, :d].T, lower=1, unitdiag=1)[0].T
+
+    def _stacked_measurement(self, prior_mean, prior_cov, observations, length):
+        """Predicted moments of the stacked measurements of blocks 1..L under the joint prior: ``(y_pred (pL,),
+        P_yx (pL, n(L+1)), P_yy (pL, pL))``, with each measurement's SLR (hx) or the linear H."""
+        n, p = self.n, self.p
+        R_joint = self._joint_R[length - 1]
+        if self._H is None:
+            d = prior_cov.shape[0]
+            h_slopes = observations.slope
+            rows = prior_cov[n:].reshape(length, n, d)
+            cov_yx = (h_slopes @ rows).reshape(length * p, d)                  # blockdiag(H_j) S, (pL, d)
+            deviations = prior_mean[n:].reshape(length, n) - observations.point
+            y_pred = (observations.image_mean + (h_slopes @ deviations[:, :, None])[:, :, 0]).reshape(-1)
+            cov_yy = np.einsum('ajn,jqn->ajq', cov_yx[:, n:].reshape(length * p, length, n),
+                               h_slopes).reshape(length * p, length * p) + R_joint
+            block_view(cov_yy, length, p)[...] += observations.residual
+        elif self._joint_measured is None:
+            H_joint = self._joint_H[length - 1]
+            cov_yx = H_joint @ prior_cov[n:]
+            y_pred = H_joint @ prior_mean[n:]
+            cov_yy = cov_yx[:, n:] @ H_joint.T + R_joint
+        else:
+            picked = self._joint_measured[length - 1]
+            cov_yx = prior_cov[picked]
+            y_pred = prior_mean[picked]
+            cov_yy = cov_yx[:, picked] + R_joint
+        return y_pred, cov_yx, cov_yy
 
     _SCRATCH = ('_buffers',)
 

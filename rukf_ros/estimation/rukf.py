@@ -65,7 +65,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         # R^a = blockdiag(R) for each window length L, (pL, pL).
         self._joint_R = [np.kron(np.eye(length), self._R) for length in range(1, h + 1)]
         self._allocate_scratch()
-        # 1 / (2s) of the regression (see step()).
+        # 1 / (2s) of the regression (see _regressed_rows).
         self._regression_scale = 0.5 / self._points.scale
         # H^a = blockdiag(H) for each window length L, (pL, nL), for a linear measurement.
         self._joint_H = (None if self._H is None
