@@ -35,6 +35,7 @@ setup(
             'recorder = rukf_ros.nodes.recorder:main',
             'estimation_container = rukf_ros.nodes.container:main',
             'closed_loop_container = rukf_ros.nodes.container:closed_loop_main',
+            'fused_loop = rukf_ros.nodes.fused_loop:main',
             # Tools
             'rukf-closed-loop = rukf_ros.runner.closed_loop:main',
             'rukf-experiment = rukf_ros.experiment.cli:main',

@@ -1,16 +1,26 @@
-"""Real time: the live graph at 1 kHz on the wall clock, on a quiet machine and with one core kept busy.
+"""Real time: lock-step speed of each layout, recorded; then the live graph at 1 kHz on the wall clock, on a quiet
+machine and with one core kept busy.
 
-Runs ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes; estimator and controller
-composed, ``--compose``; the whole loop in one process, ``--compose all``, with the default estimator and with
-the UKF) for 60 s (quick: 10 s), default estimator unless said, no recorder, first with nothing else started by the
-benchmark, then with a CPU hog: a process of this benchmark that spins on one core for the whole run (started
-before the graph, stopped after). Printed per run: the sample rate held, messages lost, the fraction of torque
-commands that reached motor_sim after their sample (late), the encoder -> command latency (p50 / p99 / max),
-the tracking RMS, the largest |alpha_hat - alpha| / alpha after the run, whether the run diverged (tracking
-error above 0.1 rad or alpha_hat off by more than 50 %), the share of samples motor_sim applied zero torque on
-for want of a recent command (0-torq%) and of estimates not published for being too old (unpub%; both
-docs/launch.md, "When the graph falls behind") and the share of samples the tracking figures cover
-(track%: those with a reference of the same stamp); then the hog / quiet ratio of the tracking RMS.
+First, lock-step and recorded (the main job, ``rukf-closed-loop --duration 30``; quick: 5 s), default estimator,
+the layouts side by side in one run, twice, each row with the load average before it: separate processes (the main
+job), ``--compose all`` (the loop's nodes in one process exchanging through DDS, recorder process),
+``--compose fused`` (one process, one loop, direct hand-over; recorder in the loop's process, its default, and in a
+process of its own, ``--recorder process``) and ``--compose fused --no-record`` (the ceiling). Printed: the
+real-time factor (simulated over motor_sim's wall time), messages lost, CPU per 1 ms sample of each process (start-up
+included) and the ratio to separate processes of the same round. Target (issue 21): separate >= 1.5x (floor 1x),
+fused >= 5x.
+
+Then the live runs: ``rukf-closed-loop --real-time-factor 1 --clock wall`` (separate processes; estimator and
+controller composed, ``--compose``; the whole loop in one process, ``--compose all``, with the default estimator and
+with the UKF; the fast layout, ``--compose fused``) for 60 s (quick: 10 s), default estimator unless said, no
+recorder, first with nothing else started by the benchmark, then with a CPU hog: a process of this benchmark that
+spins on one core for the whole run (started before the graph, stopped after). Printed per run: the sample rate
+held, messages lost, the fraction of torque commands that reached motor_sim after their sample (late), the encoder
+-> command latency (p50 / p99 / max), the tracking RMS, the largest |alpha_hat - alpha| / alpha after the run,
+whether the run diverged (tracking error above 0.1 rad or alpha_hat off by more than 50 %), the share of samples
+motor_sim applied zero torque on for want of a recent command (0-torq%) and of estimates not published for being
+too old (unpub%; both docs/launch.md, "When the graph falls behind") and the share of samples the tracking figures
+cover (track%: those with a reference of the same stamp); then the hog / quiet ratio of the tracking RMS.
 
 Targets (issue 14): quiet: 0 lost, late <= 0.1 %, latency p99 < 1 ms; hog: no divergence, tracking within 2x
 the quiet run, alpha_hat within 10 % after 60 s. The load average before each run is printed: "quiet" only
@@ -18,6 +28,7 @@ means the benchmark added nothing; other jobs on the machine count too.
 """
 import math
 import multiprocessing
+import os
 import tempfile
 from pathlib import Path
 
@@ -45,6 +56,44 @@ class CpuHog:
         self._process.terminate()
         self._process.join(5.0)
         return False
+
+
+#: (label, runner arguments) of the lock-step comparison, in print order.
+LOCK_STEP_LAYOUTS = (
+    ('separate (main job)', []),
+    ('--compose all', ['--compose', 'all']),
+    ('fused, recorder in loop', ['--compose', 'fused']),
+    ('fused, recorder process', ['--compose', 'fused', '--recorder', 'process']),
+    ('fused, no recorder', ['--compose', 'fused', '--no-record']),
+)
+
+
+def _lock_step(output: Path, seconds: float, extra) -> dict:
+    """A recorded lock-step run (unless ``extra`` says --no-record), in this benchmark's ROS domain."""
+    from rukf_ros.runner import closed_loop
+    parsed = closed_loop.build_parser().parse_args(['--quiet', '--output', str(output), '--duration', str(seconds),
+                                                    *extra])
+    load = os.getloadavg()[0]
+    summary = closed_loop.run(parsed)
+    summary['load_before'] = load
+    return summary
+
+
+def lock_step(seconds: float, rounds: int = 2) -> None:
+    print(f'lock-step, recorded unless said, {seconds:g} s simulated, default estimator, {rounds} rounds')
+    print(f'{"layout":26s} {"load":>5s} {"RTF":>6s} {"x sep":>6s} {"lost":>6s}  CPU ms per sample (start-up included)')
+    with tempfile.TemporaryDirectory(prefix='rukf_bench_ls_') as tmp:
+        for round_ in range(rounds):
+            base = None
+            for label, extra in LOCK_STEP_LAYOUTS:
+                s = _lock_step(Path(tmp) / f'{round_}_{len(label)}_{extra[-1] if extra else "sep"}', seconds, extra)
+                rtf = s.get('real_time_factor_achieved') or math.nan
+                base = rtf if base is None else base
+                samples = round((s.get('duration_sim') or 0) * 1000)
+                cpu = ', '.join(f'{name} {c / samples * 1e3:.2f}' for name, c in (s.get('cpu_seconds') or {}).items()
+                                if c is not None and samples)
+                print(f'{label:26s} {s["load_before"]:5.1f} {rtf:6.2f} {rtf / base:6.2f} {s["lost_total"]:6d}  {cpu}',
+                      flush=True)
 
 
 def _run(output: Path, seconds: float, extra) -> dict:
@@ -98,6 +147,7 @@ def _share(s: dict, key: str) -> float:
 
 
 def run(quick: bool) -> None:
+    lock_step(5.0 if quick else 30.0, rounds=1 if quick else 2)
     seconds = 10.0 if quick else 60.0
     print(f'1 kHz on the wall clock for {seconds:g} s, default estimator unless named, no recorder')
     print(f'{"run":32s} {"load":>5s} {"rate Hz":>8s} {"lost":>6s} {"late %":>7s} {"p50 ms":>6s} {"p99 ms":>6s} '
@@ -106,7 +156,8 @@ def run(quick: bool) -> None:
     with tempfile.TemporaryDirectory(prefix='rukf_bench_rt_') as tmp:
         tmp = Path(tmp)
         for name, extra in (('separate', []), ('composed', ['--compose']), ('whole loop', ['--compose', 'all']),
-                            ('whole loop, UKF', ['--compose', 'all', '--estimator', 'ukf'])):
+                            ('whole loop, UKF', ['--compose', 'all', '--estimator', 'ukf']),
+                            ('fused', ['--compose', 'fused'])):
             quiet = _run(tmp / f'{name}_quiet', seconds, extra)
             print(_row(f'{name}, quiet', quiet), flush=True)
             with CpuHog():

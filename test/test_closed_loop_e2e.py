@@ -139,7 +139,7 @@ def test_runner_settings_and_expected_graph():
     assert orchestration.as_declared('controller', 'kp', '50') == '50.0'     # a double parameter
     assert orchestration.as_declared('motor_sim', 'seed', '3') == '3'        # an integer one
     subscribers, publishers = orchestration.expected_graph(record=True, sim_time=True)
-    assert '/motor/encoder:2' in subscribers and '/clock:3' in subscribers
+    assert '/motor/encoder:2' in subscribers and '/clock:4' in subscribers   # the recorder's time source too
     assert '/motor/torque_command:2' in subscribers      # motor_sim and the recorder (torque from effort)
     assert '/motor/torque_command:1' in publishers
     subscribers, _ = orchestration.expected_graph(record=True, sim_time=True, torque_source='command')

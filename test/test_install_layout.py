@@ -16,7 +16,7 @@ from rukf_ros.nodes import topics
 from rukf_ros.nodes.stats import find_stats
 
 EXECUTABLES = ('motor_sim', 'rukf_estimator', 'controller', 'recorder', 'estimation_container', 'closed_loop_container',
-               'rukf-closed-loop')
+               'fused_loop', 'rukf-closed-loop')
 NOT_SOURCE = ('.venv', '.git', 'runs', 'build', 'install', 'log', 'bags', '*.egg-info',
               '__pycache__', '.pytest_cache', 'out')
 
@@ -294,7 +294,7 @@ def test_launch_file_starts_the_main_jobs_graph_from_the_install(launch_module, 
     # The estimator takes the applied torque from the encoder's effort: motor_sim (and a recorder) read commands.
     assert by_name['rukf_estimator']['torque_source'] == 'effort'
     assert waits.pop('/motor/torque_command') == str(1 + extra)
-    assert waits.pop('/clock', None) == (str(2 + extra) if sim_time else None)
+    assert waits.pop('/clock', None) == (str(2 + 2 * extra) if sim_time else None)   # a recorder: its time source too
     for topic in ('/motor/true_state', '/controller/reference'):
         assert waits.pop(topic, None) == (str(extra) if extra else None)
     if record == 'true':

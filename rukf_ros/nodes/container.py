@@ -31,8 +31,9 @@ from rukf_ros.nodes.runtime import run_nodes
 RECORD_FLAG = '--record'
 
 
-def run_container(node_classes, args: Optional[Sequence[str]] = None) -> int:
-    """Run ``node_classes`` in one process; ``--record`` (before ``--ros-args``) adds the recorder."""
+def run_container(node_classes, args: Optional[Sequence[str]] = None, wire=None) -> int:
+    """Run ``node_classes`` in one process; ``--record`` (before ``--ros-args``) adds the recorder; ``wire``:
+    run_nodes' hook that links the nodes in the process (fused_loop)."""
     argv: List[str] = list(sys.argv if args is None else args)
     ros_start = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
     record = RECORD_FLAG in argv[:ros_start]
@@ -41,7 +42,7 @@ def run_container(node_classes, args: Optional[Sequence[str]] = None) -> int:
     if record:
         from rukf_ros.nodes.recorder import Recorder
         own_thread.append(Recorder)
-    return run_nodes(node_classes, argv, own_thread=own_thread)
+    return run_nodes(node_classes, argv, own_thread=own_thread, wire=wire)
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:

@@ -36,8 +36,11 @@ EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_BAD_PARAMETER = 2
 
-#: How long a closing node waits for its subscribers to acknowledge what it published (s).
-FLUSH_TIMEOUT = 2.0
+#: How long a closing process waits, all its nodes together, for their subscribers to acknowledge what they
+#: published (s): a recorder behind a lock-step loop by up to the writers' history (10000 samples, 10 s at 1 kHz)
+#: must catch up before the writers go, or what it had not taken yet is lost with them (with 2 s per publisher a
+#: 3 s --compose all run at load 10 lost 781 messages to the recorder process).
+FLUSH_TIMEOUT = 15.0
 
 #: Longest a spin waits before looking at the stop flag again (s): bounds the reaction to a signal.
 SPIN_PERIOD = 0.05
@@ -92,12 +95,12 @@ def _rclpy_parameter_reason(exc: ParameterException) -> str:
     return f'invalid parameter: {text}'
 
 
-def flush_publishers(node: Node, timeout: float) -> None:
-    """Wait (bounded) until reliable subscribers have acknowledged everything published, so that
-    the last samples are not lost when the process exits right after sending them."""
+def flush_publishers(node: Node, deadline: float) -> None:
+    """Wait (until ``deadline`` on the monotonic clock) until reliable subscribers have acknowledged everything
+    published, so that the last samples are not lost when the process exits right after sending them."""
     for publisher in list(node.publishers):
         try:
-            publisher.wait_for_all_acked(Duration(seconds=timeout))
+            publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
         except Exception:  # a destroyed or invalid publisher has nothing left to flush
             pass
 
@@ -161,13 +164,15 @@ def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]]
 
 
 def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[Sequence[str]] = None,
-              own_thread: Sequence[Callable[..., GraphNode]] = ()) -> int:
+              own_thread: Sequence[Callable[..., GraphNode]] = (), wire=None) -> int:
     """Run several nodes in one process (composition): one context, and one executor for all of them, so
     their messages to each other stay inside the process; returns the worst exit code.
 
     ``own_thread``: node classes that keep their own spin loop (the recorder's batch taking sleeps
     between takes, which would stall the others) and run it in a thread of their own, on the same context.
     Each node reads its own section of a ``--params-file`` and ``-p <node>:<name>:=<value>`` arguments.
+    ``wire(nodes, executor) -> executor``: links the shared nodes in the process before they spin and returns
+    the executor their loop spins (rukf_ros.nodes.fused_loop).
     All run on one clock: motor_sim's if it is one of them, else the ``use_sim_time`` given (shared_clock); a
     ``use_sim_time`` contradicting it is refused in one line. Each prints its own ``RUKF_STATS`` line on shutdown.
     """
@@ -206,6 +211,8 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
         executors.append(executor)
         for node in shared:
             executor.add_node(node)
+        if wire is not None:
+            executor = wire(shared, executor)
         for node in separate:
             own = make_executor(context, events=getattr(node, 'EVENTS_EXECUTOR', False))
             own.add_node(node)
@@ -221,8 +228,9 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
         return max(node.exit_code for node in nodes)
     finally:
         stop.set()
+        flush_deadline = time.monotonic() + FLUSH_TIMEOUT
         for node in nodes:
-            flush_publishers(node, FLUSH_TIMEOUT)
+            flush_publishers(node, flush_deadline)
             print(format_stats_line(node.stats()), flush=True)
         for executor in executors:
             executor.shutdown(timeout_sec=1.0)

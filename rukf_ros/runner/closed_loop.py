@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
-from rukf_ros.runner.orchestration import COMPOSE_CHOICES, EXIT_BAD_INPUT, RunnerError, configured_estimator, run
+from rukf_ros.runner.orchestration import (COMPOSE_CHOICES, EXIT_BAD_INPUT, RECORDER_PLACES, RunnerError,
+                                          configured_estimator, run)
 from rukf_ros.runner.summary import print_summary, succeeded
 
 __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']
@@ -75,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
                              '"estimation" (the value when none is given): rukf_estimator, controller and '
                              'recorder (estimation_container); "all": motor_sim, rukf_estimator and '
                              'controller (closed_loop_container; the recorder stays a process of its own)')
+    parser.add_argument('--recorder', choices=RECORDER_PLACES, default=None,
+                        help='with --compose all or fused: "loop" runs the recorder as a node of the loop\'s process '
+                             '(its own thread; the default with fused), "process" in a process of its own (the '
+                             'default otherwise)')
     parser.add_argument('--prefix', action='append', default=[], metavar='NODE=COMMAND',
                         help='start NODE through COMMAND (repeatable), e.g. motor_sim="taskset -c 1" or '
                              'motor_sim="ip netns exec host_a"')

@@ -41,9 +41,12 @@ NODES = ('rukf_estimator', 'controller', 'motor_sim')
 CONTAINER = 'estimation_container'
 #: The process that holds motor_sim, estimator and controller with --compose all: the whole sample loop.
 LOOP_CONTAINER = 'closed_loop_container'
+#: The process that holds motor_sim, estimator and controller with --compose fused: one loop, each sample handed
+#: on by a direct call (rukf_ros.nodes.fused_loop), every topic still published for observers.
+FUSED = 'fused_loop'
 #: --compose: which nodes share a process; the recorder stays a process of its own with 'all' (it then has
 #: the second core to itself, and a crash of the loop cannot take the bag with it).
-COMPOSE_CHOICES = ('estimation', 'all')
+COMPOSE_CHOICES = ('estimation', 'all', 'fused')
 LOCK_STEP_COMMAND_TIMEOUT = 10.0   # wall s motor_sim waits for a torque command
 #: Lock-step without a recorder: /clock with every 10th sample (100 Hz simulated). The estimator and
 #: controller need coarse time only (the controller's watchdog ages, 50 ms and more); a recorder takes its
@@ -52,6 +55,21 @@ LOCK_STEP_CLOCK_DECIMATION = 10
 #: What the runner's estimator takes its torque from: motor_sim reports the applied torque in the encoder
 #: sample's effort, so the command topic is not needed (rukf_estimator does not subscribe it then).
 TORQUE_SOURCE = 'effort'
+
+
+#: --recorder: where the recorder runs with --compose all / fused: 'process' (its own) or 'loop' (a node of the
+#: loop's process, on its own thread).
+RECORDER_PLACES = ('process', 'loop')
+
+
+def recorder_placement(compose: Optional[str], asked: Optional[str]) -> str:
+    """Where the recorder runs: as ``--recorder`` says, else in the loop's process with ``--compose fused`` and in a
+    process of its own otherwise; only the layouts with the whole loop in one process can hold it there."""
+    if asked is not None and asked not in RECORDER_PLACES:
+        raise RunnerError(f'--recorder expects one of {", ".join(RECORDER_PLACES)}, got {asked!r}')
+    if asked == 'loop' and compose not in ('all', 'fused'):
+        raise RunnerError('--recorder loop needs --compose all or --compose fused (the loop in one process)')
+    return asked or ('loop' if compose == 'fused' else 'process')
 
 
 def config_dir() -> Path:
@@ -103,7 +121,7 @@ def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
     for item in items:
         node, sep, command = item.partition('=')
         words = shlex.split(command) if sep else []
-        names = NODES + ('recorder', CONTAINER, LOOP_CONTAINER)
+        names = NODES + ('recorder', CONTAINER, LOOP_CONTAINER, FUSED)
         if node not in names or not words:
             raise RunnerError(f'--prefix expects <node>=<command> with node one of '
                              f'{", ".join(names)} and a command, got {item!r}')
@@ -139,22 +157,27 @@ class _Raw(str):
     """A parameter value passed to ``-p`` verbatim."""
 
 
-def expected_graph(record: bool, sim_time: bool, monitor: bool = True, torque_source: str = TORQUE_SOURCE):
+def expected_graph(record: bool, sim_time: bool, monitor: bool = True, torque_source: str = TORQUE_SOURCE,
+                   fused: bool = False):
     """What motor_sim must see before its first sample: subscribers and publishers per topic
     (``monitor``: the runner's monitor listens too; the launch file has none; ``torque_source``: the
-    estimator's, which subscribes the command topic unless it is ``effort``)."""
+    estimator's, which subscribes the command topic unless it is ``effort``; ``fused``: the loop's nodes take
+    each other's messages by direct calls (fused_loop), so only observers subscribe)."""
     rec = 1 if record else 0
     mon = 1 if monitor else 0
+    loop = 0 if fused else 1
     subscribers = {
-        topics.ENCODER: 1 + rec,                     # estimator
+        topics.ENCODER: loop + rec,                  # estimator
         topics.TRUE_STATE: mon + rec,                # monitor
-        topics.TORQUE_COMMAND: 1 + int(torque_source != 'effort') + rec,   # motor_sim (, estimator)
-        topics.STATE_ESTIMATE: 1 + rec,              # controller
-        topics.FRICTION_PARAMETERS: 1 + rec,         # controller
+        topics.TORQUE_COMMAND: loop * (1 + int(torque_source != 'effort')) + rec,   # motor_sim (, estimator)
+        topics.STATE_ESTIMATE: loop + rec,           # controller
+        topics.FRICTION_PARAMETERS: loop + rec,      # controller
         topics.REFERENCE: mon + rec,                 # monitor
     }
     if sim_time:
-        subscribers[topics.CLOCK] = 2 + rec          # the time sources of estimator and controller
+        # The time sources of estimator and controller, and the recorder's two: its time source (which alone
+        # would satisfy a count of one before the recording subscription exists) and the recording.
+        subscribers[topics.CLOCK] = 2 * loop + 2 * rec
     publishers = {topics.TORQUE_COMMAND: 1, topics.STATE_ESTIMATE: 1,
                   topics.FRICTION_PARAMETERS: 1, topics.REFERENCE: 1}
     return ([f'{t}:{n}' for t, n in subscribers.items() if n],
@@ -164,7 +187,7 @@ def expected_graph(record: bool, sim_time: bool, monitor: bool = True, torque_so
 def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, duration: float,
                     startup_timeout: float, estimator: Optional[str] = None, horizon: Optional[int] = None,
                     bag_dir: str = '', monitor: bool = True,
-                    torque_source: str = TORQUE_SOURCE) -> Dict[str, Dict[str, object]]:
+                    torque_source: str = TORQUE_SOURCE, fused: bool = False) -> Dict[str, Dict[str, object]]:
     """Per node, in start order, the parameters set on top of its config file: the graph of the main job,
     shared by :func:`run` and launch/closed_loop.launch.py (which has no monitor)."""
     estimator_params: Dict[str, object] = {'use_sim_time': sim_time, 'torque_source': torque_source}
@@ -178,7 +201,7 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
         # sample, which a loaded machine cannot hold at 1 kHz (the backlog then grows without bound).
         # Lock-step runs keep the wait: there it costs nothing and makes the run deterministic.
         estimator_params['torque_wait'] = 0.0
-    wait_subs, wait_pubs = expected_graph(record, sim_time, monitor, torque_source)
+    wait_subs, wait_pubs = expected_graph(record, sim_time, monitor, torque_source, fused)
     nodes: Dict[str, Dict[str, object]] = {}
     if record:
         nodes['recorder'] = {'output': str(bag_dir), 'use_sim_time': sim_time}
@@ -207,6 +230,8 @@ def run(args) -> dict:
         compose = 'estimation'
     if compose not in (None,) + COMPOSE_CHOICES:
         raise RunnerError(f'--compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
+    # The recorder in the loop's process (a node of it, on its own thread), or in a process of its own.
+    recorder_in_loop = recorder_placement(compose, getattr(args, 'recorder', None)) == 'loop' and not args.no_record
     settings = parse_settings(args.set)
     prefixes = parse_prefixes(getattr(args, 'prefix', []))
     for node, words in prefixes.items():
@@ -234,7 +259,7 @@ def run(args) -> dict:
         # One process, each node's parameters addressed to it (-p <node>:<name>:=<value>).
         targeted = {f'{name}:{key}': value for name in members for key, value in params(name, graph[name]).items()}
         return prefixes.get(container, []) + node_command(
-            'container', targeted, params_files=params_files,
+            'fused_loop' if container == FUSED else 'container', targeted, params_files=params_files,
             program_args=['--record'] if 'recorder' in members else [],
             function='closed_loop_main' if container == LOOP_CONTAINER else 'main')
 
@@ -252,7 +277,8 @@ def run(args) -> dict:
     graph = node_parameters(record=record, sim_time=sim_time, real_time_factor=args.real_time_factor,
                             duration=args.duration, startup_timeout=args.startup_timeout,
                             estimator=args.estimator, horizon=args.horizon, bag_dir=str(bag_dir),
-                            torque_source=settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE))
+                            torque_source=settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE),
+                            fused=compose == 'fused')
     started = time.monotonic()
     processes: Dict[str, NodeProcess] = {}
     monitor = Monitor()
@@ -270,18 +296,19 @@ def run(args) -> dict:
             files = node_files['rukf_estimator'] + node_files['controller'] + (recorder_config if record else [])
             processes[CONTAINER] = start(CONTAINER, container_command(CONTAINER, members, files))
         else:
-            if record:
+            if record and not recorder_in_loop:
                 processes['recorder'] = start('recorder', command('recorder', recorder_config))
             if compose is None:
                 for name in ('rukf_estimator', 'controller'):
                     processes[name] = start(name, command(name, node_files[name]))
-        if compose == 'all':
+        if compose in ('all', 'fused'):
             # motor_sim waits, inside the container, for every expected subscriber (the recorder's and the
             # monitor's included), so nothing here needs to wait first.
-            members = ['motor_sim', 'rukf_estimator', 'controller']
-            files = [path for name in members for path in node_files[name]]
-            sim = processes[LOOP_CONTAINER] = start(
-                LOOP_CONTAINER, container_command(LOOP_CONTAINER, members, files))
+            loop_process = FUSED if compose == 'fused' else LOOP_CONTAINER
+            members = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if recorder_in_loop else [])
+            files = [path for name in members[:3] for path in node_files[name]] + (
+                recorder_config if recorder_in_loop else [])
+            sim = processes[loop_process] = start(loop_process, container_command(loop_process, members, files))
         else:
             deadline = time.monotonic() + args.startup_timeout
             while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:

@@ -1,0 +1,127 @@
+"""fused_loop: motor_sim, rukf_estimator and controller in ONE process and ONE loop, each sample handed from one
+node to the next by a direct call -- the fast layout, the way ros2_control runs a drive's hardware interface
+and its controllers in the controller manager's loop.
+
+    ros2 run rukf_ros fused_loop [--record] --ros-args --params-file motor_sim.yaml \\
+        --params-file rukf_estimator.yaml --params-file controller.yaml -p motor_sim:real_time_factor:=1.0
+
+The nodes are the same classes, with the same parameters, as the separate executables and
+``closed_loop_container``; what differs is how a message between two of them travels. Every topic is still
+published, unchanged, for observers (a recorder, ``ros2 topic echo``, the runner's monitor); a topic one member
+publishes and another subscribes is in addition handed over in the process (:class:`InProcessLinks`): the
+subscriber's own callback is called with the very bytes published, after the publishing callback returns, in
+publication order. The subscription itself is removed, so nothing arrives twice and no DDS reader is on the
+loop's path: encoder sample -> estimate -> torque command is one call chain, no DDS write to a reader of this
+process, no take, no executor dispatch. On simulated time the nodes' clocks are set from motor_sim's ``/clock``
+the same way (their ``/clock`` subscriptions removed). The executor still serves timers (watchdog,
+diagnostics) and the parameter services, once per delivered chain (:class:`FusedExecutor`).
+
+Inputs from outside the process on a fused topic are not taken: the loop is closed inside (a second
+controller's ``/motor/torque_command`` does not reach this drive). ``--record`` adds the recorder as a node
+of this process with its own thread, taking every topic through DDS like any observer.
+"""
+import sys
+from collections import deque
+from typing import Callable, Deque, Dict, List, Optional, Sequence, Tuple
+
+from rclpy.clock import ClockType
+from rclpy.time import Time
+
+from rukf_ros.cdr import decode_clock
+from rukf_ros.nodes import topics
+from rukf_ros.nodes.container import run_container
+from rukf_ros.nodes.controller import ControllerNode
+from rukf_ros.nodes.motor_sim import MotorSimNode
+from rukf_ros.nodes.rukf_estimator import EstimatorNode
+
+NODE_CLASSES = (MotorSimNode, EstimatorNode, ControllerNode)
+
+
+class InProcessLinks:
+    """The hand-over between the members of one process: for each topic that one of them publishes and another
+    subscribes, the publisher's ``publish`` also queues the published bytes for that subscription's callback, and
+    :meth:`deliver` runs the queue (first in, first out, what a delivery queues included)."""
+
+    def __init__(self, nodes: Sequence) -> None:
+        self.queue: Deque[Tuple[Callable, bytes]] = deque()
+        self.delivered = 0
+        published = {pub.topic_name for node in nodes for pub in node.publishers}
+        self.fused_topics: Dict[str, List[Callable]] = {}
+        sim_clocks = []
+        for node in nodes:
+            for sub in list(node.subscriptions):
+                if sub.topic_name == topics.CLOCK and topics.CLOCK in published:
+                    # The time source's: the node's clock is set directly from the published stamps instead.
+                    sim_clocks.append(node.get_clock())
+                    node.destroy_subscription(sub)
+                elif sub.topic_name in published and sub.topic_name != topics.CLOCK:
+                    self.fused_topics.setdefault(sub.topic_name, []).append(sub.callback)
+                    node.destroy_subscription(sub)
+        for node in nodes:
+            for pub in node.publishers:
+                if pub.topic_name in self.fused_topics:
+                    pub.publish = self._tee(pub.publish, self.fused_topics[pub.topic_name])
+                elif pub.topic_name == topics.CLOCK and sim_clocks:
+                    pub.publish = self._clock_tee(pub.publish, sim_clocks)
+
+    def _tee(self, publish, callbacks: List[Callable]):
+        queue = self.queue
+
+        def publish_and_hand_over(data: bytes) -> None:
+            publish(data)                      # for the observers, unchanged
+            for callback in callbacks:
+                queue.append((callback, data))
+        return publish_and_hand_over
+
+    @staticmethod
+    def _clock_tee(publish, clocks):
+        def publish_and_set(data: bytes) -> None:
+            publish(data)
+            now = Time(nanoseconds=decode_clock(data), clock_type=ClockType.ROS_TIME)
+            for clock in clocks:               # as the time source's /clock callback does
+                clock.set_ros_time_override(now)
+        return publish_and_set
+
+    def deliver(self) -> bool:
+        """Hand over everything queued; whether there was anything."""
+        queue = self.queue
+        if not queue:
+            return False
+        while queue:
+            callback, data = queue.popleft()
+            callback(data)
+            self.delivered += 1
+        return True
+
+
+class FusedExecutor:
+    """The executor motor_sim's sample loop spins, with the hand-over first: ``spin_once`` delivers the queued
+    chain (the sample's estimate and command), then serves what the executor has ready (timers, parameter
+    services) without waiting; with nothing queued it is the executor's own ``spin_once``."""
+
+    def __init__(self, executor, links: InProcessLinks) -> None:
+        self.executor = executor
+        self.links = links
+
+    def spin_once(self, timeout_sec: Optional[float] = None) -> None:
+        if self.links.deliver():
+            self.executor.spin_once(timeout_sec=0.0)
+        else:
+            self.executor.spin_once(timeout_sec=timeout_sec)
+
+    def __getattr__(self, name):
+        return getattr(self.executor, name)
+
+
+def fuse(nodes: Sequence, executor) -> FusedExecutor:
+    """``run_nodes``' wiring hook: link ``nodes`` in the process and return the executor their loop spins."""
+    return FusedExecutor(executor, InProcessLinks(nodes))
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """fused_loop."""
+    return run_container(list(NODE_CLASSES), args, wire=fuse)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
