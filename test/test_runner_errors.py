@@ -52,6 +52,14 @@ def test_a_prefix_program_that_does_not_exist_is_one_line(tmp_path, capfd):
     assert not (tmp_path / 'run').exists()
 
 
+@pytest.mark.parametrize('layout', [[], ['--compose'], ['--compose', 'estimation']])
+def test_a_recorder_in_a_loop_that_is_not_in_one_process_is_one_line(tmp_path, capfd, layout):
+    code, out, err = _main(capfd, '--recorder', 'loop', *layout, '--output', tmp_path / 'run', '--quiet',
+                           '--duration', '1')
+    _assert_one_line(code, err, '--recorder loop', '--compose fused')
+    assert not (tmp_path / 'run').exists()
+
+
 def test_an_output_under_a_file_is_one_line(tmp_path, capfd):
     code, out, err = _main(capfd, '--output', '/dev/null/run', '--quiet', '--no-record', '--duration', '1')
     _assert_one_line(code, err, '--output /dev/null/run', 'Not a directory')

@@ -50,6 +50,7 @@ MODULE_MARKERS = {
     'test_experiment_closed_loop': SLOW,
     'test_friction_estimator': (),
     'test_friction_estimator_batch': (),
+    'test_fused_loop': (),
     'test_fuzz_estimator_node': SLOW + FUZZ,
     'test_fuzz_nodes': SLOW + FUZZ,
     'test_fuzz_recorder': SLOW + FUZZ,

@@ -115,7 +115,11 @@ class FusedExecutor:
 
 def fuse(nodes: Sequence, executor) -> FusedExecutor:
     """``run_nodes``' wiring hook: link ``nodes`` in the process and return the executor their loop spins."""
-    return FusedExecutor(executor, InProcessLinks(nodes))
+    links = InProcessLinks(nodes)
+    if nodes:   # said once: why `ros2 topic info` shows no subscriber of this process on these topics
+        nodes[0].get_logger().info(f'fused loop: {", ".join(sorted(links.fused_topics)) or "nothing"} handed over '
+                                   'in the process (published for observers too; not taken from outside)')
+    return FusedExecutor(executor, links)
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:
