@@ -32,7 +32,8 @@ Variants: ``before`` (the per-message path as it was: the estimator subscribes t
 (the main job), plus unrecorded lock-step (``after``: /clock every 10th sample, which a recorder would not
 allow; ``after, clock/10``: recorded all the same, what coarse receive times would save). The composed
 containers (``--compose``: estimator + controller in one process, one executor; ``--compose all``, "whole loop":
-motor_sim with them) are profiled as one thread each.
+motor_sim with them; ``--compose fused``, the fast layout: one loop handing each message on by a direct call, the
+recorder a node of that process on its own thread, profiled apart) are profiled as one thread each.
 
     python -m benchmarks.run node_cost [--quick]
 """
@@ -59,6 +60,7 @@ VARIANTS: Tuple[Tuple[str, List[str], Dict[str, str]], ...] = (
     ('after, no rec', ['--no-record'], {}),
     ('after, compose', ['--compose'], {}),
     ('after, whole loop', ['--compose', 'all'], {}),
+    ('after, fused', ['--compose', 'fused'], {}),
     ('after, clock/10', ['--set', 'motor_sim.clock_decimation=10'], {}),
 )
 CATEGORIES = ('take + dispatch', '/clock', 'maths', 'messages', 'node logic', 'publish', 'diagnostics',
@@ -78,6 +80,7 @@ _BAG = (('bag/writer.py', 'write'),)
 #: Files whose functions' own time is node logic, with what they call outside the project.
 _LOGIC_FILES = ('rukf_ros/nodes/motor_sim.py', 'rukf_ros/nodes/rukf_estimator.py', 'rukf_ros/nodes/controller.py',
                 'rukf_ros/nodes/recorder.py', 'rukf_ros/nodes/runtime.py', 'rukf_ros/nodes/base.py',
+                'rukf_ros/nodes/fused_loop.py',
                 'rukf_ros/nodes/stats.py', 'rukf_ros/nodes/joint_state.py', 'rukf_ros/control/supervisor.py',
                 'rukf_ros/motor_estimator/input_rules.py', 'rukf_ros/motor_estimator/stamp_rules.py')
 #: What node code calls that belongs to the executor (take + dispatch), not to the node.
