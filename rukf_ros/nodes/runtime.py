@@ -38,8 +38,8 @@ EXIT_BAD_PARAMETER = 2
 
 #: How long a closing process waits, all its nodes together, for their subscribers to acknowledge what they
 #: published (s): a recorder behind a lock-step loop by up to the writers' history (10000 samples, 10 s at 1 kHz)
-#: must catch up before the writers go, or what it had not taken yet is lost with them (with 2 s per publisher a
-#: 3 s --compose all run at load 10 lost 781 messages to the recorder process).
+#: must catch up before the writers go, or what it had not received yet is lost with them (with 2 s per
+#: publisher, one 3 s --compose all run at load 10 lost 781 messages to the recorder process).
 FLUSH_TIMEOUT = 15.0
 
 #: Longest a spin waits before looking at the stop flag again (s): bounds the reaction to a signal.
