@@ -22,9 +22,9 @@ import numpy as np
 
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.types import JOINT_STATE, deserialize
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.estimation.blas_threads import limit_blas_threads
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 

@@ -94,7 +94,8 @@ def _ours(cls, fx, hx, ys, torques, **extra):
 
 
 def _filterpy(fx, hx, ys, torques):
-    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter as FilterpyUKF
+    from filterpy.kalman import MerweScaledSigmaPoints
+    from filterpy.kalman import UnscentedKalmanFilter as FilterpyUKF
     Q, R, x0, P0 = _noise()
 
     def fx_point(x, dt, torque):  # filterpy calls fx once per sigma point, x (5,)

@@ -42,7 +42,6 @@ import os
 import pstats
 import tempfile
 from pathlib import Path
-from typing import Dict, List, Tuple
 
 os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -53,7 +52,7 @@ from rukf_ros.runner import closed_loop  # noqa: E402  (after the domain is chos
 BEFORE = ['--set', 'rukf_estimator.torque_source=auto', '--set', 'motor_sim.clock_decimation=1']
 BEFORE_ENV = {'RUKF_BAG_WRITE': 'mcap'}
 #: (label, runner arguments, environment), in print order.
-VARIANTS: Tuple[Tuple[str, List[str], Dict[str, str]], ...] = (
+VARIANTS: tuple[tuple[str, list[str], dict[str, str]], ...] = (
     ('before', BEFORE, BEFORE_ENV),
     ('after', [], {}),
     ('before, no rec', ['--no-record', *BEFORE], BEFORE_ENV),
@@ -124,7 +123,7 @@ def _node_logic(stats: dict, excluded: set) -> float:
     return total
 
 
-def breakdown(path: Path, samples: int) -> Dict[str, float]:
+def breakdown(path: Path, samples: int) -> dict[str, float]:
     """The categories (us per sample) of one profile (see the module docstring)."""
     stats = pstats.Stats(str(path)).stats
     total = sum(entry[2] for entry in stats.values())
@@ -148,7 +147,7 @@ def breakdown(path: Path, samples: int) -> Dict[str, float]:
     return {c: v / samples * 1e6 for c, v in out.items()}
 
 
-def _loop(output: Path, duration: float, extra: List[str], env: Dict[str, str], profile_dir: Path = None) -> dict:
+def _loop(output: Path, duration: float, extra: list[str], env: dict[str, str], profile_dir: Path = None) -> dict:
     """One run of the closed loop; ``env`` (and the profiling variables) go to the node processes."""
     env = dict(env)
     if profile_dir is not None:
@@ -172,7 +171,7 @@ def _check(summary: dict, label: str) -> None:
         print(f'  ({label}: lost {summary.get("lost_total")}, exit codes {summary.get("exit_codes")})')
 
 
-def measure(tmp: Path, label: str, extra: List[str], env: Dict[str, str], short: float, long: float) -> dict:
+def measure(tmp: Path, label: str, extra: list[str], env: dict[str, str], short: float, long: float) -> dict:
     """Process CPU per sample (differenced), the real-time factor of the long run, the profiled categories."""
     name = label.replace(' ', '_').replace(',', '')
     runs = {d: _loop(tmp / f'{name}_{d:g}', d, extra, env) for d in (short, long)}
@@ -193,7 +192,7 @@ def measure(tmp: Path, label: str, extra: List[str], env: Dict[str, str], short:
             'rms': runs[long]['tracking_rms']}
 
 
-def _print_cpu(results: Dict[str, dict]) -> None:
+def _print_cpu(results: dict[str, dict]) -> None:
     labels = list(results)
     processes = []
     for r in results.values():
@@ -210,7 +209,7 @@ def _print_cpu(results: Dict[str, dict]) -> None:
                                                    for lab in labels))
 
 
-def _print_profiles(results: Dict[str, dict]) -> None:
+def _print_profiles(results: dict[str, dict]) -> None:
     nodes = []
     for r in results.values():
         nodes += [n for n in r['profiles'] if n not in nodes]

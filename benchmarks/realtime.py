@@ -32,7 +32,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from benchmarks.ros_pipeline import _loop   # the runner without a recorder, in a ROS domain of its own
+from benchmarks.ros_pipeline import _loop  # the runner without a recorder, in a ROS domain of its own
 
 DIVERGED_TRACKING = 0.1      # rad: the reference spans +-2.8 rad, a working loop stays below 1e-3
 DIVERGED_ALPHA = 0.5         # relative error of any alpha_hat component

@@ -155,8 +155,8 @@ def _estimator_node_path(quick: bool) -> None:
     to no subscriber), against the core step alone on the same samples."""
     import rclpy
 
-    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
     from rukf_ros.cdr import JointStateWriter
+    from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator
     from rukf_ros.nodes.rukf_estimator import EstimatorNode
 
     samples = 1000 if quick else 4000

@@ -11,13 +11,13 @@ others get SIGINT, so the recorder closes its bag), instead of leaving the rest 
 
 The launch arguments are described in docs/launch.md.
 """
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, RegisterEventHandler, Shutdown
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from launch import LaunchDescription
 from rukf_ros.runner.orchestration import node_parameters
 
 PACKAGE = 'rukf_ros'

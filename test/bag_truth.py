@@ -2,7 +2,7 @@
 the chunk layout of an MCAP file as ``mcap``'s own reader sees it (none of it goes through rukf_ros.bag)."""
 import io
 from pathlib import Path
-from typing import List, NamedTuple, Tuple
+from typing import NamedTuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
@@ -10,17 +10,17 @@ from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
 from rosbags.rosbag2 import Reader as RosbagsReader
 
-Item = Tuple[str, int, bytes]   # (topic, log_time_ns, serialized message)
+Item = tuple[str, int, bytes]   # (topic, log_time_ns, serialized message)
 
 
 class ChunkInfo(NamedTuple):
     offset: int                 # of the chunk record (its opcode byte)
     length: int                 # of the whole record
-    messages: List[Item]        # in the chunk's order
+    messages: list[Item]        # in the chunk's order
     defines_channels: bool      # holds schema or channel records
 
 
-def chunk_layout(mcap_path) -> List[ChunkInfo]:
+def chunk_layout(mcap_path) -> list[ChunkInfo]:
     """Every chunk of a complete MCAP file, in file order, from the chunk indexes of its summary."""
     data = Path(mcap_path).read_bytes()
     summary = make_reader(io.BytesIO(data)).get_summary()
@@ -42,7 +42,7 @@ def summary_start(mcap_path) -> int:
     return int.from_bytes(data[-8 - 20:-8 - 12], 'little')
 
 
-def read_with_mcap(bag) -> List[Item]:
+def read_with_mcap(bag) -> list[Item]:
     """All messages of every .mcap file of ``bag`` in file order, through mcap's indexed reader with
     CRC validation."""
     items = []
@@ -54,7 +54,7 @@ def read_with_mcap(bag) -> List[Item]:
     return items
 
 
-def read_with_rosbags(bag) -> List[Item]:
+def read_with_rosbags(bag) -> list[Item]:
     """All messages of ``bag`` through rosbags (metadata.yaml and the MCAP summaries)."""
     with RosbagsReader(Path(bag)) as reader:
         return [(connection.topic, timestamp, bytes(data)) for connection, timestamp, data in reader.messages()]

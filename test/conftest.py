@@ -12,7 +12,6 @@ import os
 import tempfile
 
 import pytest
-
 import tiers
 
 # Fast DDS derives UDP ports from the domain id; ids up to 101 keep them below Linux's ephemeral range.

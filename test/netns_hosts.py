@@ -13,7 +13,6 @@ import json
 import os
 import shutil
 import subprocess
-from typing import Dict, List
 
 SUBNET = '10.213.7'
 
@@ -44,7 +43,7 @@ class TwoHosts:
         self.namespace = {'a': f'rukf{tag}a', 'b': f'rukf{tag}b'}
         self.device = {'a': f'rk{tag}a', 'b': f'rk{tag}b'}       # at most 15 characters
         self.address = {'a': f'{SUBNET}.1', 'b': f'{SUBNET}.2'}
-        self._made: List[str] = []
+        self._made: list[str] = []
 
     def __enter__(self) -> 'TwoHosts':
         try:
@@ -73,7 +72,7 @@ class TwoHosts:
     def other(self, host: str) -> str:
         return 'b' if host == 'a' else 'a'
 
-    def prefix(self, host: str) -> List[str]:
+    def prefix(self, host: str) -> list[str]:
         """Command prefix that runs a program on ``host``, with the other host as its static DDS peer."""
         return ['ip', 'netns', 'exec', self.namespace[host],
                 'env', f'ROS_STATIC_PEERS={self.address[self.other(host)]}']
@@ -81,7 +80,7 @@ class TwoHosts:
     def set_link(self, up: bool) -> None:
         _ip('-n', self.namespace['a'], 'link', 'set', self.device['a'], 'up' if up else 'down')
 
-    def link_bytes(self, host: str = 'b') -> Dict[str, int]:
+    def link_bytes(self, host: str = 'b') -> dict[str, int]:
         """Bytes received and sent by ``host``'s end of the link so far."""
         stats = _ip('-n', self.namespace[host], '-s', '-j', 'link', 'show', self.device[host]).stdout
         link = json.loads(stats)[0]['stats64']

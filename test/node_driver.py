@@ -9,7 +9,6 @@ of microseconds, so fuzzing with ten thousands of them stays fast.
     from node_driver import drive, set_clock   # pytest puts test/ on sys.path
 """
 import struct
-from typing import List
 
 from rclpy.time import Time
 
@@ -38,7 +37,7 @@ class Published:
     """What one publisher sent, decoded: ``(stamp_ns, names, position, velocity, effort)`` tuples."""
 
     def __init__(self, publisher):
-        self.messages: List[tuple] = []
+        self.messages: list[tuple] = []
         self._publish = publisher.publish
         publisher.publish = self._record
 
@@ -66,7 +65,7 @@ class Warnings:
     """Counts a node's WARN/ERROR log lines (replaces ``node.get_logger``)."""
 
     def __init__(self, node):
-        self.lines: List[str] = []
+        self.lines: list[str] = []
         self._logger = node.get_logger()
         node.get_logger = lambda: self
 

@@ -12,8 +12,8 @@ The ``ros_context`` fixture lives in conftest.py.
 import contextlib
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Dict, List, Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -22,9 +22,9 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from rukf_ros.estimation.blas_threads import limit_blas_threads
-from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
 from rukf_ros.nodes.joint_state import joint_state
 from rukf_ros.nodes.qos import DATA_QOS
+from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
 
 limit_blas_threads(1)
 
@@ -45,7 +45,7 @@ def context_scope():
         rclpy.try_shutdown(context=context)
 
 
-def overrides(**values) -> List[Parameter]:
+def overrides(**values) -> list[Parameter]:
     """``parameter_overrides`` for a node constructor."""
     return [Parameter(name, value=value) for name, value in values.items()]
 
@@ -65,7 +65,7 @@ class Probe:
         self.nodes = list(nodes)
         for node in nodes:
             self.executor.add_node(node)
-        self._publishers: Dict[str, object] = {}
+        self._publishers: dict[str, object] = {}
 
     def add(self, node: Node) -> Node:
         self.nodes.append(node)
@@ -77,7 +77,7 @@ class Probe:
             self._publishers[topic] = self.node.create_publisher(msg_type, topic, qos)
         return self._publishers[topic]
 
-    def collect(self, topic: str, msg_type, qos=DATA_QOS, callback: Optional[Callable] = None):
+    def collect(self, topic: str, msg_type, qos=DATA_QOS, callback: Callable | None = None):
         received: list = []
 
         def on_message(msg):
@@ -140,7 +140,7 @@ def finite_message(msg) -> bool:
     return all(math.isfinite(v) for v in (*msg.position, *msg.velocity, *msg.effort))
 
 
-def diagnostic_values(array, node_name: str) -> Optional[Dict[str, str]]:
+def diagnostic_values(array, node_name: str) -> dict[str, str] | None:
     """KeyValues of ``node_name``'s status in a DiagnosticArray, or None."""
     for status in array.status:
         if status.name.endswith(node_name):
@@ -148,7 +148,7 @@ def diagnostic_values(array, node_name: str) -> Optional[Dict[str, str]]:
     return None
 
 
-def start_node(module: str, log_dir: Path, params: Optional[dict] = None,
+def start_node(module: str, log_dir: Path, params: dict | None = None,
                params_file: bool = True, ros_args=()) -> NodeProcess:
     """Start ``rukf_ros.nodes.<module>`` as a subprocess with its config file and ``params``."""
     files = [CONFIG / f'{module}.yaml'] if params_file and (CONFIG / f'{module}.yaml').exists() else []

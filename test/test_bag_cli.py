@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 import yaml
 
-from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag import metadata as md
-from rukf_ros.bag_tools.cli import main
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools.replay import ALPHA_NAMES
 from rukf_ros.bag.synthetic import write_run
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.bag_tools.cli import main
+from rukf_ros.bag_tools.replay import ALPHA_NAMES
 from rukf_ros.cdr import encode_clock
+from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 

@@ -10,11 +10,12 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 from rukf_ros.bag import metadata as md
-from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.synthetic import write_run
 from rukf_ros.bag.types import JOINT_STATE, deserialize, type_hash, typestore
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.cdr import joint_state as jsc
+
 
 def test_type_hashes_equal_what_live_jazzy_endpoints_advertise():
     import rclpy
@@ -185,6 +186,7 @@ WRITER_OPTIONS = {
 @pytest.mark.parametrize('name', sorted(WRITER_OPTIONS))
 def test_mcap_files_of_every_writer_layout_pass_every_check(tmp_path, name):
     from mcap.writer import CompressionType, IndexType, Writer
+
     from rukf_ros.bag.mcap_scan import McapScanner
     options = dict(WRITER_OPTIONS[name])
     if 'index_types' in options:

@@ -23,16 +23,15 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings, strategies as st
+from bag_truth import ChunkInfo, chunk_layout, read_with_mcap, read_with_rosbags, summary_start
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
 
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.synthetic import write_run
 from rukf_ros.bag_tools.cli import main
-
-from bag_truth import ChunkInfo, chunk_layout, read_with_mcap, read_with_rosbags, summary_start
 
 EXAMPLES = int(os.environ.get('RUKF_BAG_FUZZ_EXAMPLES', '40'))
 SAMPLES = 40
@@ -45,7 +44,7 @@ class Pristine:
     bag: Path
     mcap: bytes = field(repr=False)
     metadata: bytes = field(repr=False)
-    chunks: List[ChunkInfo] = field(repr=False)
+    chunks: list[ChunkInfo] = field(repr=False)
     summary_start: int = 0
     messages: list = field(repr=False, default_factory=list)   # (topic, log_time, data) in file order
 
@@ -140,7 +139,7 @@ def _independent(bag):
         return None
 
 
-def _intact_chunks(original: Pristine, damaged: bytes) -> List[ChunkInfo]:
+def _intact_chunks(original: Pristine, damaged: bytes) -> list[ChunkInfo]:
     """Chunks whose bytes are unchanged and whose channels an intact record still defines."""
     def unchanged(start, stop):
         return stop <= len(damaged) and damaged[start:stop] == original.mcap[start:stop]

@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from rukf_ros.cdr import joint_state as jsc
-from rukf_ros.bag_tools.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.synthetic import write_run
+from rukf_ros.bag_tools.play import PlaySettings, live_differences, lock_step_order, parse_remaps, play
+from rukf_ros.bag_tools.replay import replay
+from rukf_ros.cdr import joint_state as jsc
 
 
 class Listener:
@@ -157,6 +157,7 @@ class SilentEstimator:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
+
         from rukf_ros.nodes.qos import DATA_QOS
         self.rclpy = rclpy
         self.context = rclpy.Context()

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from bag_truth import chunk_layout, read_with_mcap, read_with_rosbags, summary_start
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import RecordLengthLimitExceeded
 from mcap.reader import make_reader
@@ -25,8 +26,6 @@ from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.recover import recover
 from rukf_ros.bag.synthetic import write_run
-
-from bag_truth import chunk_layout, read_with_mcap, read_with_rosbags, summary_start
 
 WRITER_SCRIPT = textwrap.dedent('''
     import sys, time
@@ -60,8 +59,8 @@ def _both_readers_count(bag):
 
 def _unclosed_bag(path, samples):
     """A bag whose writer flushed but never closed (what a kill leaves), with its byte size per flush."""
-    from rukf_ros.cdr import joint_state as jsc
     from rukf_ros.bag.writer import BagWriter
+    from rukf_ros.cdr import joint_state as jsc
     writer = BagWriter(path, chunk_size=1500, flush_interval=0)
     topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])
     for k in range(samples):
@@ -312,8 +311,8 @@ def _rosbag2_records(mcap_file):
 def test_recover_writes_the_rosbag2_metadata_record_the_writer_writes_at_close(tmp_path):
     """A killed writer never wrote the record (it goes in at close); rosbag2 reads ros_distro and
     custom_data from it, so the rebuilt file carries it, with what the rebuilt metadata.yaml says."""
-    from rukf_ros.cdr import joint_state as jsc
     from rukf_ros.bag.writer import BagWriter
+    from rukf_ros.cdr import joint_state as jsc
     closed = tmp_path / 'closed'
     write_run(closed, samples=20, custom_data={'recorded_by': 'test'})
     [reference] = _rosbag2_records(closed / 'closed_0.mcap')
@@ -342,9 +341,11 @@ def test_a_full_disk_fails_one_write_then_closes_the_file_as_it_is(tmp_path):
     (the recorder's close after the error was a traceback) and leaves no temporary file; recover, on a disk
     with room, salvages what was flushed."""
     import shutil
-    from rukf_ros.cdr import joint_state as jsc
-    from rukf_ros.bag.writer import BagWriter
+
     from tmpfs import mounted_tmpfs
+
+    from rukf_ros.bag.writer import BagWriter
+    from rukf_ros.cdr import joint_state as jsc
     with mounted_tmpfs('512k') as disk:
         writer = BagWriter(disk / 'bag', chunk_size=4096, flush_interval=0)
         topic = writer.add_topic('/motor/encoder', 'sensor_msgs/msg/JointState', [md.qos_profile(depth=100)])

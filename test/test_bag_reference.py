@@ -15,8 +15,8 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.types import type_hash
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.estimation.blas_threads import limit_blas_threads
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,16 +8,16 @@ import os
 import numpy as np
 import pytest
 
-from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag import metadata as md
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader
-from rukf_ros.bag_tools import replay_writer
-from rukf_ros.bag_tools.replay import replay
 from rukf_ros.bag.synthetic import CLOCK_QOS, DATA_QOS
 from rukf_ros.bag.types import CLOCK, JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.bag_tools import replay_writer
+from rukf_ros.bag_tools.replay import replay
 from rukf_ros.cdr import encode_clock
+from rukf_ros.cdr import joint_state as jsc
 
 ENCODER, TORQUE = '/motor/encoder', '/motor/torque_command'
 ESTIMATE, PARAMS = '/rukf/state_estimate', '/rukf/friction_parameters'

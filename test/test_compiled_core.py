@@ -13,8 +13,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from ros_helpers import REPO
+
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag_tools.estimator_run import ReplaySettings, run_estimator
 from rukf_ros.dynamics.process_model import MotorProcessModel
@@ -445,6 +445,7 @@ def test_the_estimator_node_says_when_it_had_to_compile(ros_context, monkeypatch
     """A node that must compile the kernels logs one line saying so and how long it took; loading them from the
     cache says nothing."""
     from ros_helpers import overrides
+
     from rukf_ros.nodes import rukf_estimator
     lines = []
     for compiled_count in (3, 0):

@@ -4,8 +4,14 @@ import math
 
 import pytest
 
-from rukf_ros.control.supervisor import (EstimateAge, Plausibility, StampTimeline, ThrottledLog, Watchdog,
-                                         WatchdogTimeouts)
+from rukf_ros.control.supervisor import (
+    EstimateAge,
+    Plausibility,
+    StampTimeline,
+    ThrottledLog,
+    Watchdog,
+    WatchdogTimeouts,
+)
 
 MS = 1_000_000
 S = 1000 * MS

@@ -4,6 +4,7 @@ before, it said "no estimate yet" while refusing every estimate as stale, "track
 15.6 s earlier, and "tracking" while dropping duplicates from two publishers."""
 from node_driver import estimate_bytes, friction_bytes, set_clock
 from ros_helpers import overrides
+
 from rukf_ros.nodes import diagnostics
 from rukf_ros.nodes.controller import SILENT_AFTER, ControllerNode
 

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 REPO = Path(__file__).resolve().parents[1]
 README_MAX_LINES = 220
 README_MAX_WORDS = 900

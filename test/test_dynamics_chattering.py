@@ -3,7 +3,7 @@ import re
 
 import numpy as np
 
-from rukf_ros.dynamics import motor_eps_max, MotorParameters
+from rukf_ros.dynamics import MotorParameters, motor_eps_max
 from rukf_ros.experiment.chattering import chattering_study, main, planar_sliding_example
 
 

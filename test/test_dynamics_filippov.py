@@ -13,8 +13,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rukf_ros.dynamics import (DiscontinuitySurface, FilippovSystem, MotorParameters, MotorPlant,
-                               integrate_fixed_step, motor_eps_max, motor_filippov_system)
+from rukf_ros.dynamics import (
+    DiscontinuitySurface,
+    FilippovSystem,
+    MotorParameters,
+    MotorPlant,
+    integrate_fixed_step,
+    motor_eps_max,
+    motor_filippov_system,
+)
 
 PARAMS = MotorParameters()
 A0, A1, A2 = PARAMS.alpha

@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from rukf_ros.dynamics import (Encoder, MotorParameters, MotorPlant, MotorProcessModel, StribeckFriction,
-                               friction_torque, integrate_fixed_step, motor_filippov_system, stribeck_basis)
+from rukf_ros.dynamics import (
+    Encoder,
+    MotorParameters,
+    MotorPlant,
+    MotorProcessModel,
+    StribeckFriction,
+    friction_torque,
+    integrate_fixed_step,
+    motor_filippov_system,
+    stribeck_basis,
+)
 
 PARAMS = MotorParameters()
 STATIC = sum(PARAMS.alpha[:2])

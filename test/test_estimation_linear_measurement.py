@@ -8,9 +8,9 @@ RTS smoother of ``test_rukf_linear_gaussian`` (an independent reference sharing 
 """
 import numpy as np
 import pytest
+from test_rukf_linear_gaussian import TOL, kalman_rts_reference, linear_problem, random_spd
 
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
-from test_rukf_linear_gaussian import TOL, kalman_rts_reference, linear_problem, random_spd
 
 # Relative to the scale of the compared quantity: both paths round differently, nothing more.
 RTOL = 1e-10

@@ -2,6 +2,7 @@
 read by `rukf-bag replay`, and FrictionEstimatorConfig's defaults give the same configuration
 (measurement_variance 0 read as None once, from the field's metadata)."""
 from ros_helpers import CONFIG
+
 from rukf_ros.bag_tools.replay import load_estimator_config
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 from rukf_ros.motor_estimator.settings import read_none, to_parameters
@@ -28,6 +29,7 @@ def test_the_config_is_validated_by_its_declarations():
     dataclass itself, naming the field, and each declared end is accepted (the offline experiment and
     `rukf-bag replay` accept no more than the node does)."""
     import pytest
+
     from rukf_ros.motor_estimator.settings import settings
     checked = 0
     for name, default, spec in settings(FrictionEstimatorConfig):
@@ -50,6 +52,7 @@ def test_the_input_rule_parameters_are_declared_once():
     import dataclasses
 
     import pytest
+
     from rukf_ros.bag_tools.estimator_run import ReplaySettings
     from rukf_ros.bag_tools.play import PlaySettings
     from rukf_ros.motor_estimator.input_rules import InputRuleSettings

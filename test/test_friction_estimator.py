@@ -9,8 +9,7 @@ from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.friction import friction_torque
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import RecedingHorizonUKF, UnscentedKalmanFilter
-from rukf_ros.motor_estimator.friction_estimator import (FrictionEstimator, FrictionEstimatorConfig,
-                                                    friction_torque_std)
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig, friction_torque_std
 
 
 def _samples(n=60, seed=0):

@@ -6,8 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rukf_ros.motor_estimator.friction_estimator import (ESTIMATE_COLUMNS, FrictionEstimator,
-                                                    FrictionEstimatorConfig)
+from rukf_ros.motor_estimator.friction_estimator import ESTIMATE_COLUMNS, FrictionEstimator, FrictionEstimatorConfig
 
 
 def samples(count=400, seed=3):

@@ -25,11 +25,10 @@ import time
 
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
-
-from node_driver import (Published, Warnings, command_bytes, estimate_bytes, friction_bytes,
-                         joint_state_bytes, set_clock)
+from node_driver import Published, Warnings, command_bytes, estimate_bytes, friction_bytes, joint_state_bytes, set_clock
 from ros_helpers import declared_default, overrides
-from test_node_controller import J, KD, KP, LIMIT, WS, reference
+from test_node_controller import KD, KP, LIMIT, WS, J, reference
+
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.controller import PARAMETERS, ControllerNode
 from rukf_ros.nodes.motor_sim import PARAMETERS as SIM_PARAMETERS

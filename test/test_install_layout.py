@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from ros_helpers import REPO, TIMEOUT, Probe
 from sensor_msgs.msg import JointState
 
-from ros_helpers import REPO, TIMEOUT, Probe
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.stats import find_stats
 

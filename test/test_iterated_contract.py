@@ -155,6 +155,7 @@ def test_a_copied_filter_continues_exactly_as_the_original(estimator, how):
     # original (by 1e-3 rad in theta after 40 samples).
     import copy
     import pickle
+
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
     original = FrictionEstimator(FrictionEstimatorConfig(estimator=estimator))
     for k in range(20):

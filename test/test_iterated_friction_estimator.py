@@ -6,8 +6,12 @@ import pytest
 
 from rukf_ros.dynamics.process_model import MotorProcessModel
 from rukf_ros.estimation import IteratedWindowUKF, UnscentedKalmanFilter
-from rukf_ros.motor_estimator.friction_estimator import (ESTIMATORS, FrictionEstimator, FrictionEstimatorConfig,
-                                                         batch_motor_inputs)
+from rukf_ros.motor_estimator.friction_estimator import (
+    ESTIMATORS,
+    FrictionEstimator,
+    FrictionEstimatorConfig,
+    batch_motor_inputs,
+)
 
 
 def samples(n=80, seed=0, regular=False):

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
-
 from ros_helpers import declared_default
+
 from rukf_ros.control.law import ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.drive import CommandHold

@@ -3,9 +3,9 @@ each controller answers only its own estimator (no crosstalk), every topic of th
 namespace, and /diagnostics tells the nodes apart by fully qualified name. Without a namespace the topics are
 the documented defaults. Issue: absolute names kept a second estimator on /rukf/state_estimate, mixed with the
 first at the controller, and both reported the status 'rukf_ros: rukf_estimator'."""
+from ros_helpers import Probe, overrides
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, overrides
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.joint_state import joint_state, stamp_ns

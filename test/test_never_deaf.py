@@ -14,9 +14,9 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from ros_helpers import TIMEOUT, diagnostic_values
 from sensor_msgs.msg import JointState
 
-from ros_helpers import TIMEOUT, diagnostic_values
 from rukf_ros.cdr import JointStateWriter
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.qos import DATA_QOS, DIAGNOSTICS_QOS

@@ -5,16 +5,16 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from node_driver import Published, Warnings, estimate_bytes, friction_bytes, set_clock
 from rclpy.parameter import Parameter
+from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from node_driver import Published, Warnings, estimate_bytes, friction_bytes, set_clock
-from ros_helpers import Probe, diagnostic_values, finite_message, overrides, stamp_of
 from rukf_ros.control.law import delay_margin
 from rukf_ros.nodes import topics
-from rukf_ros.nodes.diagnostics import OK, WARN
 from rukf_ros.nodes.controller import ControllerNode
+from rukf_ros.nodes.diagnostics import OK, WARN
 from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns
 from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.qos import CLOCK_QOS

@@ -7,18 +7,18 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
+from ros_helpers import Probe, diagnostic_values, encoder_msg, finite_message, overrides, stamp_of, torque_msg
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, diagnostic_values, encoder_msg, finite_message, overrides, stamp_of, torque_msg
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import InputRules
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.joint_state import joint_state, ns_to_time, stamp_ns
-from rukf_ros.nodes.qos import CLOCK_QOS
 from rukf_ros.nodes.parameters import ParameterError
+from rukf_ros.nodes.qos import CLOCK_QOS
 from rukf_ros.nodes.rukf_estimator import ALPHA_NAMES, EstimatorNode
 
 DT = 1e-3

@@ -8,9 +8,9 @@ import pytest
 import yaml
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
 from rosgraph_msgs.msg import Clock
 
-from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
 from rukf_ros.nodes import qos, topics
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.interface import NODES

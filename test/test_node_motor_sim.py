@@ -6,10 +6,10 @@ import time
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from ros_helpers import Probe, overrides, stamp_of
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, overrides, stamp_of
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.joint_state import joint_state, stamp_ns

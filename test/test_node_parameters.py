@@ -9,11 +9,11 @@ import yaml
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
 from ros_helpers import CONFIG, TIMEOUT, Probe, overrides
-from rukf_ros.runner.processes import child_environment, node_command
+
 from rukf_ros.nodes import controller, motor_sim, parameters, recorder, rukf_estimator
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, declare_validated
+from rukf_ros.runner.processes import child_environment, node_command
 
 SPECS = (
     ParameterSpec('gain', 2.0, 'a runtime gain', minimum=0.0, maximum=10.0, runtime=True),
@@ -275,6 +275,7 @@ def test_rclpys_own_parameters_are_not_unknown(ros_context):
 # -- the estimator's parameters are its configuration's fields -----------------------------------
 def test_every_configuration_field_is_a_node_parameter_with_its_default():
     import dataclasses
+
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     from rukf_ros.motor_estimator.settings import to_parameters
     declared = {spec.name: spec for spec in rukf_estimator.EstimatorNode.PARAMETERS}
@@ -287,6 +288,7 @@ def test_every_configuration_field_is_a_node_parameter_with_its_default():
 
 def test_every_configuration_field_is_described():
     import dataclasses
+
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     from rukf_ros.motor_estimator.settings import described
     missing = [f.name for f in dataclasses.fields(FrictionEstimatorConfig) if not described(f)]
@@ -295,6 +297,7 @@ def test_every_configuration_field_is_described():
 
 def test_a_new_configuration_field_becomes_a_parameter_by_itself():
     import dataclasses
+
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     from rukf_ros.motor_estimator.settings import setting
     from rukf_ros.nodes.parameters import specs_from_settings

@@ -6,11 +6,11 @@ import sys
 import time
 
 import pytest
+from ros_helpers import TIMEOUT, Probe, start_node
 from sensor_msgs.msg import JointState
 
-from ros_helpers import TIMEOUT, Probe, start_node
-from rukf_ros.runner.processes import child_environment
 from rukf_ros.nodes import topics
+from rukf_ros.runner.processes import child_environment
 
 
 @pytest.mark.parametrize('module, sig, topic', [

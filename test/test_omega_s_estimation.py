@@ -10,8 +10,7 @@ import pytest
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.experiment.cli import make_config
 from rukf_ros.experiment.closed_loop import run_closed_loop
-from rukf_ros.motor_estimator.friction_estimator import (
-    ESTIMATE_COLUMNS, FrictionEstimator, FrictionEstimatorConfig)
+from rukf_ros.motor_estimator.friction_estimator import ESTIMATE_COLUMNS, FrictionEstimator, FrictionEstimatorConfig
 
 TRUE_OMEGA_S = 2.4
 BIASED_OMEGA_S = 0.01

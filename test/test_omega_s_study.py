@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from rukf_ros.experiment.cli import main
-from rukf_ros.experiment.report import recorded_runs
 from rukf_ros.experiment.closed_loop import run_label
 from rukf_ros.experiment.omega_s_report import band_times
 from rukf_ros.experiment.omega_s_study import VARIANTS, study_configs, variant_of
+from rukf_ros.experiment.report import recorded_runs
 
 
 def test_band_times_against_hand_made_series():

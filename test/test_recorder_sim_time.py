@@ -3,10 +3,10 @@ the first simulated time, never with log time 0 (a bag of "0.000 .. 208.810 s", 
 that never sees a /clock writes them at the wall time of the close. In process, through rclpy."""
 import time
 
+from ros_helpers import Probe, encoder_msg, overrides
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, encoder_msg, overrides
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.qos import CLOCK_QOS

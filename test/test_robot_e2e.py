@@ -11,6 +11,7 @@ import json
 import sys
 
 from ros_helpers import CONFIG
+
 from rukf_ros.runner.processes import NodeProcess, child_environment, node_command
 
 SECONDS = 10.0

@@ -11,10 +11,10 @@
 import math
 
 import numpy as np
-
 from node_driver import Warnings, joint_state_bytes
-from rukf_ros.cdr import JointStateWriter
 from ros_helpers import overrides
+
+from rukf_ros.cdr import JointStateWriter
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig

@@ -4,9 +4,9 @@ field (torque_source auto: present, so used; no torque topic at all), ignores th
 hold — without counting them as bad input, and computes exactly what the core estimator computes from that
 joint's angle and effort."""
 import numpy as np
+from node_driver import Published, joint_state_bytes
 from rclpy.parameter import Parameter
 
-from node_driver import Published, joint_state_bytes
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig

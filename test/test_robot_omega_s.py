@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 import yaml
-
 from node_driver import Warnings, joint_state_bytes
 from ros_helpers import CONFIG, overrides
+
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics

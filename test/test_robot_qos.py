@@ -4,9 +4,9 @@ BEST_EFFORT publishers alike -- for a robot), and ``qos_overrides`` is honoured 
 (QoSOverridingOptions: ``qos_overrides.<resolved topic>.subscription.reliability``), on the topic as remapped."""
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import Probe, encoder_msg, overrides
 from sensor_msgs.msg import JointState
 
-from ros_helpers import Probe, encoder_msg, overrides
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.parameters import ParameterError
 from rukf_ros.nodes.rukf_estimator import EstimatorNode

@@ -7,8 +7,8 @@ import re
 
 import yaml
 from rclpy.qos import QoSProfile
-
 from ros_helpers import REPO
+
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 from rukf_ros.motor_estimator.settings import Setting
 from rukf_ros.nodes import config_files, interface, qos, topics

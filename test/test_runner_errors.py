@@ -10,11 +10,10 @@ import subprocess
 import sys
 
 import pytest
+from tmpfs import mounted_tmpfs
 
 from rukf_ros.bag.recover import recover
 from rukf_ros.runner import closed_loop
-
-from tmpfs import mounted_tmpfs
 
 
 def _main(capfd, *argv):

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 from filterpy.kalman import MerweScaledSigmaPoints as FilterpyPoints
-
 from scipy.linalg import block_diag
 
 from rukf_ros.estimation import MerweScaledSigmaPoints, statistical_linear_regression

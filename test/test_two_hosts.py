@@ -27,11 +27,11 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from netns_hosts import TwoHosts, unavailable_reason
+from ros_helpers import CONFIG
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from netns_hosts import TwoHosts, unavailable_reason
-from ros_helpers import CONFIG
 from rukf_ros.nodes import topics
 
 _REASON = unavailable_reason()

@@ -5,7 +5,6 @@ topic missing or of the wrong type) is a :class:`BagError` that names the file a
 ``rukf-bag`` command line can print it as one line and exit non-zero.
 """
 from pathlib import Path
-from typing import Union
 
 
 class BagError(Exception):
@@ -14,7 +13,7 @@ class BagError(Exception):
     ``str(error)`` is ``"<file>: <problem>"``.
     """
 
-    def __init__(self, path: Union[str, Path], problem: str):
+    def __init__(self, path: str | Path, problem: str):
         self.path = str(path)
         self.problem = ' '.join(str(problem).split())  # one line, whatever the cause said
         super().__init__(f'{self.path}: {self.problem}')

@@ -25,9 +25,9 @@ import re
 import struct
 import zlib
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Iterator, List, Optional, Tuple
 
 from .errors import BagError
 from .paths import read_regular
@@ -74,7 +74,7 @@ class Channel:
     schema_id: int
     topic: str
     message_encoding: str
-    metadata: Dict[str, str]
+    metadata: dict[str, str]
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ class ChunkIndex:
     end_time: int
     offset: int
     length: int
-    message_index_offsets: Dict[int, int]
+    message_index_offsets: dict[int, int]
     message_index_length: int
     compression: str
     compressed_size: int
@@ -96,7 +96,7 @@ class Statistics:
     chunk_count: int
     start_time: int
     end_time: int
-    channel_message_counts: Dict[int, int]
+    channel_message_counts: dict[int, int]
 
 
 @dataclass
@@ -107,10 +107,10 @@ class Summary:
     footer_start: int
     summary_start: int
     summary_crc: int
-    schemas: Dict[int, Schema] = field(default_factory=dict)
-    channels: Dict[int, Channel] = field(default_factory=dict)
-    statistics: Optional[Statistics] = None
-    chunk_indexes: List[ChunkIndex] = field(default_factory=list)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    statistics: Statistics | None = None
+    chunk_indexes: list[ChunkIndex] = field(default_factory=list)
 
 
 @dataclass
@@ -119,19 +119,19 @@ class ScanState:
     and the footer are all intact and agree; otherwise ``problem`` says what was found first.
     ``damage`` lists the byte ranges ``(start, end, problem)`` a recovery scan skipped (a range running
     to the end of the file is a cut-off tail); ``good_until`` is where the last intact record ended."""
-    schemas: Dict[int, Schema] = field(default_factory=dict)
-    channels: Dict[int, Channel] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
     complete: bool = False
-    problem: Optional[str] = None
+    problem: str | None = None
     good_until: int = 0
     chunks: int = 0
     messages: int = 0
-    damage: List[Tuple[int, int, str]] = field(default_factory=list)
-    summary: Optional[Summary] = None
-    chunk_offsets: List[int] = field(default_factory=list)
-    channel_counts: Dict[int, int] = field(default_factory=dict)
-    first_time: Optional[int] = None
-    last_time: Optional[int] = None
+    damage: list[tuple[int, int, str]] = field(default_factory=list)
+    summary: Summary | None = None
+    chunk_offsets: list[int] = field(default_factory=list)
+    channel_counts: dict[int, int] = field(default_factory=dict)
+    first_time: int | None = None
+    last_time: int | None = None
 
     @property
     def bytes_damaged(self) -> int:
@@ -144,7 +144,7 @@ class _Cut(Exception):
 
 # --- record bodies: each parser checks that the fields fill the body exactly ---------------------------
 
-def _string(buf, off: int, end: int) -> Tuple[str, int]:
+def _string(buf, off: int, end: int) -> tuple[str, int]:
     if off + 4 > end:
         raise _Cut('string length runs past the record')
     (n,) = _U32.unpack_from(buf, off)
@@ -154,7 +154,7 @@ def _string(buf, off: int, end: int) -> Tuple[str, int]:
     return bytes(buf[off:off + n]).decode(), off + n
 
 
-def _sized(buf, off: int, end: int, prefix=_U32) -> Tuple[memoryview, int]:
+def _sized(buf, off: int, end: int, prefix=_U32) -> tuple[memoryview, int]:
     if off + prefix.size > end:
         raise _Cut('length prefix runs past the record')
     (n,) = prefix.unpack_from(buf, off)
@@ -188,7 +188,7 @@ def _schema(body) -> Schema:
     return Schema(sid, name, encoding, bytes(data))
 
 
-def _string_map(body, off: int, end: int) -> Tuple[Dict[str, str], int]:
+def _string_map(body, off: int, end: int) -> tuple[dict[str, str], int]:
     raw, after = _sized(body, off, end)
     inner, out = 0, {}
     while inner < len(raw):
@@ -238,7 +238,7 @@ def _attachment(body):
     _exact(off + 4, end, 'attachment')
 
 
-def _u16_u64_map(body, off: int, end: int) -> Tuple[Dict[int, int], int]:
+def _u16_u64_map(body, off: int, end: int) -> tuple[dict[int, int], int]:
     raw, after = _sized(body, off, end)
     if len(raw) % 10:
         raise _Cut('map entries are not 10 bytes each')
@@ -274,7 +274,7 @@ def _statistics(body) -> Statistics:
     return Statistics(count, chunks, start, stop, per_channel)
 
 
-def _metadata_index(body) -> Tuple[int, int, str]:
+def _metadata_index(body) -> tuple[int, int, str]:
     end = len(body)
     if end < 16:
         raise _Cut('metadata index record too short')
@@ -284,7 +284,7 @@ def _metadata_index(body) -> Tuple[int, int, str]:
     return offset, length, name
 
 
-def _attachment_index(body) -> Tuple[int, int]:
+def _attachment_index(body) -> tuple[int, int]:
     end = len(body)
     if end < 40:
         raise _Cut('attachment index record too short')
@@ -326,7 +326,7 @@ def _records(buf, start: int, end: int, *, in_chunk: bool):
         off = body_end
 
 
-def _record_at(buf, off: int, end: int, opcode: int, what: str) -> Tuple[memoryview, int]:
+def _record_at(buf, off: int, end: int, opcode: int, what: str) -> tuple[memoryview, int]:
     """The body of the record of kind ``opcode`` that must start at ``off``."""
     if not 0 <= off <= end - 9:
         raise _Cut(f'{what} at byte {off} lies outside the file')
@@ -338,7 +338,7 @@ def _record_at(buf, off: int, end: int, opcode: int, what: str) -> Tuple[memoryv
     return buf[off + 9:off + 9 + length], off + 9 + length
 
 
-def _chunk_head(body) -> Tuple[int, int, int, int, str, int]:
+def _chunk_head(body) -> tuple[int, int, int, int, str, int]:
     """``(start_time, end_time, uncompressed_size, crc, compression, records offset in body)``, the
     records filling the rest of the body exactly."""
     if len(body) < _CHUNK_HEAD.size:
@@ -356,7 +356,7 @@ def _chunk_head(body) -> Tuple[int, int, int, int, str, int]:
     return start_time, end_time, size, crc, compression, off
 
 
-def read_summary(buf, header_end: int, end: Optional[int] = None, *, check_data: bool = True) -> Summary:
+def read_summary(buf, header_end: int, end: int | None = None, *, check_data: bool = True) -> Summary:
     """Parse and check the tail of a file ending at ``end`` (default: its length) the way the indexed
     readers use it; raise :class:`_Cut` naming the first problem. ``check_data=False`` skips checking
     that the indexes point at matching records of the data section."""
@@ -488,7 +488,7 @@ class McapScanner:
         if self.strict:
             raise BagError(self.path, f'{problem} ({RECOVER_HINT})' if hint else problem)
 
-    def messages(self, channel_ids=None) -> Iterator[Tuple[Channel, int, int, memoryview]]:
+    def messages(self, channel_ids=None) -> Iterator[tuple[Channel, int, int, memoryview]]:
         """Yield ``(channel, log_time_ns, publish_time_ns, data)``; ``data`` is valid until the next
         item (copy it with ``bytes()`` to keep it). ``channel_ids`` restricts the output."""
         data = read_regular(self.path)  # whole file: simple, and a truncated tail is just shorter
@@ -538,7 +538,7 @@ class McapScanner:
         return header_end
 
     @staticmethod
-    def _tail_after(buf, data_end: int) -> Optional[str]:
+    def _tail_after(buf, data_end: int) -> str | None:
         """'N bytes follow the closing magic' if the summary and footer after an intact data section
         are followed by more bytes (None otherwise)."""
         try:
@@ -552,7 +552,7 @@ class McapScanner:
             pass
         return None
 
-    def _disagreement(self, summary: Summary) -> Optional[str]:
+    def _disagreement(self, summary: Summary) -> str | None:
         """Where the summary disagrees with the data section just read (or None)."""
         state = self.state
         indexed = sorted(index.offset for index in summary.chunk_indexes)
@@ -579,7 +579,7 @@ class McapScanner:
 
     # -- the data section -----------------------------------------------------------------------------
 
-    def _walk(self, buf, start: int, data_end: Optional[int], channel_ids):
+    def _walk(self, buf, start: int, data_end: int | None, channel_ids):
         """Yield the messages of the data section from ``start``. Stops at the data-end record (which
         must end at ``data_end`` when that is known). Strict: the first problem is a BagError.
         Otherwise damaged stretches are recorded in ``state.damage`` and skipped."""
@@ -662,7 +662,7 @@ class McapScanner:
         if state.last_time is None or log_time > state.last_time:
             state.last_time = log_time
 
-    def _open_chunk(self, body) -> Tuple[memoryview, int, int]:
+    def _open_chunk(self, body) -> tuple[memoryview, int, int]:
         """The checked, uncompressed records of a chunk and the header's start and end times."""
         start_time, end_time, size, crc, compression, off = _chunk_head(body)
         try:
@@ -719,7 +719,7 @@ class McapScanner:
         state.messages += len(cids)
         return items
 
-    def _next_chunk(self, buf, start: int) -> Optional[int]:
+    def _next_chunk(self, buf, start: int) -> int | None:
         """Offset of the next chunk at or after ``start`` that passes every check (recovery only)."""
         if self.strict:
             return None
@@ -785,7 +785,7 @@ class McapScanner:
         state.complete = state.problem is None and not state.damage
 
     @staticmethod
-    def _trusted_summary(data: bytes, header_end: int) -> Optional[Summary]:
+    def _trusted_summary(data: bytes, header_end: int) -> Summary | None:
         """A summary whose CRC checks, at the end of the file or before bytes appended after it."""
         end = len(data)
         for _ in range(4):

@@ -13,7 +13,7 @@ it opens in ``ros2 bag info`` on Jazzy.
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any
 
 import yaml
 
@@ -64,7 +64,7 @@ class TopicRecord:
     name: str
     type: str
     type_description_hash: str
-    offered_qos_profiles: List[dict] = field(default_factory=list)
+    offered_qos_profiles: list[dict] = field(default_factory=list)
     serialization_format: str = 'cdr'
     message_count: int = 0
 
@@ -92,16 +92,16 @@ class FileRecord:
 @dataclass
 class BagMetadata:
     """The content of ``metadata.yaml``. Bag-wide times and counts derive from ``files``."""
-    topics: List[TopicRecord] = field(default_factory=list)
-    files: List[FileRecord] = field(default_factory=list)
+    topics: list[TopicRecord] = field(default_factory=list)
+    files: list[FileRecord] = field(default_factory=list)
     storage_identifier: str = 'mcap'
     compression_format: str = ''
     compression_mode: str = ''
-    custom_data: Dict[str, str] = field(default_factory=dict)
+    custom_data: dict[str, str] = field(default_factory=dict)
     ros_distro: str = ROS_DISTRO
     version: int = VERSION
     #: The bag-wide ``message_count`` a loaded file states (written files derive it from ``files``).
-    stated_message_count: Optional[int] = field(default=None, compare=False)
+    stated_message_count: int | None = field(default=None, compare=False)
 
     @property
     def message_count(self) -> int:
@@ -121,7 +121,7 @@ class BagMetadata:
     def duration(self) -> int:
         return max(0, self.end_time - self.starting_time)
 
-    def topic(self, name: str) -> Optional[TopicRecord]:
+    def topic(self, name: str) -> TopicRecord | None:
         return next((t for t in self.topics if t.name == name), None)
 
     def to_yaml(self) -> dict:
@@ -168,7 +168,7 @@ def _is_uint(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
-def _qos_problems(qos, where: str) -> List[str]:
+def _qos_problems(qos, where: str) -> list[str]:
     if not isinstance(qos, dict):
         return [f'{where} is not a map']
     problems = [f'{where} lacks {key!r}' for key in QOS_KEYS if key not in qos]
@@ -189,7 +189,7 @@ def _qos_problems(qos, where: str) -> List[str]:
     return problems
 
 
-def validate(document) -> List[str]:
+def validate(document) -> list[str]:
     """Problems that would make Jazzy's rosbag2 reject this parsed metadata.yaml (empty if none)."""
     if not isinstance(document, dict) or 'rosbag2_bagfile_information' not in document:
         return ["no 'rosbag2_bagfile_information' section"]

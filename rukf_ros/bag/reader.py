@@ -7,9 +7,9 @@ turns JointState topics into numpy arrays with the fast codec, the path ``replay
 Every problem is a :class:`BagError` naming the file.
 """
 import os
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 import yaml
@@ -31,7 +31,7 @@ class JointStateSeries:
     ``order`` (T,) each message's position in file order among the topics read together (to interleave
     them as they were received)."""
     topic: str
-    name: Tuple[str, ...]
+    name: tuple[str, ...]
     stamp: np.ndarray
     log_time: np.ndarray
     position: np.ndarray
@@ -52,7 +52,7 @@ class JointStateSeries:
 
 
 def series_from_messages(topic: str, messages: Sequence[bytes], log_times_ns: Sequence[int],
-                         order: Optional[Sequence[int]] = None) -> JointStateSeries:
+                         order: Sequence[int] | None = None) -> JointStateSeries:
     """JointState CDR messages -> :class:`JointStateSeries` (``ValueError`` if one does not decode)."""
     batch = joint_state_cdr.decode_batch(messages)
     log_ns = np.array(log_times_ns, dtype=np.int64)
@@ -62,7 +62,7 @@ def series_from_messages(topic: str, messages: Sequence[bytes], log_times_ns: Se
                             order=np.arange(len(log_ns)) if order is None else np.asarray(order, dtype=np.int64))
 
 
-def _qos_key(profiles) -> Optional[list]:
+def _qos_key(profiles) -> list | None:
     """Offered QoS profiles in one normal form (policy names, durations as pairs) to compare them, the
     way rosbag2 readers normalise them; None if they are not a list of maps."""
     if not isinstance(profiles, list) or not all(isinstance(q, dict) for q in profiles):
@@ -100,11 +100,11 @@ class BagReader:
             check_regular(self.path / f.path)
 
     @property
-    def topics(self) -> List[md.TopicRecord]:
+    def topics(self) -> list[md.TopicRecord]:
         return self.metadata.topics
 
     @property
-    def files(self) -> List[Path]:
+    def files(self) -> list[Path]:
         return [self.path / f.path for f in self.metadata.files]
 
     def require(self, topic: str, msgtype: str = JOINT_STATE) -> md.TopicRecord:
@@ -117,13 +117,13 @@ class BagReader:
             raise BagError(self.path, f'topic {topic} has type {record.type}, expected {msgtype}')
         return record
 
-    def messages(self, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, int, memoryview]]:
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, memoryview]]:
         """Yield ``(topic, log_time_ns, data)`` in file order; ``data`` is valid until the next item."""
         for path in self.files:
             yield from self.file_messages(path, topics)
 
-    def file_messages(self, path: Path, topics: Optional[Iterable[str]] = None
-                      ) -> Iterator[Tuple[str, int, memoryview]]:
+    def file_messages(self, path: Path, topics: Iterable[str] | None = None
+                      ) -> Iterator[tuple[str, int, memoryview]]:
         """:meth:`messages` of one of :attr:`files`."""
         wanted = None if topics is None else set(topics)
         types = {t.name: t.type for t in self.topics}
@@ -160,7 +160,7 @@ class BagReader:
             raise BagError(path, f'topic {channel.topic} has other offered QoS profiles in the file than in '
                                  f'metadata.yaml (run `rukf-bag recover` to rebuild metadata.yaml)')
 
-    def joint_states(self, topics: Sequence[str]) -> Dict[str, JointStateSeries]:
+    def joint_states(self, topics: Sequence[str]) -> dict[str, JointStateSeries]:
         """Read the given JointState topics in one pass. A message that does not decode is a
         :class:`BagError` (a corrupted bag), not silently dropped."""
         for topic in topics:

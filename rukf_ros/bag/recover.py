@@ -15,10 +15,10 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional
 
 import yaml
-from mcap.writer import CompressionType, Writer as McapWriter
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 
 from . import metadata as md
 from .errors import BagError
@@ -35,15 +35,15 @@ class FileOutcome:
     complete: bool            # the file was whole already
     rewritten: bool
     bytes_dropped: int = 0    # bytes of the data section that held nothing intact
-    problem: Optional[str] = None
+    problem: str | None = None
     damaged_ranges: int = 0
 
 
 @dataclass
 class RecoverReport:
     bag: str
-    files: List[FileOutcome] = field(default_factory=list)
-    topics: Dict[str, int] = field(default_factory=dict)
+    files: list[FileOutcome] = field(default_factory=list)
+    topics: dict[str, int] = field(default_factory=dict)
 
     @property
     def message_count(self) -> int:
@@ -69,14 +69,14 @@ def _file_index(name: str) -> int:
     return int(match.group(1)) if match else 0
 
 
-def _listed_files(bag: Path) -> List[str]:
+def _listed_files(bag: Path) -> list[str]:
     try:
         return [f.path for f in md.load(bag).files]
     except BagError:
         return []
 
 
-def _old_custom_data(bag: Path) -> Dict[str, str]:
+def _old_custom_data(bag: Path) -> dict[str, str]:
     try:
         document = yaml.safe_load(read_regular(bag / md.METADATA_FILE).decode('utf8'))
         data = document['rosbag2_bagfile_information'].get('custom_data') or {}
@@ -112,7 +112,7 @@ def recover(bag_dir, *, progress=None) -> RecoverReport:
     # The metadata first: each rewritten file carries it in its rosbag2 record.
     report = RecoverReport(bag=str(bag))
     meta = md.BagMetadata(custom_data=_old_custom_data(bag))
-    topics: Dict[str, md.TopicRecord] = {}
+    topics: dict[str, md.TopicRecord] = {}
     for name, scanner, kept in scans:
         state = scanner.state
         record = md.FileRecord(path=name, message_count=len(kept))
@@ -172,7 +172,7 @@ def _rewrite(path: Path, scanner: McapScanner, kept, meta: md.BagMetadata):
             channel_ids[cid] = writer.register_channel(
                 topic=channel.topic, message_encoding=channel.message_encoding,
                 schema_id=schema_ids.get(channel.schema_id, 0), metadata=dict(channel.metadata))
-        sequence: Dict[int, int] = {}
+        sequence: dict[int, int] = {}
         for channel, log, pub, data in kept:
             sequence[channel.id] = sequence.get(channel.id, 0) + 1
             writer.add_message(channel_id=channel_ids[channel.id], log_time=log, data=data,

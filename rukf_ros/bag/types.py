@@ -4,7 +4,7 @@ Everything comes from the ``rosbags`` Jazzy typestore, whose RIHS01 hashes equal
 for live Jazzy endpoints (checked in test/test_bag_format.py), so a bag written offline carries the same
 ``type_description_hash`` as one recorded from a running graph.
 """
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 from rosbags.typesys import Stores, get_typestore
@@ -26,7 +26,7 @@ def is_known(msgtype: str) -> bool:
     return msgtype in typestore().types
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_definition(msgtype: str) -> str:
     """The concatenated ``.msg`` definition rosbag2 puts into an MCAP schema record (encoding ros2msg)."""
     if not is_known(msgtype):
@@ -35,7 +35,7 @@ def message_definition(msgtype: str) -> str:
     return text
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_hash(msgtype: str) -> str:
     """RIHS01 type description hash, ``'RIHS01_<64 hex>'``."""
     if not is_known(msgtype):

@@ -20,16 +20,19 @@ import os
 import struct
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Optional
 
 import yaml
 from mcap.records import MessageIndex
-from mcap.writer import CompressionType, Writer as McapWriter
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 
 from . import metadata as md
-from .types import message_definition, type_hash as jazzy_type_hash
+from .types import message_definition
+from .types import type_hash as jazzy_type_hash
 
 COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
 LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
@@ -38,7 +41,7 @@ LIBRARY = 'rukf_ros bag writer (rosbag2 Jazzy layout)'
 ROSBAG2_RECORD = 'rosbag2'
 
 
-def rosbag2_record(metadata: md.BagMetadata) -> Dict[str, str]:
+def rosbag2_record(metadata: md.BagMetadata) -> dict[str, str]:
     """The content of the ``rosbag2`` Metadata record: the bag's metadata.yaml section, serialized."""
     return {'serialized_metadata': yaml.safe_dump(metadata.to_yaml()['rosbag2_bagfile_information'],
                                                   sort_keys=False)}
@@ -49,7 +52,7 @@ class _BackgroundSync:
 
     def __init__(self):
         self._cv = threading.Condition()
-        self._fd: Optional[int] = None
+        self._fd: int | None = None
         self._busy = False
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name='bag-fsync', daemon=True)
@@ -174,7 +177,7 @@ class BagWriter:
 
     def __init__(self, path, *, compression: str = 'zstd', chunk_size: int = 256 * 1024,
                  flush_interval: float = 0.5, max_file_size: int = 0, max_file_duration: float = 0.0,
-                 fsync: bool = True, custom_data: Optional[Dict[str, str]] = None, clock=time.monotonic):
+                 fsync: bool = True, custom_data: dict[str, str] | None = None, clock=time.monotonic):
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}')
         for name, value in (('chunk_size', chunk_size), ('flush_interval', flush_interval),
@@ -192,26 +195,26 @@ class BagWriter:
         self._max_file_duration_ns = int(max_file_duration * 1e9)
         self._fsync = fsync
         self._clock = clock
-        self._topics: List[_Topic] = []
-        self._by_name: Dict[str, int] = {}
+        self._topics: list[_Topic] = []
+        self._by_name: dict[str, int] = {}
         self.metadata = md.BagMetadata(custom_data=dict(custom_data or {}))
         self._stream = None
-        self._mcap: Optional[McapWriter] = None
-        self._appender: Optional[_ChunkAppender] = None
-        self._file: Optional[md.FileRecord] = None
-        self._schema_ids: Dict[str, int] = {}
+        self._mcap: McapWriter | None = None
+        self._appender: _ChunkAppender | None = None
+        self._file: md.FileRecord | None = None
+        self._schema_ids: dict[str, int] = {}
         self._last_flush = clock()
         self.flushes = 0   # completed flushes: everything written before one is on disk
         self._closed = False
         #: The first write error (``'[Errno 28] No space left on device'``), else None.
-        self.failure: Optional[str] = None
+        self.failure: str | None = None
         self._syncer = _BackgroundSync()
         self._open_file()
 
     # -- topics and messages --------------------------------------------------------------------------
 
     def add_topic(self, name: str, msgtype: str, offered_qos_profiles: Sequence[dict] = (),
-                  type_hash: Optional[str] = None) -> int:
+                  type_hash: str | None = None) -> int:
         """Register a topic; returns the id to pass to :meth:`write`. ``type_hash`` defaults to the Jazzy
         RIHS01 hash of ``msgtype`` (pass the one the publisher advertised when it is known)."""
         self._check_writable()
@@ -235,7 +238,7 @@ class BagWriter:
     def topic_id(self, name: str) -> int:
         return self._by_name[name]
 
-    def write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int] = None):
+    def write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: int | None = None):
         """Append one serialized message (``log_time_ns`` = receive time).
 
         MCAP times are unsigned 64-bit: a ``log_time_ns`` outside that range is a ``ValueError`` (nothing is
@@ -248,7 +251,7 @@ class BagWriter:
             self._fail(exc)
             raise
 
-    def _write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: Optional[int]):
+    def _write(self, topic_id: int, log_time_ns: int, data: bytes, publish_time_ns: int | None):
         topic = self._topics[topic_id]
         log_time_ns = int(log_time_ns)
         if not 0 <= log_time_ns < _TIME_LIMIT:
@@ -336,7 +339,7 @@ class BagWriter:
     def closed(self) -> bool:
         return self._closed
 
-    def message_counts(self) -> Dict[str, int]:
+    def message_counts(self) -> dict[str, int]:
         return {t.record.name: t.record.message_count for t in self._topics}
 
     def __enter__(self):

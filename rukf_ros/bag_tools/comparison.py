@@ -1,7 +1,6 @@
 """Comparing replayed (or live) estimates with the ones recorded in a bag, matched by stamp."""
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional
 
 import numpy as np
 
@@ -21,7 +20,7 @@ class Difference:
     recorded_rms: float     # scale of the recorded values, to read the difference against
 
 
-def difference_table(differences: List[Difference], indent: str = '    ') -> List[str]:
+def difference_table(differences: list[Difference], indent: str = '    ') -> list[str]:
     lines = [f'{indent}{"quantity":<16} {"matched":>8} {"RMS diff":>11} {"max |diff|":>11} {"RMS value":>11}']
     for d in differences:
         lines.append(f'{indent}{d.quantity:<16} {d.matched:>8} {d.rms:>11.3e} {d.max_abs:>11.3e} '
@@ -29,8 +28,8 @@ def difference_table(differences: List[Difference], indent: str = '    ') -> Lis
     return lines
 
 
-def recorded_quantities(estimate: Optional[JointStateSeries], parameters: Optional[JointStateSeries],
-                        joint: str) -> Dict[str, tuple]:
+def recorded_quantities(estimate: JointStateSeries | None, parameters: JointStateSeries | None,
+                        joint: str) -> dict[str, tuple]:
     """``{quantity: (stamp_ns, values)}`` of the estimates recorded in a bag (those present)."""
     out = {}
     if estimate is not None and len(estimate) and joint in estimate.name:
@@ -47,7 +46,7 @@ def recorded_quantities(estimate: Optional[JointStateSeries], parameters: Option
     return out
 
 
-def compare(new: Dict[str, tuple], recorded: Dict[str, tuple]) -> List[Difference]:
+def compare(new: dict[str, tuple], recorded: dict[str, tuple]) -> list[Difference]:
     """Per quantity both sides have (``{quantity: (stamp_ns, values)}``): RMS and max |new - recorded|
     over the stamps both have."""
     differences = []

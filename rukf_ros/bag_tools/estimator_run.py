@@ -9,7 +9,6 @@ so sample k gets the command stamped with the previous sample the filter used wh
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Optional
 
 import numpy as np
 import yaml
@@ -17,9 +16,9 @@ import yaml
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import JointStateSeries
 from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
-from rukf_ros.motor_estimator.settings import read_none
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import MAX_GAP, InputRules, InputRuleSettings
+from rukf_ros.motor_estimator.settings import read_none
 
 from .comparison import QUANTITIES
 
@@ -73,7 +72,7 @@ class ReplayEstimates:
             return self.alpha[:, int(name[-1])]
         return getattr(self, name)
 
-    def quantities(self) -> Dict[str, tuple]:
+    def quantities(self) -> dict[str, tuple]:
         """``{quantity: (stamp_ns, values)}``, the form :func:`compare` takes."""
         return {q: (self.stamp_ns, self.quantity(q)) for q in QUANTITIES}
 
@@ -86,7 +85,7 @@ def load_estimator_config(path=None, **overrides) -> FrictionEstimatorConfig:
     estimator's fields are taken (node-only keys such as ``joint_name`` are ignored; a
     ``measurement_variance`` of 0 means the encoder quantisation variance, as in the node).
     """
-    mapping: Dict = {}
+    mapping: dict = {}
     if path is not None:
         try:
             document = yaml.safe_load(Path(path).read_text(encoding='utf8'))
@@ -139,7 +138,7 @@ def _applied_torques(encoder: JointStateSeries, settings: ReplaySettings, path) 
 
 def run_estimator(encoder: JointStateSeries, torque: JointStateSeries, config: FrictionEstimatorConfig,
                   settings: ReplaySettings = ReplaySettings(), progress=None, *, path='<bag>',
-                  sink=None, estimator: Optional[FrictionEstimator] = None) -> ReplayEstimates:
+                  sink=None, estimator: FrictionEstimator | None = None) -> ReplayEstimates:
     """Estimate over the recorded streams with the node's rules (module docstring); ``estimator``: the one
     to feed (default a new ``FrictionEstimator(config)``; ``rukf-bag tune`` passes one that records its inputs).
 

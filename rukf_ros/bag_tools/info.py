@@ -6,7 +6,6 @@ damaged one is a :class:`~rukf_ros.bag.errors.BagError`), and a count that disag
 is reported as a problem (exit status 1): per topic, per file and for the whole bag.
 """
 from dataclasses import dataclass, field
-from typing import Dict, List
 
 from rukf_ros.bag.reader import BagReader
 
@@ -32,13 +31,13 @@ class TopicSummary:
 @dataclass
 class BagSummary:
     path: str
-    files: List[str]
+    files: list[str]
     size_bytes: int
     start: float
     end: float
     message_count: int
-    topics: List[TopicSummary] = field(default_factory=list)
-    problems: List[str] = field(default_factory=list)
+    topics: list[TopicSummary] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
 
     @property
     def duration(self) -> float:
@@ -63,11 +62,11 @@ class BagSummary:
 def summarize(bag_dir, progress=None) -> BagSummary:
     """Read the whole bag; ``progress(n)`` is called with the number of messages read so far."""
     reader = BagReader(bag_dir)
-    counts: Dict[str, int] = {t.name: 0 for t in reader.topics}
-    first: Dict[str, int] = {}
-    last: Dict[str, int] = {}
+    counts: dict[str, int] = {t.name: 0 for t in reader.topics}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
     total = 0
-    per_file: List[int] = []
+    per_file: list[int] = []
     for path in reader.files:
         before = total
         for topic, log_time, _ in reader.file_messages(path):

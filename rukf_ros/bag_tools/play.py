@@ -18,10 +18,10 @@ The estimator's own output topics are then not replayed; the live estimates are 
 ones recorded in the bag (and can be recorded with ``--record-estimates``).
 """
 import time
-from pathlib import Path
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from pathlib import Path
 
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.reader import BagReader, series_from_messages
@@ -40,8 +40,8 @@ class PlaySettings:
     rate: float = 1.0
     loop: bool = False
     passes: int = 0          # with loop: stop after this many passes (0 = until interrupted)
-    topics: Optional[Sequence[str]] = None       # None: every topic but /clock
-    remap: Dict[str, str] = field(default_factory=dict)
+    topics: Sequence[str] | None = None       # None: every topic but /clock
+    remap: dict[str, str] = field(default_factory=dict)
     publish_clock: bool = True
     clock_topic: str = '/clock'
     start_delay: float = 1.0
@@ -74,11 +74,11 @@ class PlayResult:
     clock_published: int = 0
     loops: int = 0
     lock_step_timeouts: int = 0
-    live: Dict[str, List[tuple]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
+    live: dict[str, list[tuple]] = field(default_factory=dict)   # topic -> [(log_time_ns, bytes)]
     wall_time: float = 0.0
 
 
-def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
+def parse_remaps(items: Sequence[str]) -> dict[str, str]:
     remap = {}
     for item in items:
         if ':=' not in item:
@@ -90,7 +90,7 @@ def parse_remaps(items: Sequence[str]) -> Dict[str, str]:
     return remap
 
 
-def select_topics(reader: BagReader, settings: PlaySettings) -> List[str]:
+def select_topics(reader: BagReader, settings: PlaySettings) -> list[str]:
     """The bag topics to publish; a :class:`BagError` names a requested topic the bag lacks."""
     names = [t.name for t in reader.topics]
     if settings.topics:
@@ -130,6 +130,7 @@ def lock_step_order(messages, settings: PlaySettings, commanded: set, sampled: s
     each command before the next sample and keeps only the last 256 commands. The sample a command is
     paired with is the last one the estimator's stamp rules take (not a dropped or held one)."""
     from collections import deque
+
     from rukf_ros.cdr import joint_state as jsc
     rules = stamp_rules(settings)
     last_sample = None       # stamp of the last sample let out that the estimator takes
@@ -253,6 +254,7 @@ class _Player:
 
     def _create_publishers(self):
         from rosgraph_msgs.msg import Clock
+
         from rukf_ros.nodes.recorder import message_class
         publishers = {}
         for name in self.chosen:
@@ -268,6 +270,7 @@ class _Player:
     def _listen_to_estimates(self):
         """Collect the live estimator's outputs (receive time, bytes); note the stamps it answered."""
         from sensor_msgs.msg import JointState
+
         from rukf_ros.cdr import joint_state as jsc
         from rukf_ros.nodes.qos import DATA_QOS
         settings, result, answered = self.settings, self.result, self.answered

@@ -9,8 +9,8 @@ Each figure is drawn when the bag holds the topics it needs; a bag that allows n
 axes are the header stamps (simulated time in a closed-loop run). Long runs are thinned to at most
 ``MAX_POINTS`` points per line for drawing; nothing is averaged.
 """
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -35,7 +35,7 @@ def _thin(n: int) -> slice:
     return slice(None, None, max(1, n // MAX_POINTS))
 
 
-def _col(series: JointStateSeries, field: str, joint: str) -> Optional[np.ndarray]:
+def _col(series: JointStateSeries, field: str, joint: str) -> np.ndarray | None:
     if joint not in series.name:
         return None
     values = getattr(series, field)
@@ -43,7 +43,7 @@ def _col(series: JointStateSeries, field: str, joint: str) -> Optional[np.ndarra
     return values[:, index] if values.shape[1] > index else None
 
 
-def load(bag) -> Dict[str, JointStateSeries]:
+def load(bag) -> dict[str, JointStateSeries]:
     """The JointState topics the figures use, as far as the bag has them (wrong types are an error)."""
     reader = BagReader(bag)
     present = [t for t in TOPICS.values() if reader.metadata.topic(t) is not None]
@@ -53,7 +53,7 @@ def load(bag) -> Dict[str, JointStateSeries]:
     return {key: series[topic] for key, topic in TOPICS.items() if topic in series and len(series[topic])}
 
 
-def plot_bag(bag, output, true_alpha: Sequence[float] = MOTOR.alpha, joint: str = 'motor_joint') -> List[Path]:
+def plot_bag(bag, output, true_alpha: Sequence[float] = MOTOR.alpha, joint: str = 'motor_joint') -> list[Path]:
     """Write the PNGs into ``output`` (created); returns their paths."""
     data = load(bag)
     out = _PlotFolder(Path(output))
@@ -75,7 +75,7 @@ class _PlotFolder:
         import matplotlib.pyplot as plt
         self.plt = plt
         self.folder = folder
-        self.written: List[Path] = []
+        self.written: list[Path] = []
 
     def save(self, fig, name):
         self.folder.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,6 @@ estimator runs (:func:`replay`, ``parallel``).
 """
 import os
 from dataclasses import dataclass
-from typing import List, Optional
 
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.paths import resolved
@@ -21,10 +20,8 @@ from rukf_ros.bag.types import JOINT_STATE
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 
 from .comparison import QUANTITIES, Difference, compare, difference_table, recorded_quantities  # noqa: F401
-from .estimator_run import (BATCH, ReplayEstimates, ReplaySettings, _joint_column,  # noqa: F401
-                            load_estimator_config, run_estimator)
-from .replay_writer import (ALPHA_NAMES, ESTIMATOR_OUTPUTS, check_output, estimate_and_write,  # noqa: F401
-                            write_replay_bag)
+from .estimator_run import BATCH, ReplayEstimates, ReplaySettings, _joint_column, load_estimator_config, run_estimator  # noqa: F401
+from .replay_writer import ALPHA_NAMES, ESTIMATOR_OUTPUTS, check_output, estimate_and_write, write_replay_bag  # noqa: F401
 
 #: Below this many encoder samples the bag is written in-process (a second process costs ~0.5 s).
 PARALLEL_MIN_SAMPLES = 5000
@@ -33,10 +30,10 @@ PARALLEL_MIN_SAMPLES = 5000
 @dataclass
 class ReplayReport:
     bag: str
-    output: Optional[str]
+    output: str | None
     config: FrictionEstimatorConfig
     estimates: ReplayEstimates
-    differences: List[Difference]
+    differences: list[Difference]
     recorded: int           # recorded estimates found in the bag
 
     def text(self) -> str:
@@ -57,9 +54,9 @@ class ReplayReport:
         return '\n'.join(lines)
 
 
-def replay(bag, output=None, config: Optional[FrictionEstimatorConfig] = None,
+def replay(bag, output=None, config: FrictionEstimatorConfig | None = None,
            settings: ReplaySettings = ReplaySettings(), *, copy_inputs: bool = True, overwrite: bool = False,
-           progress=None, parallel: Optional[bool] = None) -> ReplayReport:
+           progress=None, parallel: bool | None = None) -> ReplayReport:
     """Replay ``bag`` (see module docstring); ``output=None`` skips writing the new bag.
 
     ``parallel``: write the bag in a second process while estimating (None: when there are at least

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from rukf_ros.cdr import joint_state as jsc
 from rukf_ros.bag.errors import BagError
 from rukf_ros.bag.paths import overlaps
 from rukf_ros.bag.reader import BagReader
 from rukf_ros.bag.types import JOINT_STATE
 from rukf_ros.bag.writer import BagWriter
+from rukf_ros.cdr import joint_state as jsc
 
 from .estimator_run import ReplayEstimates, ReplaySettings, run_estimator
 

@@ -9,8 +9,8 @@ estimator node (``rukf_estimator: ros__parameters: ...``, the fitted settings on
 ``--params-file config/rukf_estimator.yaml --params-file <bag>_tuned.yaml``.
 """
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 import yaml
 
@@ -70,7 +70,7 @@ def parameter_document(fit: NoiseFit, bag) -> str:
     return '\n'.join(lines) + '\n' + body
 
 
-def tune(bag, output, config: Optional[FrictionEstimatorConfig] = None, names: Sequence[str] = DEFAULT_PARAMETERS,
+def tune(bag, output, config: FrictionEstimatorConfig | None = None, names: Sequence[str] = DEFAULT_PARAMETERS,
          skip_seconds: float = 1.0, settings: ReplaySettings = ReplaySettings(), overwrite: bool = False,
          stream_progress=None, fit_progress=None) -> NoiseFit:
     """Fit on ``bag`` and write the parameter file ``output``; returns the fit."""

@@ -18,7 +18,8 @@ Every failure is a :class:`~rukf_ros.cdr.wire.CdrError`. Trailing bytes are igno
 test/test_cdr.py.
 """
 import struct
-from typing import Dict, List, NamedTuple, Sequence, Tuple
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,9 +27,9 @@ from .wire import HEADER, LITTLE_ENDIAN, NS_PER_S, STAMP, U32, CdrError, check_h
 
 _FLOATS = {n: struct.Struct(f'<{n}d') for n in range(1, 17)}
 #: Recently seen ``(name section bytes from offset 12, frame_id, names, offset after the names)``.
-_NAME_SECTIONS: List[tuple] = []
+_NAME_SECTIONS: list[tuple] = []
 _NAME_SECTIONS_KEPT = 8
-_WRITERS: Dict[tuple, 'JointStateWriter'] = {}
+_WRITERS: dict[tuple, 'JointStateWriter'] = {}
 _WRITERS_KEPT = 64
 _tuple_new = tuple.__new__
 
@@ -42,10 +43,10 @@ class JointStateFields(NamedTuple):
     """One decoded message; the arrays as tuples of floats (``frame_id`` last: the nodes take the first six)."""
     sec: int
     nanosec: int
-    name: Tuple[str, ...]
-    position: Tuple[float, ...]
-    velocity: Tuple[float, ...]
-    effort: Tuple[float, ...]
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
     frame_id: str
 
     @property
@@ -57,7 +58,7 @@ class JointStateBatch(NamedTuple):
     """Many messages of one topic. Shapes: ``stamp_ns`` (T,), ``position``/``velocity``/``effort`` (T, k)
     (rows shorter than the widest padded with NaN); ``name`` from the first message."""
     stamp_ns: np.ndarray
-    name: Tuple[str, ...]
+    name: tuple[str, ...]
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
@@ -67,7 +68,7 @@ class JointStateWriter:
     """Encodes JointStates with fixed names and array sizes: ``encode(stamp_ns, *values)``, values
     being position, then velocity, then effort (``sizes`` of each), as floats."""
 
-    def __init__(self, names: Sequence[str], sizes: Tuple[int, int, int], frame_id: str = ''):
+    def __init__(self, names: Sequence[str], sizes: tuple[int, int, int], frame_id: str = ''):
         self.names = tuple(names)
         self.sizes = tuple(int(n) for n in sizes)
         self.count = sum(self.sizes)

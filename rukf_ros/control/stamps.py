@@ -7,7 +7,6 @@ sample; anything else is a jump, which each engine settles by its own policy:
 until the next decides it, :class:`~rukf_ros.control.supervisor.StampTimeline` (the controller's estimates)
 adopts a jump once enough estimates continue it. Stamps are integer ns.
 """
-from typing import Optional
 
 #: A stamp the stream takes as its next sample.
 USE = 'use'
@@ -16,7 +15,7 @@ DUPLICATE = 'duplicate_stamp'
 OUT_OF_ORDER = 'out_of_order'
 
 
-def classify_step(step_ns: int, back_ns: float, forward_ok: bool) -> Optional[str]:
+def classify_step(step_ns: int, back_ns: float, forward_ok: bool) -> str | None:
     """The verdict on a stamp ``step_ns`` after the stream's last one: :data:`USE` for a step forward the caller
     accepts (``forward_ok``), :data:`DUPLICATE` for 0, :data:`OUT_OF_ORDER` for a step back of at most
     ``back_ns``; None for a jump (a larger step back, or a step forward the caller does not accept)."""

@@ -31,8 +31,8 @@ Three independent rules, each fed by the node with plain numbers:
 what it held back. Times are integer nanoseconds of the caller's clock unless named ``*_s``.
 """
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
 
 from .stamps import DUPLICATE, OUT_OF_ORDER, USE, classify_step
 
@@ -96,9 +96,9 @@ class StampTimeline:
         if isinstance(confirmations, bool) or int(confirmations) != confirmations or confirmations < 1:
             raise ValueError(f'confirmations must be an integer >= 1, got {confirmations!r}')
         self.confirmations = int(confirmations)
-        self.origin_ns: Optional[int] = None
-        self.last: Optional[Tuple[int, int]] = None          # (stamp, arrival) of the last used
-        self._candidate: Optional[Tuple[int, int, int]] = None   # (stamp, arrival, count) of a jump
+        self.origin_ns: int | None = None
+        self.last: tuple[int, int] | None = None          # (stamp, arrival) of the last used
+        self._candidate: tuple[int, int, int] | None = None   # (stamp, arrival, count) of a jump
         self._doubtful_origin = False   # the origin is a lone estimate that was not on the receiving clock
         self.restarts = 0
 
@@ -106,7 +106,7 @@ class StampTimeline:
         fresh = StampTimeline(jump_threshold_s, confirmations)
         self.threshold_ns, self.confirmations = fresh.threshold_ns, fresh.confirmations
 
-    def _continues(self, previous: Tuple[int, int], stamp: int, arrival: int) -> bool:
+    def _continues(self, previous: tuple[int, int], stamp: int, arrival: int) -> bool:
         """A step forward that is small, or not much larger than the receiving clock's step."""
         step = stamp - previous[0]
         return step > 0 and (step <= self.threshold_ns
@@ -173,7 +173,7 @@ class WatchdogTimeouts:
             raise ValueError('zero_torque_timeout must be >= stale_timeout')
 
 
-Transition = Tuple[str, str]
+Transition = tuple[str, str]
 
 
 class Watchdog:
@@ -188,9 +188,9 @@ class Watchdog:
     def __init__(self, timeouts: WatchdogTimeouts):
         self.timeouts = timeouts
         self.stage = STAGE_NORMAL
-        self.last_arrival_ns: Optional[int] = None
-        self.fresh_since_ns: Optional[int] = None
-        self.engaged: Dict[str, int] = {STAGE_NO_COMPENSATION: 0, STAGE_ZERO_TORQUE: 0}
+        self.last_arrival_ns: int | None = None
+        self.fresh_since_ns: int | None = None
+        self.engaged: dict[str, int] = {STAGE_NO_COMPENSATION: 0, STAGE_ZERO_TORQUE: 0}
         self.clock_jumps_back = 0
         self.stale_estimates = 0
 
@@ -215,7 +215,7 @@ class Watchdog:
             return STAGE_NO_COMPENSATION
         return STAGE_NORMAL
 
-    def _move(self, stage: str) -> List[Transition]:
+    def _move(self, stage: str) -> list[Transition]:
         if stage == self.stage:
             return []
         old, self.stage = self.stage, stage
@@ -223,7 +223,7 @@ class Watchdog:
             self.engaged[stage] += 1
         return [(old, stage)]
 
-    def check(self, now_ns: int) -> List[Transition]:
+    def check(self, now_ns: int) -> list[Transition]:
         """Degrade if the last estimate has grown too old by ``now_ns``; never recovers."""
         self._rewind(now_ns)
         if self.last_arrival_ns is None:
@@ -233,10 +233,10 @@ class Watchdog:
             return self._move(by_age)
         return []
 
-    def on_estimate(self, now_ns: int) -> List[Transition]:
+    def on_estimate(self, now_ns: int) -> list[Transition]:
         """A used estimate arrived at ``now_ns``; afterwards ``stage`` is the stage for its command."""
         self._rewind(now_ns)
-        moves: List[Transition] = []
+        moves: list[Transition] = []
         if self.last_arrival_ns is None or self.stale(now_ns) or self.fresh_since_ns is None:
             # the first, after a gap, or after a stale estimate
             moves += self.check(now_ns)                             # the gap counts first
@@ -249,7 +249,7 @@ class Watchdog:
             moves += self._move(STAGE_NORMAL)
         return moves
 
-    def on_stale_estimate(self, now_ns: int) -> List[Transition]:
+    def on_stale_estimate(self, now_ns: int) -> list[Transition]:
         """A used estimate arrived at ``now_ns`` but its stamp is too old (:class:`EstimateAge`): zero
         torque for it. It is not an arrival: the age since the last fresh estimate keeps growing."""
         self._rewind(now_ns)
@@ -305,14 +305,14 @@ class Plausibility:
         object.__setattr__(self, 'alpha_min', low)
         object.__setattr__(self, 'alpha_max', high)
 
-    def state(self, theta: float, omega: float) -> Optional[str]:
+    def state(self, theta: float, omega: float) -> str | None:
         if not abs(theta) <= self.max_angle:
             return f'angle {theta:g} rad outside +-{self.max_angle:g}'
         if not abs(omega) <= self.max_velocity:
             return f'velocity {omega:g} rad/s outside +-{self.max_velocity:g}'
         return None
 
-    def friction(self, alpha: Sequence[float]) -> Optional[str]:
+    def friction(self, alpha: Sequence[float]) -> str | None:
         for i, (value, low, high) in enumerate(zip(alpha, self.alpha_min, self.alpha_max)):
             if not low <= value <= high:
                 return f'alpha{i} = {value:g} outside [{low:g}, {high:g}]'
@@ -327,11 +327,11 @@ class ThrottledLog:
 
     def __init__(self, period_s: float):
         self.period_s = _positive('period_s', period_s, allow_zero=True)
-        self._last_s: Optional[float] = None
+        self._last_s: float | None = None
         self._pending = 0
         self.held_back = 0
 
-    def note(self, text: str, now_s: float) -> Optional[str]:
+    def note(self, text: str, now_s: float) -> str | None:
         if self._last_s is not None and now_s - self._last_s < self.period_s:
             self._pending += 1
             self.held_back += 1

@@ -3,8 +3,8 @@ motor plant, its encoder and the estimator's process model. numpy/scipy only."""
 from .encoder import Encoder
 from .filippov import DiscontinuitySurface, FieldEvaluation, FilippovSystem, integrate_fixed_step
 from .friction import StribeckFriction, friction_torque, stribeck_basis
-from .motor_constants import BIASED_OMEGA_S, MOTOR, MotorConstants
 from .motor import MotorParameters, MotorPlant, motor_eps_max, motor_filippov_system
+from .motor_constants import BIASED_OMEGA_S, MOTOR, MotorConstants
 from .process_model import MotorProcessModel
 
 __all__ = [

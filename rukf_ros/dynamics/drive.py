@@ -23,7 +23,6 @@ In lock-step the drive waits for each sample's own command, so the newest comman
 sample and nothing here changes what is applied. Times are integer nanoseconds of the drive's clock.
 """
 import math
-from typing import Optional, Tuple
 
 
 class CommandHold:
@@ -42,14 +41,14 @@ class CommandHold:
         self.configure(max_age_ns, brake_damping)
         self.start_ns = int(start_ns)
         self.torque = 0.0                       # the newest accepted command
-        self.stamp_ns: Optional[int] = None     # its stamp
+        self.stamp_ns: int | None = None     # its stamp
         self.stale_commands = 0
         self.future_commands = 0
         self.timeouts = 0
         self.timed_out_samples = 0
         self.timed_out = False                  # whether the last sample applied ran on a timed-out command
 
-    def configure(self, max_age_ns: int, brake_damping: Optional[float] = None) -> None:
+    def configure(self, max_age_ns: int, brake_damping: float | None = None) -> None:
         if isinstance(max_age_ns, bool) or not isinstance(max_age_ns, int) or max_age_ns < 0:
             raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
         if brake_damping is not None:
@@ -58,7 +57,7 @@ class CommandHold:
             self.brake_damping = float(brake_damping)
         self.max_age_ns = max_age_ns
 
-    def offer(self, stamp_ns: int, torque: float, sample_ns: Optional[int] = None) -> bool:
+    def offer(self, stamp_ns: int, torque: float, sample_ns: int | None = None) -> bool:
         """A command arrived while ``sample_ns`` is the drive's newest sample (None before the first):
         True if it is now the one in force, False if it was stale or stamped in the future (counted).
         Before the first sample the drive's start stands in for its newest sample."""
@@ -79,7 +78,7 @@ class CommandHold:
         """How long before ``sample_ns`` the command in force was stamped (before any: the drive's start)."""
         return sample_ns - (self.start_ns if self.stamp_ns is None else self.stamp_ns)
 
-    def apply(self, sample_ns: int, velocity: float = 0.0) -> Tuple[float, bool]:
+    def apply(self, sample_ns: int, velocity: float = 0.0) -> tuple[float, bool]:
         """The torque to apply from the sample stamped ``sample_ns`` on, and whether the command timed out
         (then the torque is the brake's on ``velocity``, rad/s, the drive's own measurement; 0.0 without a
         brake). Call once per sample: it counts."""

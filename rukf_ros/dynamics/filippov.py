@@ -76,8 +76,9 @@ to the eq. (8) sign rule (no sliding mode is possible on it, and for a zero jump
 and when the attracting surfaces of a column are jointly singular all of them do; ``on_singular='raise'``
 raises instead. The result is never NaN or Inf.
 """
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 

@@ -5,7 +5,6 @@ offline experiment all start from :data:`MOTOR`; a test greps the package for th
 again. :data:`BIASED_OMEGA_S` is the paper's biased friction basis (an estimator setting, not the motor).
 """
 from dataclasses import dataclass
-from typing import Tuple
 
 
 @dataclass(frozen=True)
@@ -14,7 +13,7 @@ class MotorConstants:
     (N m s/rad)), Stribeck velocity ``omega_s`` (rad/s), encoder ``counts_per_rev``."""
 
     J: float = 0.01
-    alpha: Tuple[float, float, float] = (0.3, 0.2, 0.02)
+    alpha: tuple[float, float, float] = (0.3, 0.2, 0.02)
     omega_s: float = 2.4
     counts_per_rev: int = 4096
 

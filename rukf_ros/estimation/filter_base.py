@@ -33,7 +33,6 @@ from .gaussian import FilterResult, GaussianEstimate
 from .linalg import NonFiniteEstimate, repair_covariance, solve_lower, symmetrise
 from .sigma_points import MerweScaledSigmaPoints
 
-
 #: The NIS above which a measurement is refused even without ``nis_gate``: an innovation of more than 1e15
 #: standard deviations of its prediction, about where float64 stops resolving the prediction's spread at the
 #: measurement's magnitude (and where NIS itself soon overflows); absorbing it would move the state by as much.

@@ -41,7 +41,7 @@ sigma sets through fx in ONE call, give ``input_batch(us, m)``, which returns th
 ``fx`` maps column block i (m columns) with us[i] (or None when these inputs cannot be combined). Without
 it (or when it returns None), runs of identical inputs share a call.
 """
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
@@ -87,9 +87,9 @@ class SlidingWindow(NamedTuple):
     observations: MeasurementSLR
     inputs: list
     measurements: np.ndarray
-    projected: Optional[WindowEstimate] = None
+    projected: WindowEstimate | None = None
 
-    def appended(self, transition: TransitionSLR, observation: Optional[MeasurementSLR], u, y) -> 'SlidingWindow':
+    def appended(self, transition: TransitionSLR, observation: MeasurementSLR | None, u, y) -> 'SlidingWindow':
         """The window with a new newest sample (``observation`` None: a linear measurement, none to keep)."""
         return self._replace(transitions=_appended(self.transitions, transition),
                              observations=(self.observations if observation is None

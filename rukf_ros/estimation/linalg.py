@@ -5,7 +5,8 @@ The hot paths call LAPACK directly (``dpotrf``/``dtrtrs``): for the 5x5 .. 80x80
 of the filters the argument checking of ``scipy.linalg``/``numpy.linalg`` costs more than the
 factorisation itself.
 """
-from typing import Callable, NamedTuple, Optional
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
@@ -83,7 +84,7 @@ class BlockFactor(NamedTuple):
     """:func:`block_cholesky`'s result: ``repaired`` (K, n, n) the blocks as used when one had to be repaired, else
     None; ``factors`` (K, n, n) their lower Cholesky factors; ``block_factor`` (K n, K n) = blockdiag(factors)."""
 
-    repaired: Optional[np.ndarray]
+    repaired: np.ndarray | None
     factors: np.ndarray
     block_factor: np.ndarray
 

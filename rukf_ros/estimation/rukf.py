@@ -22,7 +22,7 @@ sample, with the same (u, Q), in ONE vectorised fx call over all their sigma poi
 then complete and is this sample's window prior. Each chain transition is computed exactly once, as
 before; only the order changes (so per-step inputs need not be stored and re-run).
 """
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
@@ -292,5 +292,5 @@ class _ChainState(NamedTuple):
     chain_covs: np.ndarray
     measurements: np.ndarray
     length: int
-    window: Optional[WindowEstimate]
+    window: WindowEstimate | None
     window_update: tuple

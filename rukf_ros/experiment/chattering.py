@@ -21,8 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rukf_ros.dynamics import (DiscontinuitySurface, FilippovSystem, MotorParameters, MotorPlant,
-                               integrate_fixed_step, motor_eps_max)
+from rukf_ros.dynamics import (
+    DiscontinuitySurface,
+    FilippovSystem,
+    MotorParameters,
+    MotorPlant,
+    integrate_fixed_step,
+    motor_eps_max,
+)
 
 __all__ = ['ChatteringStudy', 'chattering_study', 'planar_sliding_example', 'plot_chattering', 'main']
 

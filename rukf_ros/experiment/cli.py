@@ -40,10 +40,9 @@ import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Optional  # noqa: E402
 
-from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
 from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR  # noqa: E402
+from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
 from rukf_ros.motor_estimator.compiled import BACKENDS  # noqa: E402
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS  # noqa: E402
 
@@ -191,7 +190,7 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
                         gains=ControllerGains(compensation=compensation))
 
 
-def run_command(config) -> Optional[str]:
+def run_command(config) -> str | None:
     """The ``rukf-experiment run`` line that simulates ``config`` (``--output`` and ``--no-progress`` aside),
     or None when the CLI cannot express it (settings other than :func:`make_config`'s)."""
     from rukf_ros.experiment.closed_loop import alpha_noise_scale

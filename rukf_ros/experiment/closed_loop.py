@@ -15,8 +15,8 @@ the start of a longer one.
 """
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Tuple
 
 import numpy as np
 
@@ -25,8 +25,8 @@ from rukf_ros.control.reference import PaperReference
 from rukf_ros.dynamics.encoder import Encoder
 from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
 from rukf_ros.dynamics.motor_constants import MOTOR
-from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.experiment.traces import COLUMNS, Trace
+from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 
 PROGRESS_EVERY = 1000   # samples between progress callbacks
 
@@ -39,7 +39,7 @@ class ClosedLoopConfig:
     dt: float = 1e-3                             # sample time (s)
     plant_substep: float = 1e-4                  # plant integration step (s)
     J: float = MOTOR.J                           # kg m^2
-    true_alpha: Tuple[float, float, float] = MOTOR.alpha
+    true_alpha: tuple[float, float, float] = MOTOR.alpha
     true_omega_s: float = MOTOR.omega_s          # rad/s
     counts_per_rev: int = MOTOR.counts_per_rev
     disturbance_std: float = 0.005               # N m, per-sample white torque disturbance
@@ -82,7 +82,7 @@ class ClosedLoopConfig:
 
 
 def run_closed_loop(config: ClosedLoopConfig,
-                    progress: Optional[Callable[[int], None]] = None) -> Trace:
+                    progress: Callable[[int], None] | None = None) -> Trace:
     """Simulate ``config.duration`` seconds; returns the full-rate :class:`Trace`.
 
     ``progress(n)`` is called with the number of samples done since the previous call (every

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .grouping import ESTIMATOR_ORDER, UNBIASED as TRUE_OMEGA_S, display_name
+from .grouping import ESTIMATOR_ORDER, display_name
+from .grouping import UNBIASED as TRUE_OMEGA_S
 from .omega_s_study import variant_of
 from .provenance import stale_banner, staleness
 from .report import RUNS_HEADING, RUNS_INTRO, provenance_lines, runs_table, versions_of

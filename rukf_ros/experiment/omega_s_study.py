@@ -11,9 +11,9 @@ The runs are ordinary closed-loop runs (:func:`rukf_ros.experiment.cli.simulate_
 saved in the output folder is reused, so an interrupted study resumes where it stopped.
 """
 from dataclasses import dataclass
-from typing import List, Tuple
 
-from .grouping import BIASED as BIASED_OMEGA_S, UNBIASED as UNBIASED_OMEGA_S
+from .grouping import BIASED as BIASED_OMEGA_S
+from .grouping import UNBIASED as UNBIASED_OMEGA_S
 
 
 @dataclass(frozen=True)
@@ -46,8 +46,8 @@ def variant_of(estimator_config: dict) -> Variant:
                      f"estimate_omega_s {estimator_config['estimate_omega_s']}")
 
 
-def study_configs(seeds: int, duration: float, estimators: Tuple[str, ...] = ('ukf', 'rukf', 'irukf'),
-                  constrained: Tuple[str, ...] = ('ukf', 'irukf'), horizon: int = 4, iterations: int = 2) -> List:
+def study_configs(seeds: int, duration: float, estimators: tuple[str, ...] = ('ukf', 'rukf', 'irukf'),
+                  constrained: tuple[str, ...] = ('ukf', 'irukf'), horizon: int = 4, iterations: int = 2) -> list:
     """The study's closed-loop configurations, seed-major (an interrupted study leaves complete seeds), the
     unconstrained variants of every seed before any constrained one."""
     from rukf_ros.experiment.cli import make_config

@@ -8,7 +8,6 @@ commit and the checkout's HEAD; otherwise it is *stale* and says so in its heade
 """
 import subprocess
 from pathlib import Path
-from typing import Optional
 
 #: What decides a run's numbers: the package and its pinned environment (docs and tests do not).
 CODE_PATHS = ('rukf_ros', 'setup.py', 'setup.cfg', 'requirements.lock')
@@ -22,7 +21,7 @@ def repository_root() -> Path:
     return Path(__file__).resolve().parents[2]
 
 
-def _git(*args, root: Optional[Path] = None) -> Optional[str]:
+def _git(*args, root: Path | None = None) -> str | None:
     try:
         proc = subprocess.run(['git', '-C', str(root or repository_root()), *args], capture_output=True,
                               text=True, timeout=30)
@@ -31,7 +30,7 @@ def _git(*args, root: Optional[Path] = None) -> Optional[str]:
     return proc.stdout.strip() if proc.returncode == 0 else None
 
 
-def code_version(root: Optional[Path] = None) -> dict:
+def code_version(root: Path | None = None) -> dict:
     """``{'commit': sha or 'unknown', 'dirty': bool}`` of the code in ``root`` (default: this checkout)."""
     commit = _git('rev-parse', 'HEAD', root=root)
     if not commit:
@@ -47,7 +46,7 @@ def describe(version: dict) -> str:
     return text + (' + uncommitted changes' if version.get('dirty') else '')
 
 
-def code_changed_since(commit: str, root: Optional[Path] = None) -> Optional[bool]:
+def code_changed_since(commit: str, root: Path | None = None) -> bool | None:
     """Whether :data:`CODE_PATHS` differ between ``commit`` and the working tree of ``root``; ``None`` when git
     cannot tell (no checkout, unknown commit)."""
     if not commit or commit == UNKNOWN:
@@ -61,7 +60,7 @@ def code_changed_since(commit: str, root: Optional[Path] = None) -> Optional[boo
     return {0: False, 1: True}.get(proc.returncode)
 
 
-def staleness(versions, root: Optional[Path] = None) -> Optional[str]:
+def staleness(versions, root: Path | None = None) -> str | None:
     """Why runs made at ``versions`` (their ``provenance`` dicts) do not stand for the code now, or ``None``
     when they do."""
     versions = list(versions)

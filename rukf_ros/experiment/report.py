@@ -18,7 +18,6 @@ import os
 import platform
 import re
 from pathlib import Path
-from typing import List, Optional
 
 from .claims import claims
 from .figures import write_figures
@@ -95,7 +94,7 @@ RUNS_INTRO = ('Every run, with the command that redoes it (add `--output DIR`). 
               '`test/test_report_provenance.py` reruns one.')
 
 
-def versions_of(records) -> List[dict]:
+def versions_of(records) -> list[dict]:
     """The distinct code versions of the runs (a run without one: commit unknown)."""
     seen = []
     for r in records:
@@ -139,7 +138,7 @@ def runs_table(records) -> str:
     return '\n'.join(rows)
 
 
-def recorded_runs(text: str) -> List[dict]:
+def recorded_runs(text: str) -> list[dict]:
     """The rows of a report's runs table: ``{'label', 'command' (or None), 'rms_tracking',
     'rms_tracking_low_velocity', 'check_seconds', 'check_rms_tracking', 'check_theta_hat',
     'check_alpha1_hat'}`` (numbers as floats, nan for n/a); [] if the report has no such table."""
@@ -158,7 +157,7 @@ def recorded_runs(text: str) -> List[dict]:
     return out
 
 
-def report_status(text: str, root=None) -> Optional[str]:
+def report_status(text: str, root=None) -> str | None:
     """Why a written report does not stand for the code in this checkout, or None when it does (its runs were
     made at one clean commit and the code has not changed since: :func:`~rukf_ros.experiment.provenance.staleness`)."""
     found = _PROVENANCE.search(text)
@@ -171,7 +170,7 @@ def report_status(text: str, root=None) -> Optional[str]:
     return staleness(versions, root)
 
 
-def mark_report(text: str, reason: Optional[str]) -> str:
+def mark_report(text: str, reason: str | None) -> str:
     """``text`` with its stale line (under the title) replaced by one for ``reason``, or removed if None."""
     lines = [line for line in text.split('\n') if not line.startswith(STALE_MARKER)]
     while len(lines) > 2 and lines[1] == '' and lines[2] == '':

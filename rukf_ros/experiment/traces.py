@@ -10,7 +10,6 @@ The sidecar ``<same name>.json`` holds the configuration, the summary metrics an
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict
 
 import numpy as np
 
@@ -45,7 +44,7 @@ COLUMNS = {
 class Trace:
     """``columns``: name -> (T,) float array (see :data:`COLUMNS`); ``meta``: JSON-serialisable dict."""
 
-    columns: Dict[str, np.ndarray]
+    columns: dict[str, np.ndarray]
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):

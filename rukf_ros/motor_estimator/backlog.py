@@ -13,7 +13,7 @@ A message whose stamp cannot be read (too short, not CDR) is kept with the stamp
 age: decoding refuses it with its reason, counted like any bad message. Times are integer nanoseconds.
 """
 from collections import deque
-from typing import Callable, Optional, Tuple
+from collections.abc import Callable
 
 
 class Backlog:
@@ -29,14 +29,14 @@ class Backlog:
     def __len__(self) -> int:
         return len(self.items)
 
-    def add(self, stamp_ns: Optional[int], data: bytes, arrived: float) -> None:
+    def add(self, stamp_ns: int | None, data: bytes, arrived: float) -> None:
         """Queue one message; beyond ``limit`` the oldest is shed."""
         self.items.append((stamp_ns, data, arrived))
         if len(self.items) > self.limit:
             self.items.popleft()
             self.shed += 1
 
-    def newest_stamp(self) -> Optional[int]:
+    def newest_stamp(self) -> int | None:
         return self.items[-1][0] if self.items else None
 
     def shed_stale(self, stale: Callable[[int], bool]) -> int:
@@ -48,6 +48,6 @@ class Backlog:
         self.shed += shed
         return shed
 
-    def pop(self) -> Tuple[Optional[int], bytes, float]:
+    def pop(self) -> tuple[int | None, bytes, float]:
         """The oldest message: (stamp_ns or None, data, arrival time)."""
         return self.items.popleft()

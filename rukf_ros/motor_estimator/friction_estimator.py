@@ -13,8 +13,9 @@ report (docs/paper_report/report.md), the same for every filter.
 """
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping, NamedTuple, Optional, Tuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -55,11 +56,11 @@ class EstimateRow(NamedTuple):
     alpha2_std: float
 
     @property
-    def alpha(self) -> Tuple[float, float, float]:
+    def alpha(self) -> tuple[float, float, float]:
         return self[6:9]
 
     @property
-    def alpha_std(self) -> Tuple[float, float, float]:
+    def alpha_std(self) -> tuple[float, float, float]:
         return self[9:12]
 
 
@@ -123,7 +124,7 @@ class FrictionEstimatorConfig:
                                  positive=True, maximum=1.0)
     counts_per_rev: int = setting(MOTOR.counts_per_rev, 'encoder counts per revolution (sets the default measurement '
                                   'variance)', minimum=1, maximum=1 << 30)
-    measurement_variance: Optional[float] = setting(
+    measurement_variance: float | None = setting(
         None, 'angle measurement variance (rad^2); 0 = the encoder quantisation variance '
         '(2 pi / counts_per_rev)^2 / 12', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
     angle_noise_density: float = setting(1e-8, 'process noise spectral density of the angle', unit='rad^2/s',
@@ -131,15 +132,15 @@ class FrictionEstimatorConfig:
     velocity_noise_density: float = setting(1e-2, 'process noise spectral density of the velocity '
                                             '((rad/s)^2/s, white noise on d omega / dt)',
                                             minimum=0.0, maximum=1e6, runtime=True)
-    alpha_noise_density: Tuple[float, float, float] = setting(
+    alpha_noise_density: tuple[float, float, float] = setting(
         (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '
         '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
     initial_theta: float = setting(0.0, 'initial angle estimate', unit='rad', minimum=-1e6, maximum=1e6)
     initial_omega: float = setting(0.0, 'initial velocity estimate', unit='rad/s', minimum=-1e4, maximum=1e4)
-    initial_alpha: Tuple[float, float, float] = setting(
+    initial_alpha: tuple[float, float, float] = setting(
         tuple(a / 2 for a in MOTOR.alpha), 'initial friction parameter estimate [alpha0, alpha1, alpha2] (half '
         f'the true {list(MOTOR.alpha)})', minimum=-1e3, maximum=1e3)
-    initial_std: Tuple[float, float, float, float, float] = setting(
+    initial_std: tuple[float, float, float, float, float] = setting(
         (0.01, 0.1, 0.3, 0.2, 0.02), 'initial std of [theta, omega, alpha0, alpha1, alpha2]', positive=True,
         maximum=1e6)
     sigma_alpha: float = setting(1.0, 'sigma-point spread alpha (Merwe scaled set)', positive=True, maximum=10.0)
@@ -225,8 +226,8 @@ class FrictionEstimate:
     alpha_std: np.ndarray
     nis: float
     repair_count: int
-    omega_s: Optional[float] = None
-    omega_s_std: Optional[float] = None
+    omega_s: float | None = None
+    omega_s_std: float | None = None
 
 
 class FrictionEstimator:
@@ -239,7 +240,7 @@ class FrictionEstimator:
         e = est.step(t, encoder_angle, torque_applied_since_previous_sample)
     """
 
-    def __init__(self, config: Optional[FrictionEstimatorConfig] = None):
+    def __init__(self, config: FrictionEstimatorConfig | None = None):
         self.config = config if config is not None else FrictionEstimatorConfig()
         if not isinstance(self.config, FrictionEstimatorConfig):
             raise ValueError(f'config must be a FrictionEstimatorConfig, got {type(self.config).__name__}')
@@ -328,15 +329,15 @@ class FrictionEstimator:
         self._last_Q = None
 
     @property
-    def last_stamp(self) -> Optional[float]:
+    def last_stamp(self) -> float | None:
         return self._last_stamp
 
-    def omega_s_estimate(self) -> Tuple[float, float]:
+    def omega_s_estimate(self) -> tuple[float, float]:
         """``(omega_s, std)`` of the current estimate (rad/s): ``exp`` of the log omega_s mean (its median) and
         the first-order std ``omega_s * std(log omega_s)``; ``(config.omega_s, 0.0)`` when omega_s is fixed."""
         return _omega_s_of(self.filter.mean, self.filter.cov, self.config)
 
-    def _process_noise(self, dt: float) -> Optional[np.ndarray]:
+    def _process_noise(self, dt: float) -> np.ndarray | None:
         """Q for an interval of ``dt``; ``None`` (the filter's own, already validated, nominal Q) when
         ``dt`` is the nominal step up to stamp round-off -- that skips a per-step matrix check."""
         if abs(dt - self.config.dt) <= 1e-9 * self.config.dt:
@@ -379,7 +380,7 @@ class FrictionEstimator:
         return EstimateRow(theta, omega, stribeck_torque(omega, a0, a1, a2, omega_s), std[0], std[1],
                            friction_torque_std(mean, cov, omega_s), a0, a1, a2, std[2], std[3], std[4])
 
-    def run(self, stamps, angles, torques, out: Optional[np.ndarray] = None) -> np.ndarray:
+    def run(self, stamps, angles, torques, out: np.ndarray | None = None) -> np.ndarray:
         """:meth:`step_values` over many samples: stamps, angles, torques (T,) -> rows (T, 12) in
         ``ESTIMATE_COLUMNS`` order (into ``out`` if given), the same numbers as a :meth:`step` loop.
 
@@ -496,7 +497,7 @@ def batch_motor_inputs(us, m: int):
     return np.repeat(np.array([u[0] for u in us], dtype=float), m), dt
 
 
-def state_bounds(config: FrictionEstimatorConfig) -> Optional[Bounds]:
+def state_bounds(config: FrictionEstimatorConfig) -> Bounds | None:
     """The filter's bounds for ``config``: alpha0..2 >= 0 with ``constrain_alpha``, and log omega_s within
     ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None when neither applies."""
     if not (config.constrain_alpha or config.estimate_omega_s):
@@ -518,7 +519,7 @@ def _with_log_omega_s(x0: np.ndarray, P0: np.ndarray, config: FrictionEstimatorC
     return np.append(x0, math.log(config.omega_s)), P
 
 
-def _omega_s_of(mean: np.ndarray, cov: np.ndarray, config: FrictionEstimatorConfig) -> Tuple[float, float]:
+def _omega_s_of(mean: np.ndarray, cov: np.ndarray, config: FrictionEstimatorConfig) -> tuple[float, float]:
     """(omega_s, first-order std) of an estimate (see :meth:`FrictionEstimator.omega_s_estimate`)."""
     if not config.estimate_omega_s:
         return config.omega_s, 0.0

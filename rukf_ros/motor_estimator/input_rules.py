@@ -81,16 +81,17 @@ mean NIS of the last :data:`NIS_WINDOW` samples has stayed outside its chi-squar
 """
 import math
 from collections import Counter, OrderedDict, deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable, List, NamedTuple, Optional, Tuple
+from typing import NamedTuple
 
 import numpy as np
 
 from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
 from rukf_ros.estimation.filter_base import OutlierRejected
 from rukf_ros.motor_estimator.friction_estimator import EstimateRow, FrictionEstimator
-from rukf_ros.motor_estimator.settings import setting, validate_fields
 from rukf_ros.motor_estimator.nis_monitor import NIS_WINDOW, NisMonitor, nis_band  # noqa: F401 (re-exported)
+from rukf_ros.motor_estimator.settings import setting, validate_fields
 from rukf_ros.motor_estimator.stamp_rules import DROP, MAX_GAP, RESET, USE, StampRules  # noqa: F401 (re-exported)
 
 #: Default NIS gate (1 measurement dimension): gross errors only (module docstring).
@@ -144,9 +145,9 @@ class InputRuleSettings:
         MAX_GAP, 'longest gap (s) bridged by prediction; a longer one is held and resets the filter if the next '
         'sample confirms it; at least 10 samples at 1 kHz (keep it well above the sample period, or every sample '
         'is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT, runtime=True)
-    nis_gate: Optional[float] = NIS_GATE  # None: no gate
+    nis_gate: float | None = NIS_GATE  # None: no gate
     lost_after: int = LOST_AFTER
-    torque_history: Optional[int] = 256  # commands remembered for pairing (None: all)
+    torque_history: int | None = 256  # commands remembered for pairing (None: all)
     input_period: float = setting(
         0.0, "the encoder stream's sample interval (s) that samples_missed and the diagnostics count against; "
         '0 = learned from the stream (the median of its recent steps: any rate, with jitter); the filter itself '
@@ -188,7 +189,7 @@ def plausible(values: EstimateRow, angle: float) -> bool:
             and 0.0 <= s2 <= STD_LIMIT and math.isfinite(friction))   # (NaN fails every comparison)
 
 
-def robust_line(stamps_ns, angles, at_ns: int) -> Tuple[float, float]:
+def robust_line(stamps_ns, angles, at_ns: int) -> tuple[float, float]:
     """Theil-Sen line through (stamps (m,), angles (m,)), m >= 2: ``(angle at at_ns, slope rad/s)``."""
     t = (np.asarray(stamps_ns, dtype=np.int64) - at_ns) * 1e-9
     y = np.asarray(angles, dtype=float)
@@ -208,25 +209,25 @@ class InputRules:
     """
 
     def __init__(self, estimator: FrictionEstimator, settings: InputRuleSettings = InputRuleSettings(), *,
-                 on_drop: Optional[Callable[[str], None]] = None,
-                 on_reset: Optional[Callable[[str], None]] = None):
+                 on_drop: Callable[[str], None] | None = None,
+                 on_reset: Callable[[str], None] | None = None):
         self.settings = settings
         self.use_estimator(estimator)
         self._stamps = StampRules(settings.time_jump_threshold, settings.max_gap, settings.input_period)
         self._on_drop, self._on_reset = on_drop, on_reset
-        self._torques: 'OrderedDict[int, float]' = OrderedDict()
+        self._torques: OrderedDict[int, float] = OrderedDict()
         self.latest_torque = 0.0
-        self.latest_torque_ns: Optional[int] = None   # stamp of the latest command (None: none yet)
-        self._last_angle: Optional[float] = None      # the last angle offered (unwrapped if continuous)
+        self.latest_torque_ns: int | None = None   # stamp of the latest command (None: none yet)
+        self._last_angle: float | None = None      # the last angle offered (unwrapped if continuous)
         self.wrap_suspects = 0
         self.torque_unknown = 0                   # estimates made without a known torque
-        self.start_velocity: Optional[float] = None   # robust slope through the first START_CHECK_SAMPLES
-        self.previous_ns: Optional[int] = None   # last sample the filter used (its command is paired next)
-        self.epoch_ns: Optional[int] = None      # time origin of the filter's run
+        self.start_velocity: float | None = None   # robust slope through the first START_CHECK_SAMPLES
+        self.previous_ns: int | None = None   # last sample the filter used (its command is paired next)
+        self.epoch_ns: int | None = None      # time origin of the filter's run
         self.wait_for_torque = True              # False after an unmatched sample, until one matches again
         self._recent: deque = deque(maxlen=VELOCITY_SAMPLES)   # (stamp_ns, angle) of the timeline
         self._reinitialise_next = False
-        self._start_omegas: Optional[list] = []   # filter velocities since a configured-prior start
+        self._start_omegas: list | None = []   # filter velocities since a configured-prior start
         self.streak = 0                          # samples gated in a row
         self.received = self.used = 0
         self.dropped: Counter = Counter()
@@ -249,7 +250,7 @@ class InputRules:
         self._stamps.configure(self.settings.time_jump_threshold, self.settings.max_gap, self.settings.input_period)
 
     # -- torque commands -------------------------------------------------------------------------
-    def torque(self, stamp_ns: int, effort: float, *, latest: bool = True, store: bool = True) -> Optional[str]:
+    def torque(self, stamp_ns: int, effort: float, *, latest: bool = True, store: bool = True) -> str | None:
         """Take the command stamped ``stamp_ns``: ``store`` it for pairing, make it the ``latest``; returns
         the reason it is refused, or None."""
         if not math.isfinite(effort):
@@ -278,7 +279,7 @@ class InputRules:
 
     # -- samples ---------------------------------------------------------------------------------
     @property
-    def input_interval(self) -> Optional[float]:
+    def input_interval(self) -> float | None:
         """The stream's sample interval (s) missed samples are counted against, None until learned."""
         return self._stamps.interval
 
@@ -292,7 +293,7 @@ class InputRules:
         """The tag of the held sample, or None."""
         return None if self._stamps.held is None else self._stamps.held[1][1]
 
-    def sample(self, stamp_ns: int, angle: float, tag=None, applied: Optional[float] = None) -> List[Estimated]:
+    def sample(self, stamp_ns: int, angle: float, tag=None, applied: float | None = None) -> list[Estimated]:
         """Apply the rules to one encoder sample; the estimates it produces (module docstring).
 
         ``applied``: the torque the drive reports it applied over the interval that ends at this sample (the
@@ -337,7 +338,7 @@ class InputRules:
         self._last_angle = angle
         return angle
 
-    def _use(self, stamp: int, angle: float, tag, applied: Optional[float] = None) -> Optional[Estimated]:
+    def _use(self, stamp: int, angle: float, tag, applied: float | None = None) -> Estimated | None:
         recent = self._recent
         if not recent or recent[-1][0] < stamp:
             recent.append((stamp, angle))
@@ -466,11 +467,11 @@ class InputRules:
         return self.nis.samples
 
     @property
-    def nis_mean(self) -> Optional[float]:
+    def nis_mean(self) -> float | None:
         """Mean NIS of the filter's last (up to NIS_WINDOW) samples since the last reset, or None."""
         return self.nis.mean
 
-    def health(self) -> Tuple[str, str]:
+    def health(self) -> tuple[str, str]:
         """``(level, message)``: level ``ok``, ``warn`` or ``error`` (module docstring)."""
         if self.streak:
             return 'error', (f'rejecting samples: {self.streak} in a row above the NIS gate '

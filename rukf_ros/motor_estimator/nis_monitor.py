@@ -5,13 +5,12 @@ reference run's longest excursion is 93 samples).
 """
 import math
 from collections import deque
-from typing import Optional, Tuple
 
 #: Samples in the NIS mean (and the patience before it is reported).
 NIS_WINDOW = 1000
 
 
-def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> Tuple[float, float]:
+def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> tuple[float, float]:
     """Two-sided band of the mean of ``samples`` independent chi-square(1) values (a consistent filter's
     NIS), each side holding probability ``tail``: ``chi2.ppf(q, N) / N`` by the Wilson-Hilferty cube
     approximation (within 0.2 % of the exact quantile for N >= 100)."""
@@ -64,7 +63,7 @@ class NisMonitor:
         return len(self._values)
 
     @property
-    def mean(self) -> Optional[float]:
+    def mean(self) -> float | None:
         """Mean of the last (up to ``window``) values, or None before the first."""
         return self._sum / len(self._values) if self._values else None
 

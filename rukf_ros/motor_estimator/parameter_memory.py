@@ -21,7 +21,6 @@ on a plateau ``I`` falls to 0 within ``memory`` seconds and the variance returns
 points reach where the data speak again. (alpha1 gets the same floor: an omega_s near 0 hides it from the data.)
 """
 import collections
-from typing import Optional
 
 import numpy as np
 
@@ -55,7 +54,7 @@ class ParameterMemory:
         since the reset (before, the data since the reset are all the filter has: it holds its own variance)."""
         return 1.0 / (np.maximum(self._information, 0.0) + self.prior_precision)
 
-    def process_noise(self, Q: np.ndarray, start_variances: Optional[np.ndarray] = None) -> np.ndarray:
+    def process_noise(self, Q: np.ndarray, start_variances: np.ndarray | None = None) -> np.ndarray:
         """The process noise for the next step: ``Q`` itself, or a copy with the components' variances raised so
         that their predicted variances reach :attr:`floor`. ``start_variances``: the variances the filter predicts
         from, when not the last filtered ones (the UKF's clipped sigma points): the floor is then scaled by the
@@ -98,7 +97,7 @@ class ParameterMemory:
 
 
 def clipped_variances(mean: np.ndarray, cov: np.ndarray, points, lower: np.ndarray, upper: np.ndarray,
-                      indices) -> Optional[np.ndarray]:
+                      indices) -> np.ndarray | None:
     """The variances of components ``indices`` of the UKF's sigma points of ``N(mean, cov)`` clipped onto
     ``[lower, upper]`` (random-walk components: F leaves them as they are), or None when no sigma point of them
     is clipped (the variances are then the filter's own) or ``cov`` has no Cholesky factor."""

@@ -22,8 +22,9 @@ import dataclasses
 import functools
 import math
 import numbers
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Dict, Iterator, Mapping, Optional, Sequence, Tuple
+from typing import Any
 
 #: Key of a :class:`Setting` in a dataclass field's ``metadata``.
 METADATA_KEY = 'setting'
@@ -40,11 +41,11 @@ class Setting:
     default: Any
     description: str
     unit: str = ''
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
+    minimum: float | None = None
+    maximum: float | None = None
     positive: bool = False
     choices: Sequence[str] = ()
-    length: Optional[int] = None
+    length: int | None = None
     runtime: bool = False
     none_as: Any = None
 
@@ -74,7 +75,7 @@ class Setting:
             parts.append(f'<= {_number(self.maximum)}')
         return ' and '.join(parts) if parts else 'any value'
 
-    def check(self, value: Any) -> Optional[str]:
+    def check(self, value: Any) -> str | None:
         """Why ``value`` is not allowed, or None if it is (the default's type, range, choices, length;
         numpy numbers count as numbers)."""
         default = self.default
@@ -101,7 +102,7 @@ class Setting:
                 return f'must be one of {", ".join(self.choices)} (got {value!r})'
         return None
 
-    def _check_number(self, value: Any, kind: type) -> Optional[str]:
+    def _check_number(self, value: Any, kind: type) -> str | None:
         if _is_bool(value) or not isinstance(value, numbers.Real):
             return f'expected a number, got {value!r}'
         if kind is int and not isinstance(value, numbers.Integral):
@@ -140,8 +141,8 @@ def described_field(cls, name: str) -> bool:
     return any(f.name == name and described(f) for f in dataclasses.fields(cls))
 
 
-@functools.lru_cache(maxsize=None)
-def declarations(cls) -> Tuple[Setting, ...]:
+@functools.cache
+def declarations(cls) -> tuple[Setting, ...]:
     """One :class:`Setting` per field of the dataclass ``cls``, in order, named after the field, with the
     default as written (a ``None`` default as ``none_as``, tuples as lists whose length is fixed).
 
@@ -172,7 +173,7 @@ def _declaration(cls, field: dataclasses.Field) -> Setting:
     return dataclasses.replace(info, name=field.name, default=default, length=length)
 
 
-def settings(cls) -> Iterator[Tuple[str, Any, Setting]]:
+def settings(cls) -> Iterator[tuple[str, Any, Setting]]:
     """``(name, default as written, Setting)`` for every field of ``cls`` (:func:`declarations`)."""
     for spec in declarations(cls):
         yield spec.name, spec.default, spec
@@ -193,7 +194,7 @@ def validate_fields(config) -> None:
             raise ValueError(f'{field.name}: {reason}')
 
 
-def read_none(cls, values: Mapping[str, Any]) -> Dict[str, Any]:
+def read_none(cls, values: Mapping[str, Any]) -> dict[str, Any]:
     """``values`` (a mapping of written settings) with each field's ``none_as`` value as ``None``;
     other keys and values unchanged."""
     out = dict(values)
@@ -210,16 +211,16 @@ def from_parameters(cls, values: Mapping[str, Any]):
     ``none_as`` value of a field becomes ``None`` (:func:`read_none`), lists become tuples.
     Validation (``ValueError`` naming the field) is the dataclass's."""
     values = read_none(cls, values)
-    fields: Dict[str, Any] = {}
+    fields: dict[str, Any] = {}
     for field in dataclasses.fields(cls):
         value = values[field.name]
         fields[field.name] = tuple(value) if isinstance(value, list) else value
     return cls(**fields)
 
 
-def to_parameters(config) -> Dict[str, Any]:
+def to_parameters(config) -> dict[str, Any]:
     """Inverse of :func:`from_parameters`: every field as written (``None`` as ``none_as``)."""
-    values: Dict[str, Any] = {}
+    values: dict[str, Any] = {}
     for field in dataclasses.fields(config):
         value = getattr(config, field.name)
         info = field.metadata.get(METADATA_KEY)

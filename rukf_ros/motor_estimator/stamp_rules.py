@@ -9,7 +9,6 @@ interval learned from the stream itself, the (lower) median of its last :data:`I
 minority of lost samples). The first step of a stream counts nothing missed (there is no interval yet).
 """
 from collections import deque
-from typing import Optional
 
 from rukf_ros.control.stamps import USE, classify_step
 
@@ -31,21 +30,21 @@ class StampRules:
     starts with). ``last`` is the stream's last stamp, ``held`` the held ``(stamp, payload)`` or None.
     """
 
-    def __init__(self, time_jump_threshold: float, max_gap: float, period: Optional[float] = None):
+    def __init__(self, time_jump_threshold: float, max_gap: float, period: float | None = None):
         self._steps: deque = deque(maxlen=INTERVAL_STEPS)
-        self._learned_ns: Optional[float] = None
+        self._learned_ns: float | None = None
         self.configure(time_jump_threshold, max_gap, period)
-        self.last: Optional[int] = None
-        self.held: Optional[tuple] = None
+        self.last: int | None = None
+        self.held: tuple | None = None
 
-    def configure(self, time_jump_threshold: float, max_gap: float, period: Optional[float] = None) -> None:
+    def configure(self, time_jump_threshold: float, max_gap: float, period: float | None = None) -> None:
         """``period`` (s): the stream's sample interval, or None (or 0) to learn it from the stream."""
         self._back_ns = time_jump_threshold * 1e9
         self._gap_ns = max_gap * 1e9
         self._period_ns = period * 1e9 if period else None
 
     @property
-    def interval(self) -> Optional[float]:
+    def interval(self) -> float | None:
         """The sample interval missed samples are counted against (s): the fixed one, the learned one, or
         None before the stream's first step."""
         ns = self._period_ns if self._period_ns is not None else self._learned_ns
@@ -64,7 +63,7 @@ class StampRules:
             return 0
         return max(0, round(step / period) - 1) if step > 1.5 * period else 0
 
-    def _reason(self, step: int) -> Optional[str]:
+    def _reason(self, step: int) -> str | None:
         """None for a next sample, 'suspect' (a jump: held until the next sample decides), or the drop reason."""
         verdict = classify_step(step, self._back_ns, step <= self._gap_ns)
         if verdict is USE:

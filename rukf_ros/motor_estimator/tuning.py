@@ -23,8 +23,8 @@ it is the cheapest, and its innovations are those of one recursion; the fitted d
 """
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class SampleStream:
     stamps: np.ndarray
     angles: np.ndarray
     torques: np.ndarray
-    segments: Tuple[int, ...] = (0,)
+    segments: tuple[int, ...] = (0,)
 
     def __post_init__(self):
         arrays = [np.asarray(getattr(self, name), dtype=float) for name in ('stamps', 'angles', 'torques')]
@@ -107,10 +107,10 @@ class Evaluation:
 class NoiseFit:
     """Result of :func:`fit_noise`: the fitted settings, their 95 % intervals, the likelihood and the NIS
     consistency before (the starting configuration) and after."""
-    names: Tuple[str, ...]
-    start: Dict[str, float]
-    values: Dict[str, float]
-    intervals: Dict[str, Tuple[float, float]]
+    names: tuple[str, ...]
+    start: dict[str, float]
+    values: dict[str, float]
+    intervals: dict[str, tuple[float, float]]
     log_likelihood_start: float
     log_likelihood: float
     nis_start: NisConsistency
@@ -122,7 +122,7 @@ class NoiseFit:
     message: str
     samples: int
     skipped: int
-    notes: List[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def text(self) -> str:
         lines = [f'fitted {", ".join(self.names)} on {self.samples} samples (the first {self.skipped} not counted) '
@@ -157,7 +157,7 @@ def parameter_values(config: FrictionEstimatorConfig, names: Sequence[str], base
     return out
 
 
-def with_parameters(base: FrictionEstimatorConfig, values: Dict[str, float]) -> FrictionEstimatorConfig:
+def with_parameters(base: FrictionEstimatorConfig, values: dict[str, float]) -> FrictionEstimatorConfig:
     """``base`` with the fitted quantities set (``alpha_noise_scale`` scales base's alpha densities)."""
     changes = {}
     for name, value in values.items():
@@ -210,9 +210,9 @@ def evaluate(config: FrictionEstimatorConfig, stream: SampleStream, skip: int = 
     return Evaluation(log_likelihood, n[usable], int(usable.sum()), int(usable.size - usable.sum()))
 
 
-def fit_noise(stream: SampleStream, base: Optional[FrictionEstimatorConfig] = None,
+def fit_noise(stream: SampleStream, base: FrictionEstimatorConfig | None = None,
               names: Sequence[str] = DEFAULT_PARAMETERS, skip: int = 0,
-              progress: Optional[Callable[[int, float], None]] = None, max_evaluations: int = 400) -> NoiseFit:
+              progress: Callable[[int, float], None] | None = None, max_evaluations: int = 400) -> NoiseFit:
     """Maximise the innovations' log-likelihood of ``stream`` over the log of ``names`` (see the module
     docstring), starting from ``base`` (default: the UKF with the default settings). ``progress(evaluations,
     log_likelihood)`` is called after each filter run. Raises ``ValueError`` for a stream too short or
@@ -234,7 +234,7 @@ def fit_noise(stream: SampleStream, base: Optional[FrictionEstimatorConfig] = No
     x0 = np.log([start[n] for n in names])
     started = time.perf_counter()
     calls = [0]
-    cache: Dict[bytes, Evaluation] = {}
+    cache: dict[bytes, Evaluation] = {}
 
     def run(x) -> Evaluation:
         key = np.asarray(x, dtype=float).tobytes()
@@ -297,7 +297,7 @@ def _simplex(x0: np.ndarray) -> np.ndarray:
     return simplex
 
 
-def _log_std(log_likelihood: Callable[[np.ndarray], float], x: np.ndarray, notes: List[str]) -> np.ndarray:
+def _log_std(log_likelihood: Callable[[np.ndarray], float], x: np.ndarray, notes: list[str]) -> np.ndarray:
     """Standard deviations of the log-parameters from the central-difference Hessian of ``log_likelihood``
     at ``x``: ``sqrt(diag((-H)^-1))``; inf where the likelihood is flat or not concave there (noted)."""
     n, h = len(x), HESSIAN_STEP
@@ -324,7 +324,7 @@ def _log_std(log_likelihood: Callable[[np.ndarray], float], x: np.ndarray, notes
 
 
 def simulate_stream(duration: float, velocity_noise_density: float, measurement_variance: float,
-                    config: Optional[FrictionEstimatorConfig] = None, alpha=MOTOR.alpha, seed: int = 0,
+                    config: FrictionEstimatorConfig | None = None, alpha=MOTOR.alpha, seed: int = 0,
                     torque_amplitude: float = 0.8, torque_hz: float = 0.5) -> SampleStream:
     """A stream from the estimator's own process model with known noise: the motor (``config``'s J and
     omega_s, friction ``alpha``) driven by a sinusoidal torque through velocity reversals, white noise of

@@ -14,7 +14,7 @@ and overrides what it needs of :meth:`RukfNode.cross_check` (combinations of val
 diagnostic status), :meth:`RukfNode.diagnostics_stamp` and :meth:`RukfNode.startup_summary`.
 After ``super().__init__()`` the values are in ``self.params`` (kept current at runtime).
 """
-from typing import Dict, Mapping, Optional, Sequence, Tuple
+from collections.abc import Mapping, Sequence
 
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.diagnostics import DiagnosticsPublisher, StatusReport
@@ -27,9 +27,9 @@ class RukfNode(GraphNode):
     """Base of the rukf_ros nodes (see the module docstring)."""
 
     NODE_NAME = ''
-    PARAMETERS: Tuple[ParameterSpec, ...] = ()
-    PUBLISHES: Tuple[Endpoint, ...] = ()
-    SUBSCRIBES: Tuple[Endpoint, ...] = ()
+    PARAMETERS: tuple[ParameterSpec, ...] = ()
+    PUBLISHES: tuple[Endpoint, ...] = ()
+    SUBSCRIBES: tuple[Endpoint, ...] = ()
     #: The node creates (some of) its endpoints with rclpy's QoSOverridingOptions and reports the
     #: ``qos_overrides`` that matched none of them itself (:meth:`warn_ignored`).
     HONOURS_QOS_OVERRIDES = False
@@ -45,7 +45,7 @@ class RukfNode(GraphNode):
         self.ignored_parameters = refuse_unknown(self)
         if self.ignored_parameters and not self.HONOURS_QOS_OVERRIDES:
             self.warn_ignored(self.ignored_parameters)
-        self.diagnostics: Optional[DiagnosticsPublisher] = None
+        self.diagnostics: DiagnosticsPublisher | None = None
         if self.has_diagnostics():
             self.diagnostics = DiagnosticsPublisher(self, self._report, self.params['diagnostics_period'],
                                                     self._count_diagnostics, stamp=self.diagnostics_stamp)
@@ -61,17 +61,17 @@ class RukfNode(GraphNode):
         return any(spec.name == diagnostics.PERIOD_PARAMETER.name for spec in cls.PARAMETERS)
 
     @classmethod
-    def publishes(cls) -> Tuple[Endpoint, ...]:
+    def publishes(cls) -> tuple[Endpoint, ...]:
         """``PUBLISHES`` and, with diagnostics, ``/diagnostics``."""
         return cls.PUBLISHES + ((topics.DIAGNOSTICS_ENDPOINT,) if cls.has_diagnostics() else ())
 
     # -- hooks --------------------------------------------------------------------------------
     @staticmethod
-    def cross_check(values: Mapping[str, object]) -> Optional[str]:
+    def cross_check(values: Mapping[str, object]) -> str | None:
         """Why this combination of values is not allowed (naming the parameters), or None."""
         return None
 
-    def apply_parameters(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: dict[str, object]) -> None:
         """Runtime changes that passed the checks (``self.params`` already holds them)."""
 
     def _report(self) -> StatusReport:
@@ -114,7 +114,7 @@ class RukfNode(GraphNode):
         return (f'subscribes {", ".join(subscribed) or "nothing"}; '
                 f'publishes {", ".join(published) or "nothing"}')
 
-    def _parameters_changed(self, changed: Dict[str, object]) -> None:
+    def _parameters_changed(self, changed: dict[str, object]) -> None:
         if self.diagnostics is not None and 'diagnostics_period' in changed:
             self.diagnostics.set_period(changed['diagnostics_period'])
         self.apply_parameters(changed)

@@ -13,8 +13,9 @@ declared parameter's and valid.
 """
 import math
 import re
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, List, Optional, Sequence, Tuple
+from typing import Any
 
 import yaml
 
@@ -62,7 +63,7 @@ def _same(text: str, value: Any) -> bool:
     return type(loaded) is type(value) and loaded == value
 
 
-def _blocks(text: str, node_name: str) -> Tuple[List[str], dict]:
+def _blocks(text: str, node_name: str) -> tuple[list[str], dict]:
     """The header lines (up to ``ros__parameters:``) and, per parameter, its line and the comment lines under it."""
     lines = text.splitlines()
     start = lines.index('  ros__parameters:') + 1 if '  ros__parameters:' in lines else len(lines)
@@ -78,7 +79,7 @@ def _blocks(text: str, node_name: str) -> Tuple[List[str], dict]:
     return header, blocks
 
 
-def _line(spec: Setting, old: Optional[List[str]]) -> List[str]:
+def _line(spec: Setting, old: list[str] | None) -> list[str]:
     value = yaml_value(spec.default)
     if old is None:
         return [f'{_INDENT}{spec.name}: {value}' + (f'  # {spec.unit}' if spec.unit else '')]
@@ -112,7 +113,7 @@ def render(node_name: str, specs: Iterable[Setting], existing: str = '') -> str:
     return '\n'.join(lines) + '\n'
 
 
-def problems(path: Path, node_name: str, specs: Sequence[Setting]) -> List[str]:
+def problems(path: Path, node_name: str, specs: Sequence[Setting]) -> list[str]:
     """What is wrong with a parameter file of ``node_name``: a parameter it does not declare, or an invalid value
     (one line each, naming the file and the parameter)."""
     declared = {spec.name: spec for spec in specs}

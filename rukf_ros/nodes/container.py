@@ -22,7 +22,7 @@ The recorder keeps its own spin thread (it takes messages in batches and sleeps
 between them), on the same context.
 """
 import sys
-from typing import List, Optional, Sequence
+from collections.abc import Sequence
 
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.rukf_estimator import EstimatorNode
@@ -31,10 +31,10 @@ from rukf_ros.nodes.runtime import run_nodes
 RECORD_FLAG = '--record'
 
 
-def run_container(node_classes, args: Optional[Sequence[str]] = None, wire=None) -> int:
+def run_container(node_classes, args: Sequence[str] | None = None, wire=None) -> int:
     """Run ``node_classes`` in one process; ``--record`` (before ``--ros-args``) adds the recorder; ``wire``:
     run_nodes' hook that links the nodes in the process (fused_loop)."""
-    argv: List[str] = list(sys.argv if args is None else args)
+    argv: list[str] = list(sys.argv if args is None else args)
     ros_start = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
     record = RECORD_FLAG in argv[:ros_start]
     argv = [a for i, a in enumerate(argv) if not (i < ros_start and a == RECORD_FLAG)]
@@ -45,12 +45,12 @@ def run_container(node_classes, args: Optional[Sequence[str]] = None, wire=None)
     return run_nodes(node_classes, argv, own_thread=own_thread, wire=wire)
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """estimation_container."""
     return run_container([EstimatorNode, ControllerNode], args)
 
 
-def closed_loop_main(args: Optional[Sequence[str]] = None) -> int:
+def closed_loop_main(args: Sequence[str] | None = None) -> int:
     """closed_loop_container."""
     from rukf_ros.nodes.motor_sim import MotorSimNode
     return run_container([MotorSimNode, EstimatorNode, ControllerNode], args)

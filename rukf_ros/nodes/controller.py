@@ -57,7 +57,7 @@ import math
 import sys
 import time
 from collections import Counter
-from typing import Dict, Iterable, Optional
+from collections.abc import Iterable
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -66,9 +66,22 @@ from sensor_msgs.msg import JointState
 from rukf_ros.cdr import JointStateWriter
 from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD, delay_margin
 from rukf_ros.control.reference import PaperReference
-from rukf_ros.control.supervisor import (DUPLICATE, IMPLAUSIBLE, OUT_OF_ORDER, STAGE_NO_COMPENSATION, STAGE_NORMAL,
-                                         STAGE_ZERO_TORQUE, TIME_JUMP_THRESHOLD, EstimateAge, Plausibility,
-                                         StampTimeline, ThrottledLog, Transition, Watchdog, WatchdogTimeouts)
+from rukf_ros.control.supervisor import (
+    DUPLICATE,
+    IMPLAUSIBLE,
+    OUT_OF_ORDER,
+    STAGE_NO_COMPENSATION,
+    STAGE_NORMAL,
+    STAGE_ZERO_TORQUE,
+    TIME_JUMP_THRESHOLD,
+    EstimateAge,
+    Plausibility,
+    StampTimeline,
+    ThrottledLog,
+    Transition,
+    Watchdog,
+    WatchdogTimeouts,
+)
 from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
@@ -186,7 +199,7 @@ def _plausibility(values) -> Plausibility:
     return Plausibility(*(values[name] for name in PLAUSIBILITY_PARAMETERS))
 
 
-def _cross_check(values) -> Optional[str]:
+def _cross_check(values) -> str | None:
     # The rules between parameters (zero_torque_timeout >= stale_timeout, alpha_min <= alpha_max) are the core
     # types' own: each is written once, in the dataclass that needs it.
     try:
@@ -216,7 +229,7 @@ class ControllerNode(RukfNode):
         self._warn_if_past_the_delay_margin()
 
         self.alpha_hat = np.zeros(3)
-        self.alpha_stamp_ns: Optional[int] = None
+        self.alpha_stamp_ns: int | None = None
         # An estimate waits (at most alpha_wait) for the friction estimate of its own stamp, which
         # travels on another topic: (stamp_ns, theta, omega, wall arrival) or None.
         self.pending = None
@@ -239,7 +252,7 @@ class ControllerNode(RukfNode):
         self.saturated = 0
         self.law_errors = 0
         self.last_torque = 0.0
-        self.wall_last_input: Optional[float] = None
+        self.wall_last_input: float | None = None
 
         # Friction parameters first: the estimator sends them just before the state estimate.
         # Serialized in and out (raw=True, bytes): rclpy's message conversion is most of the cost
@@ -265,7 +278,7 @@ class ControllerNode(RukfNode):
             dataclasses.replace(gains, compensation=False), J=self.params['J'],
             omega_s=self.params['omega_s'])
 
-    def apply_parameters(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: dict[str, object]) -> None:
         if any(name in changed for name in GAIN_PARAMETERS):
             self._build_laws()
         if any(name in changed for name in WATCHDOG_PARAMETERS):
@@ -309,7 +322,7 @@ class ControllerNode(RukfNode):
         return self.supervisor.stage
 
     @property
-    def mode_engaged(self) -> Dict[str, int]:
+    def mode_engaged(self) -> dict[str, int]:
         return dict(self.supervisor.engaged)
 
     @property

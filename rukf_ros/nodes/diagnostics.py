@@ -5,7 +5,7 @@ input") while simulated time stands still. The header stamp is the graph's time:
 (simulated time under ``use_sim_time``), or what the node passes as ``stamp`` -- motor_sim, the
 clock source, stamps with the simulated time it publishes on ``/clock``.
 """
-from typing import Callable, Mapping, Optional, Tuple
+from collections.abc import Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -21,7 +21,7 @@ ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 
 #: ``(level, message, values)``; values are formatted with ``str`` (floats with 6 significant digits).
-StatusReport = Tuple[bytes, str, Mapping[str, object]]
+StatusReport = tuple[bytes, str, Mapping[str, object]]
 
 #: The period parameter of every node that publishes diagnostics.
 PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s); at least 0.01 '
@@ -43,7 +43,7 @@ class DiagnosticsPublisher:
 
     def __init__(self, node: Node, report: Callable[[], StatusReport], period: float,
                  on_publish: Callable[[], None] = lambda: None,
-                 stamp: Optional[Callable[[], int]] = None):
+                 stamp: Callable[[], int] | None = None):
         self._node = node
         self._stamp = stamp or (lambda: node.get_clock().now().nanoseconds)
         self._report = report

@@ -22,7 +22,7 @@ of this process with its own thread, taking every topic through DDS like any obs
 """
 import sys
 from collections import deque
-from typing import Callable, Deque, Dict, List, Optional, Sequence, Tuple
+from collections.abc import Callable, Sequence
 
 from rclpy.clock import ClockType
 from rclpy.time import Time
@@ -43,10 +43,10 @@ class InProcessLinks:
     :meth:`deliver` runs the queue (first in, first out, what a delivery queues included)."""
 
     def __init__(self, nodes: Sequence) -> None:
-        self.queue: Deque[Tuple[Callable, bytes]] = deque()
+        self.queue: deque[tuple[Callable, bytes]] = deque()
         self.delivered = 0
         published = {pub.topic_name for node in nodes for pub in node.publishers}
-        self.fused_topics: Dict[str, List[Callable]] = {}
+        self.fused_topics: dict[str, list[Callable]] = {}
         sim_clocks = []
         for node in nodes:
             for sub in list(node.subscriptions):
@@ -64,7 +64,7 @@ class InProcessLinks:
                 elif pub.topic_name == topics.CLOCK and sim_clocks:
                     pub.publish = self._clock_tee(pub.publish, sim_clocks)
 
-    def _tee(self, publish, callbacks: List[Callable]):
+    def _tee(self, publish, callbacks: list[Callable]):
         queue = self.queue
 
         def publish_and_hand_over(data: bytes) -> None:
@@ -103,7 +103,7 @@ class FusedExecutor:
         self.executor = executor
         self.links = links
 
-    def spin_once(self, timeout_sec: Optional[float] = None) -> None:
+    def spin_once(self, timeout_sec: float | None = None) -> None:
         if self.links.deliver():
             self.executor.spin_once(timeout_sec=0.0)
         else:
@@ -122,7 +122,7 @@ def fuse(nodes: Sequence, executor) -> FusedExecutor:
     return FusedExecutor(executor, links)
 
 
-def main(args: Optional[Sequence[str]] = None) -> int:
+def main(args: Sequence[str] | None = None) -> int:
     """fused_loop."""
     return run_container(list(NODE_CLASSES), args, wire=fuse)
 

@@ -14,8 +14,8 @@ without regenerating them fails the suite.
 import math
 import re
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Dict, Iterable, List, Sequence
 
 from rukf_ros.motor_estimator.input_rules import InputRuleSettings
 from rukf_ros.motor_estimator.settings import declarations, described_field
@@ -168,7 +168,7 @@ def _cell(text: str) -> str:
     return re.sub(r'<([^<>\s]+)>', r'&lt;\1&gt;', text.replace('|', '\\|'))
 
 
-def parameter_table(specs: Iterable[ParameterSpec]) -> List[str]:
+def parameter_table(specs: Iterable[ParameterSpec]) -> list[str]:
     lines = ['| parameter | type | default | range | runtime | description |',
              '|---|---|---|---|---|---|']
     for spec in specs:
@@ -177,7 +177,7 @@ def parameter_table(specs: Iterable[ParameterSpec]) -> List[str]:
     return lines
 
 
-def topic_table(endpoints: Sequence[Endpoint]) -> List[str]:
+def topic_table(endpoints: Sequence[Endpoint]) -> list[str]:
     lines = ['| topic | type | QoS | when | content |', '|---|---|---|---|---|']
     for e in endpoints:
         lines.append(f'| `{e.topic}` | `{e.type}` | {qos.describe(qos.PROFILES[e.qos])} '
@@ -185,7 +185,7 @@ def topic_table(endpoints: Sequence[Endpoint]) -> List[str]:
     return lines
 
 
-def node_section(node_class) -> List[str]:
+def node_section(node_class) -> list[str]:
     name = node_class.NODE_NAME
     lines = [f'## {name}', '', f'{PURPOSE[name]}. `ros2 run rukf_ros {name}`, module '
              f'`{node_class.__module__}`.', '']
@@ -200,7 +200,7 @@ def node_section(node_class) -> List[str]:
     return lines
 
 
-def qos_section() -> List[str]:
+def qos_section() -> list[str]:
     lines = ['## QoS profiles', '', '| profile | policies |', '|---|---|']
     for name, profile in qos.PROFILES.items():
         lines.append(f'| `{name}` | {qos.describe(profile)} |')
@@ -225,7 +225,7 @@ CONFIG = REPO / 'config'
 OTHER_CONFIGS = {'rukf_estimator_robot.yaml': 'rukf_estimator'}
 
 
-def generated_files() -> Dict[Path, str]:
+def generated_files() -> dict[Path, str]:
     """Every generated file with the text it should hold: the page and each node's config/<node>.yaml."""
     files = {PAGE: render()}
     for node_class in NODES:
@@ -235,7 +235,7 @@ def generated_files() -> Dict[Path, str]:
     return files
 
 
-def out_of_date() -> List[str]:
+def out_of_date() -> list[str]:
     """One line per generated file that differs from what the code generates, and per problem of the
     other parameter files; empty when everything agrees."""
     found = [f'{path.relative_to(REPO)} is out of date' for path, text in generated_files().items()

@@ -6,7 +6,7 @@ message and count the reason. Serialized messages (the nodes subscribe with ``ra
 :mod:`rukf_ros.cdr.joint_state`; :func:`read_joint_cdr` applies the same checks as :func:`read_joint`.
 """
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState

@@ -11,7 +11,7 @@ something else harmless: the node then simply has no lifeline, as when started b
 import os
 import stat
 import threading
-from typing import Callable, Optional
+from collections.abc import Callable
 
 VARIABLE = 'RUKF_LIFELINE'
 #: Seconds a node may take to stop cleanly after its starter died.
@@ -24,7 +24,7 @@ def describe(read_fd: int) -> str:
     return f'{read_fd}:{os.fstat(read_fd).st_ino}'
 
 
-def _lifeline_fd(value: Optional[str]) -> Optional[int]:
+def _lifeline_fd(value: str | None) -> int | None:
     """The descriptor named by ``value`` if it is still that pipe, else None."""
     try:
         fd_text, inode_text = (value or '').split(':')
@@ -35,7 +35,7 @@ def _lifeline_fd(value: Optional[str]) -> Optional[int]:
     return fd if stat.S_ISFIFO(status.st_mode) and status.st_ino == inode else None
 
 
-def watch(request_stop: Callable[[], None], environ=os.environ) -> Optional[threading.Thread]:
+def watch(request_stop: Callable[[], None], environ=os.environ) -> threading.Thread | None:
     """Start watching the lifeline named in ``environ`` (taken out of it, so that nothing this process starts
     inherits it); returns the watching thread, or None without a lifeline."""
     fd = _lifeline_fd(environ.pop(VARIABLE, None))

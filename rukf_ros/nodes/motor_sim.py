@@ -50,7 +50,6 @@ import math
 import sys
 import threading
 import time
-from typing import Dict, List, Tuple
 
 import numpy as np
 from rosgraph_msgs.msg import Clock
@@ -148,7 +147,7 @@ SUBSCRIBES = (
 )
 
 
-def _graph_requirements(entries: List[str]) -> Tuple[List[Tuple[str, int]], str]:
+def _graph_requirements(entries: list[str]) -> tuple[list[tuple[str, int]], str]:
     """``["/topic:2", ...]`` -> ``[("/topic", 2), ...]``, or a reason."""
     parsed = []
     for entry in entries:
@@ -234,10 +233,10 @@ class MotorSimNode(RukfNode):
         self.sample = -1                # index of the last sample published
         self.sample_stamp_ns = None
         self.late_commands = 0
-        self.command_latencies: List[float] = []   # wall s from publishing a sample to its command (paced)
+        self.command_latencies: list[float] = []   # wall s from publishing a sample to its command (paced)
         # Wall time of each recent sample's publication, by stamp, until its first command arrives: late commands
         # are timed too (timing only the command of the newest sample would count the on-time ones alone).
-        self._published_walls: Dict[int, float] = {}
+        self._published_walls: dict[int, float] = {}
         self.clamped_commands = 0
         # Paced: the wall-time deadline grid, its waits and lateness figures (rebuilt when real_time_factor changes).
         # Simulated stamps may lag the wall clock (the grid skips ahead past a stall); wall stamps must stay on it,
@@ -252,7 +251,7 @@ class MotorSimNode(RukfNode):
     def _max_age_ns(self) -> int:
         return int(round(self.params['max_command_age'] * 1e9))
 
-    def apply_parameters(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: dict[str, object]) -> None:
         if 'real_time_factor' in changed:
             self.pacing_changed.set()
         if 'max_command_age' in changed or 'timeout_brake_damping' in changed:

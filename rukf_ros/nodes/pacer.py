@@ -21,7 +21,7 @@ import ctypes
 import ctypes.util
 import time
 from collections import deque
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class Pacer:
         self.sleep_ns = sleep_ns
         self.margin_ns = margin_ns
         self.period_ns = int(period_ns)
-        self.deadline_ns: Optional[int] = None
+        self.deadline_ns: int | None = None
         self.samples = 0
         self.late = 0
         self.skipped = 0
@@ -67,7 +67,7 @@ class Pacer:
     def late_tolerance_ns(self) -> int:
         return self.period_ns // 10
 
-    def start(self, period_ns: Optional[int] = None) -> None:
+    def start(self, period_ns: int | None = None) -> None:
         """A new grid from now (the start, or a new real-time factor): the first deadline one period on."""
         if period_ns is not None:
             self.period_ns = int(period_ns)

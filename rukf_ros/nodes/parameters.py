@@ -23,10 +23,10 @@ Conventions (docs/ros_interface.md):
 """
 import difflib
 import math
-from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -83,8 +83,8 @@ def _plain(value: Any) -> Any:
     return value
 
 
-CrossCheck = Callable[[Mapping[str, Any]], Optional[str]]
-Apply = Callable[[Dict[str, Any]], None]
+CrossCheck = Callable[[Mapping[str, Any]], str | None]
+Apply = Callable[[dict[str, Any]], None]
 
 
 def _as_float(parameter: Parameter) -> Parameter:
@@ -96,7 +96,7 @@ def _as_float(parameter: Parameter) -> Parameter:
     return parameter
 
 
-def start_up_overrides(node: Node) -> Dict[str, Parameter]:
+def start_up_overrides(node: Node) -> dict[str, Parameter]:
     """The parameters given to ``node`` at start-up (``--params-file``, ``-p``, the constructor's
     ``parameter_overrides``) by name. rclpy keeps them in ``Node._parameter_overrides`` and offers
     no public accessor; the tests of :func:`declare_validated` and :func:`refuse_unknown` fail if
@@ -124,8 +124,8 @@ def _declare_empty_list(node: Node, spec: ParameterSpec) -> Parameter:
 
 
 def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
-                      cross_check: Optional[CrossCheck] = None,
-                      apply: Optional[Apply] = None) -> Dict[str, Any]:
+                      cross_check: CrossCheck | None = None,
+                      apply: Apply | None = None) -> dict[str, Any]:
     """Declare ``specs`` on ``node``; return the start-up values as a plain dict.
 
     ``cross_check(values)`` judges combinations (e.g. one timeout below another) and returns a reason
@@ -135,7 +135,7 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
     """
     specs = {spec.name: spec for spec in specs}
     given = start_up_overrides(node)
-    values: Dict[str, Any] = {}
+    values: dict[str, Any] = {}
     for spec in specs.values():
         if spec.is_float and spec.name in given:     # J:=1 means 1.0
             given[spec.name] = _as_float(given[spec.name])
@@ -158,7 +158,7 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
         if reason:
             raise ParameterError(f'invalid parameters: {reason}')
 
-    def before_set(parameters: Sequence[Parameter]) -> List[Parameter]:
+    def before_set(parameters: Sequence[Parameter]) -> list[Parameter]:
         # `ros2 param set /node J 1`: an integer where a float is meant, as at start-up.
         return [_as_float(p) if p.name in specs and specs[p.name].is_float else p
                 for p in parameters]
@@ -200,7 +200,7 @@ def declare_validated(node: Node, specs: Iterable[ParameterSpec], *,
 IGNORED_PREFIXES = ('qos_overrides.',)
 
 
-def refuse_unknown(node: Node) -> List[str]:
+def refuse_unknown(node: Node) -> list[str]:
     """Raise :class:`ParameterError` if ``node`` was given a parameter at start-up that it has not
     declared (a misspelling would otherwise leave the default running without a word); the message
     names it and the closest declared one. Call it after declaring. rclpy's own parameters

@@ -21,7 +21,6 @@ queued, close the bag (summary, metadata.yaml) and print ``RUKF_STATS`` with the
 import importlib
 import time
 from datetime import datetime
-from typing import Dict, List, Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -78,7 +77,7 @@ def offered_profile(qos: QoSProfile) -> dict:
                           avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
-def request_for(offers: List[QoSProfile], depth: int) -> QoSProfile:
+def request_for(offers: list[QoSProfile], depth: int) -> QoSProfile:
     """The subscription QoS that matches every offer (rosbag2's adapt_request_to_offers)."""
     reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
     latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
@@ -109,7 +108,7 @@ class Recorder(RukfNode):
         bad = [t for t in wanted if not t.startswith('/')]
         if bad:
             raise ParameterError(f"invalid parameter 'topics': {bad[0]!r} is not an absolute topic name")
-        self.wanted: List[str] = list(dict.fromkeys(wanted))
+        self.wanted: list[str] = list(dict.fromkeys(wanted))
         output = p['output'] or datetime.now().strftime('rukf_bag_%Y%m%d_%H%M%S')
         try:
             self.writer = BagWriter(output, compression=p['compression'], chunk_size=p['chunk_size'],
@@ -119,15 +118,15 @@ class Recorder(RukfNode):
         except (ValueError, OSError) as exc:
             raise ParameterError(f"invalid parameter 'output': {exc}") from None
         self.output = str(self.writer.path)
-        self._recorded_subs: Dict[str, object] = {}
-        self._topic_ids: Dict[str, int] = {}
+        self._recorded_subs: dict[str, object] = {}
+        self._topic_ids: dict[str, int] = {}
         self._active = []   # (topic, topic id, subscription)
         self._node_clock = self.get_clock()
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._sim_now = 0   # newest recorded /clock (ns)
         # On simulated time, messages received before the first time is known (no /clock yet): written with
         # that first time once it comes, never with 0 (a bag "0.000 .. 208.810 s").
-        self._before_time: List[tuple] = []
+        self._before_time: list[tuple] = []
         self._discover()
         # Wall-clock timers: on simulated time the node clock stands still until /clock is recorded.
         self._discovery_timer = self.create_timer(p['discovery_period'], self._discover,
@@ -233,7 +232,7 @@ class Recorder(RukfNode):
         except ValueError:   # a time the bag cannot hold: counted, the recording goes on
             self.counters.drop(topic, 'bad_time')
 
-    def _write_held(self, log_time: Optional[int] = None) -> None:
+    def _write_held(self, log_time: int | None = None) -> None:
         """Write the messages held for want of a simulated time at ``log_time`` (the first one known); at the
         end of a recording that never had one, at the wall time of the close, with a warning."""
         if log_time is None:

@@ -6,7 +6,7 @@ missing or NaN, it carries no position -- counts alone leave a new user guessing
 keeps the latest refusal and turns it into one sentence naming the topic (as resolved), the joint, the field
 and the parameter to change; the node logs it (throttled) and puts it on ``/diagnostics``.
 """
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 from rukf_ros.nodes.joint_state import BadMessage
 
@@ -22,7 +22,7 @@ class RefusalTracker:
     def __init__(self, topic: str, joint: str, torque_source: str):
         self.topic, self.joint, self.torque_source = topic, joint, torque_source
         self.in_row = 0
-        self.latest: Optional[BadMessage] = None
+        self.latest: BadMessage | None = None
         self.names: Sequence[str] = ()
 
     def refused(self, bad: BadMessage, names: Sequence[str] = ()) -> None:

@@ -44,7 +44,6 @@ import math
 import sys
 import time
 from collections import deque
-from typing import Dict, Optional
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -56,15 +55,15 @@ from rukf_ros.cdr.joint_state import header_stamp
 from rukf_ros.motor_estimator import compiled as compiled_core
 from rukf_ros.motor_estimator.backlog import Backlog
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
-from rukf_ros.motor_estimator.settings import declaration, from_parameters
 from rukf_ros.motor_estimator.input_rules import InputRules, InputRuleSettings
 from rukf_ros.motor_estimator.publish_gate import PublishGate
+from rukf_ros.motor_estimator.settings import declaration, from_parameters
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, specs_from_settings
-from rukf_ros.nodes.refusals import LOG_PERIOD, RefusalTracker
 from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
+from rukf_ros.nodes.refusals import LOG_PERIOD, RefusalTracker
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
 
@@ -166,7 +165,7 @@ def estimator_config(values) -> FrictionEstimatorConfig:
     return from_parameters(FrictionEstimatorConfig, values)
 
 
-def _check_config(values) -> Optional[str]:
+def _check_config(values) -> str | None:
     try:
         estimator_config(values)
     except ValueError as exc:
@@ -201,13 +200,13 @@ class EstimatorNode(RukfNode):
         self.last_nis = 0.0     # NIS of the last published estimate
         # Encoder stamp -> estimate publish, on the node clock (meaningful with wall-clock stamps).
         self.latencies = deque(maxlen=LATENCY_SAMPLES)
-        self.wall_last_input: Optional[float] = None
+        self.wall_last_input: float | None = None
         self.rate_mark = (time.monotonic(), 0)
         self._skipped_reported = 0   # estimates_not_published at the last report (WARN while it grows)
         self.rate = 0.0
         # Behind: the encoder callback only queues, the drain timer works the backlog off (module docstring).
         self.behind = False
-        self.behind_since: Optional[float] = None   # monotonic time the node fell behind
+        self.behind_since: float | None = None   # monotonic time the node fell behind
         self.late_at = 0.0               # monotonic time of the latest sample that arrived late
         self.turn_ended = 0.0            # monotonic time the last turn behind ended
         self.turn_rest = TURN_REST       # how long after it the next may start
@@ -238,7 +237,7 @@ class EstimatorNode(RukfNode):
         friction_names = ALPHA_NAMES + (OMEGA_S_NAMES if self.publish_omega_s else ())
         self.friction_writer = JointStateWriter(friction_names, (len(friction_names), 0, 0))
         self.estimate_writer = JointStateWriter([self.joint, f'{self.joint}_std'], (2, 2, 2))
-        self.window_writers: Dict[int, JointStateWriter] = {}   # per window length
+        self.window_writers: dict[int, JointStateWriter] = {}   # per window length
         self.friction_pub = self.create_publisher(JointState, topics.FRICTION_PARAMETERS, DATA_QOS)
         self.estimate_pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, DATA_QOS)
         self.friction_topic, self.estimate_topic = self.friction_pub.topic_name, self.estimate_pub.topic_name
@@ -276,7 +275,7 @@ class EstimatorNode(RukfNode):
                                  f"subscription.{policy}': {text}") from None
 
     # -- parameters ---------------------------------------------------------------------------
-    def apply_parameters(self, changed: Dict[str, object]) -> None:
+    def apply_parameters(self, changed: dict[str, object]) -> None:
         if 'publish_window' in changed:
             self._advertise_window()
         if 'max_publish_age' in changed:
@@ -491,7 +490,7 @@ class EstimatorNode(RukfNode):
                 return True
         return False
 
-    def _applied_torque(self, parts) -> Optional[float]:
+    def _applied_torque(self, parts) -> float | None:
         """The effort the drive reports for the joint, or None (then the command topic is used). ``effort``
         requires it; ``auto`` takes it when reported: an empty array, or NaN (ros2_control's value for a
         missing interface), means not reported."""
@@ -552,7 +551,7 @@ class EstimatorNode(RukfNode):
         self.get_logger().info(f'caught up: behind for {max(0.0, self.late_at - self.behind_since):.1f} s, '
                                f'{self.samples_shed} samples shed so far')
 
-    def _process(self, stamp: int, angle: float, applied: Optional[float] = None) -> None:
+    def _process(self, stamp: int, angle: float, applied: float | None = None) -> None:
         wraps = self.rules.wrap_suspects
         estimates = self.rules.sample(stamp, angle, applied=applied)
         if self.rules.wrap_suspects > wraps:

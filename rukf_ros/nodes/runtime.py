@@ -16,7 +16,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Callable, List, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.duration import Duration
@@ -73,7 +73,7 @@ class GraphNode(Node):
         """The ``RUKF_STATS`` payload; nodes add their own keys."""
         return self.counters.as_dict(self.get_name())
 
-    def stamps_sim_time(self) -> Optional[bool]:
+    def stamps_sim_time(self) -> bool | None:
         """A node whose stamps are its process's time (motor_sim): whether they are simulated time; else None.
         Composed nodes run on that clock (shared_clock)."""
         return None
@@ -158,12 +158,12 @@ def init_context(argv: Sequence[str], context) -> None:
             os.write(2, output)
 
 
-def run_node(node_class: Callable[..., GraphNode], args: Optional[Sequence[str]] = None) -> int:
+def run_node(node_class: Callable[..., GraphNode], args: Sequence[str] | None = None) -> int:
     """Run one node process; returns its exit code."""
     return run_nodes([node_class], args)
 
 
-def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[Sequence[str]] = None,
+def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Sequence[str] | None = None,
               own_thread: Sequence[Callable[..., GraphNode]] = (), wire=None) -> int:
     """Run several nodes in one process (composition): one context, and one executor for all of them, so
     their messages to each other stay inside the process; returns the worst exit code.
@@ -176,7 +176,7 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
     All run on one clock: motor_sim's if it is one of them, else the ``use_sim_time`` given (shared_clock); a
     ``use_sim_time`` contradicting it is refused in one line. Each prints its own ``RUKF_STATS`` line on shutdown.
     """
-    argv: List[str] = list(sys.argv if args is None else args)
+    argv: list[str] = list(sys.argv if args is None else args)
     classes = list(node_classes) + list(own_thread)
     name = '+'.join(getattr(c, 'NODE_NAME', c.__name__) for c in classes)
     # Small matrices at 1 kHz: BLAS worker threads only add wake-up latency (see blas_threads).
@@ -194,9 +194,9 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
         stop.set()
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    nodes: List[GraphNode] = []
-    executors: List[Executor] = []
-    threads: List[threading.Thread] = []
+    nodes: list[GraphNode] = []
+    executors: list[Executor] = []
+    threads: list[threading.Thread] = []
     try:
         built = _build_on_one_clock(classes, context, name)
         if built is None:
@@ -241,7 +241,7 @@ def run_nodes(node_classes: Sequence[Callable[..., GraphNode]], args: Optional[S
             signal.signal(sig, handler)
 
 
-def _build(node_class, context, overrides=None) -> Optional[GraphNode]:
+def _build(node_class, context, overrides=None) -> GraphNode | None:
     """``node_class`` on ``context``, or None after its one-line refusal on stderr."""
     try:
         return node_class(context=context, parameter_overrides=overrides)
@@ -250,13 +250,13 @@ def _build(node_class, context, overrides=None) -> Optional[GraphNode]:
         return None
 
 
-def _given_use_sim_time(node: Node) -> Optional[bool]:
+def _given_use_sim_time(node: Node) -> bool | None:
     """``use_sim_time`` as the command line or a parameter file gave it to ``node`` (None: not given)."""
     given = node._parameter_overrides.get(USE_SIM_TIME)   # rclpy's record of exactly that, per node
     return given.value if given is not None and isinstance(given.value, bool) else None
 
 
-def _probe_use_sim_time(node_name: str, context) -> Optional[bool]:
+def _probe_use_sim_time(node_name: str, context) -> bool | None:
     """What ``use_sim_time`` the node called ``node_name`` is given, read before it is built (a bare node of
     that name reads the same arguments; the real one is then built with the clock it must have)."""
     try:
@@ -269,7 +269,7 @@ def _probe_use_sim_time(node_name: str, context) -> Optional[bool]:
         probe.destroy_node()
 
 
-def _build_on_one_clock(classes, context, process_name: str) -> Optional[List[GraphNode]]:
+def _build_on_one_clock(classes, context, process_name: str) -> list[GraphNode] | None:
     """Build ``classes`` (in that order) so that they all run on one clock (shared_clock): the node that drives
     the loop first, then the others with the ``use_sim_time`` its stamps need. None after a one-line refusal."""
     if len(classes) == 1:

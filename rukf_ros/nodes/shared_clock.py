@@ -12,7 +12,6 @@ every estimate looks 1.8e9 s old), so composed nodes never mix them:
 
 Pure: :func:`plan_clock` takes what was given and returns what each node must be told, or why not.
 """
-from typing import Dict, Optional, Tuple
 
 USE_SIM_TIME = 'use_sim_time'
 
@@ -21,8 +20,8 @@ def _clock_name(sim_time: bool) -> str:
     return 'simulated time' if sim_time else 'wall time'
 
 
-def plan_clock(driver: Optional[Tuple[str, bool, Optional[bool]]],
-               given: Dict[str, Optional[bool]]) -> Tuple[Dict[str, bool], Optional[str]]:
+def plan_clock(driver: tuple[str, bool, bool | None] | None,
+               given: dict[str, bool | None]) -> tuple[dict[str, bool], str | None]:
     """The ``use_sim_time`` each node must be built with, or the reason the combination is refused.
 
     ``driver``: ``(name, stamps_sim_time, its own use_sim_time if given)`` of the node whose stamps are the

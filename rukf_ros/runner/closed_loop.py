@@ -21,8 +21,14 @@ import sys
 from pathlib import Path
 
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
-from rukf_ros.runner.orchestration import (COMPOSE_CHOICES, EXIT_BAD_INPUT, RECORDER_PLACES, RunnerError,
-                                          configured_estimator, run)
+from rukf_ros.runner.orchestration import (
+    COMPOSE_CHOICES,
+    EXIT_BAD_INPUT,
+    RECORDER_PLACES,
+    RunnerError,
+    configured_estimator,
+    run,
+)
 from rukf_ros.runner.summary import print_summary, succeeded
 
 __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']

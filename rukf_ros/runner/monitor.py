@@ -8,7 +8,6 @@ reaches the monitor (no first samples lost to discovery). It spins in a thread o
 import math
 import threading
 import time
-from typing import Dict
 
 from rukf_ros.cdr import CdrError
 from rukf_ros.cdr.joint_state import decode
@@ -40,8 +39,8 @@ class Monitor:
         rclpy.init(args=[], context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(MONITOR, context=self.context)
         self.received = {topics.TRUE_STATE: 0, topics.REFERENCE: 0}
-        self.truth: Dict[int, float] = {}
-        self.reference: Dict[int, float] = {}
+        self.truth: dict[int, float] = {}
+        self.reference: dict[int, float] = {}
         self.latest_stamp = 0
 
         def store(topic, table):
@@ -109,7 +108,7 @@ class Monitor:
                                    topics.REFERENCE: _missing(self.reference, self.truth)}}
 
 
-def _missing(table: Dict[int, float], other: Dict[int, float], show: int = 5) -> dict:
+def _missing(table: dict[int, float], other: dict[int, float], show: int = 5) -> dict:
     """Stamps (s) the other topic has and this one lacks: how many, first and last few."""
     gone = sorted(set(other) - set(table))
     return {'count': len(gone), 'first': [g * 1e-9 for g in gone[:show]],

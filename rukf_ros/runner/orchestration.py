@@ -17,7 +17,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Dict, List, Optional
 
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import Monitor
@@ -62,7 +61,7 @@ TORQUE_SOURCE = 'effort'
 RECORDER_PLACES = ('process', 'loop')
 
 
-def recorder_placement(compose: Optional[str], asked: Optional[str]) -> str:
+def recorder_placement(compose: str | None, asked: str | None) -> str:
     """Where the recorder runs: as ``--recorder`` says, else in the loop's process with ``--compose fused`` and in a
     process of its own otherwise; only the layouts with the whole loop in one process can hold it there."""
     if asked is not None and asked not in RECORDER_PLACES:
@@ -84,10 +83,11 @@ def config_dir() -> Path:
     return Path(__file__).resolve().parents[2] / 'config'
 
 
-def configured_estimator(configs: Optional[Path] = None):
+def configured_estimator(configs: Path | None = None):
     """``(estimator, horizon)`` of ``rukf_estimator.yaml`` in ``configs`` (default :func:`config_dir`): what a run
     uses unless told otherwise; FrictionEstimatorConfig's defaults where the file does not say."""
     import yaml
+
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
     defaults = FrictionEstimatorConfig()
     try:
@@ -98,9 +98,9 @@ def configured_estimator(configs: Optional[Path] = None):
     return params.get('estimator', defaults.estimator), params.get('horizon', defaults.horizon)
 
 
-def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
+def parse_settings(items: list[str]) -> dict[str, dict[str, str]]:
     """``["controller.kp=50", ...]`` -> ``{"controller": {"kp": "50"}}`` (values stay ROS YAML)."""
-    settings: Dict[str, Dict[str, str]] = {}
+    settings: dict[str, dict[str, str]] = {}
     for item in items:
         key, sep, value = item.partition('=')
         node, dot, name = key.partition('.')
@@ -111,13 +111,13 @@ def parse_settings(items: List[str]) -> Dict[str, Dict[str, str]]:
     return settings
 
 
-def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
+def parse_prefixes(items: list[str]) -> dict[str, list[str]]:
     """``["motor_sim=ip netns exec host_a", ...]`` -> ``{"motor_sim": ["ip", "netns", "exec", "host_a"]}``.
 
     A prefix is put before a node's command line, as launch's ``prefix`` does: ``ip netns exec``,
     ``taskset -c 1``, ``nice -n 5`` or a debugger.
     """
-    prefixes: Dict[str, List[str]] = {}
+    prefixes: dict[str, list[str]] = {}
     for item in items:
         node, sep, command = item.partition('=')
         words = shlex.split(command) if sep else []
@@ -129,7 +129,7 @@ def parse_prefixes(items: List[str]) -> Dict[str, List[str]]:
     return prefixes
 
 
-def _declared_defaults(node: str) -> Dict[str, object]:
+def _declared_defaults(node: str) -> dict[str, object]:
     if node == 'motor_sim':
         from rukf_ros.nodes.motor_sim import PARAMETERS
     elif node == 'rukf_estimator':
@@ -185,12 +185,12 @@ def expected_graph(record: bool, sim_time: bool, monitor: bool = True, torque_so
 
 
 def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, duration: float,
-                    startup_timeout: float, estimator: Optional[str] = None, horizon: Optional[int] = None,
+                    startup_timeout: float, estimator: str | None = None, horizon: int | None = None,
                     bag_dir: str = '', monitor: bool = True,
-                    torque_source: str = TORQUE_SOURCE, fused: bool = False) -> Dict[str, Dict[str, object]]:
+                    torque_source: str = TORQUE_SOURCE, fused: bool = False) -> dict[str, dict[str, object]]:
     """Per node, in start order, the parameters set on top of its config file: the graph of the main job,
     shared by :func:`run` and launch/closed_loop.launch.py (which has no monitor)."""
-    estimator_params: Dict[str, object] = {'use_sim_time': sim_time, 'torque_source': torque_source}
+    estimator_params: dict[str, object] = {'use_sim_time': sim_time, 'torque_source': torque_source}
     if estimator:
         estimator_params['estimator'] = estimator
     if horizon is not None:
@@ -202,7 +202,7 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
         # Lock-step runs keep the wait: there it costs nothing and makes the run deterministic.
         estimator_params['torque_wait'] = 0.0
     wait_subs, wait_pubs = expected_graph(record, sim_time, monitor, torque_source, fused)
-    nodes: Dict[str, Dict[str, object]] = {}
+    nodes: dict[str, dict[str, object]] = {}
     if record:
         nodes['recorder'] = {'output': str(bag_dir), 'use_sim_time': sim_time}
     nodes['rukf_estimator'] = estimator_params
@@ -252,10 +252,10 @@ def run(args) -> dict:
     env = child_environment()
     env.setdefault('ROS_LOG_DIR', str((logs / 'ros').resolve()))
 
-    def command(name: str, params_files) -> List[str]:
+    def command(name: str, params_files) -> list[str]:
         return prefixes.get(name, []) + node_command(name, params(name, graph[name]), params_files=params_files)
 
-    def container_command(container, members, params_files) -> List[str]:
+    def container_command(container, members, params_files) -> list[str]:
         # One process, each node's parameters addressed to it (-p <node>:<name>:=<value>).
         targeted = {f'{name}:{key}': value for name in members for key, value in params(name, graph[name]).items()}
         return prefixes.get(container, []) + node_command(
@@ -263,13 +263,13 @@ def run(args) -> dict:
             program_args=['--record'] if 'recorder' in members else [],
             function='closed_loop_main' if container == LOOP_CONTAINER else 'main')
 
-    def start(name: str, argv: List[str]) -> NodeProcess:
+    def start(name: str, argv: list[str]) -> NodeProcess:
         try:
             return NodeProcess(name, argv, logs, env)
         except OSError as exc:     # the program (a --prefix) cannot be run, or its log cannot be created
             raise RunnerError(f'{name}: cannot start {argv[0]}: {exc.strerror or exc}') from None
 
-    def params(name: str, extra: Dict[str, object]):
+    def params(name: str, extra: dict[str, object]):
         merged = dict(extra)
         merged.update({k: _Raw(as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
         return merged
@@ -280,14 +280,14 @@ def run(args) -> dict:
                             torque_source=settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE),
                             fused=compose == 'fused')
     started = time.monotonic()
-    processes: Dict[str, NodeProcess] = {}
+    processes: dict[str, NodeProcess] = {}
     monitor = Monitor()
     interrupted = threading.Event()
     previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
                                                                            signal.SIGTERM)}
     expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
-    exit_codes: Dict[str, int] = {}
-    dead: List[str] = []
+    exit_codes: dict[str, int] = {}
+    dead: list[str] = []
     try:
         recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
         node_files = {name: [configs / f'{name}.yaml'] for name in NODES}

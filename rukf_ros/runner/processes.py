@@ -13,8 +13,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence
 
 from rukf_ros.nodes import lifeline
 from rukf_ros.nodes.stats import parse_stats_line
@@ -43,7 +43,7 @@ def ros_value(value) -> str:
 
 
 def node_command(module: str, params: Mapping[str, object] = (), params_files: Sequence[str] = (),
-                 ros_args: Sequence[str] = (), program_args: Sequence[str] = (), function: str = 'main') -> List[str]:
+                 ros_args: Sequence[str] = (), program_args: Sequence[str] = (), function: str = 'main') -> list[str]:
     """argv starting ``rukf_ros.nodes.<module>:<function>`` with ``program_args`` and then ROS arguments."""
     code = f'import sys; from rukf_ros.nodes.{module} import {function}; sys.exit({function}())'
     argv = [sys.executable, '-c', code, *program_args, '--ros-args']
@@ -60,17 +60,17 @@ class NodeProcess:
     goes to ``<log_dir>/<name>.out``); stderr goes to ``<log_dir>/<name>.log``."""
 
     def __init__(self, name: str, argv: Sequence[str], log_dir: Path,
-                 env: Optional[Mapping[str, str]] = None):
+                 env: Mapping[str, str] | None = None):
         self.name = name
         self.argv = list(argv)
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.stats: Optional[dict] = None                 # the last RUKF_STATS line
-        self.stats_by_node: Dict[str, dict] = {}         # every node's (a container prints several)
-        self.lines: List[str] = []
-        self.cpu_seconds: Optional[float] = None   # user + system, known once it has exited
+        self.stats: dict | None = None                 # the last RUKF_STATS line
+        self.stats_by_node: dict[str, dict] = {}         # every node's (a container prints several)
+        self.lines: list[str] = []
+        self.cpu_seconds: float | None = None   # user + system, known once it has exited
         #: Why a log of this process could not be written in full (a full disk), else None.
-        self.log_error: Optional[str] = None
+        self.log_error: str | None = None
         self._stderr = open(self.log_dir / f'{name}.log', 'w', encoding='utf-8')
         life = _lifeline_read_end()
         environment = dict(os.environ if env is None else env)
@@ -135,7 +135,7 @@ class NodeProcess:
         return True
 
     @property
-    def returncode(self) -> Optional[int]:
+    def returncode(self) -> int | None:
         self._reap()
         return self.process.returncode
 
@@ -146,7 +146,7 @@ class NodeProcess:
         if self.running():
             self.process.send_signal(sig)
 
-    def wait(self, timeout: Optional[float] = None) -> Optional[int]:
+    def wait(self, timeout: float | None = None) -> int | None:
         deadline = None if timeout is None else time.monotonic() + timeout
         while not self._reap():
             if deadline is not None and time.monotonic() > deadline:
@@ -171,12 +171,12 @@ class NodeProcess:
         except OSError:
             return ''
 
-    def stderr_tail(self, lines: int = 3) -> List[str]:
+    def stderr_tail(self, lines: int = 3) -> list[str]:
         """The last ``lines`` non-empty lines the process wrote to stderr."""
         return [line for line in self.stderr_text().splitlines() if line.strip()][-lines:]
 
 
-def child_environment(extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
+def child_environment(extra: Mapping[str, str] | None = None) -> dict[str, str]:
     """The runner's environment for node processes: unbuffered output, one BLAS thread."""
     env = dict(os.environ)
     env.setdefault('PYTHONUNBUFFERED', '1')

@@ -9,8 +9,8 @@ import json
 import math
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence
 
 from rukf_ros.nodes import topics
 from rukf_ros.runner.monitor import MONITOR
@@ -45,7 +45,7 @@ class SummaryFile:
             os.fsync(stream.fileno())
         return cls(path)
 
-    def write(self, summary: dict) -> Optional[str]:
+    def write(self, summary: dict) -> str | None:
         """Write ``summary`` over the reserved room; returns why it could not be written, else None."""
         text = (json.dumps(dict(summary, finished=True), indent=2, default=str) + '\n').encode()
         try:
@@ -60,7 +60,7 @@ class SummaryFile:
 
 
 def stop_reason(dead: Sequence[str], exit_codes: Mapping[str, int], stats: Mapping[str, Mapping[str, dict]],
-                stderr_tails: Mapping[str, List[str]]) -> Optional[str]:
+                stderr_tails: Mapping[str, list[str]]) -> str | None:
     """Why the run ended before motor_sim finished, in one line (None if it did not): the process that exited
     early, its exit code and the error it reported (an ``error`` in the stats line of a node of that process,
     else its last stderr line; the stats line comes through a pipe, so it is there even when the disk was too
@@ -76,11 +76,11 @@ def stop_reason(dead: Sequence[str], exit_codes: Mapping[str, int], stats: Mappi
     return '; '.join(parts)
 
 
-def summarise(stats: Dict[str, Optional[dict]], monitor: dict, exit_codes: Dict[str, int],
-              wall: float, output: Path, bag_dir: Optional[Path]) -> dict:
+def summarise(stats: dict[str, dict | None], monitor: dict, exit_codes: dict[str, int],
+              wall: float, output: Path, bag_dir: Path | None) -> dict:
     """Message accounting and figures from the nodes' stats lines and the monitor."""
     publisher_of = {}
-    published_by: Dict[str, Dict[str, int]] = {}     # topic -> {node: count}, /diagnostics has several
+    published_by: dict[str, dict[str, int]] = {}     # topic -> {node: count}, /diagnostics has several
     for name, s in stats.items():
         for topic, n in (s or {}).get('published', {}).items():
             publisher_of[topic] = (name, n)

@@ -13,8 +13,21 @@ import math
 import numpy as np
 from numba import njit
 
-from .algebra import (GATED, OK, factor_or_repair, matmul, matmul_transposed, matvec, minus_gram, publishable,
-                      regression, regression_slope, sigma_points, solve_lower_into, weighted_moments)
+from .algebra import (
+    GATED,
+    OK,
+    factor_or_repair,
+    matmul,
+    matmul_transposed,
+    matvec,
+    minus_gram,
+    publishable,
+    regression,
+    regression_slope,
+    sigma_points,
+    solve_lower_into,
+    weighted_moments,
+)
 from .motor_field import LOG_OMEGA_S_LIMIT, propagate, propagate_into
 
 
