@@ -51,6 +51,7 @@ class JointStateFields(NamedTuple):
 
     @property
     def stamp_ns(self) -> int:
+        """The header stamp in integer nanoseconds."""
         return self.sec * NS_PER_S + self.nanosec
 
 
@@ -107,6 +108,7 @@ class JointStateWriter:
         self._constants = constants
 
     def encode(self, stamp_ns: int, *values: float) -> bytes:
+        """The CDR bytes of one JointState stamped ``stamp_ns`` (ns) holding ``values`` (``count`` floats)."""
         if len(values) != self.count:
             raise ValueError(f'JointStateWriter{self.names}: {self.count} values expected, '
                              f'got {len(values)}')

@@ -90,6 +90,7 @@ class ControllerGains:
 
     @classmethod
     def field_names(cls):
+        """The names of the gain fields, in declaration order."""
         return tuple(f.name for f in fields(cls))
 
 

@@ -71,6 +71,7 @@ class Admission:
 
     @property
     def used(self) -> bool:
+        """Whether the estimate was admitted (verdict :data:`USE`)."""
         return self.verdict == USE
 
 
@@ -103,6 +104,7 @@ class StampTimeline:
         self.restarts = 0
 
     def configure(self, jump_threshold_s: float, confirmations: int) -> None:
+        """Take a new jump threshold (s) and confirmation count, checked as in the constructor; the timeline is kept."""
         fresh = StampTimeline(jump_threshold_s, confirmations)
         self.threshold_ns, self.confirmations = fresh.threshold_ns, fresh.confirmations
 
@@ -206,6 +208,7 @@ class Watchdog:
         return max(0, now_ns - self.last_arrival_ns) / _NS
 
     def stale(self, now_ns: int) -> bool:
+        """Whether the last used estimate is older than ``stale_timeout`` at ``now_ns``."""
         return self.age(now_ns) > self.timeouts.stale_timeout
 
     def _by_age(self, age: float) -> str:
@@ -273,6 +276,7 @@ class EstimateAge:
         return (now_ns - stamp_ns) / _NS
 
     def stale(self, stamp_ns: int, now_ns: int) -> bool:
+        """Whether the estimate was stamped more than ``max_age_s`` before ``now_ns`` (never when disabled)."""
         return self.max_age_ns > 0 and now_ns - stamp_ns > self.max_age_ns
 
     def on_clock(self, stamp_ns: int, now_ns: int) -> bool:
@@ -306,6 +310,7 @@ class Plausibility:
         object.__setattr__(self, 'alpha_max', high)
 
     def state(self, theta: float, omega: float) -> str | None:
+        """Why ``theta`` (rad) and ``omega`` (rad/s) are implausible, or None."""
         if not abs(theta) <= self.max_angle:
             return f'angle {theta:g} rad outside +-{self.max_angle:g}'
         if not abs(omega) <= self.max_velocity:
@@ -313,6 +318,7 @@ class Plausibility:
         return None
 
     def friction(self, alpha: Sequence[float]) -> str | None:
+        """Why the friction estimate ``alpha`` (3 values) is implausible, or None."""
         for i, (value, low, high) in enumerate(zip(alpha, self.alpha_min, self.alpha_max)):
             if not low <= value <= high:
                 return f'alpha{i} = {value:g} outside [{low:g}, {high:g}]'
@@ -332,6 +338,7 @@ class ThrottledLog:
         self.held_back = 0
 
     def note(self, text: str, now_s: float) -> str | None:
+        """The line to log for ``text`` at ``now_s`` (s), or None when it is held back."""
         if self._last_s is not None and now_s - self._last_s < self.period_s:
             self._pending += 1
             self.held_back += 1

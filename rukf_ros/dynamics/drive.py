@@ -49,6 +49,7 @@ class CommandHold:
         self.timed_out = False                  # whether the last sample applied ran on a timed-out command
 
     def configure(self, max_age_ns: int, brake_damping: float | None = None) -> None:
+        """Set the command timeout (ns, 0 disables it) and, when given, the brake damping (N m s/rad)."""
         if isinstance(max_age_ns, bool) or not isinstance(max_age_ns, int) or max_age_ns < 0:
             raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
         if brake_damping is not None:

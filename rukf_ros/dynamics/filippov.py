@@ -169,6 +169,7 @@ class FilippovSystem:
 
     @property
     def num_surfaces(self):
+        """The number of discontinuity surfaces."""
         return len(self.surfaces)
 
     def _label(self, i):

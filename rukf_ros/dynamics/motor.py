@@ -57,10 +57,12 @@ class MotorParameters:
 
     @property
     def friction(self):
+        """The Stribeck friction law of these parameters."""
         return StribeckFriction(*self.alpha, omega_s=self.omega_s)
 
     @property
     def static_friction(self):
+        """The breakaway torque ``alpha0 + alpha1`` (N m)."""
         return self.alpha[0] + self.alpha[1]
 
 
@@ -127,6 +129,7 @@ class MotorPlant:
         self.reset()
 
     def reset(self, theta=0.0, omega=0.0):
+        """Restart at angle ``theta`` (rad) and velocity ``omega`` (rad/s), time 0 and zero torque."""
         theta, omega = float(theta), float(omega)
         if not (math.isfinite(theta) and math.isfinite(omega)):
             raise ValueError(f'reset state must be finite, got theta={theta!r}, omega={omega!r}')
@@ -143,10 +146,12 @@ class MotorPlant:
 
     @property
     def theta(self):
+        """The angle (rad)."""
         return self._theta
 
     @property
     def omega(self):
+        """The velocity (rad/s)."""
         return self._omega
 
     def _mu(self, omega, torque, s, eps):

@@ -67,9 +67,11 @@ class Bounds:
 
     @property
     def dimension(self) -> int:
+        """The state dimension ``d`` the bounds apply to."""
         return self.lower.size
 
     def satisfied(self, x: np.ndarray, tol: float = 0.0) -> bool:
+        """Whether ``x`` (d,) lies within the bounds, widened by ``tol`` on each side."""
         return bool(np.all(x >= self.lower - tol) and np.all(x <= self.upper + tol))
 
 

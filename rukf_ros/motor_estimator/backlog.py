@@ -37,6 +37,7 @@ class Backlog:
             self.shed += 1
 
     def newest_stamp(self) -> int | None:
+        """The stamp (ns) of the newest queued message, or None (empty, or the newest has none)."""
         return self.items[-1][0] if self.items else None
 
     def shed_stale(self, stale: Callable[[int], bool]) -> int:

@@ -57,10 +57,12 @@ class EstimateRow(NamedTuple):
 
     @property
     def alpha(self) -> tuple[float, float, float]:
+        """``(alpha0, alpha1, alpha2)`` (N m, N m, N m s/rad)."""
         return self[6:9]
 
     @property
     def alpha_std(self) -> tuple[float, float, float]:
+        """The standard deviations of ``alpha``, same units."""
         return self[9:12]
 
 
@@ -196,6 +198,7 @@ class FrictionEstimatorConfig:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
     def replace(self, **changes) -> 'FrictionEstimatorConfig':
+        """A copy with ``changes`` applied (and validated)."""
         return dataclasses.replace(self, **changes)
 
     @property
@@ -330,6 +333,7 @@ class FrictionEstimator:
 
     @property
     def last_stamp(self) -> float | None:
+        """The stamp (s) of the last sample the filter took, or None before the first."""
         return self._last_stamp
 
     def omega_s_estimate(self) -> tuple[float, float]:

@@ -165,6 +165,7 @@ class InputRuleSettings:
             raise ValueError(f'torque_history must be an integer >= 1 or None, got {self.torque_history!r}')
 
     def replace(self, **changes) -> 'InputRuleSettings':
+        """A copy with ``changes`` applied (and validated)."""
         return replace(self, **changes)
 
 

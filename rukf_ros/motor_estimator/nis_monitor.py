@@ -41,12 +41,14 @@ class NisMonitor:
         self.clear()
 
     def clear(self) -> None:
+        """Forget all values and the out-of-band count."""
         self._values: deque = deque()
         self._sum = 0.0
         self._added = 0
         self.out_of_band = 0      # samples in a row with the (full) window's mean outside the band
 
     def add(self, nis: float) -> None:
+        """Add one NIS value; counts the samples in a row with the full window's mean outside the band."""
         values = self._values
         values.append(nis)
         self._sum += nis
@@ -60,6 +62,7 @@ class NisMonitor:
 
     @property
     def samples(self) -> int:
+        """How many values the mean holds now (at most ``window``)."""
         return len(self._values)
 
     @property

@@ -34,6 +34,7 @@ class PublishGate:
         self.configure(max_age_s)
 
     def configure(self, max_age_s: float) -> None:
+        """Take a new ``max_publish_age`` (s, 0 disables the rule)."""
         self.rule = EstimateAge(max_age_s, name='max_publish_age')
 
     def reset(self) -> None:
@@ -51,6 +52,7 @@ class PublishGate:
         return True
 
     def publish(self, stamp_ns: int, now_ns: int) -> bool:
+        """Whether to publish the estimate stamped ``stamp_ns`` at ``now_ns`` (False: stale, counted in ``skipped``)."""
         if self.observe(stamp_ns, now_ns):
             return True
         if not self.on_clock and self.clock_seen_ns is not None and self.clock_seen_ns <= stamp_ns <= now_ns:

@@ -63,6 +63,7 @@ class Setting:
 
     @property
     def is_empty_list(self) -> bool:
+        """Whether the default is an empty list (its element type then comes from the declaration)."""
         return isinstance(self.default, (list, tuple)) and not self.default
 
     def range_text(self) -> str:

@@ -71,6 +71,7 @@ class StampRules:
         return 'suspect' if verdict is None else verdict
 
     def offer(self, stamp: int, payload=None) -> list:
+        """The actions (class docstring) the sample stamped ``stamp`` (ns) causes, in order."""
         last = self.last
         if last is None:
             self.last = stamp

@@ -86,11 +86,13 @@ class NisConsistency:
 
     @classmethod
     def of(cls, nis: np.ndarray) -> 'NisConsistency':
+        """The consistency of the NIS values ``nis`` (any shape; NaN figures when empty)."""
         nis = np.asarray(nis, dtype=float)
         outside = float(np.mean((nis < NIS_BAND[0]) | (nis > NIS_BAND[1]))) if nis.size else math.nan
         return cls(float(np.mean(nis)) if nis.size else math.nan, outside, int(nis.size))
 
     def text(self) -> str:
+        """One line for users."""
         return f'mean NIS {self.mean:.3f} (consistent: 1), {100 * self.outside:.1f} % outside the 95 % band (5 %)'
 
 
@@ -125,6 +127,7 @@ class NoiseFit:
     notes: list[str] = field(default_factory=list)
 
     def text(self) -> str:
+        """The fit as a table for users (one parameter a line, with its unit)."""
         lines = [f'fitted {", ".join(self.names)} on {self.samples} samples (the first {self.skipped} not counted) '
                  f'with the {self.config.estimator.upper()}: {self.evaluations} filter runs, {self.seconds:.1f} s'
                  + ('' if self.converged else f' (optimizer: {self.message})'),

@@ -34,6 +34,7 @@ def available() -> bool:
 
 
 def unavailable_reason() -> str:
+    """Why the compiled backend runs on the reference path ('' when numba is there)."""
     return '' if _numba_error is None else f'numba cannot be imported ({_numba_error})'
 
 

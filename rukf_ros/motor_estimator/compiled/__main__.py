@@ -7,6 +7,7 @@ from . import available, unavailable_reason, warm_up_report
 
 
 def main() -> int:
+    """Compile (or load) the kernels; returns the exit status (0, also without numba)."""
     if not available():
         print(f'rukf_ros: {unavailable_reason()}; the estimators will run on the numpy reference path',
               file=sys.stderr)

@@ -57,6 +57,7 @@ def scalar_update(mean_pred, cov_pred, y, R, reference_variance, counter):
 
 @njit(cache=True)
 def symmetrised(cov):
+    """``(cov + cov.T) / 2``."""
     return 0.5 * (cov + cov.T)
 
 
