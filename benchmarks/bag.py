@@ -89,7 +89,8 @@ def bench_replay(bag: Path, seconds: float, work: Path):
         config = FrictionEstimatorConfig(estimator=estimator, horizon=4)
         out = work / f'replay_{estimator}_{copy}_{parallel}'
         children, main = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime, time.process_time()
-        report, wall = _timed(lambda: replay(bag, out, config, copy_inputs=copy, parallel=parallel))
+        report, wall = _timed(lambda out=out, config=config, copy=copy, parallel=parallel:
+                              replay(bag, out, config, copy_inputs=copy, parallel=parallel))
         main = time.process_time() - main
         children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - children
         shutil.rmtree(out)

@@ -102,7 +102,7 @@ def test_mcap_reader_decodes_every_message_with_ros2_support(tmp_path, compressi
         summary = reader.get_summary()
         assert summary is not None and summary.statistics.message_count == sum(counts.values())
         assert reader.get_header().profile == 'ros2'
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        for schema, channel, _message, decoded in reader.iter_decoded_messages():
             assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
             assert channel.metadata['topic_type_hash'] == type_hash(schema.name)
             assert isinstance(yaml.safe_load(channel.metadata['offered_qos_profiles']), list)

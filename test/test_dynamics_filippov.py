@@ -279,14 +279,14 @@ def planar_reference(x0, t_end):
         for i in range(2):
             if mode[i] == 0:                                     # mu_i leaves [0, 1]
                 for bound in (0.0, 1.0):
-                    ev = (lambda i, b: lambda tt, xx: planar_mode_field(tt, mode)[1][i] - b)(i, bound)
+                    ev = (lambda j, b, m: lambda tt, xx: planar_mode_field(tt, m)[1][j] - b)(i, bound, mode)
                     ev.terminal = True
                     events.append(ev)
             else:                                                # x_i reaches its surface
-                ev = (lambda i: lambda tt, xx: xx[i])(i)
+                ev = (lambda j: lambda tt, xx: xx[j])(i)
                 ev.terminal, ev.direction = True, -mode[i]
                 events.append(ev)
-        sol = solve_ivp(lambda tt, xx: planar_mode_field(tt, mode)[0], (t, t_end), x, events=events,
+        sol = solve_ivp(lambda tt, xx, mode=mode: planar_mode_field(tt, mode)[0], (t, t_end), x, events=events,
                         dense_output=True, rtol=1e-12, atol=1e-14, max_step=0.05)
         hit = [te[0] for te in sol.t_events if te.size and te[0] > t + 1e-12]
         t1 = min(hit) if hit else t_end

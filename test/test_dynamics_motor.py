@@ -67,7 +67,7 @@ def test_plant_fast_path_equals_general_filippov_integration():
     torques = 0.9 * np.sin(2 * np.pi * 3.0 * 1e-3 * np.arange(samples))   # stick, slip both ways
     x = np.zeros(2)
     stuck_steps = 0
-    for k, u in enumerate(torques):
+    for u in torques:
         fast = plant.advance(u, 1e-3)
         _, traj = integrate_fixed_step(system, x, 0.0, 1e-4, 10, u=u)
         x = traj[-1]

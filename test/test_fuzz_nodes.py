@@ -145,7 +145,7 @@ class ControllerDriver:
             assert counters.received[topic] == node.used[topic] + dropped, (topic, counters, node.used)
         assert counters.published[topics.TORQUE_COMMAND] == \
             node.used[topics.STATE_ESTIMATE] - (node.pending is not None)
-        for stamp, _, position, velocity, effort in self.commands.messages[self.checked:]:
+        for *_, effort in self.commands.messages[self.checked:]:
             assert len(effort) == 1 and math.isfinite(effort[0]) and abs(effort[0]) <= LIMIT, effort
         for _, _, position, velocity, effort in self.references.messages[self.checked:]:
             assert all(math.isfinite(v) for v in (*position, *velocity, *effort))
@@ -210,7 +210,7 @@ class ControllerDriver:
     def run(self, seg, rng):
         kind, count = seg['kind'], seg['count']
         pick = rng.choice
-        for k in range(count):
+        for _ in range(count):
             if kind == 'stream':
                 self.advance(MS)
                 self.valid(friction=rng.random() < 0.8)

@@ -152,7 +152,7 @@ def test_an_estimator_fed_faster_than_it_estimates_stays_responsive_and_sheds(tm
     assert 0 <= warn < info, log
     assert log.count('behind:') == 1, log       # throttled: one WARN for one stretch behind
     stats = estimator.stats_by_node['rukf_estimator']
-    print(f'answers {["%.3f" % a for a in answers]} s; {len(during[asked])} diagnostics of {asked} in '
+    print(f'answers {[f"{a:.3f}" for a in answers]} s; {len(during[asked])} diagnostics of {asked} in '
           f'{fed_for:.1f} s; stats received {stats["received"][topics.ENCODER]}, estimates {stats["estimates"]}, '
           f'shed {stats["samples_shed"]}')
     assert stats['samples_shed'] > 0

@@ -225,7 +225,8 @@ def test_an_estimate_older_than_max_estimate_age_gets_zero_torque(make):
         stamp = base + k * 1_000_000
         h.send_alpha(friction_msg(stamp))
         h.send(estimate_msg(stamp, 0.0, 1.0))
-        assert h.probe.spin_until(lambda: any(stamp_ns(m.header.stamp) == stamp for m in h.commands))
+        assert h.probe.spin_until(lambda stamp=stamp: any(stamp_ns(m.header.stamp) == stamp
+                                                              for m in h.commands))
         answer, = [m for m in h.commands if stamp_ns(m.header.stamp) == stamp]
         assert answer.effort[0] == 0.0
     assert h.node.mode == 'zero_torque' and h.node.supervisor.stale_estimates == 3

@@ -164,7 +164,8 @@ def test_a_reset_while_behind_does_not_publish_old_estimates(harness_factory):
     for k, (t, y) in enumerate(zip(stamps, angles)):
         if k in (0, 10):
             clock.publish(Clock(clock=ns_to_time(stamp_of({0: 5.0, 10: 6.0}[k]))))
-            assert h.probe.spin_until(lambda: h.node.get_clock().now().nanoseconds == stamp_of(5.0 if k == 0 else 6.0))
+            assert h.probe.spin_until(lambda k=k: h.node.get_clock().now().nanoseconds
+                                        == stamp_of(5.0 if k == 0 else 6.0))
         h.send(joint_state(stamp_of(t), ['motor_joint'], position=[y], effort=[torques[k - 1] if k else 0.0]),
                expect_estimate=k < 10)
     assert h.node.rules.resets['gap'] == 1 and h.node.rules.used == 30
@@ -205,7 +206,7 @@ def test_bad_input_is_dropped_counted_and_never_reaches_the_output(harness_facto
                                                                  effort=[1.0])):
         before = h.node.counters.received[topics.TORQUE_COMMAND]
         h.torque.publish(bad)
-        assert h.probe.spin_until(lambda: h.node.counters.received[topics.TORQUE_COMMAND] > before)
+        assert h.probe.spin_until(lambda before=before: h.node.counters.received[topics.TORQUE_COMMAND] > before)
     valid(1, 0.0, torque_msg(stamps[0], 0.0))   # (with no torque at all its friction estimate is not published)
     for k in range(2, 30):
         h.send(encoder_msg(stamps[k], angles[k]), torque=torque_msg(stamps[k - 1], torques[k - 1]))

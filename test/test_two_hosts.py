@@ -71,7 +71,7 @@ def _bag_messages(bag: Path, topic: str):
     found = []
     for path in sorted(bag.glob('*.mcap')):
         with open(path, 'rb') as stream:
-            for _, channel, message in make_reader(stream).iter_messages(topics=[topic]):
+            for _, _, message in make_reader(stream).iter_messages(topics=[topic]):
                 found.append((message.log_time, bytes(message.data)))
     return found
 

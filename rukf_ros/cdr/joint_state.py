@@ -200,7 +200,8 @@ def decode_tuple(data: bytes) -> tuple:
         check_header(data, 16, 'JointState')    # raises, saying which
     try:
         sec, nanosec = STAMP.unpack_from(data, 4)
-        for section, frame_id, names, offset in _NAME_SECTIONS:
+        # _name_section's lookup inlined (the hot path); the loop variables are read after the break
+        for section, frame_id, names, offset in _NAME_SECTIONS:  # noqa: B007
             if data.startswith(section, 12):
                 break
         else:

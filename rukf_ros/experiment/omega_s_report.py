@@ -204,7 +204,7 @@ def _figures(table, kinds, folder: Path) -> list:
     estimated = [(k, table[(k, 'estimated')]) for k in kinds if (k, 'estimated') in table]
     if estimated:
         fig, axes = plt.subplots(len(estimated), 1, figsize=(9, 2.4 * len(estimated)), sharex=True, squeeze=False)
-        for ax, (kind, recs) in zip(axes[:, 0], estimated):
+        for ax, (_kind, recs) in zip(axes[:, 0], estimated):
             for r in sorted(recs, key=lambda r: r['config']['seed']):
                 tr = _load(r)
                 if tr is not None:

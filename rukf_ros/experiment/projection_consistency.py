@@ -44,7 +44,7 @@ class ConsistencyResult:
         rows = [('unconstrained mean, P', self.rmse_unconstrained, self.nees_unconstrained),
                 ('projected mean, P left as is', self.rmse_projected, self.nees_projected),
                 ('truncated-Gaussian mean and covariance', self.rmse_truncated, self.nees_truncated)]
-        lines = ['| estimate | RMS error | mean NEES (consistent: %d) |' % self.d, '|---|---|---|']
+        lines = [f'| estimate | RMS error | mean NEES (consistent: {self.d:d}) |', '|---|---|---|']
         lines += [f'| {name} | {rmse:.4f} | {nees:.3f} |' for name, rmse, nees in rows]
         return '\n'.join(lines)
 
