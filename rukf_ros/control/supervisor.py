@@ -133,6 +133,7 @@ class StampTimeline:
             self._candidate = None
             self._doubtful_origin = False
             self.last = (stamp_ns, arrival_ns)
+            assert self.origin_ns is not None          # set with the first used estimate, as last is
             return Admission(USE, (stamp_ns - self.origin_ns) / _NS)
         if verdict == OUT_OF_ORDER:
             return Admission(OUT_OF_ORDER)
@@ -343,7 +344,7 @@ class ThrottledLog:
             self._pending += 1
             self.held_back += 1
             return None
-        if self._pending:
+        if self._pending and self._last_s is not None:     # (held back only after a line)
             text += f' ({self._pending} similar held back in the last {now_s - self._last_s:.1f} s)'
         self._last_s, self._pending = now_s, 0
         return text

@@ -62,7 +62,7 @@ class UnscentedFilterBase:
 
     #: Attributes holding reusable work arrays with views into them (rebuilt, not copied, by copy and pickle:
     #: numpy copies a view as an array of its own, which would cut the view from the matrix it belongs to).
-    _SCRATCH = ()
+    _SCRATCH: tuple[str, ...] = ()
 
     def __getstate__(self):
         return {name: value for name, value in self.__dict__.items() if name not in self._SCRATCH}

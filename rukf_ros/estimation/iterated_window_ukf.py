@@ -166,10 +166,10 @@ class IteratedWindowUKF(UnscentedFilterBase):
         empty = np.empty
         self._transitions = TransitionSLR(empty((0, n, n)), empty((0, n)), empty((0, n)), empty((0, n, n)),
                                           empty((0, n, n)))
-        self._inputs = []
+        self._inputs: list = []                         # the window's u's, as fx takes them
         self._measurements = empty((0, p))
         self._observations = MeasurementSLR(empty((0, p, n)), empty((0, p)), empty((0, n)), empty((0, p, p)))
-        self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
+        self._window: WindowEstimate | None = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
 
     def window(self) -> WindowEstimate:
         """The window after the last step, oldest first: means (L, n) of x[k-L+1..k] given y[1..k] and their
@@ -377,7 +377,7 @@ class IteratedWindowUKF(UnscentedFilterBase):
     _SCRATCH = ('_buffers',)
 
     def _allocate_scratch(self) -> None:
-        self._buffers = {}                             # window length -> its work arrays, made when first needed
+        self._buffers: dict[int, tuple[np.ndarray, ...]] = {}  # window length -> its work arrays, made on first use
 
     def _chain_buffers(self, length):
         """Reused work arrays of the joint prior for a window of ``length``: U = I with a block subdiagonal

@@ -103,7 +103,7 @@ class RecedingHorizonUKF(UnscentedFilterBase):
         self._chain_covs = np.zeros((0, n * h, n * h))
         self._measurements = np.zeros((h, self.p))
         self._length = 0
-        self._window = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
+        self._window: WindowEstimate | None = WindowEstimate(np.empty((0, n)), np.empty((0, 0)))
 
     def window(self) -> WindowEstimate:
         """The window after the last step, oldest first: means (L, n) and joint covariance (nL, nL).
