@@ -87,7 +87,7 @@ def forbidden_mentions(path: Path, root: Path):
 def source_files(root: Path):
     """The project's own text files besides the markdown pages: code, configuration, scripts, packaging."""
     patterns = ('rukf_ros/**/*.py', 'test/**/*.py', 'benchmarks/**/*.py', 'config/*.yaml', 'scripts/*',
-                'setup.py', 'setup.cfg', 'package.xml', 'ruff.toml', 'requirements.in')
+                'setup.py', 'setup.cfg', 'package.xml', 'ruff.toml', 'mypy.ini', 'requirements.in')
     files = set()
     for pattern in patterns:
         files.update(p for p in root.glob(pattern) if p.is_file())
