@@ -15,7 +15,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -188,9 +188,10 @@ class FrictionEstimatorConfig:
         if unknown:
             raise ValueError(f'unknown estimator setting(s): {", ".join(unknown)} '
                              f'(known: {", ".join(sorted(known))})')
-        clean = {k: (tuple(v) if isinstance(v, (list, np.ndarray)) else v) for k, v in merged.items()}
-        if isinstance(clean.get('estimator'), str):
-            clean['estimator'] = clean['estimator'].lower()
+        clean: dict[str, Any] = {k: (tuple(v) if isinstance(v, (list, np.ndarray)) else v) for k, v in merged.items()}
+        estimator = clean.get('estimator')
+        if isinstance(estimator, str):
+            clean['estimator'] = estimator.lower()
         return cls(**clean)
 
     def to_mapping(self) -> dict:
@@ -273,7 +274,7 @@ class FrictionEstimator:
         else:
             self.filter = filters['ukf'](**common)
         self._last_stamp = None
-        self._last_dt = None
+        self._last_dt: float | None = None
         self._last_Q = None
         self.steps = 0
         # log omega_s, and alpha1 (which omega_s hides when it is far from the velocities seen, and which hides

@@ -380,13 +380,13 @@ class InputRules:
         nis = float(self.estimator.filter.last_nis)
         self.nis.add(nis)
         if self._start_omegas is not None:
-            self._check_start(stamp, values.omega)
+            self._check_start(self._start_omegas, stamp, values.omega)
         self.torque_unknown += int(not torque_known)
         return Estimated(stamp, values, tag, nis, torque_known)
 
-    def _check_start(self, stamp: int, omega: float) -> None:
-        """The start check of the module docstring (after a start from the configured prior)."""
-        omegas = self._start_omegas
+    def _check_start(self, omegas: list, stamp: int, omega: float) -> None:
+        """The start check of the module docstring (after a start from the configured prior): ``omegas`` are the
+        filter velocities since the start (``_start_omegas``), ``omega`` the newest."""
         omegas.append(omega)
         if len(omegas) < START_CHECK_SAMPLES:
             return

@@ -17,7 +17,8 @@ def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> tuple[float, floa
     z = _normal_quantile(1.0 - tail)
     k = float(samples)
     width = math.sqrt(2.0 / (9.0 * k))
-    return tuple((1.0 - 2.0 / (9.0 * k) + sign * z * width) ** 3 for sign in (-1.0, 1.0))
+    centre, half = 1.0 - 2.0 / (9.0 * k), z * width
+    return (centre - half) ** 3, (centre + half) ** 3
 
 
 def _normal_quantile(p: float) -> float:

@@ -41,11 +41,11 @@ class ParameterMemory:
 
     def reset(self, variances) -> None:
         """Forget all information; the filter now has these variances of the components."""
-        self._steps = collections.deque()       # (stamp, information per component)
+        self._steps: collections.deque[tuple[float, np.ndarray]] = collections.deque()  # (stamp, information)
         self._information = np.zeros(self.indices.size)
         self._variance = np.array(variances, dtype=float)
         self._predicted = self._variance.copy()
-        self._first_stamp = None
+        self._first_stamp: float | None = None
         self._full = False           # a whole memory of steps seen since the reset
 
     @property

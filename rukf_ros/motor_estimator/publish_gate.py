@@ -29,7 +29,7 @@ class PublishGate:
 
     def __init__(self, max_age_s: float):
         self.on_clock = False
-        self.clock_seen_ns = None     # the newest stamp seen within max_age of the node clock
+        self.clock_seen_ns: int | None = None     # the newest stamp seen within max_age of the node clock
         self.skipped = 0
         self.configure(max_age_s)
 

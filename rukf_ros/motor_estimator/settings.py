@@ -110,9 +110,10 @@ class Setting:
             return f'expected an integer, got {value!r}'
         if not math.isfinite(value):
             return f'must be finite (got {value})'
-        too_low = self.minimum is not None and value < self.minimum
-        too_high = self.maximum is not None and value > self.maximum
-        if too_low or too_high or (self.positive and value <= 0):
+        number = float(value)           # a finite Real: int, float or numpy scalar
+        too_low = self.minimum is not None and number < self.minimum
+        too_high = self.maximum is not None and number > self.maximum
+        if too_low or too_high or (self.positive and number <= 0):
             return f'must be {self.range_text()} (got {value})'
         return None
 
@@ -184,7 +185,9 @@ def validate_fields(config) -> None:
     """Check every field of the dataclass instance ``config`` against its :class:`Setting` (type, range,
     choices, length); raise ``ValueError`` naming the first field that fails. ``None`` is accepted where
     the default is ``None`` (the field's own ``__post_init__`` judges what else it needs)."""
-    for field, spec in zip(dataclasses.fields(config), declarations(type(config))):   # declared once per class
+    # (mypy takes a class's unbound __hash__ for the Hashable protocol's; classes are hashable.)
+    specs = declarations(type(config))  # type: ignore[arg-type]
+    for field, spec in zip(dataclasses.fields(config), specs):   # declared once per class
         if not described(field):
             continue
         value = getattr(config, field.name)

@@ -25,6 +25,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +163,7 @@ def parameter_values(config: FrictionEstimatorConfig, names: Sequence[str], base
 
 def with_parameters(base: FrictionEstimatorConfig, values: dict[str, float]) -> FrictionEstimatorConfig:
     """``base`` with the fitted quantities set (``alpha_noise_scale`` scales base's alpha densities)."""
-    changes = {}
+    changes: dict[str, Any] = {}
     for name, value in values.items():
         if name == 'alpha_noise_scale':
             changes['alpha_noise_density'] = tuple(value * q for q in base.alpha_noise_density)
@@ -269,7 +270,7 @@ def fit_noise(stream: SampleStream, base: FrictionEstimatorConfig | None = None,
                                                   initial_simplex=_simplex(x0)))
     x = np.asarray(result.x, dtype=float)
     best = run(x)
-    notes = []
+    notes: list[str] = []
     sigma = _log_std(lambda z: run(z).log_likelihood, x, notes)
     at_bound = [n for n, xi, (lo, hi) in zip(names, x, bounds) if min(xi - lo, hi - xi) < 1e-2]
     if at_bound:
