@@ -2,9 +2,10 @@
 
     rukf-experiment run   [--estimator ukf|rukf|irukf] [--horizon 4] [--iterations 2] [--omega-s 2.4]
                           [--alpha-noise-scale 1] [--estimate-omega-s] [--constrain-alpha] [--duration 400]
+                          [--alpha-noise-adaptation 0]
                           [--seed 0] [--output runs] [--no-compensation] [--decimate 1]
     rukf-experiment paper [--seeds 5] [--duration 400] [--estimators ukf,rukf,irukf] [--horizon 4]
-                          [--iterations 2] [--sensitivity-seeds 0] [--jobs 2]
+                          [--iterations 2] [--sensitivity-seeds 0] [--adaptive 0] [--jobs 2]
                           [--output runs/paper] [--report-dir docs/paper_report]
     rukf-experiment report [--output runs/paper] [--report-dir docs/paper_report] [--notes FILE]
     rukf-experiment report-status REPORT [--mark]
@@ -67,6 +68,16 @@ def _positive_float(text):
     return value
 
 
+def _non_negative_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text!r}')
+    return value
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -114,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--estimate-omega-s', action='store_true',
                      help='estimate the Stribeck velocity too, starting from --omega-s (trace column omega_s_hat)')
     run.add_argument('--constrain-alpha', action='store_true', help='keep the friction estimates >= 0')
+    run.add_argument('--alpha-noise-adaptation', type=_non_negative_float, default=0.0, metavar='TAU',
+                     help='scale the alpha process noise to the innovations with time constant TAU s (default 0: '
+                          'off)')
     run.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
     run.add_argument('--seed', type=_non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
     run.add_argument('--output', type=Path, default=Path('runs'), help='output folder (default runs/)')
@@ -133,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument('--iterations', type=_positive_int, default=2, help='irukf passes per step (default 2)')
     paper.add_argument('--sensitivity-seeds', type=_non_negative_int, default=0,
                        help='also run seeds 0..N-1 with the alpha process noise x10 and x0.1 (default 0: none)')
+    paper.add_argument('--adaptive', type=_non_negative_float, default=0.0, metavar='TAU',
+                       help='also run the iterated RUKF with its alpha process noise adapted to the innovations '
+                            '(time constant TAU s) on every seed and basis (default 0: not)')
     paper.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
     paper.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
     paper.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
@@ -174,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=400.0, seed=0,
                 compensation=True, iterations=2, alpha_noise_scale=1.0, estimate_omega_s=False,
-                constrain_alpha=False, backend='compiled'):
+                constrain_alpha=False, backend='compiled', alpha_noise_adaptation=0.0):
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
     ``alpha_noise_scale`` multiplies the default alpha process noise densities; with ``estimate_omega_s``
     ``omega_s`` is the initial value of the estimated Stribeck velocity."""
@@ -186,7 +203,7 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
     estimator_config = FrictionEstimatorConfig(estimator=estimator, horizon=horizon, iterations=iterations,
                                                omega_s=omega_s, alpha_noise_density=density,
                                                estimate_omega_s=estimate_omega_s, constrain_alpha=constrain_alpha,
-                                               backend=backend)
+                                               backend=backend, alpha_noise_adaptation=alpha_noise_adaptation)
     return base.replace(duration=duration, seed=seed, estimator=estimator_config,
                         gains=ControllerGains(compensation=compensation))
 
@@ -199,7 +216,8 @@ def run_command(config) -> Optional[str]:
     options = dict(estimator=est.estimator, horizon=est.horizon, omega_s=est.omega_s, duration=config.duration,
                    seed=config.seed, compensation=config.gains.compensation, iterations=est.iterations,
                    alpha_noise_scale=alpha_noise_scale(est), estimate_omega_s=est.estimate_omega_s,
-                   constrain_alpha=est.constrain_alpha, backend=est.backend)
+                   constrain_alpha=est.constrain_alpha, backend=est.backend,
+                   alpha_noise_adaptation=est.alpha_noise_adaptation)
     if make_config(**options) != config:
         return None
     words = ['rukf-experiment', 'run', '--estimator', est.estimator, '--horizon', str(est.horizon),
@@ -208,6 +226,8 @@ def run_command(config) -> Optional[str]:
              '--seed', str(config.seed), '--backend', est.backend]
     words += ['--estimate-omega-s'] * est.estimate_omega_s + ['--constrain-alpha'] * est.constrain_alpha
     words += ['--no-compensation'] * (not config.gains.compensation)
+    if est.alpha_noise_adaptation:
+        words += ['--alpha-noise-adaptation', repr(float(est.alpha_noise_adaptation))]
     return ' '.join(words)
 
 
@@ -248,7 +268,8 @@ def _cmd_run(args) -> int:
     config = make_config(args.estimator, args.horizon, args.omega_s, args.duration, args.seed,
                          compensation=not args.no_compensation, iterations=args.iterations,
                          alpha_noise_scale=args.alpha_noise_scale, estimate_omega_s=args.estimate_omega_s,
-                         constrain_alpha=args.constrain_alpha, backend=args.backend)
+                         constrain_alpha=args.constrain_alpha, backend=args.backend,
+                         alpha_noise_adaptation=args.alpha_noise_adaptation)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -267,10 +288,11 @@ SENSITIVITY_SCALES = (10.0, 0.1)
 
 
 def paper_configs(seeds: int, duration: float, horizon: int, estimators=ESTIMATORS, iterations: int = 2,
-                  sensitivity_seeds: int = 0):
+                  sensitivity_seeds: int = 0, adaptive: float = 0.0):
     """The report's grid: estimators x (unbiased, biased) x seeds 0..seeds-1, then the sensitivity runs
-    (alpha process noise x10 and x0.1) on seeds 0..sensitivity_seeds-1. Seed-major, so that the runs an
-    interrupted ``paper`` finished are complete sets of paired runs."""
+    (alpha process noise x10 and x0.1) on seeds 0..sensitivity_seeds-1; with ``adaptive`` (s) > 0 the default
+    tuning's seeds also run the iterated RUKF with ``alpha_noise_adaptation = adaptive``. Seed-major, so that
+    the runs an interrupted ``paper`` finished are complete sets of paired runs."""
     configs = []
     for scale, count in ((1.0, seeds), *((s, sensitivity_seeds) for s in SENSITIVITY_SCALES)):
         for seed in range(count):
@@ -278,6 +300,9 @@ def paper_configs(seeds: int, duration: float, horizon: int, estimators=ESTIMATO
                 for estimator in estimators:
                     configs.append(make_config(estimator, horizon, omega_s, duration, seed, iterations=iterations,
                                                alpha_noise_scale=scale))
+                if adaptive and scale == 1.0:
+                    configs.append(make_config('irukf', horizon, omega_s, duration, seed, iterations=iterations,
+                                               alpha_noise_adaptation=adaptive))
     return configs
 
 
@@ -325,7 +350,7 @@ def _run_parallel(configs, output: Path, decimate: int, jobs: int, progress: boo
 def _cmd_paper(args) -> int:
     from rukf_ros.experiment.report import write_report
     configs = paper_configs(args.seeds, args.duration, args.horizon, args.estimators, args.iterations,
-                            args.sensitivity_seeds)
+                            args.sensitivity_seeds, args.adaptive)
     started = time.perf_counter()
     records = _run_parallel(configs, args.output, args.decimate, args.jobs, not args.no_progress)
     elapsed = time.perf_counter() - started

@@ -163,7 +163,8 @@ def seed_streams(seed: int):
 
 def run_label(config: ClosedLoopConfig) -> str:
     """File-name friendly label, e.g. ``rukf_h4_ws2.4_seed0``, ``irukf_h4_M2_ws0.01_qa10_seed3``,
-    ``ukf_ws0.01_est_con_seed0`` (omega_s estimated, alpha constrained)."""
+    ``ukf_ws0.01_est_con_seed0`` (omega_s estimated, alpha constrained), ``irukf_h4_M2_ws2.4_ad10_seed0`` (alpha
+    process noise adapted, time constant 10 s)."""
     est = config.estimator
     names = {'rukf': f'rukf_h{est.horizon}', 'irukf': f'irukf_h{est.horizon}_M{est.iterations}'}
     name = names.get(est.estimator, 'ukf')
@@ -172,7 +173,8 @@ def run_label(config: ClosedLoopConfig) -> str:
     noise = '' if scale == 1.0 else f'_qa{scale:g}'
     estimated = '_est' if est.estimate_omega_s else ''
     constrained = '_con' if est.constrain_alpha else ''
-    return f'{name}_ws{est.omega_s:g}{estimated}{constrained}{noise}{comp}_seed{config.seed}'
+    adapted = f'_ad{est.alpha_noise_adaptation:g}' if est.alpha_noise_adaptation else ''
+    return f'{name}_ws{est.omega_s:g}{estimated}{constrained}{noise}{adapted}{comp}_seed{config.seed}'
 
 
 def alpha_noise_scale(estimator: FrictionEstimatorConfig) -> float:

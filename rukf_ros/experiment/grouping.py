@@ -31,7 +31,9 @@ def display_name(estimator_config: dict) -> str:
     if kind == 'rukf':
         return f"paper RUKF (h = {estimator_config['horizon']})"
     if kind == 'irukf':
-        return f"iterated RUKF (h = {estimator_config['horizon']}, M = {estimator_config.get('iterations', 2)})"
+        name = f"iterated RUKF (h = {estimator_config['horizon']}, M = {estimator_config.get('iterations', 2)}"
+        tau = estimator_config.get('alpha_noise_adaptation', 0.0)
+        return name + (f', adaptive α noise τ = {tau:g} s)' if tau else ')')
     return 'UKF'
 
 

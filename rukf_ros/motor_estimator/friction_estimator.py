@@ -22,6 +22,7 @@ from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
+from rukf_ros.motor_estimator.noise_adaptation import alpha_noise_adaptation
 from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
 from rukf_ros.motor_estimator.settings import setting
 
@@ -109,6 +110,15 @@ class FrictionEstimatorConfig:
     alpha_noise_density: Tuple[float, float, float] = setting(
         (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '
         '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
+    # What gives the friction estimates the bandwidth a wrong friction basis needs, and only then
+    # (noise_adaptation.py; docs/algorithms.md, "Friction-parameter bandwidth from the innovations").
+    alpha_noise_adaptation: float = setting(0.0, 'time constant of the alpha process noise adaptation: the alpha '
+                                            'noise densities are scaled up while the innovations are larger than '
+                                            'the filter predicts (running mean NIS above 1) and back to the '
+                                            'configured ones while they are not (s; 0 = off)',
+                                            minimum=0.0, maximum=1e4)
+    alpha_noise_max_scale: float = setting(1000.0, 'largest factor the adaptation applies to the alpha process noise '
+                                           '(alpha_noise_adaptation)', minimum=1.0, maximum=1e6)
     initial_theta: float = setting(0.0, 'initial angle estimate (rad)', minimum=-1e6, maximum=1e6)
     initial_omega: float = setting(0.0, 'initial velocity estimate (rad/s)', minimum=-1e4, maximum=1e4)
     initial_alpha: Tuple[float, float, float] = setting(
@@ -140,7 +150,7 @@ class FrictionEstimatorConfig:
         positive = ('J', 'omega_s', 'dt', 'max_substep', 'sigma_alpha', 'log_omega_s_std', 'omega_s_min',
                     'omega_s_max')
         non_negative = ('angle_noise_density', 'velocity_noise_density', 'sigma_beta', 'log_omega_s_noise_density',
-                        'log_omega_s_memory')
+                        'log_omega_s_memory', 'alpha_noise_adaptation')
         finite = ('initial_theta', 'initial_omega', 'sigma_kappa')
         for name in positive + non_negative + finite:
             value = getattr(self, name)
@@ -156,6 +166,8 @@ class FrictionEstimatorConfig:
             v = self.measurement_variance
             if not _is_number(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f'measurement_variance must be a finite number > 0 (or None), got {v!r}')
+        if not _is_number(self.alpha_noise_max_scale) or not 1.0 <= self.alpha_noise_max_scale < math.inf:
+            raise ValueError(f'alpha_noise_max_scale must be a finite number >= 1, got {self.alpha_noise_max_scale!r}')
         if self.omega_s_min > self.omega_s_max:
             raise ValueError(f'omega_s_min ({self.omega_s_min!r}) must not exceed omega_s_max ({self.omega_s_max!r})')
         if self.estimate_omega_s and not self.omega_s_min <= self.omega_s <= self.omega_s_max:
@@ -295,6 +307,7 @@ class FrictionEstimator:
             indices = [3, 5]
             self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices])
             self._reset_memory()
+        self.alpha_noise_adaptation = alpha_noise_adaptation(c.alpha_noise_adaptation, c.alpha_noise_max_scale)
         # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
         self._compiled_row = None
         if getattr(self.filter, 'compiled', False):
@@ -312,6 +325,8 @@ class FrictionEstimator:
         self._last_stamp = None
         self.steps = 0
         self._reset_memory()
+        if self.alpha_noise_adaptation is not None:
+            self.alpha_noise_adaptation.reset()
 
     def _reset_memory(self) -> None:
         if self.omega_s_memory is not None:
@@ -430,6 +445,12 @@ class FrictionEstimator:
             if not dt > 0.0:
                 raise ValueError(f'stamp {stamp!r} is not after the previous stamp {self._last_stamp!r}')
         Q = self._process_noise(dt)
+        adaptation = self.alpha_noise_adaptation
+        if adaptation is not None:
+            if self.steps:      # the innovation of the previous step says whether the parameters lag
+                adaptation.update(float(self.filter.last_nis), dt)
+            scaled = adaptation.apply(self._Q_nominal if Q is None else Q)
+            Q = None if scaled is self._Q_nominal else scaled
         memory = self.omega_s_memory
         if memory is not None:
             start = None
