@@ -76,6 +76,7 @@ MODULE_MARKERS = {
     'test_omega_s_study': SLOW,
     'test_pacer': (),
     'test_parameter_memory': SLOW,
+    'test_noise_adaptation': SLOW,
     'test_projection_consistency': SLOW,
     'test_publish_gate': (),
     'test_recorder': SLOW + INTEGRATION,
