@@ -119,6 +119,30 @@ def test_publishes_what_the_core_estimator_computes(harness_factory, estimator):
     assert h.node.torque_unmatched == 0 and h.node.counters.dropped_total() == 0
 
 
+def test_the_alpha_noise_adaptation_runs_in_the_node_and_reports_its_scale(harness_factory):
+    # A wrong friction basis (omega_s 0.01) and a short time constant, so that the scale moves within the run:
+    # the node publishes what the core with the same settings computes, and /diagnostics carries the scale.
+    settings = dict(omega_s=0.01, alpha_noise_adaptation=0.05)
+    h = harness_factory(diagnostics_period=0.05, **settings)
+    core = FrictionEstimator(FrictionEstimatorConfig(**settings))
+    stamps, angles, torques = _trajectory(150, t0=2.0)
+    previous_torque, expected = 0.0, []
+    for k, (t, y) in enumerate(zip(stamps, angles)):
+        h.send(encoder_msg(t, y), torque=torque_msg(stamps[k - 1], torques[k - 1]) if k else None)
+        expected.append(core.step(t - stamps[0], y, previous_torque))
+        previous_torque = torques[k]
+    scale = core.alpha_noise_adaptation.scale
+    assert scale > 1.0                                   # the adaptation acted on this input
+    for msg, e in zip(h.friction, expected):
+        np.testing.assert_allclose(msg.position, [*e.alpha, *e.alpha_std], rtol=1e-9, atol=1e-12)
+
+    def scale_reported():
+        values = [diagnostic_values(a, 'rukf_estimator') for a in h.diagnostics]
+        return any(v is not None and v.get('alpha_noise_scale') == f'{scale:.6g}' for v in values)
+
+    assert h.probe.spin_until(scale_reported)
+
+
 def test_behind_every_sample_is_processed_but_old_estimates_are_not_published(harness_factory):
     # A backed-up estimator on the node clock (here /clock): samples 1 s old are filtered (the filter needs
     # them) but their estimates are not passed on; the next sample on the clock is published, and it is the

@@ -651,6 +651,7 @@ class EstimatorNode(RukfNode):
         health, problem = self.rules.health()
         interval = self.rules.input_interval
         omega_s, omega_s_std = self.estimator.omega_s_estimate()
+        adaptation = self.estimator.alpha_noise_adaptation
         level, message = diagnostics.OK, f'{self.config.estimator} running'
         last = self.last_estimate
         if self.refusals.whole_stream:
@@ -700,6 +701,8 @@ class EstimatorNode(RukfNode):
             'omega_s': omega_s,
             'omega_s_std': omega_s_std,
             'omega_s_estimated': self.config.estimate_omega_s,
+            # The factor on the alpha process noise (alpha_noise_adaptation; 1 when off).
+            'alpha_noise_scale': 1.0 if adaptation is None else adaptation.scale,
             'samples_missed': self.samples_missed,
             # The interval samples_missed counts against (learned, or input_period), and its rate.
             'input_period': math.nan if interval is None else interval,
