@@ -220,149 +220,193 @@ def node_parameters(*, record: bool, sim_time: bool, real_time_factor: float, du
 
 def run(args) -> dict:
     """Run the loop; returns the summary dict (also written to ``<output>/summary.json``)."""
-    if args.duration <= 0 or not math.isfinite(args.duration):
-        raise RunnerError('--duration must be > 0 simulated seconds')
-    if args.clock == 'wall' and args.real_time_factor != 1.0:
-        raise RunnerError('--clock wall needs --real-time-factor 1.0 (stamps must '
-                         'keep pace with the wall clock)')
+    return ClosedLoopRun(args).execute()
+
+
+def _compose_choice(args) -> Optional[str]:
     compose = getattr(args, 'compose', None) or None
     if compose is True:         # a caller of run() from before --compose took a value
         compose = 'estimation'
     if compose not in (None,) + COMPOSE_CHOICES:
         raise RunnerError(f'--compose expects one of {", ".join(COMPOSE_CHOICES)}, got {compose!r}')
-    # The recorder in the loop's process (a node of it, on its own thread), or in a process of its own.
-    recorder_in_loop = recorder_placement(compose, getattr(args, 'recorder', None)) == 'loop' and not args.no_record
-    settings = parse_settings(args.set)
-    prefixes = parse_prefixes(getattr(args, 'prefix', []))
-    for node, words in prefixes.items():
-        if shutil.which(words[0]) is None:
-            raise RunnerError(f'--prefix {node}: {words[0]}: no such program')
-    output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
-    logs = output / 'logs'
-    try:
-        logs.mkdir(parents=True, exist_ok=True)
-        # Room for the summary taken now: a disk that fills up during the run cannot stop it being written.
-        summary_file = SummaryFile.reserve(output / 'summary.json')
-    except OSError as exc:
-        raise RunnerError(f'--output {output}: {exc.strerror or exc}') from None
-    configs = args.config_dir or config_dir()
-    record = not args.no_record
-    bag_dir = output / 'bag'
-    sim_time = args.clock == 'sim'
-    env = child_environment()
-    env.setdefault('ROS_LOG_DIR', str((logs / 'ros').resolve()))
+    return compose
 
-    def command(name: str, params_files) -> List[str]:
-        return prefixes.get(name, []) + node_command(name, params(name, graph[name]), params_files=params_files)
 
-    def container_command(container, members, params_files) -> List[str]:
+class ClosedLoopRun:
+    """One run of the loop: the options checked and the output made ready on construction (a
+    :class:`RunnerError` before any node starts), then :meth:`execute`: start the graph, supervise it until
+    motor_sim ends (or a node dies, or Ctrl-C), stop the rest in order and write the summary."""
+
+    def __init__(self, args):
+        if args.duration <= 0 or not math.isfinite(args.duration):
+            raise RunnerError('--duration must be > 0 simulated seconds')
+        if args.clock == 'wall' and args.real_time_factor != 1.0:
+            raise RunnerError('--clock wall needs --real-time-factor 1.0 (stamps must '
+                              'keep pace with the wall clock)')
+        self.args = args
+        self.compose = _compose_choice(args)
+        self.record = not args.no_record
+        # The recorder in the loop's process (a node of it, on its own thread), or in a process of its own.
+        placement = recorder_placement(self.compose, getattr(args, 'recorder', None))
+        self.recorder_in_loop = placement == 'loop' and self.record
+        self.settings = parse_settings(args.set)
+        self.prefixes = parse_prefixes(getattr(args, 'prefix', []))
+        for node, words in self.prefixes.items():
+            if shutil.which(words[0]) is None:
+                raise RunnerError(f'--prefix {node}: {words[0]}: no such program')
+        self.output = args.output or Path('runs') / time.strftime('%Y%m%d-%H%M%S')
+        self.logs = self.output / 'logs'
+        try:
+            self.logs.mkdir(parents=True, exist_ok=True)
+            # Room for the summary taken now: a disk that fills up during the run cannot stop it being written.
+            self.summary_file = SummaryFile.reserve(self.output / 'summary.json')
+        except OSError as exc:
+            raise RunnerError(f'--output {self.output}: {exc.strerror or exc}') from None
+        self.configs = args.config_dir or config_dir()
+        self.bag_dir = self.output / 'bag'
+        self.env = child_environment()
+        self.env.setdefault('ROS_LOG_DIR', str((self.logs / 'ros').resolve()))
+        self.graph = node_parameters(
+            record=self.record, sim_time=args.clock == 'sim', real_time_factor=args.real_time_factor,
+            duration=args.duration, startup_timeout=args.startup_timeout, estimator=args.estimator,
+            horizon=args.horizon, bag_dir=str(self.bag_dir),
+            torque_source=self.settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE),
+            fused=self.compose == 'fused')
+        self.processes: Dict[str, NodeProcess] = {}
+        self.monitor: Optional[Monitor] = None
+        self.interrupted = threading.Event()
+        self.exit_codes: Dict[str, int] = {}
+        self.dead: List[str] = []
+
+    # -- the command line of each process ------------------------------------------------------------------
+    def _params(self, name: str) -> Dict[str, object]:
+        merged = dict(self.graph[name])
+        merged.update({k: _Raw(as_declared(name, k, v)) for k, v in self.settings.get(name, {}).items()})
+        return merged
+
+    def _command(self, name: str, params_files) -> List[str]:
+        return self.prefixes.get(name, []) + node_command(name, self._params(name), params_files=params_files)
+
+    def _container_command(self, container, members, params_files) -> List[str]:
         # One process, each node's parameters addressed to it (-p <node>:<name>:=<value>).
-        targeted = {f'{name}:{key}': value for name in members for key, value in params(name, graph[name]).items()}
-        return prefixes.get(container, []) + node_command(
+        targeted = {f'{name}:{key}': value for name in members for key, value in self._params(name).items()}
+        return self.prefixes.get(container, []) + node_command(
             'fused_loop' if container == FUSED else 'container', targeted, params_files=params_files,
             program_args=['--record'] if 'recorder' in members else [],
             function='closed_loop_main' if container == LOOP_CONTAINER else 'main')
 
-    def start(name: str, argv: List[str]) -> NodeProcess:
+    def _start(self, name: str, argv: List[str]) -> NodeProcess:
         try:
-            return NodeProcess(name, argv, logs, env)
+            process = NodeProcess(name, argv, self.logs, self.env)
         except OSError as exc:     # the program (a --prefix) cannot be run, or its log cannot be created
             raise RunnerError(f'{name}: cannot start {argv[0]}: {exc.strerror or exc}') from None
+        self.processes[name] = process
+        return process
 
-    def params(name: str, extra: Dict[str, object]):
-        merged = dict(extra)
-        merged.update({k: _Raw(as_declared(name, k, v)) for k, v in settings.get(name, {}).items()})
-        return merged
+    # -- the run ---------------------------------------------------------------------------------------------
+    def execute(self) -> dict:
+        started = time.monotonic()
+        self.monitor = Monitor()
+        previous = {s: signal.signal(s, lambda *_: self.interrupted.set()) for s in (signal.SIGINT,
+                                                                                    signal.SIGTERM)}
+        try:
+            sim = self._start_graph()
+            self._supervise(sim)
+            self._stop_in_order(sim)
+        finally:
+            for p in self.processes.values():
+                if p.running():
+                    p.stop(timeout=2.0)
+            self.monitor.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return self._summary(time.monotonic() - started)
 
-    graph = node_parameters(record=record, sim_time=sim_time, real_time_factor=args.real_time_factor,
-                            duration=args.duration, startup_timeout=args.startup_timeout,
-                            estimator=args.estimator, horizon=args.horizon, bag_dir=str(bag_dir),
-                            torque_source=settings.get('rukf_estimator', {}).get('torque_source', TORQUE_SOURCE),
-                            fused=compose == 'fused')
-    started = time.monotonic()
-    processes: Dict[str, NodeProcess] = {}
-    monitor = Monitor()
-    interrupted = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: interrupted.set()) for s in (signal.SIGINT,
-                                                                           signal.SIGTERM)}
-    expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if record else [])
-    exit_codes: Dict[str, int] = {}
-    dead: List[str] = []
-    try:
+    def _start_graph(self) -> NodeProcess:
+        """Start every process in order; motor_sim (or the process holding it) last. Returns that process."""
+        compose, record, configs = self.compose, self.record, self.configs
         recorder_config = [configs / 'recorder.yaml'] if (configs / 'recorder.yaml').is_file() else []
         node_files = {name: [configs / f'{name}.yaml'] for name in NODES}
         if compose == 'estimation':
             members = ['rukf_estimator', 'controller'] + (['recorder'] if record else [])
             files = node_files['rukf_estimator'] + node_files['controller'] + (recorder_config if record else [])
-            processes[CONTAINER] = start(CONTAINER, container_command(CONTAINER, members, files))
+            self._start(CONTAINER, self._container_command(CONTAINER, members, files))
         else:
-            if record and not recorder_in_loop:
-                processes['recorder'] = start('recorder', command('recorder', recorder_config))
+            if record and not self.recorder_in_loop:
+                self._start('recorder', self._command('recorder', recorder_config))
             if compose is None:
                 for name in ('rukf_estimator', 'controller'):
-                    processes[name] = start(name, command(name, node_files[name]))
+                    self._start(name, self._command(name, node_files[name]))
         if compose in ('all', 'fused'):
             # motor_sim waits, inside the container, for every expected subscriber (the recorder's and the
             # monitor's included), so nothing here needs to wait first.
             loop_process = FUSED if compose == 'fused' else LOOP_CONTAINER
-            members = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if recorder_in_loop else [])
+            members = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if self.recorder_in_loop else [])
             files = [path for name in members[:3] for path in node_files[name]] + (
-                recorder_config if recorder_in_loop else [])
-            sim = processes[loop_process] = start(loop_process, container_command(loop_process, members, files))
+                recorder_config if self.recorder_in_loop else [])
+            sim = self._start(loop_process, self._container_command(loop_process, members, files))
         else:
-            deadline = time.monotonic() + args.startup_timeout
-            while monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
-                if any(not p.running() for p in processes.values()) or interrupted.is_set():
+            deadline = time.monotonic() + self.args.startup_timeout
+            while self.monitor.matched[topics.REFERENCE] < 1 and time.monotonic() < deadline:
+                if any(not p.running() for p in self.processes.values()) or self.interrupted.is_set():
                     break
                 time.sleep(0.02)
-            sim = processes['motor_sim'] = start('motor_sim', command('motor_sim', node_files['motor_sim']))
+            sim = self._start('motor_sim', self._command('motor_sim', node_files['motor_sim']))
+        args = self.args
         if not args.quiet:
-            print(f'rukf-closed-loop: {", ".join(processes)} started; {args.duration:g} s of '
+            print(f'rukf-closed-loop: {", ".join(self.processes)} started; {args.duration:g} s of '
                   f'simulated time, ' + ('lock-step' if args.real_time_factor <= 0 else
                                          f'real-time factor {args.real_time_factor:g}'), flush=True)
+        return sim
+
+    def _supervise(self, sim: NodeProcess) -> None:
+        """Until motor_sim ends: progress every 10 s; stop early when another process dies or on Ctrl-C."""
+        args = self.args
         next_progress = time.monotonic() + 10.0
-        while sim.running() and not interrupted.is_set():
-            dead = [p.name for p in processes.values() if not p.running() and p is not sim]
-            if dead:
-                print(f'rukf-closed-loop: {", ".join(dead)} exited early; stopping', flush=True)
-                for name in dead:
-                    tail = processes[name].stderr_text().strip().splitlines()[-3:]
+        while sim.running() and not self.interrupted.is_set():
+            self.dead = [p.name for p in self.processes.values() if not p.running() and p is not sim]
+            if self.dead:
+                print(f'rukf-closed-loop: {", ".join(self.dead)} exited early; stopping', flush=True)
+                for name in self.dead:
+                    tail = self.processes[name].stderr_text().strip().splitlines()[-3:]
                     print('\n'.join(f'  {name}: {line}' for line in tail), flush=True)
                 break
             if not args.quiet and time.monotonic() > next_progress:
-                print(f'  simulated {monitor.latest_stamp * 1e-9:7.1f} s of {args.duration:g} s',
+                print(f'  simulated {self.monitor.latest_stamp * 1e-9:7.1f} s of {args.duration:g} s',
                       flush=True)
                 next_progress += 10.0
             time.sleep(0.1)
-        exit_codes = {sim.name: sim.stop()}
-        time.sleep(args.drain)
+
+    def _stop_in_order(self, sim: NodeProcess) -> None:
+        """motor_sim first; after the drain time the others, the recorder last (it records what they flush)."""
+        self.exit_codes = {sim.name: sim.stop()}
+        time.sleep(self.args.drain)
         for name in ('rukf_estimator', 'controller', CONTAINER, 'recorder'):
-            if name in processes:
-                exit_codes[name] = processes[name].stop()
-    finally:
-        for p in processes.values():
-            if p.running():
-                p.stop(timeout=2.0)
-        monitor.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    wall = time.monotonic() - started
-    for name, code in exit_codes.items():
-        if code:
-            tail = processes[name].stderr_text().strip().splitlines()[-3:]
-            print(f'rukf-closed-loop: {name} exited with {code}:', flush=True)
-            print('\n'.join(f'  {line}' for line in tail), flush=True)
-    stats = {name: None for name in expected_nodes}
-    for process in processes.values():
-        stats.update(process.stats_by_node)
-    summary = summarise(stats, monitor.summary(), exit_codes, wall, output, bag_dir if record else None)
-    summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
-    summary['interrupted'] = interrupted.is_set()
-    summary['config_dir'] = str(configs)
-    summary['stopped_because'] = stop_reason(dead, exit_codes, {n: p.stats_by_node for n, p in processes.items()},
-                                             {n: p.stderr_tail() for n, p in processes.items()})
-    summary['log_errors'] = {p.name: p.log_error for p in processes.values() if p.log_error}
-    problem = summary_file.write(summary)
-    if problem:
-        print(f'rukf-closed-loop: {output / "summary.json"}: not written: {problem}', file=sys.stderr, flush=True)
-    return summary
+            if name in self.processes:
+                self.exit_codes[name] = self.processes[name].stop()
+
+    def _summary(self, wall: float) -> dict:
+        processes = self.processes
+        for name, code in self.exit_codes.items():
+            if code:
+                tail = processes[name].stderr_text().strip().splitlines()[-3:]
+                print(f'rukf-closed-loop: {name} exited with {code}:', flush=True)
+                print('\n'.join(f'  {line}' for line in tail), flush=True)
+        expected_nodes = ['motor_sim', 'rukf_estimator', 'controller'] + (['recorder'] if self.record else [])
+        stats = {name: None for name in expected_nodes}
+        for process in processes.values():
+            stats.update(process.stats_by_node)
+        summary = summarise(stats, self.monitor.summary(), self.exit_codes, wall, self.output,
+                            self.bag_dir if self.record else None)
+        summary['cpu_seconds'] = {name: p.cpu_seconds for name, p in processes.items()}
+        summary['interrupted'] = self.interrupted.is_set()
+        summary['config_dir'] = str(self.configs)
+        summary['stopped_because'] = stop_reason(self.dead, self.exit_codes,
+                                                 {n: p.stats_by_node for n, p in processes.items()},
+                                                 {n: p.stderr_tail() for n, p in processes.items()})
+        summary['log_errors'] = {p.name: p.log_error for p in processes.values() if p.log_error}
+        problem = self.summary_file.write(summary)
+        if problem:
+            print(f'rukf-closed-loop: {self.output / "summary.json"}: not written: {problem}', file=sys.stderr,
+                  flush=True)
+        return summary
