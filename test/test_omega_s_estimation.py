@@ -209,3 +209,25 @@ def test_the_ukf_from_the_biased_start_is_not_held_at_the_lower_bound(seed):
     last = trace['omega_s_hat'][trace['t'] >= 30.0]
     print(f'seed {seed}: omega_s_hat over the last 10 s {last.min():.4g} .. {last.max():.4g}')
     assert not _held_at_a_bound(last, config.estimator)
+
+
+def test_the_ukf_gets_back_from_an_effort_glitch(monkeypatch):
+    # Issue 23 item 6: 2 s of the effort reported x3 from t = 10 s (true omega_s 2.4, started there) drove the
+    # UKF's alpha1 to -5..-3 N m and omega_s to 0.04 .. 0.001, where alpha1 is hidden from the data; the variance
+    # floor alone gave both their prior's variance back but left the means there (omega_s 0.0126 at 40 s, alpha1
+    # -3.0). The memory forgets the data's pull on the mean with their information: where the data say nothing
+    # any more the means return toward the prior's, alpha1 becomes visible again and the data take omega_s back.
+    import rukf_ros.experiment.closed_loop as closed_loop
+
+    class Glitched(FrictionEstimator):
+        def step(self, stamp, angle, torque):
+            return super().step(stamp, angle, 3.0 * torque if 10.0 <= stamp < 12.0 else torque)
+
+    monkeypatch.setattr(closed_loop, 'FrictionEstimator', Glitched)
+    config = make_config('ukf', omega_s=TRUE_OMEGA_S, duration=40.0, seed=0, estimate_omega_s=True)
+    trace = run_closed_loop(config)
+    omega_s_hat, alpha1_hat = trace['omega_s_hat'][-1], trace['alpha1_hat'][-1]
+    print(f'after the x3 glitch: omega_s_hat {trace["omega_s_hat"][trace["t"] >= 13.0].min():.3g} at least, '
+          f'{omega_s_hat:.3g} at 40 s; alpha1_hat {alpha1_hat:.3g}')
+    assert TRUE_OMEGA_S / 3 < omega_s_hat < 3 * TRUE_OMEGA_S
+    assert 0.0 < alpha1_hat < 0.4

@@ -97,3 +97,45 @@ def test_both_backends_raise_the_same_process_noise():
               f'{np.max(np.abs(rows[1] - rows[0])):.1e}')
         assert raised[0] == raised[1] > 0
         np.testing.assert_allclose(rows[1], rows[0], rtol=tolerance, atol=tolerance)
+
+
+def _scalar_filter_with_mean(memory, steps, information_per_step, value, variance, mean):
+    """:func:`_scalar_filter` with the mean: each informative step measures ``value``; the memory's mean moves
+    are applied as the estimator applies them (a restart from the moved mean). The means after each step."""
+    out = []
+    for k in range(steps):
+        Q = memory.process_noise(np.array([[Q_WALK]]))
+        moved = memory.shift(np.array([mean]), np.array([[variance]]))
+        if moved is not None:
+            mean = moved[0]
+        predicted = variance + Q[0, 0]
+        information = information_per_step(k)
+        variance = 1.0 / (1.0 / predicted + information)
+        mean = mean + variance * information * (value - mean)
+        memory.record(k * DT, np.array([[variance]]))
+        out.append(mean)
+    return np.array(out)
+
+
+def test_without_information_the_mean_returns_to_the_prior_too():
+    # Issue 23 item 6: a glitch drove alpha1 to -3..-5 N m, where omega_s at its bound hides it from the data; the
+    # variance floor alone gave it back its prior's variance but left it there (no data move it). The information
+    # forgotten is the data's: with it goes the data's pull on the mean, which returns to the prior's.
+    prior_mean, prior = 0.0, 4.0
+    memory = ParameterMemory([0], memory=1.0, prior_variances=[prior], prior_means=[prior_mean])
+    means = _scalar_filter_with_mean(memory, 5000, lambda k: 1.0 if k < 2000 else 0.0, value=5.0,
+                                     variance=prior, mean=prior_mean)
+    print(f'mean informed {means[1999]:.4g}, 0.5 s without information {means[2500]:.4g}, 3 s without '
+          f'{means[-1]:.4g} (prior {prior_mean}, data 5); {memory.shifts} moves')
+    assert abs(means[1999] - 5.0) < 0.05
+    assert abs(means[2500] - 5.0) < 0.05              # within the memory: what the data said is kept
+    assert abs(means[-1] - prior_mean) < 0.1 * math.sqrt(prior)   # after it: the prior's mean
+
+
+def test_while_the_data_inform_the_parameter_the_mean_is_not_moved():
+    memory = ParameterMemory([0], memory=1.0, prior_variances=[4.0], prior_means=[0.0])
+    means = _scalar_filter_with_mean(memory, 5000, lambda k: 1.0, value=5.0, variance=4.0, mean=0.0)
+    free = _scalar_filter_with_mean(ParameterMemory([0], memory=1.0, prior_variances=[4.0]), 5000, lambda k: 1.0,
+                                    value=5.0, variance=4.0, mean=0.0)
+    assert memory.shifts == 0
+    np.testing.assert_array_equal(means, free)

@@ -288,12 +288,14 @@ class FrictionEstimator:
         self._last_dt = None
         self._last_Q = None
         self.steps = 0
-        # log omega_s, and alpha1 (which omega_s hides when it is far from the velocities seen, and which hides
-        # omega_s when near 0), are never held where the data say nothing about them (parameter_memory.py).
+        # log omega_s and the alphas (alpha1, which omega_s hides when it is far from the velocities seen and which
+        # hides omega_s when near 0; all of them where the model predicts the motor stuck) are never held where
+        # the data say nothing about them: their variance and mean return to the prior's (parameter_memory.py).
         self.omega_s_memory = None
         if c.estimate_omega_s and c.log_omega_s_memory > 0:
-            indices = [3, 5]
-            self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices])
+            indices = [2, 3, 4, 5]
+            self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices],
+                                                  self._x0[indices])
             self._reset_memory()
         # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
         self._compiled_row = None
@@ -439,6 +441,9 @@ class FrictionEstimator:
                                           bounds.upper, memory.indices)
             raised = memory.process_noise(self._Q_nominal if Q is None else Q, start)
             Q = Q if raised is self._Q_nominal else raised
+            moved = memory.shift(self.filter.mean, self.filter.cov)
+            if moved is not None:      # the forgotten information's mean: the filter restarts from the moved mean
+                self.filter.reset(x0=moved, P0=np.array(self.filter.cov))
         if self._compiled_row is not None:
             self.filter.step_motor(angle, torque, dt, Q)
             mean, cov = self.filter._state      # (the writable arrays behind the filter's read-only views)

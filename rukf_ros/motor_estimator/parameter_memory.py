@@ -33,11 +33,14 @@ class ParameterMemory:
     (the Q to pass), :meth:`record` after (the filtered covariance).
     """
 
-    def __init__(self, indices, memory: float, prior_variances):
+    def __init__(self, indices, memory: float, prior_variances, prior_means=None):
         self.indices = np.asarray(indices, dtype=int)
         self.memory = float(memory)
         self.prior_precision = 1.0 / np.asarray(prior_variances, dtype=float)
+        # Where the forgotten information goes: back to the prior's mean (None: the variance floor only).
+        self.prior_means = None if prior_means is None else np.asarray(prior_means, dtype=float)
         self.raised_steps = 0          # steps whose process noise was raised (diagnostics, tests)
+        self.shifts = 0                # means moved back toward the prior (diagnostics, tests)
         self.reset(1.0 / self.prior_precision)
 
     def reset(self, variances) -> None:
@@ -48,6 +51,7 @@ class ParameterMemory:
         self._predicted = self._variance.copy()
         self._first_stamp = None
         self._full = False           # a whole memory of steps seen since the reset
+        self._retained = np.ones(self.indices.size)     # the data's share of (mean - prior mean) not yet applied
 
     @property
     def floor(self) -> np.ndarray:
@@ -70,12 +74,48 @@ class ParameterMemory:
         predicted = start + Q[idx, idx]
         low = floor > predicted
         if self._full and low.any():
+            self._forget_mean(low, self._variance + Q[idx, idx], self.floor)
             Q = Q.copy()
             Q[idx[low], idx[low]] = floor[low] - start[low]
             predicted = np.where(low, floor, predicted)
             self.raised_steps += 1
         self._predicted = predicted
         return Q
+
+    def _forget_mean(self, low, variance, floor) -> None:
+        """Stabilised forgetting of the mean: the precision of a raised component falls from ``1/variance`` to
+        ``1/floor``, and the information forgotten is the data's, not the prior's. In information form the data
+        part ``(D, D m_d)`` (the precision and precision-weighted mean beyond the prior's) is scaled by one factor,
+        so the data's own mean ``m_d`` is kept and the mean becomes ``(L0 mu0 + D' m_d) / (L0 + D')``:
+        ``mean - mu0`` shrinks by ``rho = (Lf - L0) L / (Lf (L - L0))`` (L = 1/variance, Lf = 1/floor). The
+        factors of successive steps multiply (they telescope), so they are collected in ``_retained`` and
+        applied by :meth:`shift` when they matter."""
+        if self.prior_means is None:
+            return
+        L0 = self.prior_precision
+        L = 1.0 / variance
+        Lf = 1.0 / floor
+        informed = low & (Lf < L) & (L > L0)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            rho = np.where(informed, (Lf - L0) * L / (Lf * (L - L0)), 1.0)
+        self._retained *= np.clip(rho, 0.0, 1.0)
+
+    def shift(self, mean: np.ndarray, cov: np.ndarray, threshold: float = 0.1) -> Optional[np.ndarray]:
+        """The components' mean moves collected so far: ``mean`` (n,) with each of them moved to
+        ``mu0 + retained (mean - mu0)``, or None while no move is more than ``threshold`` of its std (they are
+        kept for later: applying one is a restart of the filter, which a window filter pays with its window)."""
+        if self.prior_means is None or np.all(self._retained == 1.0):
+            return None
+        idx = self.indices
+        move = (self._retained - 1.0) * (mean[idx] - self.prior_means)
+        std = np.sqrt(np.maximum(cov[idx, idx], 0.0))
+        if not np.any(np.abs(move) > threshold * std):
+            return None
+        moved = np.array(mean, dtype=float)
+        moved[idx] += move
+        self._retained[:] = 1.0
+        self.shifts += 1
+        return moved
 
     def record(self, stamp: float, cov: np.ndarray) -> None:
         """After the step answering ``stamp`` (the filtered ``cov`` (n, n)): count its information and forget
