@@ -81,10 +81,11 @@ class FrictionEstimatorConfig:
                                                minimum=0.0, maximum=1e3, runtime=True)
     # What holds the variances up where the data say nothing about omega_s (docs/algorithms.md, "The Stribeck
     # velocity's memory"): 10 s is several passes of the task's velocity through the Stribeck range.
-    log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and alpha1 are kept at or above what the '
-                                        'prior and the last this many seconds of data support, so that where the '
-                                        'data say nothing of omega_s (at a bound, or omega_s far from the velocities '
-                                        'seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
+    log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and the alphas are kept at or above '
+                                        'what the prior and the last this many seconds of data support, and their '
+                                        'means return toward the prior as that information is forgotten, so that '
+                                        'where the data say nothing of them (omega_s at a bound, or far from the '
+                                        'velocities seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
                                         minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.

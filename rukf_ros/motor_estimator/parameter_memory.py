@@ -1,5 +1,6 @@
-"""A limited memory for random-walk parameters of the state (log omega_s, alpha1): a variance never falls below
-what the last ``memory`` seconds of data, with the prior, support.
+"""A limited memory for random-walk parameters of the state (log omega_s, the alphas): a variance never falls
+below what the last ``memory`` seconds of data, with the prior, support, and the mean returns toward the prior's
+as the information the data gave it is forgotten (stabilised forgetting).
 
 Why (docs/algorithms.md, "The Stribeck velocity's memory"): the friction law depends on omega_s only where the
 velocity is near it. An estimate pushed far below the velocities the motor runs at (or far above them), or onto
@@ -18,7 +19,17 @@ above ``1 / (1/prior + I)`` -- the posterior variance the prior and those data a
 that component's process noise of the next step when it would fall below, once a whole memory has passed since
 the reset. While the data inform the parameter the floor is below the filter's own variance and nothing changes;
 on a plateau ``I`` falls to 0 within ``memory`` seconds and the variance returns to the prior's, so the sigma
-points reach where the data speak again. (alpha1 gets the same floor: an omega_s near 0 hides it from the data.)
+points reach where the data speak again. (The alphas get the same floor: an omega_s near 0 hides alpha1 from the
+data, and a friction estimate above every torque applied predicts the motor stuck, which hides all three.)
+
+The mean: a variance back at the prior's does not move a mean that no data reach (a glitch left alpha1 at -3 N m,
+where omega_s at its bound hides it). What is forgotten is the data's information, so the data's pull on the
+mean goes with it: in information form the data's part (precision and precision-weighted mean beyond the prior's)
+shrinks by one factor, the data's own mean is kept, and ``mean - prior mean`` shrinks by the factor
+``rho = (Lf - L0) L / (Lf (L - L0))`` of :meth:`ParameterMemory._forget_mean` (``L`` the precision before the
+raise, ``Lf`` after, ``L0`` the prior's): with no information left the mean is the prior's. The factors of
+successive steps telescope; :meth:`ParameterMemory.shift` gives the moved mean once a move exceeds a tenth of a
+std, and the estimator restarts its filter from it.
 """
 import collections
 from typing import Optional
