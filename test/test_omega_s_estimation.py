@@ -203,7 +203,8 @@ def test_the_ukf_from_the_biased_start_is_not_held_at_the_lower_bound(seed):
     # -0.7 within a second and omega_s to its 1e-3 bound, where it stayed (0.0011-0.0013 over the last 10 s of
     # 40 s before log_omega_s_memory; 20 s at the bound gave its log std 0.04-0.06, the data nothing). With the
     # memory the variance returns to the prior's once the data stop informing omega_s and the estimate leaves
-    # the bound (at 40 s: 0.037 and 0.0035; back to 2.4 it is not, alpha1 < 0 still hides it: see the docs).
+    # the bound; with the variance alone alpha1 stayed < 0 and hid omega_s (0.037 and 0.0035 at 40 s); since the
+    # mean is forgotten with the information alpha1 returns toward its prior and omega_s to 2.62 and 2.58 at 40 s.
     config = make_config('ukf', omega_s=BIASED_OMEGA_S, duration=40.0, seed=seed, estimate_omega_s=True)
     trace = run_closed_loop(config)
     last = trace['omega_s_hat'][trace['t'] >= 30.0]

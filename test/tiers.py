@@ -52,6 +52,7 @@ MODULE_MARKERS = {
     'test_friction_estimator_batch': (),
     'test_fuzz_estimator_node': SLOW + FUZZ,
     'test_fuzz_nodes': SLOW + FUZZ,
+    'test_fuzz_omega_s_glitch': SLOW + FUZZ,
     'test_fuzz_recorder': SLOW + FUZZ,
     'test_input_rates': (),
     'test_input_rules': (),
