@@ -4,13 +4,15 @@ estimated, with and without log_omega_s_memory.
     python -m benchmarks.omega_s_trap glitch --estimators ukf,irukf --memory 0 10
     python -m benchmarks.omega_s_trap biased --estimators ukf,rukf --seeds 0,1,2,3,4,5 --memory 0 10
 
+    python -m benchmarks.omega_s_trap glitch --estimators ukf,irukf --memory 10 --rules
     python -m benchmarks.omega_s_trap screen --seeds 10 --duration 60 --output runs/omega_s_screen --jobs 2
 
 ``glitch``: the effort the estimator is fed is scaled (x-1, x3) for 2 s from t = 10 s, true omega_s 2.4, started at
-2.4; ``biased``: started at 0.01, no glitch. Prints omega_s_hat at a few times. ``screen``: the omega_s study's
-"estimated" runs alone (biased start, every filter, seeds 0..N-1; the study's own run files, so that
-``rukf-experiment omega-s --output`` the same folder reuses them), runs the ones not saved yet and prints, per
-filter, how many seeds end at a bound and when omega_s_hat first comes within 10 % of 2.4.
+2.4; ``biased``: started at 0.01, no glitch. Prints omega_s_hat at a few times. ``--rules``: each sample through
+the estimator node's input rules (NIS gate, ``lost`` resets and re-initialisation), as the node runs it.
+``screen``: the omega_s study's "estimated" runs alone (biased start, every filter, seeds 0..N-1; the study's own
+run files, so that ``rukf-experiment omega-s --output`` the same folder reuses them), runs the ones not saved yet
+and prints, per filter, how many seeds end at a bound and when omega_s_hat first comes within 10 % of 2.4.
 """
 import argparse
 import json
@@ -30,11 +32,41 @@ def _glitched(scale, start=10.0, length=2.0):
     return Glitched
 
 
-def run(estimator, omega_s, duration, seed, memory, scale=1.0):
+def _ruled(scale, start=10.0, length=2.0):
+    """The estimator node's path: every sample through the input rules (NIS gate, ``lost`` resets), the effort
+    the drive reports (glitched) given as the torque applied."""
+    from types import SimpleNamespace
+    from rukf_ros.motor_estimator.input_rules import InputRules
+
+    class Ruled:
+        def __init__(self, config):
+            self.inner = FrictionEstimator(config)
+            self.rules = InputRules(self.inner)
+            self.last = None
+
+        @property
+        def filter(self):
+            return self.inner.filter
+
+        def step(self, stamp, angle, torque):
+            torque = scale * torque if start <= stamp < start + length else torque
+            out = self.rules.sample(int(round(stamp * 1e9)), angle, applied=torque)
+            if out:
+                v = out[-1].values
+                omega_s, omega_s_std = self.inner.omega_s_estimate()
+                self.last = SimpleNamespace(theta=v[0], omega=v[1], friction_torque=v[2], theta_std=v[3],
+                                            omega_std=v[4], friction_std=v[5], alpha=np.array(v[6:9]),
+                                            alpha_std=np.array(v[9:12]), nis=out[-1].nis, omega_s=omega_s,
+                                            omega_s_std=omega_s_std)
+            return self.last      # a dropped sample: the controller keeps the last estimate
+    return Ruled
+
+
+def run(estimator, omega_s, duration, seed, memory, scale=1.0, rules=False):
     config = make_config(estimator, omega_s=omega_s, duration=duration, seed=seed, estimate_omega_s=True)
     config = config.replace(estimator=config.estimator.replace(log_omega_s_memory=memory))
     original = closed_loop.FrictionEstimator
-    closed_loop.FrictionEstimator = _glitched(scale)
+    closed_loop.FrictionEstimator = (_ruled if rules else _glitched)(scale)
     try:
         return closed_loop.run_closed_loop(config)
     finally:
@@ -83,6 +115,7 @@ def main(argv=None):
     parser.add_argument('--seeds', default='0')
     parser.add_argument('--duration', type=float, default=40.0)
     parser.add_argument('--memory', type=float, nargs='+', default=[0.0, 10.0])
+    parser.add_argument('--rules', action='store_true', help='glitch, biased: through the input rules, as the node')
     parser.add_argument('--output', type=Path, default=Path('runs/omega_s_screen'), help='screen: run folder')
     parser.add_argument('--jobs', type=int, default=2, help='screen: parallel processes')
     args = parser.parse_args(argv)
@@ -96,7 +129,8 @@ def main(argv=None):
         for name in args.estimators.split(','):
             for seed in (int(s) for s in args.seeds.split(',')):
                 for scale in ((-1.0, 3.0) if args.mode == 'glitch' else (1.0,)):
-                    trace = run(name, 2.4 if args.mode == 'glitch' else 0.01, args.duration, seed, memory, scale)
+                    trace = run(name, 2.4 if args.mode == 'glitch' else 0.01, args.duration, seed, memory, scale,
+                                args.rules)
                     ws = trace['omega_s_hat']
                     at = [ws[int(round(t / 1e-3)) - 1] for t in times]
                     label = f'x{scale:+g}' if args.mode == 'glitch' else f'seed {seed}'
