@@ -316,5 +316,5 @@ def test_constrain_alpha_passes_the_bounds_to_the_filter():
         np.testing.assert_array_equal(bounds.upper, np.full(5, np.inf))
         assert FrictionEstimator(FrictionEstimatorConfig(estimator=estimator, constrain_alpha=False)).filter.bounds \
             is None
-    with pytest.raises(ValueError, match='constrain_alpha must be true or false'):
+    with pytest.raises(ValueError, match="constrain_alpha: expected a bool, got 'yes'"):
         FrictionEstimatorConfig(constrain_alpha='yes')

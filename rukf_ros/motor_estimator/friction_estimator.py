@@ -24,6 +24,7 @@ from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
+from rukf_ros.motor_estimator.noise_adaptation import alpha_noise_adaptation
 from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
 from rukf_ros.motor_estimator.settings import setting, validate_fields
 
@@ -109,10 +110,11 @@ class FrictionEstimatorConfig:
                                                minimum=0.0, maximum=1e3, runtime=True)
     # What holds the variances up where the data say nothing about omega_s (docs/algorithms.md, "The Stribeck
     # velocity's memory"): 10 s is several passes of the task's velocity through the Stribeck range.
-    log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and alpha1 are kept at or above what the '
-                                        'prior and the last this many seconds of data support, so that where the '
-                                        'data say nothing of omega_s (at a bound, or omega_s far from the velocities '
-                                        'seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
+    log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and the alphas are kept at or above '
+                                        'what the prior and the last this many seconds of data support, and their '
+                                        'means return toward the prior as that information is forgotten, so that '
+                                        'where the data say nothing of them (omega_s at a bound, or far from the '
+                                        'velocities seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
                                         minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
@@ -137,6 +139,15 @@ class FrictionEstimatorConfig:
     alpha_noise_density: tuple[float, float, float] = setting(
         (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '
         '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
+    # What gives the friction estimates the bandwidth a wrong friction basis needs, and only then
+    # (noise_adaptation.py; docs/algorithms.md, "Friction-parameter bandwidth from the innovations").
+    alpha_noise_adaptation: float = setting(0.0, 'time constant of the alpha process noise adaptation: the alpha '
+                                            'noise densities are scaled up while the innovations are larger than '
+                                            'the filter predicts (running mean NIS above 1) and back to the '
+                                            'configured ones while they are not (0 = off)', unit='s',
+                                            minimum=0.0, maximum=1e4)
+    alpha_noise_max_scale: float = setting(1000.0, 'largest factor the adaptation applies to the alpha process noise '
+                                           '(alpha_noise_adaptation)', minimum=1.0, maximum=1e6)
     initial_theta: float = setting(0.0, 'initial angle estimate', unit='rad', minimum=-1e6, maximum=1e6)
     initial_omega: float = setting(0.0, 'initial velocity estimate', unit='rad/s', minimum=-1e4, maximum=1e4)
     initial_alpha: tuple[float, float, float] = setting(
@@ -277,13 +288,16 @@ class FrictionEstimator:
         self._last_dt: float | None = None
         self._last_Q = None
         self.steps = 0
-        # log omega_s, and alpha1 (which omega_s hides when it is far from the velocities seen, and which hides
-        # omega_s when near 0), are never held where the data say nothing about them (parameter_memory.py).
+        # log omega_s and the alphas (alpha1, which omega_s hides when it is far from the velocities seen and which
+        # hides omega_s when near 0; all of them where the model predicts the motor stuck) are never held where
+        # the data say nothing about them: their variance and mean return to the prior's (parameter_memory.py).
         self.omega_s_memory = None
         if c.estimate_omega_s and c.log_omega_s_memory > 0:
-            indices = [3, 5]
-            self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices])
+            indices = [2, 3, 4, 5]
+            self.omega_s_memory = ParameterMemory(indices, c.log_omega_s_memory, np.diag(self._P0)[indices],
+                                                  self._x0[indices])
             self._reset_memory()
+        self.alpha_noise_adaptation = alpha_noise_adaptation(c.alpha_noise_adaptation, c.alpha_noise_max_scale)
         # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
         self._compiled_row = None
         if getattr(self.filter, 'compiled', False):
@@ -301,6 +315,8 @@ class FrictionEstimator:
         self._last_stamp = None
         self.steps = 0
         self._reset_memory()
+        if self.alpha_noise_adaptation is not None:
+            self.alpha_noise_adaptation.reset()
 
     def _reset_memory(self) -> None:
         if self.omega_s_memory is not None:
@@ -421,6 +437,12 @@ class FrictionEstimator:
             if not dt > 0.0:
                 raise ValueError(f'stamp {stamp!r} is not after the previous stamp {self._last_stamp!r}')
         Q = self._process_noise(dt)
+        adaptation = self.alpha_noise_adaptation
+        if adaptation is not None:
+            if self.steps:      # the innovation of the previous step says whether the parameters lag
+                adaptation.update(float(self.filter.last_nis), dt)
+            scaled = adaptation.apply(self._Q_nominal if Q is None else Q)
+            Q = None if scaled is self._Q_nominal else scaled
         memory = self.omega_s_memory
         if memory is not None:
             start = None
@@ -430,6 +452,9 @@ class FrictionEstimator:
                                           bounds.upper, memory.indices)
             raised = memory.process_noise(self._Q_nominal if Q is None else Q, start)
             Q = Q if raised is self._Q_nominal else raised
+            moved = memory.shift(self.filter.mean, self.filter.cov)
+            if moved is not None:      # the forgotten information's mean: the filter restarts from the moved mean
+                self.filter.reset(x0=moved, P0=np.array(self.filter.cov))
         if self._compiled_row is not None:
             self.filter.step_motor(angle, torque, dt, Q)
             mean, cov = self.filter._state      # (the writable arrays behind the filter's read-only views)
