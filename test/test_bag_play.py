@@ -15,24 +15,11 @@ from rukf_ros.bag_tools.replay import replay
 from rukf_ros.cdr import joint_state as jsc
 
 
-class Listener:
-    """Collects what the player sends, in a thread of its own."""
+class _SpinningNode:
+    """A test node of its own context, spun by a thread of its own until :meth:`close`."""
 
-    def __init__(self, topics):
-        import rclpy
+    def _start_spinning(self):
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node('play_listener', context=self.context)
-        self.got = {t: [] for t in topics}
-        for topic in topics:
-            cls = Clock if topic == '/clock' else JointState
-            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append(m),
-                                          QoSProfile(depth=1000))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.running = True
@@ -48,6 +35,27 @@ class Listener:
         self.thread.join(timeout=5)
         self.node.destroy_node()
         self.rclpy.shutdown(context=self.context)
+
+
+class Listener(_SpinningNode):
+    """Collects what the player sends, in a thread of its own."""
+
+    def __init__(self, topics):
+        import rclpy
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('play_listener', context=self.context)
+        self.got = {t: [] for t in topics}
+        for topic in topics:
+            cls = Clock if topic == '/clock' else JointState
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append(m),
+                                          QoSProfile(depth=1000))
+        self._start_spinning()
+
 
 
 def test_remaps_parse_and_reject_bad_forms():
@@ -150,12 +158,11 @@ def test_lock_step_with_no_estimator_listening_is_an_error(tmp_path):
         play(tmp_path / 'bag', settings)
 
 
-class SilentEstimator:
+class SilentEstimator(_SpinningNode):
     """Listens on the encoder topic and offers an estimate topic, but never answers."""
 
     def __init__(self):
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
 
         from rukf_ros.nodes.qos import DATA_QOS
@@ -166,24 +173,11 @@ class SilentEstimator:
         self.samples = 0
         self.node.create_subscription(JointState, '/motor/encoder', self._count, DATA_QOS)
         self.node.create_publisher(JointState, '/rukf/state_estimate', DATA_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.running = True
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self._start_spinning()
 
     def _count(self, message):
         self.samples += 1
 
-    def _spin(self):
-        while self.running:
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self):
-        self.running = False
-        self.thread.join(timeout=5)
-        self.node.destroy_node()
-        self.rclpy.shutdown(context=self.context)
 
 
 def test_lock_step_ends_after_ten_unanswered_samples_in_a_row(tmp_path):
