@@ -119,6 +119,16 @@ def test_publishes_what_the_core_estimator_computes(harness_factory, estimator):
     assert h.node.torque_unmatched == 0 and h.node.counters.dropped_total() == 0
 
 
+def test_input_handed_over_in_process_takes_nothing_from_the_removed_subscription(harness_factory):
+    # The fused layout removes the encoder subscription and hands each message to the callback itself; a node that
+    # then looks for waiting input (as it does behind) must find none there, not use the destroyed handle
+    # (beside two CPU hogs that ended the fused loop: InvalidHandle).
+    h = harness_factory()
+    h.node.destroy_subscription(h.node.encoder_sub)
+    h.node.behind = True
+    assert h.node._take_backlog() == 0
+
+
 def test_the_alpha_noise_adaptation_runs_in_the_node_and_reports_its_scale(harness_factory):
     # A wrong friction basis (omega_s 0.01) and a short time constant, so that the scale moves within the run:
     # the node publishes what the core with the same settings computes, and /diagnostics carries the scale.

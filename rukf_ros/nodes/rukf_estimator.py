@@ -417,17 +417,20 @@ class EstimatorNode(RukfNode):
         TURN_TIME too."""
         subscription, backlog = self.encoder_sub, self.backlog
         taken, start = 0, time.monotonic()
-        with subscription.handle:
-            take = subscription.handle.take_message
-            while True:
-                got = take(subscription.msg_type, True)
-                if got is None:
-                    break
-                now = time.monotonic()
-                backlog.add(header_stamp(got[0]), got[0], now)
-                taken += 1
-                if now - start >= TURN_TIME:
-                    break   # a starved process may take slower than messages come: the rest waits in DDS
+        # In one process with its drive (fused_loop) the subscription is gone: each message is handed to the
+        # callback directly, so nothing waits in DDS.
+        if subscription in self.subscriptions:
+            with subscription.handle:
+                take = subscription.handle.take_message
+                while True:
+                    got = take(subscription.msg_type, True)
+                    if got is None:
+                        break
+                    now = time.monotonic()
+                    backlog.add(header_stamp(got[0]), got[0], now)
+                    taken += 1
+                    if now - start >= TURN_TIME:
+                        break   # a starved process may take slower than messages come: the rest waits in DDS
         if taken:
             self.counters.received[self.encoder_topic] += taken
             self.wall_last_input = time.monotonic()
