@@ -356,3 +356,30 @@ def test_the_grid_skips_ahead_only_when_stamps_are_simulated_time(ros_context, p
         assert sim.pacer.skip_ahead is publish_clock
     finally:
         sim.destroy_node()
+
+
+def test_wall_stamps_and_the_deadline_grid_share_their_origin(ros_context):
+    # The live graph's stamps are start + k / rate on the wall clock, its deadlines on the monotonic clock. The
+    # grid's origin was taken after the first sample was published: a slow first publish (a fresh process's DDS
+    # set-up, 4-5 ms in the fused loop) then put every later sample that much behind its stamp, so that every
+    # estimate reached the controller older than max_estimate_age (3 ms) and was answered with zero torque.
+    sim = _sim(ros_context, duration=0.3, real_time_factor=1.0, publish_clock=False)
+    probe = Probe(ros_context, sim)
+    behind_ms = []
+    publish = sim._publish_sample
+
+    def slow_first_publish(k, stamp, applied=0.0):
+        publish(k, stamp, applied)
+        if k == 0:
+            time.sleep(0.1)
+        behind_ms.append((time.time_ns() - stamp) * 1e-6)
+
+    sim._publish_sample = slow_first_publish
+    try:
+        _run(probe, sim)
+        assert len(behind_ms) == 300
+        # Late after the stall, the loop catches up (wall stamps never skip ahead): the last third is on its stamps.
+        assert np.median(behind_ms[200:]) < 50.0, np.median(behind_ms[200:])
+    finally:
+        probe.close()
+        sim.destroy_node()

@@ -146,3 +146,18 @@ def test_without_skip_ahead_a_stalled_loop_catches_up_on_the_grid():
     assert pacer.wait(loop.serve, loop.answered) == 0 and loop.now == origin + 5 * PERIOD
     report = pacer.report()
     assert report['skipped'] == 2 and report['late'] == 3
+
+
+def test_a_grid_started_from_an_earlier_instant_keeps_its_deadlines_on_it():
+    # motor_sim's stamps count from the instant it read its clock; a first publish that took 4 ms must not move
+    # every deadline 4 ms off its stamp (the loop is late once, then on the grid of the stamps).
+    loop = FakeLoop()
+    origin = loop.now
+    loop.now += 4 * PERIOD                       # the slow first sample
+    pacer = _pacer(loop, skip_ahead=False)
+    pacer.start(PERIOD, origin_ns=origin)
+    for k in range(1, 11):
+        loop.publish()
+        pacer.wait(loop.serve, loop.answered)
+        assert pacer.deadline_ns == origin + (k + 1) * PERIOD
+    assert loop.now == origin + 10 * PERIOD      # caught up: on the deadline of the stamps' grid

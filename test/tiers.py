@@ -97,6 +97,7 @@ MODULE_MARKERS = {
     'test_runner_errors': SLOW + INTEGRATION,
     'test_runner_help': (),
     'test_runner_lifeline': SLOW + INTEGRATION,
+    'test_runner_monitor': INTEGRATION,
     'test_runner_prefix': (),
     'test_runner_summary': (),
     'test_shared_clock': SLOW + INTEGRATION,

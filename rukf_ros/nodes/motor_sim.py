@@ -367,16 +367,19 @@ class MotorSimNode(RukfNode):
             self.done = True
             return
         last = self._last_sample_index()
+        tighten_timer_slack()   # this thread's sleeps end on their deadline, not 50 us after
+        # The grid starts at the instant the stamps start from: a first publish that takes milliseconds (a fresh
+        # process's DDS) is then one late sample, not an offset between every wall stamp and its deadline.
+        grid_origin_ns = time.monotonic_ns()
         if self.clock_pub is None:
             self.start_ns = self.get_clock().now().nanoseconds
         start_ns = self.start_ns
         self.hold.start_ns = start_ns
-        tighten_timer_slack()   # this thread's sleeps end on their deadline, not 50 us after
         self.wall_started = time.monotonic()
         k = 0
         self._publish_sample(0, start_ns)
         if self.params['real_time_factor'] > 0:
-            self.pacer.start(self._wall_period_ns(self.params['real_time_factor']))
+            self.pacer.start(self._wall_period_ns(self.params['real_time_factor']), origin_ns=grid_origin_ns)
         while not stop.is_set():
             stamp_ns = start_ns + k * self.period_ns
             rtf = self.params['real_time_factor']

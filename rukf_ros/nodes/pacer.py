@@ -67,11 +67,13 @@ class Pacer:
     def late_tolerance_ns(self) -> int:
         return self.period_ns // 10
 
-    def start(self, period_ns: int | None = None) -> None:
-        """A new grid from now (the start, or a new real-time factor): the first deadline one period on."""
+    def start(self, period_ns: int | None = None, origin_ns: int | None = None) -> None:
+        """A new grid from ``origin_ns`` (default now; the start, or a new real-time factor): the first deadline
+        one period on. A loop whose stamps count from an instant passes that instant, so that whatever it does
+        before waiting (its first sample) does not shift every deadline from its stamp."""
         if period_ns is not None:
             self.period_ns = int(period_ns)
-        self.deadline_ns = self.now_ns() + self.period_ns
+        self.deadline_ns = (self.now_ns() if origin_ns is None else int(origin_ns)) + self.period_ns
 
     def wait(self, serve: Callable[[float], None], answered: Callable[[], bool],
              stop: Callable[[], bool] = lambda: False) -> int:
