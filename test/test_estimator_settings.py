@@ -5,8 +5,8 @@ from ros_helpers import CONFIG
 
 from rukf_ros.bag_tools.replay import load_estimator_config
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-from rukf_ros.motor_estimator.settings import read_none, to_parameters
 from rukf_ros.nodes.rukf_estimator import PARAMETERS, estimator_config
+from rukf_ros.settings import read_none, to_parameters
 
 
 def test_replay_and_node_read_the_config_file_as_the_defaults():
@@ -30,7 +30,7 @@ def test_the_config_is_validated_by_its_declarations():
     `rukf-bag replay` accept no more than the node does)."""
     import pytest
 
-    from rukf_ros.motor_estimator.settings import settings
+    from rukf_ros.settings import settings
     checked = 0
     for name, default, spec in settings(FrictionEstimatorConfig):
         if not isinstance(default, (int, float)) or isinstance(default, bool) or spec.maximum is None:

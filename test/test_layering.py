@@ -2,13 +2,15 @@
 allowed by the table below (imports point down only), the packages' import graph has no cycle, and the
 numerical core and the storage never import ROS (rclpy or message packages).
 
-Layers, lowest first: the numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
+Layers, lowest first: settings (the declarations every layer validates with; standard library only) -> the
+numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
 cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner ->
 bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator).
 
 The table below is the one source: docs/architecture.md's layer table must say the same (checked here)."""
 import ast
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,22 +18,25 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / 'rukf_ros'
 ARCHITECTURE = PACKAGE.parent / 'docs' / 'architecture.md'
 CORE = {'estimation', 'dynamics', 'control'}
+#: The declarations (Setting, setting(), validate_fields): below everything, so each layer declares its ranges once.
+SETTINGS = {'settings'}
 
 #: Layer package -> the layer packages it may import.
 ALLOWED = {
+    'settings': set(),
     'estimation': set(),
-    'dynamics': {'estimation'},
-    'control': {'estimation', 'dynamics'},
-    'motor_estimator': CORE,
-    'experiment': CORE | {'motor_estimator'},
+    'dynamics': SETTINGS | {'estimation'},
+    'control': SETTINGS | {'estimation', 'dynamics'},
+    'motor_estimator': SETTINGS | CORE,
+    'experiment': SETTINGS | CORE | {'motor_estimator'},
     'cdr': set(),
     'bag': {'cdr'},
-    'nodes': CORE | {'motor_estimator', 'cdr', 'bag'},
-    'runner': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
-    'bag_tools': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
+    'nodes': SETTINGS | CORE | {'motor_estimator', 'cdr', 'bag'},
+    'runner': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
+    'bag_tools': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
 }
 #: Packages that must run without ROS installed.
-ROS_FREE = CORE | {'motor_estimator', 'experiment', 'cdr', 'bag'}
+ROS_FREE = SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag'}
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'sensor_msgs', 'std_msgs', 'builtin_interfaces',
                'rosgraph_msgs', 'diagnostic_msgs', 'launch', 'launch_ros', 'rosbag2_py'}
 
@@ -181,6 +186,13 @@ def test_the_layer_graph_has_no_cycle(imports):
 def test_the_core_and_the_storage_never_import_ros(imports):
     bad = [(p, name) for p, layer, name in imports if layer in ROS_FREE and name.split('.')[0] in ROS_MODULES]
     assert not bad, bad
+
+
+def test_the_declarations_need_only_the_standard_library(imports):
+    # Every layer imports them, the numerical core too: numpy or ROS here would reach everything.
+    outside = [(p, name) for p, layer, name in imports if layer == 'settings'
+               and name.split('.')[0] not in sys.stdlib_module_names and not name.startswith('rukf_ros.settings')]
+    assert [layer for _, layer, _ in imports].count('settings') > 5 and not outside, outside
 
 
 def test_the_checks_catch_what_they_are_for(tmp_path):

@@ -277,7 +277,7 @@ def test_every_configuration_field_is_a_node_parameter_with_its_default():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import to_parameters
+    from rukf_ros.settings import to_parameters
     declared = {spec.name: spec for spec in rukf_estimator.EstimatorNode.PARAMETERS}
     defaults = to_parameters(FrictionEstimatorConfig())
     for field in dataclasses.fields(FrictionEstimatorConfig):
@@ -290,7 +290,7 @@ def test_every_configuration_field_is_described():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import described
+    from rukf_ros.settings import described
     missing = [f.name for f in dataclasses.fields(FrictionEstimatorConfig) if not described(f)]
     assert not missing, f'give these fields a setting(...) (description, range): {missing}'
 
@@ -299,8 +299,8 @@ def test_a_new_configuration_field_becomes_a_parameter_by_itself():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import setting
     from rukf_ros.nodes.parameters import specs_from_settings
+    from rukf_ros.settings import setting
     extended = dataclasses.make_dataclass(
         'Extended', [('iterations', int, setting(3, 'update iterations', minimum=1, maximum=10)),
                      ('undocumented', float, dataclasses.field(default=0.5))],
@@ -315,7 +315,7 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
     """Every value a node accepts (each end of each range) builds a valid configuration; the
     ``none_as`` value (measurement_variance 0) means None."""
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import from_parameters, to_parameters
+    from rukf_ros.settings import from_parameters, to_parameters
     base = to_parameters(FrictionEstimatorConfig())
     for spec in rukf_estimator.CONFIG_PARAMETERS:
         values = list(spec.choices)

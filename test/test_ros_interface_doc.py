@@ -10,8 +10,8 @@ from rclpy.qos import QoSProfile
 from ros_helpers import REPO
 
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-from rukf_ros.motor_estimator.settings import Setting
 from rukf_ros.nodes import config_files, interface, qos, topics
+from rukf_ros.settings import Setting
 
 PAGE = REPO / 'docs' / 'ros_interface.md'
 

@@ -18,7 +18,7 @@ from rukf_ros.bag.reader import JointStateSeries
 from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import MAX_GAP, InputRules, InputRuleSettings
-from rukf_ros.motor_estimator.settings import read_none
+from rukf_ros.settings import read_none
 
 from .comparison import QUANTITIES
 

@@ -26,7 +26,7 @@ from rukf_ros.estimation.constraints import Bounds
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
 from rukf_ros.motor_estimator.noise_adaptation import alpha_noise_adaptation
 from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
-from rukf_ros.motor_estimator.settings import setting, validate_fields
+from rukf_ros.settings import setting, validate_fields
 
 #: The filters: 'ukf' the UKF; 'rukf' the paper's receding-horizon UKF (window k restarts from the filtered
 #: estimate of k - h: h interleaved recursions); 'irukf' the single-chain iterated window UKF (one
@@ -82,7 +82,7 @@ class FrictionEstimatorConfig:
     ``(2 pi / counts_per_rev)^2 / 12``.
 
     Each field is declared once with its default, description and the range offered to users
-    (:func:`rukf_ros.motor_estimator.settings.setting`); the estimator node's parameters are generated
+    (:func:`rukf_ros.settings.setting`); the estimator node's parameters are generated
     from them.
     """
 

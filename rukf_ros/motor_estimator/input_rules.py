@@ -91,8 +91,8 @@ from rukf_ros.control.supervisor import TIME_JUMP_THRESHOLD
 from rukf_ros.estimation.filter_base import OutlierRejected
 from rukf_ros.motor_estimator.friction_estimator import EstimateRow, FrictionEstimator
 from rukf_ros.motor_estimator.nis_monitor import NIS_WINDOW, NisMonitor, nis_band  # noqa: F401 (re-exported)
-from rukf_ros.motor_estimator.settings import setting, validate_fields
 from rukf_ros.motor_estimator.stamp_rules import DROP, MAX_GAP, RESET, USE, StampRules  # noqa: F401 (re-exported)
+from rukf_ros.settings import setting, validate_fields
 
 #: Default NIS gate (1 measurement dimension): gross errors only (module docstring).
 NIS_GATE = 1e5

@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from rukf_ros.motor_estimator.settings import Setting
+from rukf_ros.settings import Setting
 
 #: Parameters rclpy declares itself: allowed in a file, never generated.
 ROS_OWN = ('use_sim_time',)

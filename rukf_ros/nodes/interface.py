@@ -1,6 +1,6 @@
 """docs/ros_interface.md and config/<node>.yaml, generated from the nodes' own tables: their topics
 (``PUBLISHES`` / ``SUBSCRIBES``, :mod:`rukf_ros.nodes.topics`), QoS (:mod:`rukf_ros.nodes.qos`) and
-parameters (``PARAMETERS``: :class:`rukf_ros.motor_estimator.settings.Setting` declarations; the estimator's
+parameters (``PARAMETERS``: :class:`rukf_ros.settings.Setting` declarations; the estimator's
 come from FrictionEstimatorConfig's and InputRuleSettings' fields). A parameter declared anywhere in a
 node's table appears on the page and in its config file with the next ``--write``.
 
@@ -18,7 +18,6 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from rukf_ros.motor_estimator.input_rules import InputRuleSettings
-from rukf_ros.motor_estimator.settings import declarations, described_field
 from rukf_ros.nodes import config_files, qos
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.motor_sim import MotorSimNode
@@ -26,6 +25,7 @@ from rukf_ros.nodes.parameters import IGNORED_PREFIXES, POSITIVE_FLOOR, Paramete
 from rukf_ros.nodes.recorder import Recorder
 from rukf_ros.nodes.rukf_estimator import CONFIG_PARAMETERS, EstimatorNode
 from rukf_ros.nodes.topics import Endpoint
+from rukf_ros.settings import declarations, described_field
 
 #: The nodes of the package, in the order of the graph.
 NODES = (MotorSimNode, EstimatorNode, ControllerNode, Recorder)

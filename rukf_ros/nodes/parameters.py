@@ -1,7 +1,7 @@
 """Declared, described and validated node parameters.
 
 Each node lists its parameters as :class:`ParameterSpec` rows: the ROS-free declaration
-:class:`rukf_ros.motor_estimator.settings.Setting` (the estimator's configuration fields are the same
+:class:`rukf_ros.settings.Setting` (the estimator's configuration fields are the same
 type). :func:`descriptor` is the ROS side of one; :func:`declare_validated` declares
 them with ROS descriptors (description, range, read-only unless marked ``runtime``), checks the
 values given at start-up (``--params-file``/``-p``) and raises :class:`ParameterError` with one line
@@ -30,7 +30,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from rukf_ros.motor_estimator.settings import Setting, declarations
+from rukf_ros.settings import Setting, declarations
 
 #: The smallest positive double: the inclusive lower end of a strictly positive range.
 POSITIVE_FLOOR = math.ulp(0.0)
@@ -44,7 +44,7 @@ class ParameterError(ValueError):
     """An invalid parameter value; the message names the parameter."""
 
 
-#: A node parameter is declared as a :class:`rukf_ros.motor_estimator.settings.Setting` (ROS-free: name,
+#: A node parameter is declared as a :class:`rukf_ros.settings.Setting` (ROS-free: name,
 #: default, unit, description, range); this is the name the node modules use for it.
 ParameterSpec = Setting
 
@@ -226,5 +226,5 @@ def _one_line(exc: BaseException) -> str:
 
 def specs_from_settings(cls) -> tuple:
     """One parameter per field of the configuration dataclass ``cls``: its
-    :func:`rukf_ros.motor_estimator.settings.declarations` (a new field becomes a parameter by itself)."""
+    :func:`rukf_ros.settings.declarations` (a new field becomes a parameter by itself)."""
     return declarations(cls)

@@ -57,7 +57,6 @@ from rukf_ros.motor_estimator.backlog import Backlog
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import InputRules, InputRuleSettings
 from rukf_ros.motor_estimator.publish_gate import PublishGate
-from rukf_ros.motor_estimator.settings import declaration, from_parameters
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
@@ -66,6 +65,7 @@ from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
 from rukf_ros.nodes.refusals import LOG_PERIOD, RefusalTracker
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
+from rukf_ros.settings import declaration, from_parameters
 
 NODE_NAME = 'rukf_estimator'
 TORQUE_SOURCES = ('auto', 'effort', 'command')
@@ -102,7 +102,7 @@ CAUGHT_UP_AFTER = 1.0
 LATENCY_SAMPLES = 200_000
 
 #: One parameter per FrictionEstimatorConfig field, generated from the field (default, range,
-#: description: rukf_ros.motor_estimator.settings), under the same name.
+#: description: rukf_ros.settings), under the same name.
 CONFIG_PARAMETERS = specs_from_settings(FrictionEstimatorConfig)
 #: Settings that may change while running (a new filter continues from the current estimate).
 NOISE_PARAMETERS = tuple(spec.name for spec in CONFIG_PARAMETERS if spec.runtime)

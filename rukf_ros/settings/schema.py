@@ -3,7 +3,7 @@ description, allowed range, whether it may change while running, and how it is w
 cannot be (a ROS parameter). No ROS here: the nodes turn a :class:`Setting` into a ROS descriptor
 (rukf_ros.nodes.parameters), docs/ros_interface.md and config/*.yaml are generated from the same objects
 (``python -m rukf_ros.nodes.interface --write``), and a configuration dataclass validates its fields with
-them (:func:`validate_fields`).
+them (:func:`validate_fields`). Standard library only, so every layer can declare its settings here.
 
 A configuration dataclass declares each field once, with its default and this description::
 
@@ -103,6 +103,13 @@ class Setting:
                 return f'must be one of {", ".join(self.choices)} (got {value!r})'
         return None
 
+    def validate(self, value: Any) -> None:
+        """Raise ``ValueError`` ``'<name>: <why>'`` unless ``value`` is allowed (:meth:`check`): for a value
+        given outside a dataclass (a constructor argument declared as a module-level Setting)."""
+        reason = self.check(value)
+        if reason:
+            raise ValueError(f'{self.name}: {reason}')
+
     def _check_number(self, value: Any, kind: type) -> str | None:
         if _is_bool(value) or not isinstance(value, numbers.Real):
             return f'expected a number, got {value!r}'
@@ -193,9 +200,7 @@ def validate_fields(config) -> None:
         value = getattr(config, field.name)
         if value is None and field.default is None:
             continue
-        reason = spec.check(value)
-        if reason:
-            raise ValueError(f'{field.name}: {reason}')
+        spec.validate(value)                # (named after the field)
 
 
 def read_none(cls, values: Mapping[str, Any]) -> dict[str, Any]:
