@@ -1,5 +1,6 @@
 """PD + friction compensation law: hand-computed torques, saturation, compensation velocity, bad input."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -53,13 +54,35 @@ def test_saturation_both_signs():
     assert (down.torque, down.saturated) == (-2.0, True)
 
 
-@pytest.mark.parametrize('bad', [
-    dict(kp=-1.0), dict(kd=float('nan')), dict(torque_limit=0.0), dict(compensation_velocity='measured'),
-    dict(kp='10'), dict(compensation=1),
+@pytest.mark.parametrize('bad, message', [
+    (dict(kp=-1), 'kp: must be >= 0 and <= 1e+06 (got -1)'),
+    (dict(kp=2e6), 'kp: must be >= 0 and <= 1e+06 (got 2000000.0)'),   # the node's range; accepted before
+    (dict(kd=float('nan')), 'kd: must be finite (got nan)'),
+    (dict(kd=1e7), 'kd: must be >= 0 and <= 1e+06'),
+    (dict(torque_limit=0.0), 'torque_limit: must be > 0 and <= 1e+06 (got 0.0)'),
+    (dict(torque_limit=1e9), 'torque_limit: must be > 0 and <= 1e+06'),
+    (dict(compensation_velocity='measured'),
+     "compensation_velocity: must be one of estimate, reference (got 'measured')"),
+    (dict(kp='10'), "kp: expected a number, got '10'"),
+    (dict(compensation=1), 'compensation: expected a bool, got 1'),
+    (dict(feedforward='yes'), "feedforward: expected a bool, got 'yes'"),
 ])
-def test_bad_gains(bad):
-    with pytest.raises(ValueError):
+def test_bad_gains_are_refused_naming_the_field(bad, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
         ControllerGains(**bad)
+
+
+@pytest.mark.parametrize('J, omega_s, message', [
+    (0.0, 2.4, 'J: must be >= 1e-10 and <= 1000 (got 0.0)'),
+    (1e-200, 2.4, 'J: must be >= 1e-10'),          # the node's MIN_INERTIA; the law took it (J^2 underflows)
+    (2e3, 2.4, 'J: must be >= 1e-10 and <= 1000'),
+    (0.01, 0.0, 'omega_s: must be > 0 and <= 1000 (got 0.0)'),
+    (0.01, 1e4, 'omega_s: must be > 0 and <= 1000'),
+    (0.01, float('inf'), 'omega_s: must be finite'),
+])
+def test_a_bad_compensation_model_is_refused_naming_the_argument(J, omega_s, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        FrictionCompensatingPD(ControllerGains(), J, omega_s)
 
 
 def test_bad_inputs():

@@ -1,4 +1,6 @@
 """The paper's reference: values and exact derivatives against finite differences of theta_r itself."""
+import re
+
 import numpy as np
 import pytest
 
@@ -43,7 +45,14 @@ def test_envelope_minima_every_50_s():
     assert ref.envelope(25.0) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize('bad', [{'amplitude': float('nan')}, {'envelope_hz': -1.0}, {'carrier_hz': float('inf')}])
-def test_bad_parameters(bad):
-    with pytest.raises(ValueError):
+@pytest.mark.parametrize('bad, message', [
+    ({'amplitude': float('nan')}, 'amplitude: must be finite (got nan)'),
+    ({'amplitude': 2e3}, 'amplitude: must be >= -1000 and <= 1000 (got 2000.0)'),   # the node's range
+    ({'envelope_hz': -1.0}, 'envelope_hz: must be >= 0 and <= 1000 (got -1.0)'),
+    ({'carrier_hz': float('inf')}, 'carrier_hz: must be finite (got inf)'),
+    ({'carrier_hz': 5e3}, 'carrier_hz: must be >= 0 and <= 1000'),
+    ({'envelope_hz': '0.01'}, "envelope_hz: expected a number, got '0.01'"),
+])
+def test_bad_parameters_are_refused_naming_the_field(bad, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
         PaperReference(**bad)

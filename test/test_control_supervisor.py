@@ -1,6 +1,7 @@
 """The controller's input rules, table by table: stamps admitted or dropped, watchdog stages on the
 receiving clock with hysteresis, plausible ranges, throttled logging."""
 import math
+import re
 
 import pytest
 
@@ -213,21 +214,37 @@ def test_throttled_log():
 
 
 @pytest.mark.parametrize('make, word', [
-    (lambda: WatchdogTimeouts(0.2, 0.1), 'zero_torque_timeout'),
-    (lambda: WatchdogTimeouts(0.0, 0.1), 'stale_timeout'),
-    (lambda: WatchdogTimeouts(0.05, 0.1, -1.0), 'recovery_time'),
+    (lambda: WatchdogTimeouts(0.2, 0.1), 'zero_torque_timeout: must be >= stale_timeout 0.2 (got 0.1)'),
+    (lambda: WatchdogTimeouts(0.0, 0.1), 'stale_timeout: must be > 0 and <= 3600 (got 0.0)'),
+    (lambda: WatchdogTimeouts(0.05, 0.1, -1.0), 'recovery_time: must be >= 0 and <= 3600 (got -1.0)'),
+    (lambda: WatchdogTimeouts(0.05, 1e4), 'zero_torque_timeout: must be > 0 and <= 3600'),   # the node's range
+    (lambda: WatchdogTimeouts(0.05, 0.2, 1e5), 'recovery_time: must be >= 0 and <= 3600'),
+    (lambda: WatchdogTimeouts(0.05, 0.2, '0'), "recovery_time: expected a number, got '0'"),
     (lambda: EstimateAge(-0.1), 'max_estimate_age'),
     (lambda: EstimateAge(math.nan), 'max_estimate_age'),
     (lambda: StampTimeline(0.1, 0), 'confirmations'),
     (lambda: StampTimeline(float('nan')), 'jump_threshold_s'),
-    (lambda: Plausibility(1.0, 1.0, (0.0, 0.0), (1.0, 1.0, 1.0)), '3 values'),
-    (lambda: Plausibility(1.0, 1.0, (2.0, 0.0, 0.0), (1.0, 1.0, 1.0)), 'alpha_min'),
-    (lambda: Plausibility(0.0, 1.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)), 'max_angle'),
+    (lambda: Plausibility(1.0, 1.0, (0.0, 0.0), (1.0, 1.0, 1.0)), 'alpha_min: expected 3 values, got 2'),
+    (lambda: Plausibility(1.0, 1.0, (2.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
+     'alpha_min: must be <= alpha_max element by element (got [2.0, 0.0, 0.0] > [1.0, 1.0, 1.0])'),
+    (lambda: Plausibility(0.0, 1.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
+     'max_angle: must be > 0 and <= 1e+12 (got 0.0)'),
+    (lambda: Plausibility(1e13, 1.0), 'max_angle: must be > 0 and <= 1e+12'),                # the node's ranges
+    (lambda: Plausibility(1.0, 1e10), 'max_velocity: must be > 0 and <= 1e+09'),
+    (lambda: Plausibility(alpha_max=(1.0, 1.0, 2e3)), 'alpha_max: must be >= -1000 and <= 1000 (got 2000.0)'),
+    (lambda: Plausibility(alpha_min=(0.0, math.nan, 0.0)), 'alpha_min: must be finite (got nan)'),
     (lambda: ThrottledLog(-1.0), 'period_s'),
 ])
 def test_invalid_settings_name_what_is_wrong(make, word):
-    with pytest.raises(ValueError, match=word):
+    with pytest.raises(ValueError, match=re.escape(word)):
         make()
+
+
+def test_the_defaults_are_the_controller_nodes():
+    # (WatchdogTimeouts' recovery_time was 0 by default, the node's 0.2; no caller relied on the 0.)
+    assert WatchdogTimeouts() == WatchdogTimeouts(0.05, 0.2, 0.2)
+    assert Plausibility() == Plausibility(1e4, 1e3, (-1.0, -1.0, -0.1), (10.0, 10.0, 1.0))
+    assert Plausibility(alpha_min=[-1, -1, 0]).alpha_min == (-1.0, -1.0, 0.0)      # kept as a tuple of floats
 
 
 def test_the_estimator_and_the_controller_class_a_stamp_step_alike():

@@ -1,6 +1,7 @@
 """MotorPlant, MotorProcessModel, friction and encoder: fast paths proven equal to the general Filippov
 field, stick/breakaway physics, sub-stepping, noise model and bad input."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -143,13 +144,25 @@ def test_plant_rejects_bad_input(torque, dt, match):
         MotorPlant().advance(torque, dt)
 
 
-def test_parameters_are_validated():
-    with pytest.raises(ValueError, match='J must be'):
-        MotorParameters(J=0.0)
-    with pytest.raises(ValueError, match='alpha must be'):
-        MotorParameters(alpha=(0.3, -0.2, 0.0))
-    with pytest.raises(ValueError, match='omega_s'):
-        MotorParameters(omega_s=-1.0)
+@pytest.mark.parametrize('bad, message', [
+    (dict(J=0.0), 'J: must be >= 1e-10 and <= 1000 (got 0.0)'),
+    (dict(J=1e-12), 'J: must be >= 1e-10'),             # motor_sim's MIN_INERTIA; the plant took it
+    (dict(J=2e3), 'J: must be >= 1e-10 and <= 1000'),
+    (dict(J=True), 'J: expected a number, got True'),
+    (dict(alpha=(0.3, -0.2, 0.0)), 'alpha: must be >= 0 and <= 1000 (got -0.2)'),
+    (dict(alpha=(0.3, 0.2)), 'alpha: expected 3 values, got 2'),
+    (dict(alpha=(2e3, 0.2, 0.0)), 'alpha: must be >= 0 and <= 1000 (got 2000.0)'),
+    (dict(omega_s=-1.0), 'omega_s: must be > 0 and <= 1000 (got -1.0)'),
+    (dict(omega_s=2e3), 'omega_s: must be > 0 and <= 1000'),
+])
+def test_parameters_are_validated_naming_the_field(bad, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        MotorParameters(**bad)
+
+
+def test_parameters_are_kept_as_plain_floats():
+    params = MotorParameters(J=1, alpha=np.array([0.3, 0.2, 0.02]))
+    assert params.alpha == (0.3, 0.2, 0.02) and type(params.alpha[0]) is float and type(params.J) is float
 
 
 # -- process model ------------------------------------------------------------------------------------

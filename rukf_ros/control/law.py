@@ -14,6 +14,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rukf_ros.dynamics.motor import MIN_INERTIA
+from rukf_ros.dynamics.motor_constants import MOTOR
+from rukf_ros.settings import Setting, setting, validate_fields
+
 COMPENSATION_VELOCITIES = ('estimate', 'reference')
 
 
@@ -55,9 +59,20 @@ def delay_margin(kp: float, kd: float, J: float) -> float:
     return math.atan2(kd * crossover, kp) / crossover
 
 
+#: The largest PD gain and torque limit accepted (kp in N m/rad, kd in N m s/rad, the limit in N m).
+GAIN_LIMIT = 1e6
+
+#: The compensation model of :class:`FrictionCompensatingPD` (its ``J`` and ``omega_s``; the controller node's
+#: parameters of the same names). Constructor arguments, not a dataclass: declared here, checked there.
+MODEL_INERTIA = Setting('J', MOTOR.J, 'model moment of inertia for the feed-forward', unit='kg m^2',
+                        minimum=MIN_INERTIA, maximum=1e3)
+MODEL_OMEGA_S = Setting('omega_s', MOTOR.omega_s, "Stribeck velocity of the compensation model, normally the "
+                        "estimator's", unit='rad/s', positive=True, maximum=1e3)
+
+
 @dataclass(frozen=True)
 class ControllerGains:
-    """PD gains, saturation and compensation switches.
+    """PD gains, saturation and compensation switches (the controller node's parameters of the same names).
 
     Defaults: closed-loop natural frequency ``wn = 120 rad/s`` with damping ``zeta = 0.7`` on
     ``J = 0.01 kg m^2`` (``kp = J wn^2``, ``kd = 2 zeta J wn``), and a 5 N m limit (about 2.5x the peak
@@ -65,28 +80,17 @@ class ControllerGains:
     once the friction estimate has converged; see docs/paper_report/report.md for the gain survey.
     """
 
-    kp: float = 144.0          # N m / rad
-    kd: float = 1.68           # N m s / rad
-    torque_limit: float = 5.0  # N m, symmetric saturation
-    compensation: bool = True
-    compensation_velocity: str = 'estimate'
-    feedforward: bool = True   # add J * alpha_r
+    kp: float = setting(144.0, 'proportional gain', unit='N m/rad', minimum=0.0, maximum=GAIN_LIMIT, runtime=True)
+    kd: float = setting(1.68, 'derivative gain', unit='N m s/rad', minimum=0.0, maximum=GAIN_LIMIT, runtime=True)
+    torque_limit: float = setting(5.0, 'symmetric torque saturation', unit='N m', positive=True, maximum=GAIN_LIMIT,
+                                  runtime=True)
+    compensation: bool = setting(True, 'add the estimated friction torque', runtime=True)
+    compensation_velocity: str = setting('estimate', 'velocity at which friction is compensated',
+                                         choices=COMPENSATION_VELOCITIES, runtime=True)
+    feedforward: bool = setting(True, 'add J * alpha_r', runtime=True)
 
     def __post_init__(self):
-        for name in ('kp', 'kd', 'torque_limit'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ValueError(f'{name} must be a number, got {value!r}')
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
-        if self.torque_limit <= 0:
-            raise ValueError(f'torque_limit must be > 0, got {self.torque_limit!r}')
-        if self.compensation_velocity not in COMPENSATION_VELOCITIES:
-            raise ValueError(f'compensation_velocity must be one of {COMPENSATION_VELOCITIES}, '
-                             f'got {self.compensation_velocity!r}')
-        for name in ('compensation', 'feedforward'):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f'{name} must be a bool, got {getattr(self, name)!r}')
+        validate_fields(self)
 
     @classmethod
     def field_names(cls):
@@ -111,17 +115,16 @@ class FrictionCompensatingPD:
 
     Args:
         gains: :class:`ControllerGains`.
-        J: moment of inertia used for the feed-forward (kg m^2).
-        omega_s: Stribeck velocity of the compensation model (rad/s), normally the estimator's.
+        J: moment of inertia used for the feed-forward (kg m^2; :data:`MODEL_INERTIA`).
+        omega_s: Stribeck velocity of the compensation model (rad/s), normally the estimator's
+            (:data:`MODEL_OMEGA_S`).
     """
 
     def __init__(self, gains: ControllerGains, J: float, omega_s: float):
         if not isinstance(gains, ControllerGains):
             raise ValueError(f'gains must be a ControllerGains, got {type(gains).__name__}')
-        if not (np.isfinite(J) and J > 0):
-            raise ValueError(f'J must be finite and > 0, got {J!r}')
-        if not (np.isfinite(omega_s) and omega_s > 0):
-            raise ValueError(f'omega_s must be finite and > 0, got {omega_s!r}')
+        MODEL_INERTIA.validate(J)
+        MODEL_OMEGA_S.validate(omega_s)
         self.gains = gains
         self.J = float(J)
         self.omega_s = float(omega_s)

@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rukf_ros.settings import setting, validate_fields
+
 
 class ReferenceSample(NamedTuple):
     """Angle (rad), velocity (rad/s) and acceleration (rad/s^2); scalars or arrays shaped like ``t``."""
@@ -23,19 +25,15 @@ class ReferenceSample(NamedTuple):
 
 @dataclass(frozen=True)
 class PaperReference:
-    """``theta_r(t) = amplitude * sin(2 pi envelope_hz t) * sin(2 pi carrier_hz t)``."""
+    """``theta_r(t) = amplitude * sin(2 pi envelope_hz t) * sin(2 pi carrier_hz t)`` (the controller node's
+    parameters of the same names)."""
 
-    amplitude: float = 2.8
-    envelope_hz: float = 0.01
-    carrier_hz: float = 1.0
+    amplitude: float = setting(2.8, 'reference amplitude', unit='rad', minimum=-1e3, maximum=1e3)
+    envelope_hz: float = setting(0.01, 'reference envelope frequency', unit='Hz', minimum=0.0, maximum=1e3)
+    carrier_hz: float = setting(1.0, 'reference carrier frequency', unit='Hz', minimum=0.0, maximum=1e3)
 
     def __post_init__(self):
-        for name in ('amplitude', 'envelope_hz', 'carrier_hz'):
-            value = getattr(self, name)
-            if not np.isfinite(value):
-                raise ValueError(f'{name} must be finite, got {value!r}')
-        if self.envelope_hz < 0 or self.carrier_hz < 0:
-            raise ValueError('envelope_hz and carrier_hz must be non-negative')
+        validate_fields(self)
 
     def evaluate(self, t) -> ReferenceSample:
         """``(theta_r, omega_r, alpha_r)`` at times ``t`` (s; scalar or any array shape)."""

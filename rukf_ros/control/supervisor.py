@@ -34,6 +34,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from rukf_ros.settings import setting, validate_fields
+
 from .stamps import DUPLICATE, OUT_OF_ORDER, USE, classify_step
 
 STAGE_NORMAL = 'normal'
@@ -162,18 +164,22 @@ class StampTimeline:
 class WatchdogTimeouts:
     """``stale_timeout`` (s): age past which friction compensation stops; ``zero_torque_timeout``
     (s, >= stale_timeout): age past which the command is zero; ``recovery_time`` (s, >= 0): how long
-    the estimates must stay fresh before compensation comes back."""
+    the estimates must stay fresh before compensation comes back (the controller node's parameters of
+    the same names)."""
 
-    stale_timeout: float
-    zero_torque_timeout: float
-    recovery_time: float = 0.0
+    stale_timeout: float = setting(0.05, 'estimate age past which friction compensation stops', unit='s',
+                                   positive=True, maximum=3600.0, runtime=True)
+    zero_torque_timeout: float = setting(0.2, 'estimate age past which the command is zero', unit='s',
+                                         positive=True, maximum=3600.0, runtime=True)
+    recovery_time: float = setting(0.2, 'after the watchdog dropped friction compensation, estimates must stay '
+                                   'fresh this long (s of the node clock) before it comes back',
+                                   minimum=0.0, maximum=3600.0, runtime=True)
 
     def __post_init__(self):
-        _positive('stale_timeout', self.stale_timeout)
-        _positive('zero_torque_timeout', self.zero_torque_timeout)
-        _positive('recovery_time', self.recovery_time, allow_zero=True)
-        if self.zero_torque_timeout < self.stale_timeout:
-            raise ValueError('zero_torque_timeout must be >= stale_timeout')
+        validate_fields(self)
+        if self.zero_torque_timeout < self.stale_timeout:       # the one rule between the fields
+            raise ValueError(f'zero_torque_timeout: must be >= stale_timeout {self.stale_timeout:g} '
+                             f'(got {self.zero_torque_timeout:g})')
 
 
 Transition = tuple[str, str]
@@ -292,21 +298,24 @@ class EstimateAge:
 class Plausibility:
     """Ranges an estimate must lie in to be used (inclusive): ``|theta| <= max_angle`` (rad),
     ``|omega| <= max_velocity`` (rad/s), ``alpha_min[i] <= alpha_hat[i] <= alpha_max[i]`` (N m, N m,
-    N m s/rad). The checks return a one-line reason, or None for a plausible value."""
+    N m s/rad; 3 values each, kept as tuples of floats). The checks return a one-line reason, or None for a
+    plausible value. The controller node's parameters of the same names."""
 
-    max_angle: float
-    max_velocity: float
-    alpha_min: Sequence[float]
-    alpha_max: Sequence[float]
+    max_angle: float = setting(1e4, 'estimates with a larger |theta| are dropped as implausible', unit='rad',
+                               positive=True, maximum=1e12, runtime=True)
+    max_velocity: float = setting(1e3, 'estimates with a larger |omega| are dropped as implausible', unit='rad/s',
+                                  positive=True, maximum=1e9, runtime=True)
+    alpha_min: Sequence[float] = setting(
+        (-1.0, -1.0, -0.1), 'lowest plausible friction estimate [alpha0 (N m), alpha1 (N m), alpha2 (N m s/rad)]; '
+        'one outside [alpha_min, alpha_max] is dropped', minimum=-1e3, maximum=1e3, runtime=True)
+    alpha_max: Sequence[float] = setting((10.0, 10.0, 1.0), 'highest plausible friction estimate (as alpha_min)',
+                                         minimum=-1e3, maximum=1e3, runtime=True)
 
     def __post_init__(self):
-        _positive('max_angle', self.max_angle)
-        _positive('max_velocity', self.max_velocity)
+        validate_fields(self)
         low, high = tuple(map(float, self.alpha_min)), tuple(map(float, self.alpha_max))
-        if len(low) != 3 or len(high) != 3:
-            raise ValueError('alpha_min and alpha_max need 3 values each')
-        if not all(math.isfinite(v) for v in low + high) or any(a > b for a, b in zip(low, high)):
-            raise ValueError('alpha_min must be finite and <= alpha_max, element by element')
+        if any(a > b for a, b in zip(low, high)):                # the one rule between the fields
+            raise ValueError(f'alpha_min: must be <= alpha_max element by element (got {list(low)} > {list(high)})')
         object.__setattr__(self, 'alpha_min', low)
         object.__setattr__(self, 'alpha_max', high)
 

@@ -23,36 +23,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rukf_ros.settings import setting, validate_fields
+
 from .filippov import DiscontinuitySurface, FilippovSystem
 from .friction import StribeckFriction
 from .motor_constants import MOTOR
 
-__all__ = ['MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max', 'motor_max_substep']
+__all__ = ['MIN_INERTIA', 'MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max',
+           'motor_max_substep']
 
 #: The Filippov band of one substep is kept below this fraction of the Stribeck velocity ...
 BAND_FRACTION = 0.25
 #: ... and below this velocity (rad/s; a large Stribeck velocity must not allow a wide band).
 BAND_LIMIT = 1.0
+#: The smallest moment of inertia accepted (kg m^2): below a micro motor's rotor (about 1e-9), and far above where
+#: J^2 underflows (J 1e-200 ended the controller in a ZeroDivisionError).
+MIN_INERTIA = 1e-10
 
 
 @dataclass(frozen=True)
 class MotorParameters:
-    """Inertia J (kg m^2), friction alpha = (alpha0, alpha1, alpha2), Stribeck velocity omega_s (rad/s)."""
+    """Inertia J (kg m^2), friction alpha = (alpha0, alpha1, alpha2), Stribeck velocity omega_s (rad/s): the
+    simulated motor's truth (motor_sim's parameters of the same names are these declarations)."""
 
-    J: float = MOTOR.J
-    alpha: tuple = MOTOR.alpha
-    omega_s: float = MOTOR.omega_s
+    J: float = setting(MOTOR.J, 'true moment of inertia', unit='kg m^2', minimum=MIN_INERTIA, maximum=1e3)
+    alpha: tuple[float, float, float] = setting(
+        MOTOR.alpha, 'true friction parameters [alpha0 (N m), alpha1 (N m), alpha2 (N m s/rad)]',
+        minimum=0.0, maximum=1e3)
+    omega_s: float = setting(MOTOR.omega_s, 'true Stribeck velocity', unit='rad/s', positive=True, maximum=1e3)
 
     def __post_init__(self):
-        J = float(self.J)
-        if not (math.isfinite(J) and J > 0.0):
-            raise ValueError(f'J must be a finite positive inertia, got {self.J!r}')
-        alpha = tuple(float(a) for a in np.asarray(self.alpha, dtype=float).reshape(-1))
-        if len(alpha) != 3 or not all(math.isfinite(a) and a >= 0.0 for a in alpha):
-            raise ValueError(f'alpha must be three finite non-negative friction parameters, got {self.alpha!r}')
-        object.__setattr__(self, 'J', J)
-        object.__setattr__(self, 'alpha', alpha)
-        StribeckFriction(*alpha, omega_s=self.omega_s)          # validates omega_s
+        validate_fields(self)
+        object.__setattr__(self, 'J', float(self.J))
+        object.__setattr__(self, 'alpha', tuple(float(a) for a in self.alpha))
         object.__setattr__(self, 'omega_s', float(self.omega_s))
 
     @property
