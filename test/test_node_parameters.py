@@ -333,6 +333,44 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
     assert from_parameters(FrictionEstimatorConfig, {**base, 'measurement_variance': 2e-6}).R == 2e-6
 
 
+# -- the controller's and motor_sim's parameters are the core types' declarations ------------------
+def test_the_core_types_declare_the_controller_and_motor_sim_parameters():
+    """kp ... alpha_max and J, alpha, omega_s are the core's declarations themselves (one range, one default, one
+    description: the node restates none of them), in the order the page lists them."""
+    from rukf_ros.control.law import MODEL_INERTIA, MODEL_OMEGA_S, ControllerGains
+    from rukf_ros.control.reference import PaperReference
+    from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
+    from rukf_ros.dynamics.motor import MotorParameters
+    from rukf_ros.settings import declarations
+    tables = {'controller': controller.PARAMETERS, 'motor_sim': motor_sim.PARAMETERS}
+    owners = {'controller': (ControllerGains, PaperReference, WatchdogTimeouts, Plausibility),
+              'motor_sim': (MotorParameters,)}
+    for node, classes in owners.items():
+        rows = {spec.name: spec for spec in tables[node]}
+        for cls in classes:
+            for declared in declarations(cls):
+                assert rows[declared.name] == declared, (node, cls.__name__, declared.name)
+    rows = {spec.name: spec for spec in controller.PARAMETERS}
+    assert rows['J'] is MODEL_INERTIA and rows['omega_s'] is MODEL_OMEGA_S
+    assert [spec.name for spec in controller.PARAMETERS][1:12] == [
+        'kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity', 'feedforward', 'J', 'omega_s',
+        'amplitude', 'envelope_hz', 'carrier_hz']
+
+
+def test_the_controller_and_motor_sim_defaults_build_the_core_types():
+    """Each node's defaults, read back as the core types, are those types' defaults (the node changes none)."""
+    from rukf_ros.control.law import ControllerGains
+    from rukf_ros.control.reference import PaperReference
+    from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
+    from rukf_ros.dynamics.motor import MotorParameters
+    from rukf_ros.settings import from_parameters
+    controller_defaults = {spec.name: spec.default for spec in controller.PARAMETERS}
+    for cls in (ControllerGains, PaperReference, WatchdogTimeouts, Plausibility):
+        assert from_parameters(cls, controller_defaults) == cls(), cls.__name__
+    sim_defaults = {spec.name: spec.default for spec in motor_sim.PARAMETERS}
+    assert from_parameters(MotorParameters, sim_defaults) == MotorParameters()
+
+
 # -- process start-up: what rcl cannot parse ----------------------------------------------------
 @pytest.mark.parametrize('module, ros_args, expected', [
     ('rukf_estimator', ['--params-file', '/nonexistent/rukf_estimator.yaml'], 'params file'),

@@ -64,7 +64,13 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter
-from rukf_ros.control.law import COMPENSATION_VELOCITIES, ControllerGains, FrictionCompensatingPD, delay_margin
+from rukf_ros.control.law import (
+    MODEL_INERTIA,
+    MODEL_OMEGA_S,
+    ControllerGains,
+    FrictionCompensatingPD,
+    delay_margin,
+)
 from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (
     DUPLICATE,
@@ -82,19 +88,18 @@ from rukf_ros.control.supervisor import (
     Watchdog,
     WatchdogTimeouts,
 )
-from rukf_ros.dynamics.motor_constants import MOTOR
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, check_joint, decode_joint_state, read_joint_cdr
-from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
+from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
 from rukf_ros.nodes.qos import DATA_QOS
 from rukf_ros.nodes.runtime import run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
+from rukf_ros.settings import declaration, declarations, from_parameters
 
 NODE_NAME = 'controller'
 ALPHA_NAMES = ('alpha0', 'alpha1', 'alpha2')
-GAIN_PARAMETERS = ('kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity',
-                   'feedforward')
+GAIN_PARAMETERS = ControllerGains.field_names()
 
 #: How often an estimate waiting for its friction estimate is looked at (wall s).
 ALPHA_WAIT_PERIOD = 0.002
@@ -105,39 +110,21 @@ SILENT_AFTER = 1.0
 MODE_NORMAL = STAGE_NORMAL
 MODE_NO_COMPENSATION = STAGE_NO_COMPENSATION
 MODE_ZERO_TORQUE = STAGE_ZERO_TORQUE
-WATCHDOG_PARAMETERS = ('stale_timeout', 'zero_torque_timeout', 'recovery_time')
-PLAUSIBILITY_PARAMETERS = ('max_angle', 'max_velocity', 'alpha_min', 'alpha_max')
+WATCHDOG_PARAMETERS = tuple(spec.name for spec in declarations(WatchdogTimeouts))
+PLAUSIBILITY_PARAMETERS = tuple(spec.name for spec in declarations(Plausibility))
 TIMELINE_PARAMETERS = ('time_jump_threshold', 'jump_confirmations')
 
-# Gains and the reference default to the core's (the offline experiment's tuned values), so both loops agree.
-_GAINS = ControllerGains()
-_REFERENCE = PaperReference()
-
+# The core's types declare their fields (default, range, unit, description: rukf_ros.settings): the gains,
+# the compensation model, the reference, the watchdog timeouts and the plausibility ranges are those
+# declarations, so the node and the offline experiment take the same values; the rest are the node's own.
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the estimate and the command'),
-    ParameterSpec('kp', _GAINS.kp, 'proportional gain', unit='N m/rad', minimum=0.0, maximum=1e6,
-                  runtime=True),
-    ParameterSpec('kd', _GAINS.kd, 'derivative gain', unit='N m s/rad', minimum=0.0, maximum=1e6,
-                  runtime=True),
-    ParameterSpec('torque_limit', _GAINS.torque_limit, 'symmetric torque saturation', unit='N m', positive=True,
-                  maximum=1e6, runtime=True),
-    ParameterSpec('compensation', True, 'add the estimated friction torque', runtime=True),
-    ParameterSpec('compensation_velocity', 'estimate', 'velocity at which friction is '
-                  'compensated', choices=COMPENSATION_VELOCITIES, runtime=True),
-    ParameterSpec('feedforward', True, 'add J * alpha_r', runtime=True),
-    ParameterSpec('J', MOTOR.J, 'model moment of inertia for the feed-forward', unit='kg m^2',
-                  minimum=MIN_INERTIA, maximum=1e3),
-    ParameterSpec('omega_s', MOTOR.omega_s, 'Stribeck velocity of the compensation model (rad/s); use the '
-                  'estimator\'s', positive=True, maximum=1e3),
-    ParameterSpec('amplitude', _REFERENCE.amplitude, 'reference amplitude', unit='rad', minimum=-1e3, maximum=1e3),
-    ParameterSpec('envelope_hz', _REFERENCE.envelope_hz, 'reference envelope frequency', unit='Hz', minimum=0.0,
-                  maximum=1e3),
-    ParameterSpec('carrier_hz', _REFERENCE.carrier_hz, 'reference carrier frequency', unit='Hz', minimum=0.0,
-                  maximum=1e3),
-    ParameterSpec('stale_timeout', 0.05, 'estimate age (s) past which friction compensation '
-                  'stops', positive=True, maximum=3600.0, runtime=True),
-    ParameterSpec('zero_torque_timeout', 0.2, 'estimate age (s) past which the command is zero',
-                  positive=True, maximum=3600.0, runtime=True),
+    *specs_from_settings(ControllerGains),
+    MODEL_INERTIA,
+    MODEL_OMEGA_S,
+    *specs_from_settings(PaperReference),
+    declaration(WatchdogTimeouts, 'stale_timeout'),
+    declaration(WatchdogTimeouts, 'zero_torque_timeout'),
     ParameterSpec('max_estimate_age', 0.003, 'an estimate stamped more than this (s) before the node clock '
                   'is too old to act on: zero torque for it (needs the estimator\'s stamps on this node\'s '
                   'clock: wall clock in a live graph, /clock in lock-step); PD on older data oscillates past '
@@ -152,24 +139,14 @@ PARAMETERS = (
     ParameterSpec('time_jump_threshold', TIME_JUMP_THRESHOLD, 'an estimate this much (s) before the previous one '
                   'restarts the reference; a smaller step back is dropped', positive=True,
                   maximum=1e6, runtime=True),
-    ParameterSpec('recovery_time', 0.2, 'after the watchdog dropped friction compensation, estimates '
-                  'must stay fresh this long (s of the node clock) before it comes back',
-                  minimum=0.0, maximum=3600.0, runtime=True),
+    declaration(WatchdogTimeouts, 'recovery_time'),
     ParameterSpec('watchdog_log_period', 5.0, 'at most one watchdog transition is logged per this '
                   'many wall seconds (the others are counted on /diagnostics)', minimum=0.0,
                   maximum=3600.0, runtime=True),
     ParameterSpec('jump_confirmations', 3, 'consecutive estimates that must continue a stamp jump '
                   'before the reference restarts on it (the ones before are dropped)', minimum=1,
                   maximum=1000, runtime=True),
-    ParameterSpec('max_angle', 1e4, 'estimates with a larger |theta| (rad) are dropped as '
-                  'implausible', positive=True, maximum=1e12, runtime=True),
-    ParameterSpec('max_velocity', 1e3, 'estimates with a larger |omega| (rad/s) are dropped as '
-                  'implausible', positive=True, maximum=1e9, runtime=True),
-    ParameterSpec('alpha_min', [-1.0, -1.0, -0.1], 'lowest plausible friction estimate [alpha0 '
-                  '(N m), alpha1 (N m), alpha2 (N m s/rad)]; one outside [alpha_min, alpha_max] is '
-                  'dropped', minimum=-1e3, maximum=1e3, length=3, runtime=True),
-    ParameterSpec('alpha_max', [10.0, 10.0, 1.0], 'highest plausible friction estimate (as '
-                  'alpha_min)', minimum=-1e3, maximum=1e3, length=3, runtime=True),
+    *specs_from_settings(Plausibility),
     diagnostics.PERIOD_PARAMETER,
 )
 
@@ -188,15 +165,15 @@ SUBSCRIBES = (
 
 
 def _gains(values) -> ControllerGains:
-    return ControllerGains(**{name: values[name] for name in GAIN_PARAMETERS})
+    return from_parameters(ControllerGains, values)
 
 
 def _timeouts(values) -> WatchdogTimeouts:
-    return WatchdogTimeouts(*(values[name] for name in WATCHDOG_PARAMETERS))
+    return from_parameters(WatchdogTimeouts, values)
 
 
 def _plausibility(values) -> Plausibility:
-    return Plausibility(*(values[name] for name in PLAUSIBILITY_PARAMETERS))
+    return from_parameters(Plausibility, values)
 
 
 def _cross_check(values) -> str | None:
@@ -223,8 +200,7 @@ class ControllerNode(RukfNode):
         super().__init__(context=context, parameter_overrides=parameter_overrides, cli_args=cli_args)
         p = self.params
         self.joint = p['joint_name']
-        self.reference = PaperReference(amplitude=p['amplitude'], envelope_hz=p['envelope_hz'],
-                                        carrier_hz=p['carrier_hz'])
+        self.reference = from_parameters(PaperReference, p)
         self._build_laws()
         self._warn_if_past_the_delay_margin()
 

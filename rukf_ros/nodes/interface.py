@@ -1,8 +1,9 @@
 """docs/ros_interface.md and config/<node>.yaml, generated from the nodes' own tables: their topics
 (``PUBLISHES`` / ``SUBSCRIBES``, :mod:`rukf_ros.nodes.topics`), QoS (:mod:`rukf_ros.nodes.qos`) and
 parameters (``PARAMETERS``: :class:`rukf_ros.settings.Setting` declarations; the estimator's
-come from FrictionEstimatorConfig's and InputRuleSettings' fields). A parameter declared anywhere in a
-node's table appears on the page and in its config file with the next ``--write``.
+come from FrictionEstimatorConfig's and InputRuleSettings' fields, the controller's and motor_sim's
+largely from those of the control and dynamics types). A parameter declared anywhere in a node's table
+appears on the page and in its config file with the next ``--write``.
 
     python -m rukf_ros.nodes.interface --write    # rewrite docs/ros_interface.md and config/<node>.yaml
     python -m rukf_ros.nodes.interface --check    # exit 1 naming each file that is out of date
@@ -17,6 +18,10 @@ import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from rukf_ros.control.law import MODEL_INERTIA, MODEL_OMEGA_S, ControllerGains
+from rukf_ros.control.reference import PaperReference
+from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
+from rukf_ros.dynamics.motor import MotorParameters
 from rukf_ros.motor_estimator.input_rules import InputRuleSettings
 from rukf_ros.nodes import config_files, qos
 from rukf_ros.nodes.controller import ControllerNode
@@ -35,6 +40,29 @@ PURPOSE = {
     'rukf_estimator': 'The UKF/RUKF estimator of angle, velocity and friction parameters',
     'controller': 'PD + feed-forward + friction compensation on the estimate, with a watchdog',
     'recorder': 'Records topics of the running graph into a rosbag2 MCAP bag',
+}
+
+
+def _fields(cls) -> str:
+    """The declared fields of ``cls`` listed for a note (read from the class: a new field shows up by itself)."""
+    names = [f'`{spec.name}`' for spec in declarations(cls)]
+    return names[0] if len(names) == 1 else ', '.join(names[:-1]) + ' and ' + names[-1]
+
+
+#: Where the parameters the nodes take from the core are declared (the node restates none of them).
+CORE_DECLARED = {
+    'motor_sim': f'{_fields(MotorParameters)} are the fields of `MotorParameters` (rukf_ros/dynamics/motor.py), '
+                 'the simulated plant\'s truth, declared there once: the offline experiment\'s plant is held '
+                 'to the same ranges.',
+    'controller': f'{_fields(ControllerGains)} are the fields of `ControllerGains`, `{MODEL_INERTIA.name}` and '
+                  f'`{MODEL_OMEGA_S.name}` the compensation model of `FrictionCompensatingPD` '
+                  '(rukf_ros/control/law.py), '
+                  f'{_fields(PaperReference)} the fields of `PaperReference` (rukf_ros/control/reference.py), '
+                  f'{_fields(WatchdogTimeouts)} those of `WatchdogTimeouts` and {_fields(Plausibility)} those of '
+                  '`Plausibility` (rukf_ros/control/supervisor.py), declared there once (the offline experiment\'s '
+                  'gains and reference are held to the same ranges); the rules between them, '
+                  '`zero_torque_timeout >= stale_timeout` and `alpha_min <= alpha_max` element by element, are '
+                  'checked there too.',
 }
 
 NOTES = {
@@ -60,7 +88,9 @@ NOTES = {
                        'on a joint moving faster than 3x the first-guess `omega_s` at start the estimation of '
                        'omega_s is refused for the run (WARN `estimate_omega_s refused: ...`, `omega_s_estimated` '
                        'false, omega_s fixed at the guess, std 0).'],
-    'controller': ['/diagnostics judge the estimate stream since the previous report, before the watchdog '
+    'motor_sim': [CORE_DECLARED['motor_sim']],
+    'controller': [CORE_DECLARED['controller'],
+                   '/diagnostics judge the estimate stream since the previous report, before the watchdog '
                    'mode: `no estimate yet on <topic>` (WARN), `estimator silent: ...` after 1 s of wall time '
                    'without one (ERROR; simulated time stands still when the estimator is gone), `estimates '
                    'stale on arrival` (ERROR: older than max_estimate_age on the node clock, e.g. use_sim_time '

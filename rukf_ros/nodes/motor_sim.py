@@ -64,10 +64,11 @@ from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
 from rukf_ros.nodes.pacer import Pacer, tighten_timer_slack
-from rukf_ros.nodes.parameters import MIN_INERTIA, ParameterSpec
+from rukf_ros.nodes.parameters import ParameterSpec, specs_from_settings
 from rukf_ros.nodes.qos import CLOCK_QOS, DATA_QOS
 from rukf_ros.nodes.runtime import EXIT_FAILURE, run_node
 from rukf_ros.nodes.topics import JOINT_STATE, Endpoint
+from rukf_ros.settings import from_parameters
 
 NODE_NAME = 'motor_sim'
 LATENCY_WINDOW = 4096         # samples whose first command is still awaited for the latency figures
@@ -105,10 +106,7 @@ PARAMETERS = (
     ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
                   'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
                   'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
-    ParameterSpec('J', MOTOR.J, 'true moment of inertia', unit='kg m^2', minimum=MIN_INERTIA, maximum=1e3),
-    ParameterSpec('alpha', list(MOTOR.alpha), 'true friction parameters [alpha0 (N m), alpha1 (N m), '
-                  'alpha2 (N m s/rad)]', minimum=0.0, maximum=1e3, length=3),
-    ParameterSpec('omega_s', MOTOR.omega_s, 'true Stribeck velocity', unit='rad/s', positive=True, maximum=1e3),
+    *specs_from_settings(MotorParameters),   # J, alpha, omega_s: the plant's truth, declared there
     ParameterSpec('substep', 1e-4, 'plant integration step (s); shortened where a light rotor under a large '
                   'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
                   minimum=1e-7, maximum=1.0),
@@ -171,7 +169,7 @@ def _check_graph_entries(values) -> str:
 def _check_plant(values) -> str:
     """Whether the plant can be integrated, thin-banded and stably, within MAX_PLANT_SUBSTEPS per sample
     under the largest torque it can get (max_torque, plus three disturbance stds)."""
-    truth = MotorParameters(J=values['J'], alpha=tuple(values['alpha']), omega_s=values['omega_s'])
+    truth = from_parameters(MotorParameters, values)
     plant = MotorPlant(truth, substep=values['substep'])
     bound = values['max_torque'] + 3.0 * values['disturbance_std']
     needed = plant.substeps(1.0 / values['sample_rate'], bound)
@@ -200,7 +198,7 @@ class MotorSimNode(RukfNode):
         self.joint = p['joint_name']
         self.period_ns = int(round(1e9 / p['sample_rate']))
         self.dt = self.period_ns * 1e-9
-        self.truth = MotorParameters(J=p['J'], alpha=tuple(p['alpha']), omega_s=p['omega_s'])
+        self.truth = from_parameters(MotorParameters, p)
         self.plant = MotorPlant(self.truth, substep=p['substep'])
         self.plant.reset(theta=p['initial_theta'], omega=p['initial_omega'])
         self.encoder = Encoder(counts_per_rev=p['counts_per_rev'])

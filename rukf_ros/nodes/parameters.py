@@ -1,13 +1,13 @@
 """Declared, described and validated node parameters.
 
 Each node lists its parameters as :class:`ParameterSpec` rows: the ROS-free declaration
-:class:`rukf_ros.settings.Setting` (the estimator's configuration fields are the same
-type). :func:`descriptor` is the ROS side of one; :func:`declare_validated` declares
-them with ROS descriptors (description, range, read-only unless marked ``runtime``), checks the
-values given at start-up (``--params-file``/``-p``) and raises :class:`ParameterError` with one line
-naming the parameter if one is invalid. It then guards runtime ``set_parameters``: a request with an
-invalid value, or one that changes a start-up-only parameter, is rejected with a reason naming the
-parameter; an accepted request is handed to the node's ``apply`` callback.
+:class:`rukf_ros.settings.Setting` (the core's configuration dataclasses declare their fields as the
+same type; :func:`specs_from_settings` turns them into rows). :func:`descriptor` is the ROS side of
+one; :func:`declare_validated` declares them with ROS descriptors (description, range, read-only
+unless marked ``runtime``), checks the values given at start-up (``--params-file``/``-p``) and raises
+:class:`ParameterError` with one line naming the parameter if one is invalid. It then guards runtime
+``set_parameters``: a request with an invalid value, or one that changes a start-up-only parameter, is
+rejected with a reason naming the parameter; an accepted request is handed to the node's ``apply`` callback.
 
 Conventions (docs/ros_interface.md):
 
@@ -34,10 +34,6 @@ from rukf_ros.settings import Setting, declarations
 
 #: The smallest positive double: the inclusive lower end of a strictly positive range.
 POSITIVE_FLOOR = math.ulp(0.0)
-
-#: The smallest moment of inertia a node accepts (kg m^2): below a micro motor's rotor (about 1e-9), and far
-#: above where J^2 underflows (J 1e-200 ended the controller in a ZeroDivisionError).
-MIN_INERTIA = 1e-10
 
 
 class ParameterError(ValueError):
