@@ -277,7 +277,7 @@ def test_every_configuration_field_is_a_node_parameter_with_its_default():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import to_parameters
+    from rukf_ros.settings import to_parameters
     declared = {spec.name: spec for spec in rukf_estimator.EstimatorNode.PARAMETERS}
     defaults = to_parameters(FrictionEstimatorConfig())
     for field in dataclasses.fields(FrictionEstimatorConfig):
@@ -290,7 +290,7 @@ def test_every_configuration_field_is_described():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import described
+    from rukf_ros.settings import described
     missing = [f.name for f in dataclasses.fields(FrictionEstimatorConfig) if not described(f)]
     assert not missing, f'give these fields a setting(...) (description, range): {missing}'
 
@@ -299,8 +299,8 @@ def test_a_new_configuration_field_becomes_a_parameter_by_itself():
     import dataclasses
 
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import setting
     from rukf_ros.nodes.parameters import specs_from_settings
+    from rukf_ros.settings import setting
     extended = dataclasses.make_dataclass(
         'Extended', [('iterations', int, setting(3, 'update iterations', minimum=1, maximum=10)),
                      ('undocumented', float, dataclasses.field(default=0.5))],
@@ -315,7 +315,7 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
     """Every value a node accepts (each end of each range) builds a valid configuration; the
     ``none_as`` value (measurement_variance 0) means None."""
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
-    from rukf_ros.motor_estimator.settings import from_parameters, to_parameters
+    from rukf_ros.settings import from_parameters, to_parameters
     base = to_parameters(FrictionEstimatorConfig())
     for spec in rukf_estimator.CONFIG_PARAMETERS:
         values = list(spec.choices)
@@ -331,6 +331,44 @@ def test_the_offered_ranges_are_inside_what_the_configuration_accepts():
             assert config is not None
     assert from_parameters(FrictionEstimatorConfig, base).measurement_variance is None
     assert from_parameters(FrictionEstimatorConfig, {**base, 'measurement_variance': 2e-6}).R == 2e-6
+
+
+# -- the controller's and motor_sim's parameters are the core types' declarations ------------------
+def test_the_core_types_declare_the_controller_and_motor_sim_parameters():
+    """kp ... alpha_max and J, alpha, omega_s are the core's declarations themselves (one range, one default, one
+    description: the node restates none of them), in the order the page lists them."""
+    from rukf_ros.control.law import MODEL_INERTIA, MODEL_OMEGA_S, ControllerGains
+    from rukf_ros.control.reference import PaperReference
+    from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
+    from rukf_ros.dynamics.motor import MotorParameters
+    from rukf_ros.settings import declarations
+    tables = {'controller': controller.PARAMETERS, 'motor_sim': motor_sim.PARAMETERS}
+    owners = {'controller': (ControllerGains, PaperReference, WatchdogTimeouts, Plausibility),
+              'motor_sim': (MotorParameters,)}
+    for node, classes in owners.items():
+        rows = {spec.name: spec for spec in tables[node]}
+        for cls in classes:
+            for declared in declarations(cls):
+                assert rows[declared.name] == declared, (node, cls.__name__, declared.name)
+    rows = {spec.name: spec for spec in controller.PARAMETERS}
+    assert rows['J'] is MODEL_INERTIA and rows['omega_s'] is MODEL_OMEGA_S
+    assert [spec.name for spec in controller.PARAMETERS][1:12] == [
+        'kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity', 'feedforward', 'J', 'omega_s',
+        'amplitude', 'envelope_hz', 'carrier_hz']
+
+
+def test_the_controller_and_motor_sim_defaults_build_the_core_types():
+    """Each node's defaults, read back as the core types, are those types' defaults (the node changes none)."""
+    from rukf_ros.control.law import ControllerGains
+    from rukf_ros.control.reference import PaperReference
+    from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
+    from rukf_ros.dynamics.motor import MotorParameters
+    from rukf_ros.settings import from_parameters
+    controller_defaults = {spec.name: spec.default for spec in controller.PARAMETERS}
+    for cls in (ControllerGains, PaperReference, WatchdogTimeouts, Plausibility):
+        assert from_parameters(cls, controller_defaults) == cls(), cls.__name__
+    sim_defaults = {spec.name: spec.default for spec in motor_sim.PARAMETERS}
+    assert from_parameters(MotorParameters, sim_defaults) == MotorParameters()
 
 
 # -- process start-up: what rcl cannot parse ----------------------------------------------------
