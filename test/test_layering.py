@@ -5,6 +5,8 @@ numerical core and the storage never import ROS (rclpy or message packages).
 Layers, lowest first: the numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
 cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner ->
 bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator).
+command_line (argparse types and parsers, no ROS) sits below the three that have command lines: experiment,
+runner and bag_tools.
 
 The table below is the one source: docs/architecture.md's layer table must say the same (checked here)."""
 import ast
@@ -23,15 +25,17 @@ ALLOWED = {
     'dynamics': {'estimation'},
     'control': {'estimation', 'dynamics'},
     'motor_estimator': CORE,
-    'experiment': CORE | {'motor_estimator'},
+    'command_line': set(),
+    'experiment': CORE | {'motor_estimator', 'command_line'},
     'cdr': set(),
     'bag': {'cdr'},
     'nodes': CORE | {'motor_estimator', 'cdr', 'bag'},
-    'runner': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
-    'bag_tools': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
+    'runner': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes', 'command_line'},
+    'bag_tools': CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes', 'command_line'},
 }
 #: Packages that must run without ROS installed.
 ROS_FREE = CORE | {'motor_estimator', 'experiment', 'cdr', 'bag'}
+ROS_FREE |= {'command_line'}     # the tools' argparse types and parsers
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'sensor_msgs', 'std_msgs', 'builtin_interfaces',
                'rosgraph_msgs', 'diagnostic_msgs', 'launch', 'launch_ros', 'rosbag2_py'}
 

@@ -28,6 +28,7 @@ MODULE_MARKERS = {
     'test_bootstrap': SLOW + INTEGRATION,
     'test_cdr': (),
     'test_closed_loop_e2e': SLOW + INTEGRATION,
+    'test_command_line': (),
     'test_compiled_core': SLOW,
     'test_composition': SLOW + INTEGRATION,
     'test_control_law': (),

@@ -22,6 +22,7 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 
 from rukf_ros.bag.errors import BagError  # noqa: E402
+from rukf_ros.command_line.arguments import OneLineParser, non_negative_float  # noqa: E402
 
 EXIT_BAD_INPUT = 2
 
@@ -73,31 +74,14 @@ def _fit_names(text):
     return names
 
 
-def _seconds(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not (value >= 0 and value < float('inf')):
-        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text!r}')
-    return value
-
-
 def _cmd_plot(args):
     from .plot import main_plot
     return main_plot(args)
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """Usage errors as one line too (argparse prints the usage block first)."""
-
-    def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f'{self.prog}: {" ".join(message.split())} (see --help)\n')
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog='rukf-bag', description=__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog='rukf-bag', description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     _add_info(sub)
     _add_recover(sub)
@@ -158,7 +142,7 @@ def _add_tune(sub):
                                                       'measurement_variance'),
                    help='comma-separated settings to fit, of velocity_noise_density, alpha_noise_scale, '
                         'measurement_variance, J, omega_s (default: the first three)')
-    p.add_argument('--skip', type=_seconds, default=1.0,
+    p.add_argument('--skip', type=non_negative_float, default=1.0,
                    help='seconds at the start not counted (the initial estimate settling; default 1)')
     p.add_argument('--encoder-topic', default='/motor/encoder')
     p.add_argument('--torque-topic', default='/motor/torque_command')

@@ -36,65 +36,24 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import math  # noqa: E402
 import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from rukf_ros.command_line.arguments import (  # noqa: E402
+    PlainOneLineParser,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR  # noqa: E402
 from rukf_ros.estimation.blas_threads import limit_blas_threads  # noqa: E402
 from rukf_ros.motor_estimator.compiled import BACKENDS  # noqa: E402
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS  # noqa: E402
 
 UNBIASED_OMEGA_S = MOTOR.omega_s
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse, but errors are one line (``prog: error: message``) with exit status 2."""
-
-    def error(self, message):
-        self.exit(2, f'{self.prog}: error: {message}\n')
-
-
-def _positive_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
-    return value
-
-
-def _non_negative_float(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text!r}')
-    return value
-
-
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
-    return value
-
-
-def _non_negative_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {text!r}')
-    return value
 
 
 def _estimator_list(text):
@@ -106,54 +65,54 @@ def _estimator_list(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog='rukf-experiment', description=__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest='command', required=True, parser_class=_OneLineParser,
+    parser = PlainOneLineParser(prog='rukf-experiment', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=PlainOneLineParser,
                                 metavar='{run,paper,report,report-status,omega-s}')
 
     run = sub.add_parser('run', help='one closed-loop run')
     run.add_argument('--estimator', choices=ESTIMATORS, default='rukf', help='filter (default rukf)')
-    run.add_argument('--horizon', type=_positive_int, default=4, help='window length h (default 4)')
-    run.add_argument('--iterations', type=_positive_int, default=2,
+    run.add_argument('--horizon', type=positive_int, default=4, help='window length h (default 4)')
+    run.add_argument('--iterations', type=positive_int, default=2,
                      help='irukf passes per step M (default 2)')
-    run.add_argument('--alpha-noise-scale', type=_positive_float, default=1.0,
+    run.add_argument('--alpha-noise-scale', type=positive_float, default=1.0,
                      help='multiply the alpha process noise densities (default 1)')
-    run.add_argument('--omega-s', type=_positive_float, default=UNBIASED_OMEGA_S,
+    run.add_argument('--omega-s', type=positive_float, default=UNBIASED_OMEGA_S,
                      help=f"estimator's Stribeck velocity: {UNBIASED_OMEGA_S} unbiased, "
                           f'{BIASED_OMEGA_S} biased (default {UNBIASED_OMEGA_S})')
     run.add_argument('--estimate-omega-s', action='store_true',
                      help='estimate the Stribeck velocity too, starting from --omega-s (trace column omega_s_hat)')
     run.add_argument('--constrain-alpha', action='store_true', help='keep the friction estimates >= 0')
-    run.add_argument('--alpha-noise-adaptation', type=_non_negative_float, default=0.0, metavar='TAU',
+    run.add_argument('--alpha-noise-adaptation', type=non_negative_float, default=0.0, metavar='TAU',
                      help='scale the alpha process noise to the innovations with time constant TAU s (default 0: '
                           'off)')
-    run.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
-    run.add_argument('--seed', type=_non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
+    run.add_argument('--duration', type=positive_float, default=400.0, help='simulated seconds (default 400)')
+    run.add_argument('--seed', type=non_negative_int, default=0, help='disturbance/encoder seed (default 0)')
     run.add_argument('--output', type=Path, default=Path('runs'), help='output folder (default runs/)')
     run.add_argument('--no-compensation', action='store_true', help='PD only, no friction compensation')
-    run.add_argument('--decimate', type=_positive_int, default=1,
+    run.add_argument('--decimate', type=positive_int, default=1,
                      help='keep every N-th sample in the saved trace (default 1: all)')
     run.add_argument('--backend', choices=BACKENDS, default='compiled',
                      help='compiled (numba, the default) or reference (the numpy code it is tested against)')
     run.add_argument('--no-progress', action='store_true', help='no progress bar')
 
     paper = sub.add_parser('paper', help='UKF vs RUKF, unbiased and biased, over seeds; writes the report')
-    paper.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
-    paper.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
+    paper.add_argument('--seeds', type=positive_int, default=5, help='seeds 0..N-1 (default 5)')
+    paper.add_argument('--duration', type=positive_float, default=400.0, help='simulated seconds (default 400)')
     paper.add_argument('--estimators', type=_estimator_list, default=ESTIMATORS,
                        help=f'comma-separated filters (default {",".join(ESTIMATORS)})')
-    paper.add_argument('--horizon', type=_positive_int, default=4, help='window length h (default 4)')
-    paper.add_argument('--iterations', type=_positive_int, default=2, help='irukf passes per step (default 2)')
-    paper.add_argument('--sensitivity-seeds', type=_non_negative_int, default=0,
+    paper.add_argument('--horizon', type=positive_int, default=4, help='window length h (default 4)')
+    paper.add_argument('--iterations', type=positive_int, default=2, help='irukf passes per step (default 2)')
+    paper.add_argument('--sensitivity-seeds', type=non_negative_int, default=0,
                        help='also run seeds 0..N-1 with the alpha process noise x10 and x0.1 (default 0: none)')
-    paper.add_argument('--adaptive', type=_non_negative_float, default=0.0, metavar='TAU',
+    paper.add_argument('--adaptive', type=non_negative_float, default=0.0, metavar='TAU',
                        help='also run the iterated RUKF with its alpha process noise adapted to the innovations '
                             '(time constant TAU s) on every seed and basis (default 0: not)')
-    paper.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
+    paper.add_argument('--jobs', type=positive_int, default=2, help='parallel processes (default 2)')
     paper.add_argument('--output', type=Path, default=Path('runs/paper'), help='trace folder (default runs/paper)')
     paper.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
                        help='report folder (default docs/paper_report)')
-    paper.add_argument('--decimate', type=_positive_int, default=1,
+    paper.add_argument('--decimate', type=positive_int, default=1,
                        help='keep every N-th sample in saved traces (default 1: full rate, so that '
                             '`report` can recompute every metric)')
     paper.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -170,18 +129,18 @@ def build_parser() -> argparse.ArgumentParser:
                         help='write the stale line into the report\'s header (remove it when current)')
     study = sub.add_parser('omega-s', help='omega_s estimated online and alpha constrained, against the fixed '
                                            'bases; writes omega_s.md')
-    study.add_argument('--seeds', type=_positive_int, default=5, help='seeds 0..N-1 (default 5)')
-    study.add_argument('--duration', type=_positive_float, default=400.0, help='simulated seconds (default 400)')
+    study.add_argument('--seeds', type=positive_int, default=5, help='seeds 0..N-1 (default 5)')
+    study.add_argument('--duration', type=positive_float, default=400.0, help='simulated seconds (default 400)')
     study.add_argument('--estimators', type=_estimator_list, default=ESTIMATORS,
                        help=f'comma-separated filters (default {",".join(ESTIMATORS)})')
     study.add_argument('--constrained', type=_estimator_list, default=('ukf', 'irukf'),
                        help='filters also run with constrain_alpha (default ukf,irukf)')
-    study.add_argument('--jobs', type=_positive_int, default=2, help='parallel processes (default 2)')
+    study.add_argument('--jobs', type=positive_int, default=2, help='parallel processes (default 2)')
     study.add_argument('--output', type=Path, default=Path('runs/omega_s'), help='trace folder (default runs/omega_s)')
     study.add_argument('--report-dir', type=Path, default=Path('docs/paper_report'),
                        help='report folder (default docs/paper_report)')
     study.add_argument('--notes', type=Path, default=None, help='markdown file put at the top of the report')
-    study.add_argument('--decimate', type=_positive_int, default=10,
+    study.add_argument('--decimate', type=positive_int, default=10,
                        help='keep every N-th sample in saved traces (default 10: the report needs 10 ms)')
     study.add_argument('--report-only', action='store_true', help='no new runs: report on the saved ones')
     study.add_argument('--no-progress', action='store_true', help='no progress bar')

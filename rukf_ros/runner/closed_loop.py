@@ -20,6 +20,7 @@ import math
 import sys
 from pathlib import Path
 
+from rukf_ros.command_line.arguments import OneLineParser
 from rukf_ros.motor_estimator.friction_estimator import ESTIMATORS
 from rukf_ros.runner.orchestration import (
     COMPOSE_CHOICES,
@@ -35,7 +36,8 @@ __all__ = ['build_parser', 'main', 'print_summary', 'run', 'succeeded']
 
 
 def _number(minimum: float, *, inclusive: bool, kind=float):
-    """An argparse type: a finite number above ``minimum`` (or equal to it, ``inclusive``)."""
+    """An argparse type: a finite number above ``minimum`` (or equal to it, ``inclusive``). Its refusals have
+    their own words (``-1 must be finite and > 0``), not those of :mod:`rukf_ros.command_line.arguments`."""
     def parse(text: str):
         try:
             value = kind(text)
@@ -47,16 +49,9 @@ def _number(minimum: float, *, inclusive: bool, kind=float):
     return parse
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """Usage errors as one line (argparse prints the usage block first), exit status 2."""
-
-    def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f'{self.prog}: {" ".join(message.split())} (see --help)\n')
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(prog='rukf-closed-loop', description=__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(prog='rukf-closed-loop', description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--duration', type=_number(0.0, inclusive=False), default=60.0,
                         help='simulated seconds (default 60)')
     parser.add_argument('--real-time-factor', type=_number(-math.inf, inclusive=False), default=0.0,
