@@ -5,5 +5,5 @@ they share: ``base`` (the node prologue: parameters from one table, unknown ones
 ``/diagnostics``, the start-up line), ``runtime`` (process ``main``, signals, stats line on exit),
 ``parameters`` (declared, described, validated parameters), ``qos``, ``topics`` (names and the
 endpoint rows), ``interface`` (docs/ros_interface.md from the tables), ``joint_state`` (message reading
-with input checks), ``diagnostics``, ``stats``.
+with input checks), ``direct_take`` (waiting messages taken past the executor), ``diagnostics``, ``stats``.
 """

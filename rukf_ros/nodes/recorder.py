@@ -32,6 +32,7 @@ from rukf_ros.bag.writer import COMPRESSIONS, BagWriter
 from rukf_ros.cdr import CdrError, decode_clock
 from rukf_ros.nodes import topics as graph_topics
 from rukf_ros.nodes.base import RukfNode
+from rukf_ros.nodes.direct_take import take_waiting
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec
 from rukf_ros.nodes.runtime import EXIT_FAILURE, SPIN_PERIOD, run_node
 
@@ -187,15 +188,9 @@ class Recorder(RukfNode):
         """
         batch = []
         for topic, topic_id, sub in self._active:
-            with sub.handle:
-                take = sub.handle.take_message
-                while True:
-                    got = take(sub.msg_type, True)
-                    if got is None:
-                        break
-                    data, info = got
-                    batch.append((info.get('received_timestamp') or 0, topic_id, topic, data,
-                                  info.get('source_timestamp')))
+            for data, info in take_waiting(self, sub):
+                batch.append((info.get('received_timestamp') or 0, topic_id, topic, data,
+                              info.get('source_timestamp')))
         if batch:
             batch.sort(key=lambda item: item[0])
             self._write_batch(batch)

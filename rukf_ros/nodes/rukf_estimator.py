@@ -60,6 +60,7 @@ from rukf_ros.motor_estimator.publish_gate import PublishGate
 from rukf_ros.motor_estimator.settings import declaration, from_parameters
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
+from rukf_ros.nodes.direct_take import take_waiting
 from rukf_ros.nodes.joint_state import BadMessage, all_finite, check_joint, decode_joint_state, read_joint_cdr
 from rukf_ros.nodes.parameters import ParameterError, ParameterSpec, specs_from_settings
 from rukf_ros.nodes.qos import BEST_EFFORT_INPUT_QOS, DATA_QOS, fresh
@@ -414,23 +415,11 @@ class EstimatorNode(RukfNode):
         """Take every message waiting in the encoder subscription into the backlog (a take and a stamp each;
         the executor's events for them then find nothing to take), shed what is too old; returns how many.
         Not behind, it finds none (one sample at a time: lock-step, a node keeping up). A take lasts at most
-        TURN_TIME too."""
-        subscription, backlog = self.encoder_sub, self.backlog
-        taken, start = 0, time.monotonic()
-        # In one process with its drive (fused_loop) the subscription is gone: each message is handed to the
-        # callback directly, so nothing waits in DDS.
-        if subscription in self.subscriptions:
-            with subscription.handle:
-                take = subscription.handle.take_message
-                while True:
-                    got = take(subscription.msg_type, True)
-                    if got is None:
-                        break
-                    now = time.monotonic()
-                    backlog.add(header_stamp(got[0]), got[0], now)
-                    taken += 1
-                    if now - start >= TURN_TIME:
-                        break   # a starved process may take slower than messages come: the rest waits in DDS
+        TURN_TIME too. In the fused loop, which removes the subscription, it finds none."""
+        backlog, taken = self.backlog, 0
+        for data, _ in take_waiting(self, self.encoder_sub, until=time.monotonic() + TURN_TIME):
+            backlog.add(header_stamp(data), data, time.monotonic())
+            taken += 1
         if taken:
             self.counters.received[self.encoder_topic] += taken
             self.wall_last_input = time.monotonic()
