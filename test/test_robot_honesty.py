@@ -11,6 +11,7 @@
 import math
 
 import numpy as np
+import pytest
 from node_driver import Warnings, joint_state_bytes
 from ros_helpers import overrides
 
@@ -24,17 +25,28 @@ from rukf_ros.nodes.rukf_estimator import EstimatorNode
 
 JOINTS = ['shoulder', 'elbow', 'wrist_motor']
 COMMAND = JointStateWriter(['wrist_motor'], (0, 0, 1))
+REMAP = ['--ros-args', '-r', '/motor/encoder:=/joint_states']
 
 
 def command_bytes(stamp, torque):
     return COMMAND.encode(stamp, torque)
-REMAP = ['--ros-args', '-r', '/motor/encoder:=/joint_states']
 
 
-def _node(context, cli_args=REMAP, **params):
-    values = dict(joint_name='wrist_motor', estimator='ukf', torque_wait=0.0)
-    values.update(params)
-    return EstimatorNode(context=context, parameter_overrides=overrides(**values), cli_args=cli_args)
+@pytest.fixture
+def estimator_factory(ros_context):
+    """``make(cli_args=REMAP, **params)``: an estimator of the robot's joint ``wrist_motor`` on /joint_states
+    (UKF, no torque wait; ``params`` override), destroyed after the test."""
+    made = []
+
+    def make(cli_args=REMAP, **params):
+        values = dict(joint_name='wrist_motor', estimator='ukf', torque_wait=0.0)
+        values.update(params)
+        made.append(EstimatorNode(context=ros_context, parameter_overrides=overrides(**values), cli_args=cli_args))
+        return made[-1]
+
+    yield make
+    for node in made:
+        node.destroy_node()
 
 
 def _recorded(node):
@@ -51,90 +63,72 @@ def _message(k, angle, effort=None, period_ns=4_000_000):
                                     (0.1, 0.2, angle), (), efforts)
 
 
-def test_no_torque_publishes_the_state_not_the_friction_and_says_why(ros_context):
-    node = _node(ros_context)
-    try:
-        published, log = _recorded(node), Warnings(node)
-        for k in range(300):
-            node._on_encoder(_message(k, 0.002 * k)[1])
-        # the first estimate (no interval before it: the configured prior) is the only friction message
-        assert len(published['state']) == node.estimates > 250 and len(published['friction']) == 1
-        level, message, values = node._report()
-        assert level == diagnostics.WARN, message
-        assert 'no torque' in message and "'wrist_motor'" in message and 'friction parameters not' in message
-        assert '/joint_states' in message and values['torque_unknown'] == node.estimates - 1
-        assert log.lines and 'no torque' in log.lines[0]
-    finally:
-        node.destroy_node()
+def test_no_torque_publishes_the_state_not_the_friction_and_says_why(estimator_factory):
+    node = estimator_factory()
+    published, log = _recorded(node), Warnings(node)
+    for k in range(300):
+        node._on_encoder(_message(k, 0.002 * k)[1])
+    # the first estimate (no interval before it: the configured prior) is the only friction message
+    assert len(published['state']) == node.estimates > 250 and len(published['friction']) == 1
+    level, message, values = node._report()
+    assert level == diagnostics.WARN, message
+    assert 'no torque' in message and "'wrist_motor'" in message and 'friction parameters not' in message
+    assert '/joint_states' in message and values['torque_unknown'] == node.estimates - 1
+    assert log.lines and 'no torque' in log.lines[0]
 
 
-def test_a_command_makes_the_torque_known_again(ros_context):
-    node = _node(ros_context)
-    try:
-        published = _recorded(node)
-        for k in range(50):
-            stamp, data = _message(k, 0.01 * k)
-            node._on_torque(command_bytes(stamp, 0.2))
-            node._on_encoder(data)
-        assert len(published['friction']) == len(published['state']) == 50
-        assert node._report()[0] == diagnostics.OK
-    finally:
-        node.destroy_node()
+def test_a_command_makes_the_torque_known_again(estimator_factory):
+    node = estimator_factory()
+    published = _recorded(node)
+    for k in range(50):
+        stamp, data = _message(k, 0.01 * k)
+        node._on_torque(command_bytes(stamp, 0.2))
+        node._on_encoder(data)
+    assert len(published['friction']) == len(published['state']) == 50
+    assert node._report()[0] == diagnostics.OK
 
 
-def test_a_stream_refused_as_a_whole_names_topic_joint_field_and_parameter(ros_context):
-    node = _node(ros_context, torque_source='effort')
-    try:
-        published, log = _recorded(node), Warnings(node)
-        for k in range(100):
-            node._on_encoder(_message(k, 0.0)[1])          # no effort at all
-        assert published['state'] == []
-        level, message, values = node._report()
-        assert level == diagnostics.ERROR
-        for part in ('/joint_states', "'wrist_motor'", 'no effort', 'torque_source'):
-            assert part in message, (part, message)
-        assert log.lines and log.lines[0] == message.replace('100 in a row', '20 in a row')
-        assert values['dropped /joint_states:empty'] == 100
-    finally:
-        node.destroy_node()
+def test_a_stream_refused_as_a_whole_names_topic_joint_field_and_parameter(estimator_factory):
+    node = estimator_factory(torque_source='effort')
+    published, log = _recorded(node), Warnings(node)
+    for k in range(100):
+        node._on_encoder(_message(k, 0.0)[1])          # no effort at all
+    assert published['state'] == []
+    level, message, values = node._report()
+    assert level == diagnostics.ERROR
+    for part in ('/joint_states', "'wrist_motor'", 'no effort', 'torque_source'):
+        assert part in message, (part, message)
+    assert log.lines and log.lines[0] == message.replace('100 in a row', '20 in a row')
+    assert values['dropped /joint_states:empty'] == 100
 
 
-def test_an_unknown_joint_is_named_with_what_the_stream_has(ros_context):
-    node = _node(ros_context, joint_name='wrist')
-    try:
-        for k in range(30):
-            node._on_encoder(_message(k, 0.0, effort=0.1)[1])
-        level, message, _ = node._report()
-        assert level == diagnostics.ERROR and "'wrist'" in message and 'wrist_motor' in message
-        assert 'joint_name' in message
-    finally:
-        node.destroy_node()
+def test_an_unknown_joint_is_named_with_what_the_stream_has(estimator_factory):
+    node = estimator_factory(joint_name='wrist')
+    for k in range(30):
+        node._on_encoder(_message(k, 0.0, effort=0.1)[1])
+    level, message, _ = node._report()
+    assert level == diagnostics.ERROR and "'wrist'" in message and 'wrist_motor' in message
+    assert 'joint_name' in message
 
 
-def test_auto_takes_nan_effort_as_not_reported_and_uses_the_command(ros_context):
-    node = _node(ros_context, torque_source='auto')
-    try:
-        published = _recorded(node)
-        for k in range(200):
-            stamp, data = _message(k, 0.001 * k, effort=math.nan)
-            node._on_torque(command_bytes(stamp, 0.1))
-            node._on_encoder(data)
-        assert len(published['state']) == len(published['friction']) == 200
-        assert node.counters.dropped_total() == 0, dict(node.counters.dropped)
-        assert node.torque_unmatched == 0 and node.effort_not_reported == 200
-    finally:
-        node.destroy_node()
+def test_auto_takes_nan_effort_as_not_reported_and_uses_the_command(estimator_factory):
+    node = estimator_factory(torque_source='auto')
+    published = _recorded(node)
+    for k in range(200):
+        stamp, data = _message(k, 0.001 * k, effort=math.nan)
+        node._on_torque(command_bytes(stamp, 0.1))
+        node._on_encoder(data)
+    assert len(published['state']) == len(published['friction']) == 200
+    assert node.counters.dropped_total() == 0, dict(node.counters.dropped)
+    assert node.torque_unmatched == 0 and node.effort_not_reported == 200
 
 
-def test_effort_source_still_refuses_nan_effort(ros_context):
-    node = _node(ros_context, torque_source='effort')
-    try:
-        for k in range(30):
-            node._on_encoder(_message(k, 0.0, effort=math.nan)[1])
-        assert node.counters.dropped['/joint_states:non_finite'] == 30
-        assert 'effort nan' in node._report()[1]
-    finally:
-        node.destroy_node()
+def test_effort_source_still_refuses_nan_effort(estimator_factory):
+    node = estimator_factory(torque_source='effort')
+    for k in range(30):
+        node._on_encoder(_message(k, 0.0, effort=math.nan)[1])
+    assert node.counters.dropped['/joint_states:non_finite'] == 30
+    assert 'effort nan' in node._report()[1]
 
 
 def _spinning_joint(seconds=3.0, rate=1000.0, torque=0.64):
