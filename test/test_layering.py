@@ -6,6 +6,8 @@ Layers, lowest first: settings (the declarations every layer validates with; sta
 numerical core (estimation, dynamics, control) -> motor_estimator -> experiment;
 cdr (hand-written message codecs) -> bag (storage; the recorder node writes with it) -> nodes -> runner ->
 bag_tools (play, replay, plot and the CLI may use the nodes and the motor estimator).
+command_line (argparse types and parsers, no ROS) sits below the three that have command lines: experiment,
+runner and bag_tools.
 
 The table below is the one source: docs/architecture.md's layer table must say the same (checked here)."""
 import ast
@@ -28,15 +30,16 @@ ALLOWED = {
     'dynamics': SETTINGS | {'estimation'},
     'control': SETTINGS | {'estimation', 'dynamics'},
     'motor_estimator': SETTINGS | CORE,
-    'experiment': SETTINGS | CORE | {'motor_estimator'},
+    'command_line': set(),
+    'experiment': SETTINGS | CORE | {'motor_estimator', 'command_line'},
     'cdr': set(),
     'bag': {'cdr'},
     'nodes': SETTINGS | CORE | {'motor_estimator', 'cdr', 'bag'},
-    'runner': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
-    'bag_tools': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes'},
+    'runner': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes', 'command_line'},
+    'bag_tools': SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag', 'nodes', 'command_line'},
 }
 #: Packages that must run without ROS installed.
-ROS_FREE = SETTINGS | CORE | {'motor_estimator', 'experiment', 'cdr', 'bag'}
+ROS_FREE = SETTINGS | CORE | {'motor_estimator', 'command_line', 'experiment', 'cdr', 'bag'}
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'rosidl_runtime_py', 'sensor_msgs', 'std_msgs', 'builtin_interfaces',
                'rosgraph_msgs', 'diagnostic_msgs', 'launch', 'launch_ros', 'rosbag2_py'}
 
