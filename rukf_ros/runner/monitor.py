@@ -41,6 +41,7 @@ class Monitor:
         self.received = {topics.TRUE_STATE: 0, topics.REFERENCE: 0}
         self.truth: dict[int, float] = {}
         self.reference: dict[int, float] = {}
+        self.first_stamp: int | None = None   # the run's progress counts from it (wall stamps start at ~1.8e9 s)
         self.latest_stamp = 0
 
         def store(topic, table):
@@ -52,6 +53,8 @@ class Monitor:
                     return
                 stamp = message.stamp_ns
                 table[stamp] = message.position[0] if message.position else math.nan
+                if self.first_stamp is None:
+                    self.first_stamp = stamp
                 self.latest_stamp = max(self.latest_stamp, stamp)
             return callback
 
@@ -73,6 +76,11 @@ class Monitor:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name='monitor', daemon=True)
         self._thread.start()
+
+    def elapsed(self) -> float:
+        """Seconds of the run's time the monitor has seen: the newest stamp less the first (simulated time
+        and wall stamps alike)."""
+        return 0.0 if self.first_stamp is None else (self.latest_stamp - self.first_stamp) * 1e-9
 
     def _spin(self):
         while not self._stop.is_set() and self.context.ok():

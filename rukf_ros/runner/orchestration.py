@@ -372,7 +372,7 @@ class ClosedLoopRun:
                     print('\n'.join(f'  {name}: {line}' for line in tail), flush=True)
                 break
             if not args.quiet and time.monotonic() > next_progress:
-                print(f'  simulated {self.monitor.latest_stamp * 1e-9:7.1f} s of {args.duration:g} s',
+                print(f'  simulated {self.monitor.elapsed():7.1f} s of {args.duration:g} s',
                       flush=True)
                 next_progress += 10.0
             time.sleep(0.1)
