@@ -220,10 +220,16 @@ def test_throttled_log():
     (lambda: WatchdogTimeouts(0.05, 1e4), 'zero_torque_timeout: must be > 0 and <= 3600'),   # the node's range
     (lambda: WatchdogTimeouts(0.05, 0.2, 1e5), 'recovery_time: must be >= 0 and <= 3600'),
     (lambda: WatchdogTimeouts(0.05, 0.2, '0'), "recovery_time: expected a number, got '0'"),
-    (lambda: EstimateAge(-0.1), 'max_estimate_age'),
-    (lambda: EstimateAge(math.nan), 'max_estimate_age'),
-    (lambda: StampTimeline(0.1, 0), 'confirmations'),
-    (lambda: StampTimeline(float('nan')), 'jump_threshold_s'),
+    (lambda: EstimateAge(-0.1), 'max_estimate_age: must be >= 0 and <= 3600 (got -0.1)'),
+    (lambda: EstimateAge(math.nan), 'max_estimate_age: must be finite (got nan)'),
+    (lambda: EstimateAge(1e4), 'max_estimate_age: must be >= 0 and <= 3600 (got 10000.0)'),    # the node's range
+    (lambda: StampTimeline(0.1, 0), 'jump_confirmations: must be >= 1 and <= 1000 (got 0)'),
+    (lambda: StampTimeline(0.1, 1001), 'jump_confirmations: must be >= 1 and <= 1000 (got 1001)'),
+    (lambda: StampTimeline(0.1, 2.5), 'jump_confirmations: expected an integer, got 2.5'),
+    (lambda: StampTimeline(float('nan')), 'time_jump_threshold: must be finite (got nan)'),
+    (lambda: StampTimeline(0.0), 'time_jump_threshold: must be > 0 and <= 1e+06 (got 0.0)'),
+    (lambda: StampTimeline(2e6), 'time_jump_threshold: must be > 0 and <= 1e+06 (got 2000000.0)'),
+    (lambda: StampTimeline(0.1).configure(0.1, 0), 'jump_confirmations: must be >= 1'),
     (lambda: Plausibility(1.0, 1.0, (0.0, 0.0), (1.0, 1.0, 1.0)), 'alpha_min: expected 3 values, got 2'),
     (lambda: Plausibility(1.0, 1.0, (2.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
      'alpha_min: must be <= alpha_max element by element (got [2.0, 0.0, 0.0] > [1.0, 1.0, 1.0])'),
@@ -233,7 +239,8 @@ def test_throttled_log():
     (lambda: Plausibility(1.0, 1e10), 'max_velocity: must be > 0 and <= 1e+09'),
     (lambda: Plausibility(alpha_max=(1.0, 1.0, 2e3)), 'alpha_max: must be >= -1000 and <= 1000 (got 2000.0)'),
     (lambda: Plausibility(alpha_min=(0.0, math.nan, 0.0)), 'alpha_min: must be finite (got nan)'),
-    (lambda: ThrottledLog(-1.0), 'period_s'),
+    (lambda: ThrottledLog(-1.0), 'watchdog_log_period: must be >= 0 and <= 3600 (got -1.0)'),
+    (lambda: ThrottledLog(1e4), 'watchdog_log_period: must be >= 0 and <= 3600 (got 10000.0)'),
 ])
 def test_invalid_settings_name_what_is_wrong(make, word):
     with pytest.raises(ValueError, match=re.escape(word)):

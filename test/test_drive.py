@@ -1,5 +1,7 @@
 """The drive's command rules (rukf_ros.dynamics.drive.CommandHold) with injected sample stamps: stale commands
 are ignored, a command older than max_age gives zero torque until a recent one arrives, 0 disables it."""
+import re
+
 import pytest
 
 from rukf_ros.dynamics.drive import CommandHold
@@ -85,7 +87,13 @@ def test_a_timed_out_drive_brakes_on_its_velocity_and_lets_go_when_commands_retu
     assert hold.apply(8 * MS, velocity=10.0) == (0.0, True)
 
 
-@pytest.mark.parametrize('damping', [-1.0, float('inf'), True])
-def test_a_bad_brake_damping_is_refused(damping):
-    with pytest.raises(ValueError, match='brake_damping'):
+@pytest.mark.parametrize('damping, why', [(-1.0, 'must be >= 0 and <= 1000 (got -1.0)'),
+                                          (float('inf'), 'must be finite (got inf)'),
+                                          (True, 'expected a number, got True'),
+                                          (2e3, 'must be >= 0 and <= 1000 (got 2000.0)')])   # motor_sim's range
+def test_a_bad_brake_damping_is_refused_naming_the_parameter(damping, why):
+    # CommandHold's brake_damping is motor_sim's timeout_brake_damping, declared beside it (dynamics.drive).
+    with pytest.raises(ValueError, match=re.escape(f'timeout_brake_damping: {why}')):
         CommandHold(MS, brake_damping=damping)
+    with pytest.raises(ValueError, match=re.escape(f'timeout_brake_damping: {why}')):
+        CommandHold(MS).configure(MS, damping)

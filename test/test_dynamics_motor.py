@@ -53,7 +53,7 @@ def test_encoder_quantises_to_nearest_count_with_uniform_error():
     assert encoder.counts(encoder.resolution * 7.2) == 7
     assert encoder.measure(-encoder.resolution * 2.6) == pytest.approx(-3 * encoder.resolution)
     assert isinstance(encoder.measure(0.1), float)
-    with pytest.raises(ValueError, match='counts_per_rev'):
+    with pytest.raises(ValueError, match=re.escape('counts_per_rev: must be >= 1 and <= 1073741824 (got 0)')):
         Encoder(0)
     with pytest.raises(ValueError, match='theta must be finite'):
         encoder.measure(np.nan)
@@ -158,6 +158,22 @@ def test_plant_rejects_bad_input(torque, dt, match):
 def test_parameters_are_validated_naming_the_field(bad, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         MotorParameters(**bad)
+
+
+@pytest.mark.parametrize('make, message', [
+    (lambda: MotorPlant(substep=0.0), 'substep: must be >= 1e-07 and <= 1 (got 0.0)'),
+    (lambda: MotorPlant(substep=math.nan), 'substep: must be finite (got nan)'),
+    (lambda: MotorPlant(substep=1e-9), 'substep: must be >= 1e-07 and <= 1 (got 1e-09)'),   # motor_sim's range
+    (lambda: MotorPlant(substep=2.0), 'substep: must be >= 1e-07 and <= 1 (got 2.0)'),
+    (lambda: Encoder(1 << 31), 'counts_per_rev: must be >= 1 and <= 1073741824 (got 2147483648)'),
+    (lambda: Encoder(4096.5), 'counts_per_rev: expected an integer, got 4096.5'),
+    (lambda: Encoder(True), 'counts_per_rev: expected a number, got True'),
+])
+def test_the_plant_and_the_encoder_refuse_what_their_declarations_do(make, message):
+    # MotorPlant's substep and Encoder's counts_per_rev are declared beside them (motor_sim's parameters of the
+    # names): one range, checked by the class, refused naming the parameter.
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make()
 
 
 def test_parameters_are_kept_as_plain_floats():

@@ -352,6 +352,19 @@ def test_the_core_types_declare_the_controller_and_motor_sim_parameters():
                 assert rows[declared.name] == declared, (node, cls.__name__, declared.name)
     rows = {spec.name: spec for spec in controller.PARAMETERS}
     assert rows['J'] is MODEL_INERTIA and rows['omega_s'] is MODEL_OMEGA_S
+    # The constructor arguments of the supervisor's rules, the plant, the encoder, the drive and the publish gate.
+    from rukf_ros.control import supervisor
+    from rukf_ros.dynamics.drive import BRAKE_DAMPING
+    from rukf_ros.dynamics.encoder import COUNTS_PER_REV
+    from rukf_ros.dynamics.motor import PLANT_SUBSTEP
+    from rukf_ros.motor_estimator.publish_gate import MAX_PUBLISH_AGE
+    for declared in (supervisor.JUMP_THRESHOLD, supervisor.JUMP_CONFIRMATIONS, supervisor.MAX_ESTIMATE_AGE,
+                     supervisor.WATCHDOG_LOG_PERIOD):
+        assert rows[declared.name] is declared, declared.name
+    sim_rows = {spec.name: spec for spec in motor_sim.PARAMETERS}
+    for declared in (PLANT_SUBSTEP, COUNTS_PER_REV, BRAKE_DAMPING):
+        assert sim_rows[declared.name] is declared, declared.name
+    assert {spec.name: spec for spec in rukf_estimator.PARAMETERS}['max_publish_age'] is MAX_PUBLISH_AGE
     assert [spec.name for spec in controller.PARAMETERS][1:12] == [
         'kp', 'kd', 'torque_limit', 'compensation', 'compensation_velocity', 'feedforward', 'J', 'omega_s',
         'amplitude', 'envelope_hz', 'carrier_hz']

@@ -1,6 +1,8 @@
 """The estimator's publish gate (rukf_ros.motor_estimator.publish_gate) with injected times: estimates of
 samples older than max_age on the node clock are not published once the stamps have been seen on the clock;
 stamps on another clock never engage it; a reset disengages it; 0 disables it."""
+import re
+
 import pytest
 
 from rukf_ros.motor_estimator.publish_gate import PublishGate
@@ -53,7 +55,13 @@ def test_zero_disables_it():
     assert _decisions(gate, [(1000, 1000), (1000, 99_000)]) == [True, True] and gate.skipped == 0
 
 
-@pytest.mark.parametrize('bad', [-0.01, float('nan'), float('inf')])
-def test_invalid_max_age_names_the_parameter(bad):
-    with pytest.raises(ValueError, match='max_publish_age'):
-        PublishGate(bad)
+@pytest.mark.parametrize('make', [lambda age: PublishGate(age), lambda age: PublishGate(0.02).configure(age)])
+@pytest.mark.parametrize('age, why', [(-0.001, 'must be >= 0 and <= 3600 (got -0.001)'),
+                                      (1e4, 'must be >= 0 and <= 3600 (got 10000.0)'),
+                                      (float('nan'), 'must be finite (got nan)'),
+                                      (float('inf'), 'must be finite (got inf)')])
+def test_a_bad_age_is_refused_naming_max_publish_age(make, age, why):
+    # The gate checks the range of its declaration, the estimator node's max_publish_age (not the controller's
+    # max_estimate_age, whose rule it shares).
+    with pytest.raises(ValueError, match=re.escape(f'max_publish_age: {why}')):
+        make(age)

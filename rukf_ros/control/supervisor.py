@@ -34,7 +34,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from rukf_ros.settings import setting, validate_fields
+from rukf_ros.settings import Setting, setting, validate_fields
 
 from .stamps import DUPLICATE, OUT_OF_ORDER, USE, classify_step
 
@@ -52,11 +52,26 @@ _NS = 1_000_000_000
 TIME_JUMP_THRESHOLD = 0.1
 
 
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise ValueError(f'{name} must be finite and {">=" if allow_zero else ">"} 0, got {value!r}')
-    return value
+# The constructor arguments of StampTimeline, EstimateAge and ThrottledLog, declared once here (the controller
+# node's parameters of these names are these declarations; the classes validate with them).
+#: :class:`StampTimeline`'s ``jump_threshold_s``.
+JUMP_THRESHOLD = Setting('time_jump_threshold', TIME_JUMP_THRESHOLD, 'an estimate this much before the previous one '
+                         'restarts the reference; a smaller step back is dropped', unit='s', positive=True,
+                         maximum=1e6, runtime=True)
+#: :class:`StampTimeline`'s ``confirmations``.
+JUMP_CONFIRMATIONS = Setting('jump_confirmations', 3, 'consecutive estimates that must continue a stamp jump '
+                             'before the reference restarts on it (the ones before are dropped)', minimum=1,
+                             maximum=1000, runtime=True)
+#: :class:`EstimateAge`'s ``max_age_s`` for the controller (the estimator's publish gate declares its own from it).
+MAX_ESTIMATE_AGE = Setting('max_estimate_age', 0.003, 'an estimate stamped more than this before the node clock '
+                           'is too old to act on: zero torque for it (needs the estimator\'s stamps on this node\'s '
+                           'clock: wall clock in a live graph, /clock in lock-step); PD on older data oscillates past '
+                           'the loop\'s delay margin (logged at start-up, 6.1 ms for the default gains); 0 = off',
+                           unit='s', minimum=0.0, maximum=3600.0, runtime=True)
+#: :class:`ThrottledLog`'s ``period_s`` (the controller's watchdog transitions).
+WATCHDOG_LOG_PERIOD = Setting('watchdog_log_period', 5.0, 'at most one watchdog transition is logged per this '
+                              'period (the others are counted on /diagnostics)', unit='wall s', minimum=0.0,
+                              maximum=3600.0, runtime=True)
 
 
 # -- stamps ----------------------------------------------------------------------------------------
@@ -82,10 +97,11 @@ class StampTimeline:
 
     Args:
         jump_threshold_s: a step back up to this is a reordering (dropped, ``out_of_order``); past it,
-            or a step forward larger by this than the receiving clock's step, is a jump.
+            or a step forward larger by this than the receiving clock's step, is a jump
+            (:data:`JUMP_THRESHOLD`).
         confirmations: consecutive estimates continuing a jump before it is adopted (1: at once).
             Until then they are dropped as ``stamp_jump``; an estimate continuing the current
-            timeline cancels the jump.
+            timeline cancels the jump (:data:`JUMP_CONFIRMATIONS`).
 
     The first estimate sets the origin (reference time 0). A first estimate that was not on the receiving
     clock (a stray: ``ros2 topic pub``'s 0, 2038) and that the next estimate does not continue gives way at
@@ -94,10 +110,10 @@ class StampTimeline:
     the sender's clock, arrivals of the receiving node's.
     """
 
-    def __init__(self, jump_threshold_s: float, confirmations: int = 3):
-        self.threshold_ns = int(round(_positive('jump_threshold_s', jump_threshold_s) * _NS))
-        if isinstance(confirmations, bool) or int(confirmations) != confirmations or confirmations < 1:
-            raise ValueError(f'confirmations must be an integer >= 1, got {confirmations!r}')
+    def __init__(self, jump_threshold_s: float, confirmations: int = JUMP_CONFIRMATIONS.default):
+        JUMP_THRESHOLD.validate(jump_threshold_s)
+        JUMP_CONFIRMATIONS.validate(confirmations)
+        self.threshold_ns = int(round(float(jump_threshold_s) * _NS))
         self.confirmations = int(confirmations)
         self.origin_ns: int | None = None
         self.last: tuple[int, int] | None = None          # (stamp, arrival) of the last used
@@ -271,11 +287,13 @@ class Watchdog:
 class EstimateAge:
     """The stamp-age rule of the module docstring: ``stale(stamp_ns, now_ns)`` is True when the estimate
     was stamped more than ``max_age_s`` before ``now_ns`` (both on the receiving clock); ``max_age_s = 0``
-    disables it. A stamp ahead of ``now_ns`` (clocks a little apart) is never stale. ``name``: the parameter
-    that sets it, for the error on a bad value."""
+    disables it. A stamp ahead of ``now_ns`` (clocks a little apart) is never stale. ``declaration``: the
+    parameter that sets it (:data:`MAX_ESTIMATE_AGE`, or the estimator's ``max_publish_age``), whose range
+    ``max_age_s`` is checked against and whose name the error on a bad value gives."""
 
-    def __init__(self, max_age_s: float, name: str = 'max_estimate_age'):
-        self.max_age_s = _positive(name, max_age_s, allow_zero=True)
+    def __init__(self, max_age_s: float, declaration: Setting = MAX_ESTIMATE_AGE):
+        declaration.validate(max_age_s)
+        self.max_age_s = float(max_age_s)
         self.max_age_ns = int(round(self.max_age_s * _NS))
 
     def age(self, stamp_ns: int, now_ns: int) -> float:
@@ -339,10 +357,12 @@ class Plausibility:
 
 class ThrottledLog:
     """At most one line per ``period_s``: ``note(text, now_s)`` returns the line to log (mentioning
-    how many were held back since the last one) or None; ``held_back`` counts all held back."""
+    how many were held back since the last one) or None; ``held_back`` counts all held back. ``period_s`` is
+    checked against :data:`WATCHDOG_LOG_PERIOD` (the watchdog's transitions are what it throttles)."""
 
     def __init__(self, period_s: float):
-        self.period_s = _positive('period_s', period_s, allow_zero=True)
+        WATCHDOG_LOG_PERIOD.validate(period_s)
+        self.period_s = float(period_s)
         self._last_s: float | None = None
         self._pending = 0
         self.held_back = 0

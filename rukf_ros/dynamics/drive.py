@@ -24,6 +24,12 @@ sample and nothing here changes what is applied. Times are integer nanoseconds o
 """
 import math
 
+from rukf_ros.settings import Setting
+
+#: :class:`CommandHold`'s ``brake_damping`` (motor_sim's parameter of the name): declared here, checked there.
+BRAKE_DAMPING = Setting('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
+                        'this times the encoder velocity (clamped to max_torque), so the motor comes to rest instead '
+                        'of coasting on; 0 = zero torque', unit='N m s/rad', minimum=0.0, maximum=1e3, runtime=True)
 
 class CommandHold:
     """The newest torque command by stamp, and the torque it yields at a sample (module docstring).
@@ -32,7 +38,7 @@ class CommandHold:
         max_age_ns: largest ``sample stamp - command stamp`` (ns) at which the command is still applied;
             0 disables the timeout.
         start_ns: the drive's first sample stamp: before any command, the age is counted from it.
-        brake_damping: N m s/rad of the brake while timed out (0: zero torque).
+        brake_damping: N m s/rad of the brake while timed out (0: zero torque; :data:`BRAKE_DAMPING`).
     """
 
     def __init__(self, max_age_ns: int, start_ns: int = 0, brake_damping: float = 0.0):
@@ -53,8 +59,7 @@ class CommandHold:
         if isinstance(max_age_ns, bool) or not isinstance(max_age_ns, int) or max_age_ns < 0:
             raise ValueError(f'max_age_ns must be an integer >= 0, got {max_age_ns!r}')
         if brake_damping is not None:
-            if isinstance(brake_damping, bool) or not (math.isfinite(brake_damping) and brake_damping >= 0):
-                raise ValueError(f'brake_damping must be finite and >= 0, got {brake_damping!r}')
+            BRAKE_DAMPING.validate(brake_damping)
             self.brake_damping = float(brake_damping)
         self.max_age_ns = max_age_ns
 

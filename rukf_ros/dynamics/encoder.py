@@ -3,9 +3,15 @@ import math
 
 import numpy as np
 
+from rukf_ros.settings import Setting
+
 from .motor_constants import MOTOR
 
-__all__ = ['Encoder']
+__all__ = ['COUNTS_PER_REV', 'Encoder']
+
+#: :class:`Encoder`'s ``counts_per_rev`` (motor_sim's parameter of the name): declared here, checked there.
+COUNTS_PER_REV = Setting('counts_per_rev', MOTOR.counts_per_rev, 'encoder counts per revolution', minimum=1,
+                         maximum=1 << 30)
 
 
 class Encoder:
@@ -16,9 +22,8 @@ class Encoder:
     (``noise_variance``) and no bias -- the measurement noise an estimator should assume.
     """
 
-    def __init__(self, counts_per_rev=MOTOR.counts_per_rev):
-        if isinstance(counts_per_rev, bool) or int(counts_per_rev) != counts_per_rev or counts_per_rev < 1:
-            raise ValueError(f'counts_per_rev must be a positive integer, got {counts_per_rev!r}')
+    def __init__(self, counts_per_rev=COUNTS_PER_REV.default):
+        COUNTS_PER_REV.validate(counts_per_rev)
         self.counts_per_rev = int(counts_per_rev)
         self.resolution = 2.0 * math.pi / self.counts_per_rev
         self.noise_variance = self.resolution ** 2 / 12.0

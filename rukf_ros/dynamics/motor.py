@@ -23,13 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rukf_ros.settings import setting, validate_fields
+from rukf_ros.settings import Setting, setting, validate_fields
 
 from .filippov import DiscontinuitySurface, FilippovSystem
 from .friction import StribeckFriction
 from .motor_constants import MOTOR
 
-__all__ = ['MIN_INERTIA', 'MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max',
+__all__ = ['MIN_INERTIA', 'PLANT_SUBSTEP', 'MotorParameters', 'MotorPlant', 'motor_filippov_system', 'motor_eps_max',
            'motor_max_substep']
 
 #: The Filippov band of one substep is kept below this fraction of the Stribeck velocity ...
@@ -39,6 +39,11 @@ BAND_LIMIT = 1.0
 #: The smallest moment of inertia accepted (kg m^2): below a micro motor's rotor (about 1e-9), and far above where
 #: J^2 underflows (J 1e-200 ended the controller in a ZeroDivisionError).
 MIN_INERTIA = 1e-10
+#: :class:`MotorPlant`'s ``substep`` (motor_sim's parameter of the name): a constructor argument, declared here,
+#: checked there.
+PLANT_SUBSTEP = Setting('substep', 1e-4, 'plant integration step; shortened where a light rotor under a large '
+                        'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
+                        unit='s', minimum=1e-7, maximum=1.0)
 
 
 @dataclass(frozen=True)
@@ -121,14 +126,12 @@ class MotorPlant:
     rotor need shorter ones (:func:`motor_max_substep`, :meth:`substeps`).
     """
 
-    def __init__(self, params=MotorParameters(), substep=1e-4):
+    def __init__(self, params=MotorParameters(), substep=PLANT_SUBSTEP.default):
         if not isinstance(params, MotorParameters):
             raise ValueError(f'params must be MotorParameters, got {type(params).__name__}')
-        substep = float(substep)
-        if not (math.isfinite(substep) and substep > 0.0):
-            raise ValueError(f'substep must be a finite positive time step, got {substep!r}')
+        PLANT_SUBSTEP.validate(substep)
         self.params = params
-        self.substep = substep
+        self.substep = float(substep)
         self.reset()
 
     def reset(self, theta=0.0, omega=0.0):

@@ -19,13 +19,26 @@ that resets the filter while the node is a second behind must not turn the rule 
 stays behind; a bag's or a restarted simulation's stamps lie before that stamp). ``max_age_s = 0`` disables
 it. Times are integer nanoseconds.
 """
-from rukf_ros.control.supervisor import EstimateAge
+import dataclasses
+
+from rukf_ros.control.supervisor import MAX_ESTIMATE_AGE, EstimateAge
+
+#: The estimator node's ``max_publish_age``: the controller's estimate-age rule and range, another name,
+#: default and meaning.
+MAX_PUBLISH_AGE = dataclasses.replace(
+    MAX_ESTIMATE_AGE, name='max_publish_age', default=0.02,
+    description='an estimate whose encoder sample is older than this on the node clock is not published '
+    '(estimates_not_published); behind (a sample this old on arrival, or more input waiting than a 10 ms turn '
+    'works off) the node takes its input as it comes, filters in turns of at most 10 ms (services and /diagnostics '
+    'run between them) and sheds the waiting samples this much older than the node clock, or than the newest '
+    'sample of a late live stream, all but the newest (samples_shed, a gap the filter predicts across); '
+    '0 = publish every estimate, shed nothing by age')
 
 
 class PublishGate:
     """``publish(stamp_ns, now_ns)``: whether the estimate of the sample stamped ``stamp_ns`` goes out at
     ``now_ns`` (node clock); counts ``skipped`` (module docstring). The age rule is the controller's
-    (:class:`rukf_ros.control.supervisor.EstimateAge`), with ``max_publish_age``."""
+    (:class:`rukf_ros.control.supervisor.EstimateAge`), with ``max_publish_age`` (:data:`MAX_PUBLISH_AGE`)."""
 
     def __init__(self, max_age_s: float):
         self.on_clock = False
@@ -35,7 +48,7 @@ class PublishGate:
 
     def configure(self, max_age_s: float) -> None:
         """Take a new ``max_publish_age`` (s, 0 disables the rule)."""
-        self.rule = EstimateAge(max_age_s, name='max_publish_age')
+        self.rule = EstimateAge(max_age_s, MAX_PUBLISH_AGE)
 
     def reset(self) -> None:
         """A new timeline (filter reset): its stamps must show again that they are on the node clock."""

@@ -75,11 +75,14 @@ from rukf_ros.control.reference import PaperReference
 from rukf_ros.control.supervisor import (
     DUPLICATE,
     IMPLAUSIBLE,
+    JUMP_CONFIRMATIONS,
+    JUMP_THRESHOLD,
+    MAX_ESTIMATE_AGE,
     OUT_OF_ORDER,
     STAGE_NO_COMPENSATION,
     STAGE_NORMAL,
     STAGE_ZERO_TORQUE,
-    TIME_JUMP_THRESHOLD,
+    WATCHDOG_LOG_PERIOD,
     EstimateAge,
     Plausibility,
     StampTimeline,
@@ -112,11 +115,12 @@ MODE_NO_COMPENSATION = STAGE_NO_COMPENSATION
 MODE_ZERO_TORQUE = STAGE_ZERO_TORQUE
 WATCHDOG_PARAMETERS = tuple(spec.name for spec in declarations(WatchdogTimeouts))
 PLAUSIBILITY_PARAMETERS = tuple(spec.name for spec in declarations(Plausibility))
-TIMELINE_PARAMETERS = ('time_jump_threshold', 'jump_confirmations')
+TIMELINE_PARAMETERS = (JUMP_THRESHOLD.name, JUMP_CONFIRMATIONS.name)
 
 # The core's types declare their fields (default, range, unit, description: rukf_ros.settings): the gains,
-# the compensation model, the reference, the watchdog timeouts and the plausibility ranges are those
-# declarations, so the node and the offline experiment take the same values; the rest are the node's own.
+# the compensation model, the reference, the watchdog timeouts, the stamp timeline, the estimate age, the log
+# throttle and the plausibility ranges are those declarations, so the node and the offline experiment take the
+# same values and the core checks the same ranges; the rest are the node's own.
 PARAMETERS = (
     ParameterSpec('joint_name', 'motor_joint', 'joint name in the estimate and the command'),
     *specs_from_settings(ControllerGains),
@@ -125,27 +129,16 @@ PARAMETERS = (
     *specs_from_settings(PaperReference),
     declaration(WatchdogTimeouts, 'stale_timeout'),
     declaration(WatchdogTimeouts, 'zero_torque_timeout'),
-    ParameterSpec('max_estimate_age', 0.003, 'an estimate stamped more than this (s) before the node clock '
-                  'is too old to act on: zero torque for it (needs the estimator\'s stamps on this node\'s '
-                  'clock: wall clock in a live graph, /clock in lock-step); PD on older data oscillates past '
-                  'the loop\'s delay margin (logged at start-up, 6.1 ms for the default gains); 0 = off',
-                  minimum=0.0,
-                  maximum=3600.0, runtime=True),
+    MAX_ESTIMATE_AGE,
     ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
                   'estimate of the same stamp (they travel on different topics)', minimum=0.0,
                   maximum=10.0, runtime=True),
     ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock); at least one sample '
                   'at 1 kHz (a shorter one only spins the CPU)', minimum=1e-3, maximum=10.0),
-    ParameterSpec('time_jump_threshold', TIME_JUMP_THRESHOLD, 'an estimate this much (s) before the previous one '
-                  'restarts the reference; a smaller step back is dropped', positive=True,
-                  maximum=1e6, runtime=True),
+    JUMP_THRESHOLD,
     declaration(WatchdogTimeouts, 'recovery_time'),
-    ParameterSpec('watchdog_log_period', 5.0, 'at most one watchdog transition is logged per this '
-                  'many wall seconds (the others are counted on /diagnostics)', minimum=0.0,
-                  maximum=3600.0, runtime=True),
-    ParameterSpec('jump_confirmations', 3, 'consecutive estimates that must continue a stamp jump '
-                  'before the reference restarts on it (the ones before are dropped)', minimum=1,
-                  maximum=1000, runtime=True),
+    WATCHDOG_LOG_PERIOD,
+    JUMP_CONFIRMATIONS,
     *specs_from_settings(Plausibility),
     diagnostics.PERIOD_PARAMETER,
 )

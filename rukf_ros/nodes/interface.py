@@ -20,9 +20,19 @@ from pathlib import Path
 
 from rukf_ros.control.law import MODEL_INERTIA, MODEL_OMEGA_S, ControllerGains
 from rukf_ros.control.reference import PaperReference
-from rukf_ros.control.supervisor import Plausibility, WatchdogTimeouts
-from rukf_ros.dynamics.motor import MotorParameters
+from rukf_ros.control.supervisor import (
+    JUMP_CONFIRMATIONS,
+    JUMP_THRESHOLD,
+    MAX_ESTIMATE_AGE,
+    WATCHDOG_LOG_PERIOD,
+    Plausibility,
+    WatchdogTimeouts,
+)
+from rukf_ros.dynamics.drive import BRAKE_DAMPING
+from rukf_ros.dynamics.encoder import COUNTS_PER_REV
+from rukf_ros.dynamics.motor import PLANT_SUBSTEP, MotorParameters
 from rukf_ros.motor_estimator.input_rules import InputRuleSettings
+from rukf_ros.motor_estimator.publish_gate import MAX_PUBLISH_AGE
 from rukf_ros.nodes import config_files, qos
 from rukf_ros.nodes.controller import ControllerNode
 from rukf_ros.nodes.motor_sim import MotorSimNode
@@ -53,14 +63,18 @@ def _fields(cls) -> str:
 CORE_DECLARED = {
     'motor_sim': f'{_fields(MotorParameters)} are the fields of `MotorParameters` (rukf_ros/dynamics/motor.py), '
                  'the simulated plant\'s truth, declared there once: the offline experiment\'s plant is held '
-                 'to the same ranges.',
+                 f'to the same ranges; `{PLANT_SUBSTEP.name}`, `{COUNTS_PER_REV.name}` and `{BRAKE_DAMPING.name}` '
+                 'are declared beside `MotorPlant`, `Encoder` and `CommandHold` (rukf_ros/dynamics/), which check '
+                 'them.',
     'controller': f'{_fields(ControllerGains)} are the fields of `ControllerGains`, `{MODEL_INERTIA.name}` and '
                   f'`{MODEL_OMEGA_S.name}` the compensation model of `FrictionCompensatingPD` '
                   '(rukf_ros/control/law.py), '
                   f'{_fields(PaperReference)} the fields of `PaperReference` (rukf_ros/control/reference.py), '
-                  f'{_fields(WatchdogTimeouts)} those of `WatchdogTimeouts` and {_fields(Plausibility)} those of '
-                  '`Plausibility` (rukf_ros/control/supervisor.py), declared there once (the offline experiment\'s '
-                  'gains and reference are held to the same ranges); the rules between them, '
+                  f'{_fields(WatchdogTimeouts)} those of `WatchdogTimeouts`, {_fields(Plausibility)} those of '
+                  f'`Plausibility`, `{JUMP_THRESHOLD.name}` and `{JUMP_CONFIRMATIONS.name}` the arguments of '
+                  f'`StampTimeline`, `{MAX_ESTIMATE_AGE.name}` that of `EstimateAge` and `{WATCHDOG_LOG_PERIOD.name}` '
+                  'that of `ThrottledLog` (rukf_ros/control/supervisor.py), declared there once (the offline '
+                  'experiment\'s gains and reference are held to the same ranges); the rules between them, '
                   '`zero_torque_timeout >= stale_timeout` and `alpha_min <= alpha_max` element by element, are '
                   'checked there too.',
 }
@@ -75,7 +89,9 @@ NOTES = {
                        + ', '.join(f'`{spec.name}`' for spec in declarations(InputRuleSettings)
                                    if described_field(InputRuleSettings, spec.name))
                        + ' are the declared fields of `InputRuleSettings` (rukf_ros/motor_estimator/input_rules.py), '
-                       'the input rules `rukf-bag replay` runs too.',
+                       'the input rules `rukf-bag replay` runs too; '
+                       f'`{MAX_PUBLISH_AGE.name}` is the publish gate\'s (rukf_ros/motor_estimator/publish_gate.py: '
+                       'the controller\'s estimate-age rule and range).',
                        'On a robot (config/rukf_estimator_robot.yaml): `input_qos: best_effort` matches a '
                        'BEST_EFFORT /joint_states; `input_period` 0 learns the stream\'s interval for '
                        '`samples_missed` and `input_rate_hz`; with `torque_source: auto` an empty or NaN effort '

@@ -56,10 +56,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter, encode_clock
-from rukf_ros.dynamics.drive import CommandHold
-from rukf_ros.dynamics.encoder import Encoder
-from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
-from rukf_ros.dynamics.motor_constants import MOTOR
+from rukf_ros.dynamics.drive import BRAKE_DAMPING, CommandHold
+from rukf_ros.dynamics.encoder import COUNTS_PER_REV, Encoder
+from rukf_ros.dynamics.motor import PLANT_SUBSTEP, MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
@@ -103,15 +102,10 @@ PARAMETERS = (
                   'oscillate; '
                   '0 = apply the command received last whatever its stamp',
                   minimum=0.0, maximum=3600.0, runtime=True),
-    ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
-                  'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
-                  'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
+    BRAKE_DAMPING,
     *specs_from_settings(MotorParameters),   # J, alpha, omega_s: the plant's truth, declared there
-    ParameterSpec('substep', 1e-4, 'plant integration step (s); shortened where a light rotor under a large '
-                  'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
-                  minimum=1e-7, maximum=1.0),
-    ParameterSpec('counts_per_rev', MOTOR.counts_per_rev, 'encoder counts per revolution', minimum=1,
-                  maximum=1 << 30),
+    PLANT_SUBSTEP,
+    COUNTS_PER_REV,
     ParameterSpec('initial_theta', 0.0, 'initial angle', unit='rad', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity', unit='rad/s', minimum=-1e4, maximum=1e4),
     ParameterSpec('max_torque', 50.0, 'actuator limit (N m): larger commands are clamped to it '

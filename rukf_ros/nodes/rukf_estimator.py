@@ -56,7 +56,7 @@ from rukf_ros.motor_estimator import compiled as compiled_core
 from rukf_ros.motor_estimator.backlog import Backlog
 from rukf_ros.motor_estimator.friction_estimator import FrictionEstimator, FrictionEstimatorConfig
 from rukf_ros.motor_estimator.input_rules import InputRules, InputRuleSettings
-from rukf_ros.motor_estimator.publish_gate import PublishGate
+from rukf_ros.motor_estimator.publish_gate import MAX_PUBLISH_AGE, PublishGate
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.direct_take import take_waiting
@@ -131,13 +131,7 @@ NODE_PARAMETERS = (
                   minimum=0.0, maximum=10.0, runtime=True),
     declaration(InputRuleSettings, 'max_gap'),
     declaration(InputRuleSettings, 'input_period'),
-    ParameterSpec('max_publish_age', 0.02, 'an estimate whose encoder sample is older than this (s) on the node '
-                  'clock is not published (estimates_not_published); behind (a sample this old on arrival, or more '
-                  'input waiting than a 10 ms turn works off) the node takes its input as it comes, filters in '
-                  'turns of at most 10 ms (services and /diagnostics run between them) and sheds the waiting '
-                  'samples this much older than the node clock, or than the newest sample of a late live stream, '
-                  'all but the newest (samples_shed, a gap the filter predicts across); 0 = publish every '
-                  'estimate, shed nothing by age', minimum=0.0, maximum=3600.0, runtime=True),
+    MAX_PUBLISH_AGE,
     diagnostics.PERIOD_PARAMETER,
 )
 PARAMETERS = CONFIG_PARAMETERS + NODE_PARAMETERS

@@ -8,7 +8,9 @@
 
 The core's configuration dataclasses (``ControllerGains``, ``WatchdogTimeouts``, ``Plausibility``,
 ``PaperReference``, ``MotorParameters``, ``FrictionEstimatorConfig``, ``InputRuleSettings``) declare
-their fields here, so a range is written once, where the value is used.
+their fields here, so a range is written once, where the value is used; a constructor argument of a core
+class (``MotorPlant``'s substep, ``StampTimeline``'s threshold, ...) is a module-level :class:`Setting` beside
+it, which the class validates with and the node lists as its parameter.
 """
 from .schema import (
     METADATA_KEY,
