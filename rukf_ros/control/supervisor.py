@@ -188,7 +188,7 @@ class WatchdogTimeouts:
     zero_torque_timeout: float = setting(0.2, 'estimate age past which the command is zero', unit='s',
                                          positive=True, maximum=3600.0, runtime=True)
     recovery_time: float = setting(0.2, 'after the watchdog dropped friction compensation, estimates must stay '
-                                   'fresh this long (s of the node clock) before it comes back',
+                                   'fresh this long on the node clock before it comes back', unit='s',
                                    minimum=0.0, maximum=3600.0, runtime=True)
 
     def __post_init__(self):

@@ -98,43 +98,43 @@ class FrictionEstimatorConfig:
                                     'estimate is the most probable non-negative point of the posterior (rukf, '
                                     'irukf: of the whole window; ukf: also clips sigma points before the model)')
     J: float = setting(MOTOR.J, 'model moment of inertia', unit='kg m^2', positive=True, maximum=1e3)
-    omega_s: float = setting(MOTOR.omega_s, "Stribeck velocity of the estimator's friction basis (rad/s): "
+    omega_s: float = setting(MOTOR.omega_s, "Stribeck velocity of the estimator's friction basis: "
                              f'{MOTOR.omega_s} unbiased, {BIASED_OMEGA_S} biased; with estimate_omega_s the initial '
-                             'estimate', positive=True, maximum=1e3)
+                             'estimate', unit='rad/s', positive=True, maximum=1e3)
     estimate_omega_s: bool = setting(False, 'estimate the Stribeck velocity too (state log omega_s); false: omega_s '
                                      'is held fixed')
     # ln(2.4 / 0.01) = 5.5: a prior std of 2.75 puts the true 2.4 two standard deviations from the biased start.
     log_omega_s_std: float = setting(2.75, 'initial std of log omega_s (estimate_omega_s; 2.75 puts a 240-fold '
                                      'error at 2 std)', positive=True, maximum=20.0)
-    log_omega_s_noise_density: float = setting(1e-3, 'random-walk rate of log omega_s (1/s; estimate_omega_s)',
-                                               minimum=0.0, maximum=1e3, runtime=True)
+    log_omega_s_noise_density: float = setting(1e-3, 'random-walk rate of log omega_s when estimate_omega_s is on',
+                                               unit='1/s', minimum=0.0, maximum=1e3, runtime=True)
     # What holds the variances up where the data say nothing about omega_s (docs/algorithms.md, "The Stribeck
     # velocity's memory"): 10 s is several passes of the task's velocity through the Stribeck range.
     log_omega_s_memory: float = setting(10.0, 'the variances of log omega_s and the alphas are kept at or above '
                                         'what the prior and the last this many seconds of data support, and their '
                                         'means return toward the prior as that information is forgotten, so that '
                                         'where the data say nothing of them (omega_s at a bound, or far from the '
-                                        'velocities seen) the estimate is not held (s; estimate_omega_s; 0 = off)',
-                                        minimum=0.0, maximum=1e4)
+                                        'velocities seen) the estimate is not held (with estimate_omega_s); 0 = off',
+                                        unit='s', minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
     # (The offered ranges do not overlap the other bound's default, so that each can be set on its own.)
-    omega_s_min: float = setting(1e-3, 'lower bound of the estimated Stribeck velocity (rad/s; estimate_omega_s)',
-                                 positive=True, maximum=1e2)
-    omega_s_max: float = setting(1e2, 'upper bound of the estimated Stribeck velocity (rad/s; estimate_omega_s)',
-                                 minimum=1e-3, maximum=1e3)
+    omega_s_min: float = setting(1e-3, 'lower bound of the estimated Stribeck velocity when estimate_omega_s is on',
+                                 unit='rad/s', positive=True, maximum=1e2)
+    omega_s_max: float = setting(1e2, 'upper bound of the estimated Stribeck velocity when estimate_omega_s is on',
+                                 unit='rad/s', minimum=1e-3, maximum=1e3)
     dt: float = setting(1e-3, 'nominal sample time, used for the first sample', unit='s', positive=True, maximum=1.0)
     max_substep: float = setting(1e-3, 'process-model integration step over long intervals', unit='s',
                                  positive=True, maximum=1.0)
     counts_per_rev: int = setting(MOTOR.counts_per_rev, 'encoder counts per revolution (sets the default measurement '
                                   'variance)', minimum=1, maximum=1 << 30)
     measurement_variance: float | None = setting(
-        None, 'angle measurement variance (rad^2); 0 = the encoder quantisation variance '
-        '(2 pi / counts_per_rev)^2 / 12', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
+        None, 'angle measurement variance; 0 = the encoder quantisation variance '
+        '(2 pi / counts_per_rev)^2 / 12', unit='rad^2', minimum=0.0, maximum=1e3, runtime=True, none_as=0.0)
     angle_noise_density: float = setting(1e-8, 'process noise spectral density of the angle', unit='rad^2/s',
                                          minimum=0.0, maximum=1e6, runtime=True)
-    velocity_noise_density: float = setting(1e-2, 'process noise spectral density of the velocity '
-                                            '((rad/s)^2/s, white noise on d omega / dt)',
+    velocity_noise_density: float = setting(1e-2, 'process noise spectral density of the velocity, '
+                                            'as white noise on d omega / dt', unit='(rad/s)^2/s',
                                             minimum=0.0, maximum=1e6, runtime=True)
     alpha_noise_density: tuple[float, float, float] = setting(
         (1e-4, 1e-4, 1e-6), 'process noise spectral densities of alpha0, alpha1, alpha2 ((N m)^2/s, '

@@ -138,20 +138,20 @@ class InputRuleSettings:
 
     # Declared once here; the estimator node's parameters of the same names are these declarations.
     time_jump_threshold: float = setting(
-        TIME_JUMP_THRESHOLD, 'a stamp this much (s) before the previous one is held and resets the filter if the '
-        'next sample confirms it; a smaller step back is dropped as reordered', positive=True,
+        TIME_JUMP_THRESHOLD, 'a stamp this much before the previous one is held and resets the filter if the '
+        'next sample confirms it; a smaller step back is dropped as reordered', unit='s', positive=True,
         maximum=MAX_GAP_LIMIT, runtime=True)
     max_gap: float = setting(
-        MAX_GAP, 'longest gap (s) bridged by prediction; a longer one is held and resets the filter if the next '
+        MAX_GAP, 'longest gap bridged by prediction; a longer one is held and resets the filter if the next '
         'sample confirms it; at least 10 samples at 1 kHz (keep it well above the sample period, or every sample '
-        'is a gap)', minimum=0.01, maximum=MAX_GAP_LIMIT, runtime=True)
+        'is a gap)', unit='s', minimum=0.01, maximum=MAX_GAP_LIMIT, runtime=True)
     nis_gate: float | None = NIS_GATE  # None: no gate
     lost_after: int = LOST_AFTER
     torque_history: int | None = 256  # commands remembered for pairing (None: all)
     input_period: float = setting(
-        0.0, "the encoder stream's sample interval (s) that samples_missed and the diagnostics count against; "
+        0.0, "the encoder stream's sample interval that samples_missed and the diagnostics count against; "
         '0 = learned from the stream (the median of its recent steps: any rate, with jitter); the filter itself '
-        'always steps by the stamps', minimum=0.0, maximum=MAX_GAP_LIMIT, runtime=True)
+        'always steps by the stamps', unit='s', minimum=0.0, maximum=MAX_GAP_LIMIT, runtime=True)
     continuous: bool = False             # the joint's position wraps at +-pi: unwrap it
 
     def __post_init__(self):

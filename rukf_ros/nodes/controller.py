@@ -130,11 +130,11 @@ PARAMETERS = (
     declaration(WatchdogTimeouts, 'stale_timeout'),
     declaration(WatchdogTimeouts, 'zero_torque_timeout'),
     MAX_ESTIMATE_AGE,
-    ParameterSpec('alpha_wait', 0.02, 'longest wait (wall s) of an estimate for the friction '
-                  'estimate of the same stamp (they travel on different topics)', minimum=0.0,
-                  maximum=10.0, runtime=True),
-    ParameterSpec('watchdog_period', 0.01, 'watchdog check period (s of the node clock); at least one sample '
-                  'at 1 kHz (a shorter one only spins the CPU)', minimum=1e-3, maximum=10.0),
+    ParameterSpec('alpha_wait', 0.02, 'longest wait of an estimate for the friction estimate of the same '
+                  'stamp (they travel on different topics)', unit='wall s', minimum=0.0, maximum=10.0,
+                  runtime=True),
+    ParameterSpec('watchdog_period', 0.01, 'watchdog check period on the node clock; at least one sample '
+                  'at 1 kHz (a shorter one only spins the CPU)', unit='s', minimum=1e-3, maximum=10.0),
     JUMP_THRESHOLD,
     declaration(WatchdogTimeouts, 'recovery_time'),
     WATCHDOG_LOG_PERIOD,

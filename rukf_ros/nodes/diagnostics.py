@@ -24,8 +24,8 @@ STALE = DiagnosticStatus.STALE
 StatusReport = tuple[bytes, str, Mapping[str, object]]
 
 #: The period parameter of every node that publishes diagnostics.
-PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period (wall s); at least 0.01 '
-                                 '(faster reports take the CPU a 1 kHz loop needs)',
+PERIOD_PARAMETER = ParameterSpec('diagnostics_period', 1.0, '/diagnostics period; at least 0.01 '
+                                 '(faster reports take the CPU a 1 kHz loop needs)', unit='wall s',
                                  minimum=0.01, maximum=60.0, runtime=True)
 
 

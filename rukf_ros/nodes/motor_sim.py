@@ -89,39 +89,39 @@ PARAMETERS = (
                   minimum=1, maximum=10000),
     ParameterSpec('start_time', 0.0, 'simulated time of the first sample', unit='s', minimum=0.0,
                   maximum=1e9),
-    ParameterSpec('duration', 0.0, 'simulated seconds to run, then exit; 0 = until stopped',
+    ParameterSpec('duration', 0.0, 'simulated time to run, then exit; 0 = until stopped', unit='s',
                   minimum=0.0, maximum=1e7),
-    ParameterSpec('command_timeout', 1.0, 'lock-step: wall seconds to wait for the torque command '
-                  'of a sample before holding the last one', positive=True, maximum=3600.0,
+    ParameterSpec('command_timeout', 1.0, 'lock-step: how long to wait for the torque command '
+                  'of a sample before holding the last one', unit='wall s', positive=True, maximum=3600.0,
                   runtime=True),
-    ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (s of its own time, the sample '
+    ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (on its own time, the sample '
                   'stamps): when the newest torque command answers a sample older than this, the drive brakes '
                   '(timeout_brake_damping) until a recent one arrives; commands older than the newest, or stamped '
                   'this far after the newest sample, are ignored; keep it plus one sample below the '
                   'controller\'s delay margin (6.1 ms for the default gains), or late commands make the loop '
                   'oscillate; '
                   '0 = apply the command received last whatever its stamp',
-                  minimum=0.0, maximum=3600.0, runtime=True),
+                  unit='s', minimum=0.0, maximum=3600.0, runtime=True),
     BRAKE_DAMPING,
     *specs_from_settings(MotorParameters),   # J, alpha, omega_s: the plant's truth, declared there
     PLANT_SUBSTEP,
     COUNTS_PER_REV,
     ParameterSpec('initial_theta', 0.0, 'initial angle', unit='rad', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity', unit='rad/s', minimum=-1e4, maximum=1e4),
-    ParameterSpec('max_torque', 50.0, 'actuator limit (N m): larger commands are clamped to it '
-                  '(and counted), so a wild command cannot blow the simulation up', positive=True,
+    ParameterSpec('max_torque', 50.0, 'actuator limit: larger commands are clamped to it '
+                  '(and counted), so a wild command cannot blow the simulation up', unit='N m', positive=True,
                   maximum=1e6, runtime=True),
-    ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample '
-                  '(N m)', minimum=0.0, maximum=100.0, runtime=True),
+    ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample',
+                  unit='N m', minimum=0.0, maximum=100.0, runtime=True),
     ParameterSpec('seed', 0, 'seed of the disturbance and of the encoder grid offset', minimum=0,
                   maximum=2**31 - 1),
     ParameterSpec('wait_for_subscribers', [], 'before the first sample, wait until each '
                   '"<topic>:<count>" has at least count subscribers in the graph'),
     ParameterSpec('wait_for_publishers', [], 'likewise for publishers ("<topic>:<count>")'),
-    ParameterSpec('startup_timeout', 30.0, 'wall seconds to wait for the graph before giving up '
-                  '(exit code 1)', positive=True, maximum=3600.0),
-    ParameterSpec('settle_time', 0.2, 'wall seconds to wait after the graph is complete, for the '
-                  'remaining endpoint matches', minimum=0.0, maximum=60.0),
+    ParameterSpec('startup_timeout', 30.0, 'how long to wait for the graph before giving up '
+                  '(exit code 1)', unit='wall s', positive=True, maximum=3600.0),
+    ParameterSpec('settle_time', 0.2, 'how long to wait after the graph is complete, for the '
+                  'remaining endpoint matches', unit='wall s', minimum=0.0, maximum=60.0),
     diagnostics.PERIOD_PARAMETER,
 )
 

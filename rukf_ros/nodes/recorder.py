@@ -43,22 +43,22 @@ PARAMETERS = (
     ParameterSpec('topics', [], 'topics to record; empty: everything the closed loop publishes '
                   f'({", ".join(graph_topics.RECORDED)})'),
     ParameterSpec('compression', 'zstd', 'MCAP chunk compression', choices=tuple(sorted(COMPRESSIONS))),
-    ParameterSpec('chunk_size', 262144, 'bytes of messages per MCAP chunk', minimum=1024,
+    ParameterSpec('chunk_size', 262144, 'message data per MCAP chunk', unit='bytes', minimum=1024,
                   maximum=1 << 30),
-    ParameterSpec('flush_interval', 0.5, 'seconds between chunk flushes (then fsync): the most a '
-                  'SIGKILL can lose', minimum=0.01, maximum=3600.0),
-    ParameterSpec('max_bag_size', 0, 'split into a new .mcap file past this many bytes; 0 = never',
+    ParameterSpec('flush_interval', 0.5, 'time between chunk flushes (then fsync): the most a '
+                  'SIGKILL can lose', unit='s', minimum=0.01, maximum=3600.0),
+    ParameterSpec('max_bag_size', 0, 'split into a new .mcap file past this size; 0 = never', unit='bytes',
                   minimum=0, maximum=1 << 50),
-    ParameterSpec('max_bag_duration', 0.0, 'split when a file spans this many seconds; 0 = never',
+    ParameterSpec('max_bag_duration', 0.0, 'split when a file spans this long; 0 = never', unit='s',
                   minimum=0.0, maximum=1e7),
     ParameterSpec('queue_depth', 10000, 'KEEP_LAST depth of each subscription (as deep as the writers\' '
                   'history: what a recorder stalled behind a fast lock-step loop catches up on)', minimum=1,
                   maximum=100000),
-    ParameterSpec('discovery_period', 0.1, 'seconds between looks for publishers of missing topics',
+    ParameterSpec('discovery_period', 0.1, 'time between looks for publishers of missing topics', unit='s',
                   minimum=0.01, maximum=60.0),
-    ParameterSpec('batch_period', 0.005, 'seconds to let messages queue up between takes (at most '
-                  'queue_depth per topic may arrive meanwhile)', minimum=0.0, maximum=1.0),
-    ParameterSpec('drain_time', 0.3, 'on shutdown, seconds to keep taking queued messages',
+    ParameterSpec('batch_period', 0.005, 'time to let messages queue up between takes (at most '
+                  'queue_depth per topic may arrive meanwhile)', unit='s', minimum=0.0, maximum=1.0),
+    ParameterSpec('drain_time', 0.3, 'on shutdown, how long to keep taking queued messages', unit='s',
                   minimum=0.0, maximum=60.0),
 )
 

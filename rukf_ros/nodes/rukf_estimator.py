@@ -126,8 +126,8 @@ NODE_PARAMETERS = (
                   'matches BEST_EFFORT and RELIABLE publishers, e.g. a robot driver publishing /joint_states with '
                   'the sensor-data profile; may drop under load); qos_overrides.<topic as remapped>.subscription.'
                   '{reliability,history,depth} override it per topic', choices=tuple(INPUT_QOS)),
-    ParameterSpec('torque_wait', 0.02, 'longest wait (wall s) of an encoder sample for the torque '
-                  'command of the sample before it (they travel on different topics)',
+    ParameterSpec('torque_wait', 0.02, 'longest wait of an encoder sample for the torque '
+                  'command of the sample before it (they travel on different topics)', unit='wall s',
                   minimum=0.0, maximum=10.0, runtime=True),
     declaration(InputRuleSettings, 'max_gap'),
     declaration(InputRuleSettings, 'input_period'),
