@@ -56,10 +56,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from rukf_ros.cdr import JointStateWriter, encode_clock
-from rukf_ros.dynamics.drive import CommandHold
-from rukf_ros.dynamics.encoder import Encoder
-from rukf_ros.dynamics.motor import MotorParameters, MotorPlant
-from rukf_ros.dynamics.motor_constants import MOTOR
+from rukf_ros.dynamics.drive import BRAKE_DAMPING, CommandHold
+from rukf_ros.dynamics.encoder import COUNTS_PER_REV, Encoder
+from rukf_ros.dynamics.motor import PLANT_SUBSTEP, MotorParameters, MotorPlant
 from rukf_ros.nodes import diagnostics, topics
 from rukf_ros.nodes.base import RukfNode
 from rukf_ros.nodes.joint_state import BadMessage, read_joint_cdr
@@ -90,44 +89,39 @@ PARAMETERS = (
                   minimum=1, maximum=10000),
     ParameterSpec('start_time', 0.0, 'simulated time of the first sample', unit='s', minimum=0.0,
                   maximum=1e9),
-    ParameterSpec('duration', 0.0, 'simulated seconds to run, then exit; 0 = until stopped',
+    ParameterSpec('duration', 0.0, 'simulated time to run, then exit; 0 = until stopped', unit='s',
                   minimum=0.0, maximum=1e7),
-    ParameterSpec('command_timeout', 1.0, 'lock-step: wall seconds to wait for the torque command '
-                  'of a sample before holding the last one', positive=True, maximum=3600.0,
+    ParameterSpec('command_timeout', 1.0, 'lock-step: how long to wait for the torque command '
+                  'of a sample before holding the last one', unit='wall s', positive=True, maximum=3600.0,
                   runtime=True),
-    ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (s of its own time, the sample '
+    ParameterSpec('max_command_age', 0.003, 'command timeout of the drive (on its own time, the sample '
                   'stamps): when the newest torque command answers a sample older than this, the drive brakes '
                   '(timeout_brake_damping) until a recent one arrives; commands older than the newest, or stamped '
                   'this far after the newest sample, are ignored; keep it plus one sample below the '
                   'controller\'s delay margin (6.1 ms for the default gains), or late commands make the loop '
                   'oscillate; '
                   '0 = apply the command received last whatever its stamp',
-                  minimum=0.0, maximum=3600.0, runtime=True),
-    ParameterSpec('timeout_brake_damping', 1.0, 'while the command has timed out (max_command_age): brake with '
-                  'this times the encoder velocity (N m s/rad, clamped to max_torque), so the motor comes to '
-                  'rest instead of coasting on; 0 = zero torque', minimum=0.0, maximum=1e3, runtime=True),
+                  unit='s', minimum=0.0, maximum=3600.0, runtime=True),
+    BRAKE_DAMPING,
     *specs_from_settings(MotorParameters),   # J, alpha, omega_s: the plant's truth, declared there
-    ParameterSpec('substep', 1e-4, 'plant integration step (s); shortened where a light rotor under a large '
-                  'torque needs it (at most 2000 substeps per sample: a J too light for max_torque is refused)',
-                  minimum=1e-7, maximum=1.0),
-    ParameterSpec('counts_per_rev', MOTOR.counts_per_rev, 'encoder counts per revolution', minimum=1,
-                  maximum=1 << 30),
+    PLANT_SUBSTEP,
+    COUNTS_PER_REV,
     ParameterSpec('initial_theta', 0.0, 'initial angle', unit='rad', minimum=-1e6, maximum=1e6),
     ParameterSpec('initial_omega', 0.0, 'initial velocity', unit='rad/s', minimum=-1e4, maximum=1e4),
-    ParameterSpec('max_torque', 50.0, 'actuator limit (N m): larger commands are clamped to it '
-                  '(and counted), so a wild command cannot blow the simulation up', positive=True,
+    ParameterSpec('max_torque', 50.0, 'actuator limit: larger commands are clamped to it '
+                  '(and counted), so a wild command cannot blow the simulation up', unit='N m', positive=True,
                   maximum=1e6, runtime=True),
-    ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample '
-                  '(N m)', minimum=0.0, maximum=100.0, runtime=True),
+    ParameterSpec('disturbance_std', 0.005, 'std of a white torque disturbance held over each sample',
+                  unit='N m', minimum=0.0, maximum=100.0, runtime=True),
     ParameterSpec('seed', 0, 'seed of the disturbance and of the encoder grid offset', minimum=0,
                   maximum=2**31 - 1),
     ParameterSpec('wait_for_subscribers', [], 'before the first sample, wait until each '
                   '"<topic>:<count>" has at least count subscribers in the graph'),
     ParameterSpec('wait_for_publishers', [], 'likewise for publishers ("<topic>:<count>")'),
-    ParameterSpec('startup_timeout', 30.0, 'wall seconds to wait for the graph before giving up '
-                  '(exit code 1)', positive=True, maximum=3600.0),
-    ParameterSpec('settle_time', 0.2, 'wall seconds to wait after the graph is complete, for the '
-                  'remaining endpoint matches', minimum=0.0, maximum=60.0),
+    ParameterSpec('startup_timeout', 30.0, 'how long to wait for the graph before giving up '
+                  '(exit code 1)', unit='wall s', positive=True, maximum=3600.0),
+    ParameterSpec('settle_time', 0.2, 'how long to wait after the graph is complete, for the '
+                  'remaining endpoint matches', unit='wall s', minimum=0.0, maximum=60.0),
     diagnostics.PERIOD_PARAMETER,
 )
 
