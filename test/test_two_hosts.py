@@ -190,7 +190,7 @@ def test_lock_step_across_the_link_equals_one_host_bit_for_bit(tmp_path, hosts):
 
 
 def test_link_fault_in_real_time(tmp_path, hosts):
-    duration, outage = 10.0, 2.5
+    duration, outage = 15.0, 2.5   # long enough for a late start, the cut and control handed back
     # 250 Hz and watchdog stages of 0.3 s / 0.8 s: the graph must keep up in real time for control to be handed
     # back, and a loaded 2-core machine may lag a 1 kHz graph by more than the default 0.05 s / 0.2 s. The
     # outage is far longer than either stage, so the watchdog must act while the link is down. The limits on the
@@ -202,10 +202,16 @@ def test_link_fault_in_real_time(tmp_path, hosts):
     marks = {}
 
     def cut_the_link():
-        # Wait until samples flow over the link, let the loop run, then 2 s without a link.
-        start = hosts.link_bytes('b')['rx']
+        # Wait until the loop runs over the link -- samples a -> b and torque commands b -> a (about 150 B each
+        # at 250 Hz; acknowledgements add little) -- let it run, then 2.5 s without a link. Samples alone are not
+        # enough: beside two CPU hogs the controller once matched the estimator's publisher only after the cut,
+        # had never had an estimate, so its watchdog had nothing to time out and the outage saw no command.
+        start = hosts.link_bytes('b')
         deadline = time.monotonic() + 120.0
-        while hosts.link_bytes('b')['rx'] - start < 100_000 and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            now = hosts.link_bytes('b')
+            if now['rx'] - start['rx'] >= 100_000 and now['tx'] - start['tx'] >= 50_000:
+                break
             time.sleep(0.05)
         time.sleep(2.0)
         marks['down'] = time.time_ns()
