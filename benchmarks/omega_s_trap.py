@@ -124,7 +124,7 @@ def main(argv=None):
         screen(int(args.seeds) if ',' not in args.seeds else len(args.seeds.split(',')), args.duration, args.output,
                args.jobs)
         return
-    times = np.array([10, 12, 14, 17, 22, 30, 40]) if args.mode == 'glitch' else np.linspace(5, 40, 8)
+    times = np.array([10, 12, 14, 17, 22, 30, 40, 50, 60, 80]) if args.mode == 'glitch' else np.linspace(5, 40, 8)
     times = times[times <= args.duration]
     for memory in args.memory:
         for name in args.estimators.split(','):

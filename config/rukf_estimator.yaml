@@ -16,6 +16,7 @@ rukf_estimator:
     log_omega_s_std: 2.75        # prior std of log omega_s (2.4 from 0.01 is 2 std)
     log_omega_s_noise_density: 1.0e-3   # random-walk rate of log omega_s (1/s)
     log_omega_s_memory: 10.0     # s of data that must support the variance of log omega_s and alpha1 (0 = off)
+    omega_s_escape_trial: 10.0  # s
     omega_s_min: 1.0e-3          # bounds of the estimated omega_s (rad/s; estimate_omega_s)
     omega_s_max: 100.0
     dt: 0.001

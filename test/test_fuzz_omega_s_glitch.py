@@ -1,8 +1,9 @@
 """Property-based fuzzing of the estimator with omega_s estimated through effort glitches (issue 23 item 6): the
 reported effort scaled (negated, x3, zeroed, anything in [-5, 5]) over a random stretch of a 3 s stream, with a
 short memory so that the variance floor and the mean's return to the prior act within the stream (each move
-restarts the filter). For every filter: no step raises, every estimate is finite and omega_s_hat stays within its
-bounds."""
+restarts the filter) and short bound-escape trials (a challenger restarted off a bound runs beside the estimate and
+may take over). For every filter: no step raises, every estimate is finite, omega_s_hat stays within its bounds
+and the alphas, kept >= 0 with omega_s estimated, never go below 0."""
 import math
 
 import numpy as np
@@ -37,12 +38,13 @@ def stream():
        scale=st.one_of(st.sampled_from([-1.0, 3.0, 0.0, -3.0]), st.floats(-5.0, 5.0)),
        start=st.integers(0, SAMPLES - 1), length=st.integers(1, 2000),
        initial=st.sampled_from([0.01, 2.4, 1e-3, 100.0]), memory=st.sampled_from([0.05, 0.2, 0.5]),
-       constrain=st.booleans())
+       constrain=st.booleans(), trial=st.sampled_from([0.0, 0.1, 0.4]))
 def test_effort_glitches_never_break_the_estimate(stream, estimator, scale, start, length, initial, memory,
-                                                  constrain):
+                                                  constrain, trial):
     angles, torques = stream
     config = FrictionEstimatorConfig(estimator=estimator, estimate_omega_s=True, omega_s=initial,
-                                     log_omega_s_memory=memory, constrain_alpha=constrain)
+                                     log_omega_s_memory=memory, constrain_alpha=constrain,
+                                     omega_s_escape_trial=trial)
     est = FrictionEstimator(config)
     reported = torques.copy()
     reported[start:start + length] *= scale
@@ -54,3 +56,4 @@ def test_effort_glitches_never_break_the_estimate(stream, estimator, scale, star
                   *e.alpha_std, e.omega_s, e.omega_s_std]
         assert all(math.isfinite(v) for v in values), (k, values)
         assert config.omega_s_min * (1 - 1e-9) <= e.omega_s <= config.omega_s_max * (1 + 1e-9), (k, e.omega_s)
+        assert np.all(e.alpha >= -1e-12), (k, e.alpha)

@@ -49,7 +49,8 @@ def _recorded_data(seconds=1.5):
 @pytest.mark.parametrize('estimator', ['ukf', 'rukf', 'irukf'])
 def test_held_omega_s_gives_the_five_state_estimator(estimator):
     stamps, angles, torques = _recorded_data()
-    fixed = FrictionEstimatorConfig(estimator=estimator, omega_s=TRUE_OMEGA_S)
+    # (estimate_omega_s keeps the alphas >= 0: the five-state one is constrained alike.)
+    fixed = FrictionEstimatorConfig(estimator=estimator, omega_s=TRUE_OMEGA_S, constrain_alpha=True)
     # Scaled sigma points spread sqrt(alpha^2 (n + kappa)) per axis: the same spread for n = 6 and n = 5 needs
     # kappa one larger for 5 states; the 6-state set's two points along log omega_s (a 1e-9 spread: they are
     # the mean to first order) then carry exactly the 5-state centre point's extra weight.

@@ -25,6 +25,7 @@ MODULE_MARKERS = {
     'test_bag_reference': SLOW,
     'test_bag_replay_speed': SLOW,
     'test_blas_threads': (),
+    'test_bound_escape': (),
     'test_bootstrap': SLOW + INTEGRATION,
     'test_cdr': (),
     'test_closed_loop_e2e': SLOW + INTEGRATION,
@@ -110,6 +111,10 @@ MODULE_MARKERS = {
 
 # module -> {test function (all its parameter sets) -> markers added to the module's}
 TEST_MARKERS = {
+    'test_bound_escape': {
+        'test_what_is_published_is_the_incumbents_until_a_challenger_wins': SLOW,
+        'test_the_default_estimator_leaves_the_upper_bound_after_an_effort_glitch': SLOW,
+    },
     'test_docs': {
         'test_the_readme_example_prints_what_the_readme_says': SLOW,
     },

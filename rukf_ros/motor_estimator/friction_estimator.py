@@ -23,6 +23,7 @@ from rukf_ros.control.law import stribeck_torque
 from rukf_ros.dynamics.motor_constants import BIASED_OMEGA_S, MOTOR
 from rukf_ros.dynamics.process_model import LOG_OMEGA_S_LIMIT, MotorProcessModel
 from rukf_ros.estimation.constraints import Bounds
+from rukf_ros.motor_estimator.bound_escape import BoundEscape
 from rukf_ros.motor_estimator.compiled import BACKENDS, filter_classes
 from rukf_ros.motor_estimator.noise_adaptation import alpha_noise_adaptation
 from rukf_ros.motor_estimator.parameter_memory import ParameterMemory, clipped_variances
@@ -94,9 +95,12 @@ class FrictionEstimatorConfig:
                            'against, to 1e-10)', choices=BACKENDS)
     horizon: int = setting(4, 'window length h in samples (rukf, irukf)', minimum=1, maximum=16)
     iterations: int = setting(2, 'passes M over the window per sample (irukf; 1 = the UKF)', minimum=1, maximum=5)
+    # With omega_s estimated the basis can fit the friction without negative alphas, and a negative alpha1 opens
+    # families of fits (a Stribeck dip at a large omega_s) that trap the estimate (bound_escape.py): always on then.
     constrain_alpha: bool = setting(False, 'keep the friction estimates alpha0, alpha1, alpha2 >= 0: the published '
                                     'estimate is the most probable non-negative point of the posterior (rukf, '
-                                    'irukf: of the whole window; ukf: also clips sigma points before the model)')
+                                    'irukf: of the whole window; ukf: also clips sigma points before the model); '
+                                    'always on with estimate_omega_s')
     J: float = setting(MOTOR.J, 'model moment of inertia', unit='kg m^2', positive=True, maximum=1e3)
     omega_s: float = setting(MOTOR.omega_s, "Stribeck velocity of the estimator's friction basis: "
                              f'{MOTOR.omega_s} unbiased, {BIASED_OMEGA_S} biased; with estimate_omega_s the initial '
@@ -116,6 +120,11 @@ class FrictionEstimatorConfig:
                                         'where the data say nothing of them (omega_s at a bound, or far from the '
                                         'velocities seen) the estimate is not held (with estimate_omega_s); 0 = off',
                                         unit='s', minimum=0.0, maximum=1e4)
+    # A bound is a plateau of the likelihood that a filter does not leave on its own (bound_escape.py).
+    omega_s_escape_trial: float = setting(10.0, 'when omega_s_hat has sat at a bound this long, a second estimator '
+                                          'restarted off the bound runs beside it this long and takes over if its '
+                                          'innovations are more likely (with estimate_omega_s; 0 = off)',
+                                          unit='s', minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
     # (The offered ranges do not overlap the other bound's default, so that each can be set on its own.)
@@ -173,6 +182,11 @@ class FrictionEstimatorConfig:
                              f'omega_s_max] = [{self.omega_s_min!r}, {self.omega_s_max!r}]')
         for name in ('alpha_noise_density', 'initial_alpha', 'initial_std'):   # lists and arrays are kept as tuples
             object.__setattr__(self, name, tuple(float(x) for x in getattr(self, name)))
+
+    @property
+    def alphas_constrained(self) -> bool:
+        """Whether alpha0..2 are kept >= 0: ``constrain_alpha``, or always with ``estimate_omega_s``."""
+        return self.constrain_alpha or self.estimate_omega_s
 
     @property
     def resolution(self) -> float:
@@ -298,6 +312,11 @@ class FrictionEstimator:
                                                   self._x0[indices])
             self._reset_memory()
         self.alpha_noise_adaptation = alpha_noise_adaptation(c.alpha_noise_adaptation, c.alpha_noise_max_scale)
+        self.bound_escape = None
+        if c.estimate_omega_s and c.omega_s_escape_trial > 0:
+            bounds = (math.log(c.omega_s_min), math.log(c.omega_s_max))
+            self.bound_escape = BoundEscape(self._challenger, bounds, self._x0, self._P0,
+                                            dwell=c.omega_s_escape_trial, trial=c.omega_s_escape_trial)
         # The compiled backend's published row, when the filter runs compiled (else the Python formulas below).
         self._compiled_row = None
         if getattr(self.filter, 'compiled', False):
@@ -317,6 +336,26 @@ class FrictionEstimator:
         self._reset_memory()
         if self.alpha_noise_adaptation is not None:
             self.alpha_noise_adaptation.reset()
+        if self.bound_escape is not None:
+            self.bound_escape.reset()
+
+    def _challenger(self) -> 'FrictionEstimator':
+        """A fresh estimator of the current configuration, without trials of its own (a bound-escape challenger)."""
+        return FrictionEstimator(self.config.replace(omega_s_escape_trial=0.0))
+
+    def resume_after(self, other: 'FrictionEstimator') -> None:
+        """Take the next sample as the one after ``other``'s last (predicted over the interval from its stamp), as a
+        challenger started beside ``other`` does."""
+        self._last_stamp = other._last_stamp
+
+    def _adopt(self, winner: 'FrictionEstimator') -> None:
+        """Continue from ``winner``'s filter and parameter bookkeeping (a won bound-escape trial); the input rules'
+        NIS gate stays the one set on this estimator."""
+        gate = self.filter.nis_gate
+        self.filter = winner.filter
+        self.filter.nis_gate = gate
+        self.omega_s_memory = winner.omega_s_memory
+        self.alpha_noise_adaptation = winner.alpha_noise_adaptation
 
     def _reset_memory(self) -> None:
         if self.omega_s_memory is not None:
@@ -343,6 +382,8 @@ class FrictionEstimator:
         Q_nominal = noise_model.process_noise(config.dt)
         R = np.array([[config.R]])
         self.filter.set_noise(Q=Q_nominal, R=R)
+        if self.bound_escape is not None:     # a challenger of the old noise settings would be judged unfairly
+            self.bound_escape.reset()
         self.config = config
         self._noise_model, self._Q_nominal, self._R = noise_model, Q_nominal, R
         self._last_dt = None
@@ -465,6 +506,12 @@ class FrictionEstimator:
             memory.record(stamp, cov)
         self._last_stamp = stamp
         self.steps += 1
+        if self.bound_escape is not None:
+            winner = self.bound_escape.after_step(stamp, angle, torque, self)
+            if winner is not None:
+                self._adopt(winner)
+                mean, cov = self.filter._state if self._compiled_row is not None else (self.filter.mean,
+                                                                                      self.filter.cov)
         return mean, cov
 
     def _package(self, stamp, mean, cov) -> FrictionEstimate:
@@ -528,12 +575,12 @@ def batch_motor_inputs(us, m: int):
 
 
 def state_bounds(config: FrictionEstimatorConfig) -> Bounds | None:
-    """The filter's bounds for ``config``: alpha0..2 >= 0 with ``constrain_alpha``, and log omega_s within
-    ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None when neither applies."""
+    """The filter's bounds for ``config``: alpha0..2 >= 0 with ``constrain_alpha`` or ``estimate_omega_s``, and
+    log omega_s within ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None when neither applies."""
     if not (config.constrain_alpha or config.estimate_omega_s):
         return None
     lower, upper = {}, {}
-    if config.constrain_alpha:
+    if config.alphas_constrained:
         lower.update({2: 0.0, 3: 0.0, 4: 0.0})
     if config.estimate_omega_s:
         lower[5] = math.log(config.omega_s_min)

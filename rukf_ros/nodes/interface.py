@@ -103,7 +103,10 @@ NOTES = {
                        '`/rukf/friction_parameters` also carries `omega_s` and `omega_s_std` (names 6 and 7); '
                        'on a joint moving faster than 3x the first-guess `omega_s` at start the estimation of '
                        'omega_s is refused for the run (WARN `estimate_omega_s refused: ...`, `omega_s_estimated` '
-                       'false, omega_s fixed at the guess, std 0).'],
+                       'false, omega_s fixed at the guess, std 0). With `estimate_omega_s` the alphas are kept >= 0, '
+                       'and an estimate held at a bound of omega_s is challenged by a second estimator restarted off '
+                       'it (`omega_s_escape_trial`; `omega_s_escape_trials` and `omega_s_escapes` on /diagnostics '
+                       'count the trials and the takeovers).'],
     'motor_sim': [CORE_DECLARED['motor_sim']],
     'controller': [CORE_DECLARED['controller'],
                    '/diagnostics judge the estimate stream since the previous report, before the watchdog '

@@ -637,6 +637,7 @@ class EstimatorNode(RukfNode):
         interval = self.rules.input_interval
         omega_s, omega_s_std = self.estimator.omega_s_estimate()
         adaptation = self.estimator.alpha_noise_adaptation
+        escape = self.estimator.bound_escape
         level, message = diagnostics.OK, f'{self.config.estimator} running'
         last = self.last_estimate
         if self.refusals.whole_stream:
@@ -686,6 +687,9 @@ class EstimatorNode(RukfNode):
             'omega_s': omega_s,
             'omega_s_std': omega_s_std,
             'omega_s_estimated': self.config.estimate_omega_s,
+            # Challengers started off a bound of omega_s, and those that took over (omega_s_escape_trial).
+            'omega_s_escape_trials': 0 if escape is None else escape.trials,
+            'omega_s_escapes': 0 if escape is None else escape.escapes,
             # The factor on the alpha process noise (alpha_noise_adaptation; 1 when off).
             'alpha_noise_scale': 1.0 if adaptation is None else adaptation.scale,
             'samples_missed': self.samples_missed,
