@@ -27,7 +27,7 @@ def test_band_times_against_hand_made_series():
 def test_the_grid_pairs_every_variant_by_seed():
     configs = study_configs(2, 1.0, estimators=('ukf', 'irukf'), constrained=('irukf',))
     labels = [run_label(c) for c in configs]
-    assert len(labels) == len(set(labels)) == 2 * 3 * 2 + 2 * 2 * 1
+    assert len(labels) == len(set(labels)) == 2 * 3 * 2 + 2 * 1 * 1
     names = {variant_of(c.estimator.__dict__).name for c in configs}
     assert names == {v.name for v in VARIANTS}
     # the unconstrained variants of all seeds come first (an interrupted study keeps whole comparisons)
@@ -45,7 +45,7 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
     assert main(argv) == 0
     saved = sorted(p.name for p in runs.glob('*.npz'))
     assert saved == sorted(f'{label}.npz' for label in ('ukf_ws0.01_est_seed0', 'ukf_ws2.4_seed0', 'ukf_ws0.01_seed0',
-                                                        'ukf_ws0.01_est_con_seed0', 'ukf_ws2.4_con_seed0'))
+                                                        'ukf_ws2.4_con_seed0'))
     text = (report / 'omega_s.md').read_text()
     for heading in ('## How the estimate converges', '## Tracking: ω_s estimated against the fixed bases',
                     '## Constraints: what `constrain_alpha` changes', '### The covariance after a projection'):
@@ -54,7 +54,7 @@ def test_a_tiny_study_end_to_end(tmp_path, capsys):
     assert (report / 'fig_omega_s.png').stat().st_size > 0
     # Its provenance: the commit in the header, every run's command and numbers at the end.
     rows = recorded_runs(text)
-    assert len(rows) == 5 and all(r['command'].startswith('rukf-experiment run ') for r in rows)
+    assert len(rows) == 4 and all(r['command'].startswith('rukf-experiment run ') for r in rows)
     assert 'Code: runs made at commit' in text.split('## Set-up')[0]
     # A second call reuses the saved runs: nothing is simulated again.
     mtimes = {p: p.stat().st_mtime_ns for p in runs.glob('*.npz')}

@@ -88,7 +88,7 @@ def _convergence_table(table, kinds) -> str:
     rows = ['| filter | ω̂_s at the end (last 10 s) | first within 10 % | within 10 % from then on | '
             'time within 10 % after 50 s | largest deviation after 50 s |', '|---|---|---|---|---|---|']
     for kind in kinds:
-        for variant in ('estimated', 'estimated, constrained'):
+        for variant in ('estimated',):
             recs = table.get((kind, variant))
             if not recs:
                 continue
@@ -140,7 +140,7 @@ def _alpha_table(table, kinds) -> str:
     rows = ['| filter | variant | α̂ RMS error after 50 s: α0 (mN m) | α1 (mN m) | α2 (mN m s/rad) | '
             'final error (last 1 s): α0 | α1 | α2 |', '|---|---|---|---|---|---|---|---|']
     for kind in kinds:
-        for variant in ('estimated', 'unbiased', 'biased', 'estimated, constrained', 'unbiased, constrained'):
+        for variant in ('estimated', 'unbiased', 'biased', 'unbiased, constrained'):
             recs = table.get((kind, variant))
             if not recs:
                 continue
@@ -177,7 +177,7 @@ def _constraint_table(table, kinds) -> str:
             'constrained | tracking constrained / free | α̂ RMS error constrained / free (α0, α1, α2) | '
             'normalised α̂ error², free → constrained |', '|---|---|---|---|---|---|---|---|---|']
     for kind in kinds:
-        for variant in ('estimated', 'unbiased'):
+        for variant in ('unbiased',):
             free, con = table.get((kind, variant), []), table.get((kind, variant + ', constrained'), [])
             if not (free and con):
                 continue
@@ -279,8 +279,10 @@ def write_omega_s_report(records, folder, elapsed=None, jobs=None, notes=None, c
         '## Set-up', '',
         '- *estimated*: `estimate_omega_s` (the state gets log ω_s), starting from the biased 0.01 rad/s with the '
         'default prior std of log ω_s, 2.75 (the truth is 2 std away), random walk 1e-3 /s, bounds '
-        '[1e-3, 100] rad/s; *unbiased* / *biased*: ω_s held at 2.4 / 0.01, the paper\'s two bases. *constrained*: '
-        'the same with `constrain_alpha` (α0, α1, α2 ≥ 0). All other settings are the defaults.',
+        '[1e-3, 100] rad/s, the alphas kept ≥ 0 (always so with ω_s estimated) and a bound challenged after 10 s '
+        '(`omega_s_escape_trial`); *unbiased* / *biased*: ω_s held at 2.4 / 0.01, the paper\'s two bases. '
+        '*constrained*: the unbiased basis with `constrain_alpha` (α0, α1, α2 ≥ 0). All other settings are the '
+        'defaults.',
         '', '## How the estimate converges', '', _convergence_table(table, kinds), '',
         '"Within 10 %": |ω̂_s / 2.4 − 1| ≤ 0.1 (traces sampled every 10 ms); "from then on": to the end of the run.',
         '', _per_seed_convergence(table, kinds), '',

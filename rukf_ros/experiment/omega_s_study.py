@@ -2,10 +2,11 @@
 
 The study's grid (:func:`study_configs`), for each seed and each filter:
 
-- ``estimated``: omega_s estimated (state log omega_s), starting from the biased 0.01;
+- ``estimated``: omega_s estimated (state log omega_s), starting from the biased 0.01 (the alphas are kept >= 0,
+  as always with omega_s estimated);
 - ``unbiased`` / ``biased``: omega_s held at 2.4 (the truth) / 0.01, the paper's two bases, the yardsticks;
-- ``estimated, constrained`` / ``unbiased, constrained``: the same with ``constrain_alpha`` (alpha >= 0),
-  for the filters given in ``constrained`` (the UKF and the default window filter: what a user would turn on).
+- ``unbiased, constrained``: the unbiased basis with ``constrain_alpha`` (alpha >= 0), for the filters given in
+  ``constrained`` (the UKF and the default window filter: what a user would turn on).
 
 The runs are ordinary closed-loop runs (:func:`rukf_ros.experiment.cli.simulate_and_save`); one that is already
 saved in the output folder is reused, so an interrupted study resumes where it stopped.
@@ -30,7 +31,6 @@ VARIANTS = (
     Variant('estimated', BIASED_OMEGA_S, True, False),
     Variant('unbiased', UNBIASED_OMEGA_S, False, False),
     Variant('biased', BIASED_OMEGA_S, False, False),
-    Variant('estimated, constrained', BIASED_OMEGA_S, True, True),
     Variant('unbiased, constrained', UNBIASED_OMEGA_S, False, True),
 )
 
