@@ -25,7 +25,7 @@ rukf_estimator:
     angle_noise_density: 1.0e-8
     velocity_noise_density: 0.01
     alpha_noise_density: [1.0e-4, 1.0e-4, 1.0e-6]
-    alpha_noise_adaptation: 0.0  # s
+    alpha_noise_adaptation: 10.0  # s
     alpha_noise_max_scale: 1000.0
     initial_theta: 0.0
     initial_omega: 0.0

@@ -152,7 +152,9 @@ def make_config(estimator='rukf', horizon=4, omega_s=UNBIASED_OMEGA_S, duration=
                 constrain_alpha=False, backend='compiled', alpha_noise_adaptation=0.0):
     """A :class:`ClosedLoopConfig` from the CLI's options (report defaults for everything else);
     ``alpha_noise_scale`` multiplies the default alpha process noise densities; with ``estimate_omega_s``
-    ``omega_s`` is the initial value of the estimated Stribeck velocity."""
+    ``omega_s`` is the initial value of the estimated Stribeck velocity. ``alpha_noise_adaptation`` stays 0
+    (off) here although FrictionEstimatorConfig's default is 10 s: the report's runs are labelled by what they
+    set (``_ad10`` names an adapted run), so a run without the option must stay the plain filter it names."""
     from rukf_ros.control.law import ControllerGains
     from rukf_ros.experiment.closed_loop import ClosedLoopConfig
     from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig

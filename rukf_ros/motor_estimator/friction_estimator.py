@@ -141,7 +141,7 @@ class FrictionEstimatorConfig:
         '(N m)^2/s, (N m s)^2/s)', minimum=0.0, maximum=1e6, runtime=True)
     # What gives the friction estimates the bandwidth a wrong friction basis needs, and only then
     # (noise_adaptation.py; docs/algorithms.md, "Friction-parameter bandwidth from the innovations").
-    alpha_noise_adaptation: float = setting(0.0, 'time constant of the alpha process noise adaptation: the alpha '
+    alpha_noise_adaptation: float = setting(10.0, 'time constant of the alpha process noise adaptation: the alpha '
                                             'noise densities are scaled up while the innovations are larger than '
                                             'the filter predicts (running mean NIS above 1) and back to the '
                                             'configured ones while they are not (0 = off)', unit='s',
