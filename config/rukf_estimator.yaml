@@ -1,6 +1,7 @@
 # rukf_estimator: iterated window UKF (or the paper's RUKF, or the UKF) on the encoder, state x = [theta, omega, alpha0, alpha1, alpha2].
-# Defaults = FrictionEstimatorConfig's (the paper-report settings). Runtime-changeable: the noise
-# levels, publish_window, time_jump_threshold, torque_wait, max_gap, max_publish_age, diagnostics_period.
+# Defaults = FrictionEstimatorConfig's (the paper-report settings, with the alpha noise adaptation on at
+# 10 s: docs/algorithms.md). Runtime-changeable: the noise levels, publish_window, time_jump_threshold,
+# torque_wait, max_gap, max_publish_age, diagnostics_period.
 # Every parameter, its range and meaning: docs/ros_interface.md.
 rukf_estimator:
   ros__parameters:
