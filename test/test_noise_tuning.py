@@ -18,12 +18,10 @@ from rukf_ros.motor_estimator.friction_estimator import FrictionEstimatorConfig
 from rukf_ros.motor_estimator.tuning import NisConsistency, SampleStream, evaluate, fit_noise, simulate_stream
 
 TRUE_Q, TRUE_R = 2e-2, 2e-7
-#: The start, 10x off in both: the fit has to find its way. The alpha noise adaptation off (its default is 10 s):
-#: these tests validate the likelihood fit and its intervals for a fixed Q on the filter's own model; with the
-#: adaptation, which moves Q with the very innovations being fitted, the fitted q_omega is about the same (0.0159
-#: against 0.0157) but the interval narrows to [0.0138, 0.0184] and misses the true 0.02 (2026-12-24).
-START = FrictionEstimatorConfig(estimator='ukf', velocity_noise_density=2e-3, measurement_variance=2e-6,
-                                alpha_noise_adaptation=0.0)
+#: The start, 10x off in both: the fit has to find its way. The alpha noise adaptation at its default (10 s): the
+#: fit runs the filter with a fixed Q all the same (with the adaptation in the fit the interval of q_omega narrowed
+#: to [0.0138, 0.0184] and missed the true 0.02).
+START = FrictionEstimatorConfig(estimator='ukf', velocity_noise_density=2e-3, measurement_variance=2e-6)
 
 
 @pytest.fixture(scope='module')
@@ -123,8 +121,7 @@ def _start_file(folder):
     path = folder / 'start.yaml'
     path.write_text(yaml.safe_dump({'rukf_estimator': {'ros__parameters': {
         'estimator': 'ukf', 'velocity_noise_density': START.velocity_noise_density,
-        'measurement_variance': TRUE_R,           # R known: the CLI fits the velocity noise alone
-        'alpha_noise_adaptation': 0.0}}}))        # a fixed Q, as START
+        'measurement_variance': TRUE_R}}}))       # R known: the CLI fits the velocity noise alone
     return path
 
 

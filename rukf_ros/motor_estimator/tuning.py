@@ -20,6 +20,8 @@ The measurement is the scalar angle, so ``S_k = e_k^2 / NIS_k`` from the filter'
 ``last_nis`` (both are computed from the same ``S_k``; a sample with ``e_k = 0`` exactly, which has
 probability zero with a continuous prediction, is left out and counted). The UKF is the filter to fit with:
 it is the cheapest, and its innovations are those of one recursion; the fitted densities apply to every filter.
+The fit runs the filter with a fixed Q (``alpha_noise_adaptation`` off): the densities it finds are the base the
+adaptation scales, and the configuration it returns keeps the adaptation setting it was given.
 """
 import math
 import time
@@ -245,7 +247,9 @@ def fit_noise(stream: SampleStream, base: FrictionEstimatorConfig | None = None,
         if key not in cache:
             values = dict(zip(names, np.exp(x).tolist()))
             try:
-                config = with_parameters(base, values)
+                # The likelihood is that of a fixed Q: the alpha noise adaptation, which moves Q with the very
+                # innovations being fitted, is off in the fit (the densities fitted are what it scales).
+                config = with_parameters(base, values).replace(alpha_noise_adaptation=0.0)
             except ValueError:                      # outside what the settings accept
                 cache[key] = Evaluation(-math.inf, np.full(0, math.nan), 0, 0)
             else:
