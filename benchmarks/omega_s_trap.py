@@ -6,11 +6,13 @@ estimated, with and without log_omega_s_memory.
 
     python -m benchmarks.omega_s_trap glitch --estimators ukf,irukf --memory 10 --rules
     python -m benchmarks.omega_s_trap screen --seeds 10 --duration 60 --output runs/omega_s_screen --jobs 2
+    python -m benchmarks.omega_s_trap screen --first-seed 10 --seeds 20 --duration 60 --output runs/omega_s_screen
 
 ``glitch``: the effort the estimator is fed is scaled (x-1, x3) for 2 s from t = 10 s, true omega_s 2.4, started at
 2.4; ``biased``: started at 0.01, no glitch. Prints omega_s_hat at a few times. ``--rules``: each sample through
 the estimator node's input rules (NIS gate, ``lost`` resets and re-initialisation), as the node runs it.
-``screen``: the omega_s study's "estimated" runs alone (biased start, every filter, seeds 0..N-1; the study's own
+``screen``: the omega_s study's "estimated" runs alone (biased start, every filter, seeds 0..N-1 or from
+``--first-seed``; the study's own
 run files, so that ``rukf-experiment omega-s --output`` the same folder reuses them), runs the ones not saved yet
 and prints, per filter, how many seeds end at a bound and when omega_s_hat first comes within 10 % of 2.4.
 """
@@ -74,19 +76,20 @@ def run(estimator, omega_s, duration, seed, memory, scale=1.0, rules=False):
         closed_loop.FrictionEstimator = original
 
 
-def screen(seeds, duration, output: Path, jobs):
-    """Run the missing "estimated" runs of seeds 0..seeds-1 into ``output``; print the per-filter summary."""
+def screen(seeds, duration, output: Path, jobs, first_seed=0):
+    """Run the missing "estimated" runs of seeds first_seed..first_seed+seeds-1 into ``output``; print the
+    per-filter summary."""
     from rukf_ros.experiment import cli
     from rukf_ros.experiment.closed_loop import run_label
     output.mkdir(parents=True, exist_ok=True)
     configs = [make_config(e, 4, 0.01, duration, s, iterations=2, estimate_omega_s=True)
-               for e in ('ukf', 'rukf', 'irukf') for s in range(seeds)]
+               for e in ('ukf', 'rukf', 'irukf') for s in range(first_seed, first_seed + seeds)]
     todo = [c for c in configs if not (output / (run_label(c) + '.json')).exists()]
     if todo:
         cli._run_parallel(todo, output, 10, jobs, False)
     for name in ('ukf', 'rukf', 'irukf'):
         rows = []
-        for seed in range(seeds):
+        for seed in range(first_seed, first_seed + seeds):
             label = run_label(make_config(name, 4, 0.01, duration, seed, iterations=2, estimate_omega_s=True))
             meta = json.loads((output / (label + '.json')).read_text())
             data = np.load(output / (label + '.npz'))
@@ -119,10 +122,11 @@ def main(argv=None):
     parser.add_argument('--rules', action='store_true', help='glitch, biased: through the input rules, as the node')
     parser.add_argument('--output', type=Path, default=Path('runs/omega_s_screen'), help='screen: run folder')
     parser.add_argument('--jobs', type=int, default=2, help='screen: parallel processes')
+    parser.add_argument('--first-seed', type=int, default=0, help='screen: the first seed (seeds N..N+seeds-1)')
     args = parser.parse_args(argv)
     if args.mode == 'screen':
         screen(int(args.seeds) if ',' not in args.seeds else len(args.seeds.split(',')), args.duration, args.output,
-               args.jobs)
+               args.jobs, args.first_seed)
         return
     times = np.array([10, 12, 14, 17, 22, 30, 40, 50, 60, 80]) if args.mode == 'glitch' else np.linspace(5, 40, 8)
     times = times[times <= args.duration]
