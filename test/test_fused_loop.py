@@ -94,3 +94,35 @@ def test_a_sample_is_handed_on_after_its_callback_in_order_and_still_published()
     assert estimator.clock.times == [7_000_000] and drive.clock.times == []
     executor.spin_once(timeout_sec=5.0)                # nothing queued: the executor's own wait
     assert executor.executor.spins == [0.0, 5.0] and links.delivered == 6
+
+
+class _RosClock(_Clock):
+    def __init__(self):
+        super().__init__()
+        self.active = False
+
+    def _set_ros_time_is_active(self, enabled):
+        self.active = enabled
+
+
+def test_on_wall_time_the_members_after_the_drive_keep_the_time_of_its_newest_sample():
+    # No /clock in the process: the estimator's and the controller's clocks are set from each encoder sample's
+    # stamp as it is published (before its hand-over runs), the drive's own clock is left alone.
+    from rukf_ros.cdr.joint_state import encode
+    from rukf_ros.nodes import topics
+
+    drive = _Node(publishes=[topics.ENCODER], subscribes=[(topics.TORQUE_COMMAND, lambda d: None)])
+    estimator = _Node(publishes=[topics.STATE_ESTIMATE], subscribes=[(topics.ENCODER, None)])
+    controller = _Node(publishes=[topics.TORQUE_COMMAND], subscribes=[(topics.STATE_ESTIMATE, lambda d: None)])
+    for node in (drive, estimator, controller):
+        node.clock = _RosClock()
+    seen = []
+    estimator.subscriptions[0].callback = lambda data: seen.append(list(estimator.clock.times))
+    links = InProcessLinks([drive, estimator, controller])
+    assert estimator.clock.active and controller.clock.active and not drive.clock.active
+    first, second = 1_798_000_000_123_000_000, 1_798_000_000_124_000_000
+    drive.publishers[0].publish(encode(first, ['motor'], [0.1], [0.0], [0.0]))
+    drive.publishers[0].publish(encode(second, ['motor'], [0.2], [0.0], [0.0]))
+    links.deliver()
+    assert estimator.clock.times == controller.clock.times == [first, second] and drive.clock.times == []
+    assert seen == [[first, second], [first, second]]     # set at publication, before the hand-over

@@ -161,3 +161,29 @@ def test_a_grid_started_from_an_earlier_instant_keeps_its_deadlines_on_it():
         pacer.wait(loop.serve, loop.answered)
         assert pacer.deadline_ns == origin + (k + 1) * PERIOD
     assert loop.now == origin + 10 * PERIOD      # caught up: on the deadline of the stamps' grid
+
+
+def test_with_serve_late_a_late_sample_still_takes_what_is_ready_before_the_next():
+    # The fused loop (serve_late) hands a sample's estimate and command over in the process: one serve answers
+    # it. Late (a stall of the process), the wait used to return without serving, so the loop published sample
+    # after sample before any command came back: the drive timed the commands out and braked through the catch-up.
+    class HandOver(FakeLoop):
+        def answered(self):
+            return self.published <= self.handed
+
+        def serve(self, timeout_s):
+            super().serve(timeout_s)
+            self.handed = self.published
+
+    loop = HandOver()
+    loop.handed = loop.now
+    pacer = _pacer(loop, skip_ahead=False, serve_late=True)
+    pacer.start()
+    pacer.wait(loop.serve, loop.answered)
+    loop.publish()
+    loop.now += 3_500_000                    # a stall, then the chain of the sample published before it
+    for _ in range(3):
+        calls = len(loop.serve_calls)
+        assert pacer.wait(loop.serve, loop.answered) > PERIOD // 10
+        assert len(loop.serve_calls) == calls + 1 and loop.answered()
+        loop.publish()

@@ -54,6 +54,7 @@ MODULE_MARKERS = {
     'test_experiment_figures': SLOW,
     'test_friction_estimator': (),
     'test_friction_estimator_batch': (),
+    'test_fused_stall': SLOW + INTEGRATION,
     'test_fused_loop': (),
     'test_fuzz_estimator_node': SLOW + FUZZ,
     'test_fuzz_nodes': SLOW + FUZZ,

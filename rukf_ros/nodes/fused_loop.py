@@ -13,8 +13,14 @@ subscriber's own callback is called with the very bytes published, after the pub
 publication order. The subscription itself is removed, so nothing arrives twice and no DDS reader is on the
 loop's path: encoder sample -> estimate -> torque command is one call chain, no DDS write to a reader of this
 process, no take, no executor dispatch. On simulated time the nodes' clocks are set from motor_sim's ``/clock``
-the same way (their ``/clock`` subscriptions removed). The executor still serves timers (watchdog,
-diagnostics) and the parameter services, once per delivered chain (:class:`FusedExecutor`).
+the same way (their ``/clock`` subscriptions removed). On wall time the members downstream of the drive keep the
+loop's time: their clocks are set from the stamp of each encoder sample as it is published (ROS time override,
+as a time source does), so that an estimate is judged against the newest sample, not the wall clock. The chain is
+one sequence: when the whole loop is late (a stall of the process), every member is late alike and the estimate
+of the newest sample is still the newest information there is; judged on the wall clock it was refused as stale
+and the drive braked the motor through the catch-up (a 13 ms stall gave 0.79 rad of tracking error). The
+executor still serves timers (watchdog, diagnostics) and the parameter services, once per delivered chain
+(:class:`FusedExecutor`).
 
 Inputs from outside the process on a fused topic are not taken: the loop is closed inside (a second
 controller's ``/motor/torque_command`` does not reach this drive). ``--record`` adds the recorder as a node
@@ -28,6 +34,7 @@ from rclpy.clock import ClockType
 from rclpy.time import Time
 
 from rukf_ros.cdr import decode_clock
+from rukf_ros.cdr.joint_state import header_stamp
 from rukf_ros.nodes import topics
 from rukf_ros.nodes.container import run_container
 from rukf_ros.nodes.controller import ControllerNode
@@ -57,10 +64,23 @@ class InProcessLinks:
                 elif sub.topic_name in published and sub.topic_name != topics.CLOCK:
                     self.fused_topics.setdefault(sub.topic_name, []).append(sub.callback)
                     node.destroy_subscription(sub)
+        # On wall time (nothing publishes /clock) the members downstream of the drive keep the loop's time.
+        loop_clocks = []
+        if topics.CLOCK not in published and topics.ENCODER in self.fused_topics:
+            for node in nodes:
+                if not any(pub.topic_name == topics.ENCODER for pub in node.publishers):
+                    clock = node.get_clock()
+                    # What a TimeSource does under use_sim_time; here the encoder stamps are the time source.
+                    clock._set_ros_time_is_active(True)
+                    loop_clocks.append(clock)
+        self.loop_clocks = loop_clocks
         for node in nodes:
             for pub in node.publishers:
                 if pub.topic_name in self.fused_topics:
-                    pub.publish = self._tee(pub.publish, self.fused_topics[pub.topic_name])
+                    publish = pub.publish
+                    if pub.topic_name == topics.ENCODER and loop_clocks:
+                        publish = self._stamp_tee(publish, loop_clocks)
+                    pub.publish = self._tee(publish, self.fused_topics[pub.topic_name])
                 elif pub.topic_name == topics.CLOCK and sim_clocks:
                     pub.publish = self._clock_tee(pub.publish, sim_clocks)
 
@@ -81,6 +101,17 @@ class InProcessLinks:
             for clock in clocks:               # as the time source's /clock callback does
                 clock.set_ros_time_override(now)
         return publish_and_set
+
+    @staticmethod
+    def _stamp_tee(publish, clocks):
+        def publish_and_keep_time(data: bytes) -> None:
+            publish(data)
+            stamp = header_stamp(data)
+            if stamp is not None:
+                now = Time(nanoseconds=stamp, clock_type=ClockType.ROS_TIME)
+                for clock in clocks:
+                    clock.set_ros_time_override(now)
+        return publish_and_keep_time
 
     def deliver(self) -> bool:
         """Hand over everything queued; whether there was anything."""
@@ -116,6 +147,10 @@ class FusedExecutor:
 def fuse(nodes: Sequence, executor) -> FusedExecutor:
     """``run_nodes``' wiring hook: link ``nodes`` in the process and return the executor their loop spins."""
     links = InProcessLinks(nodes)
+    for node in nodes:
+        pacer = getattr(node, 'pacer', None)
+        if pacer is not None:     # the drive: one serve hands its sample's chain over, late or not
+            pacer.serve_late = True
     if nodes:   # said once: why `ros2 topic info` shows no subscriber of this process on these topics
         nodes[0].get_logger().info(f'fused loop: {", ".join(sorted(links.fused_topics)) or "nothing"} handed over '
                                    'in the process (published for observers too; not taken from outside)')

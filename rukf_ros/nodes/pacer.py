@@ -8,10 +8,12 @@ absolute ``clock_nanosleep``; the thread's timer slack is cut to 1 ns where Linu
 :func:`tighten_timer_slack`). Executor timeouts alone overshoot every period.
 
 A sample published late keeps the grid: the next deadline is still one period after the missed one, so the
-loop catches up instead of drifting. One more than a period late is counted as ``skipped`` and, with
-``skip_ahead``, the grid skips ahead to the next deadline after now instead of bursting to catch up
-(simulated time then lags the wall clock by the periods skipped; no simulated sample is dropped). Without it
-(samples stamped with the wall clock, whose stamps must stay on it) the loop catches up however late.
+loop catches up instead of drifting. With ``serve_late`` (the fused loop, whose hand-over answers a sample in
+one serve) a late wait still serves what is ready once, so that catching up never runs ahead of the commands.
+One more than a period late is counted as ``skipped`` and, with ``skip_ahead``, the grid skips ahead to the
+next deadline after now instead of bursting to catch up (simulated time then lags the wall clock by the periods
+skipped; no simulated sample is dropped). Without it (samples stamped with the wall clock, whose stamps must
+stay on it) the loop catches up however late.
 Late (more than ``late_tolerance``, a tenth of the period) samples, their fraction, grid skips (periods more
 than one late) and the lateness percentiles are the pacing's report.
 
@@ -51,9 +53,10 @@ class Pacer:
 
     def __init__(self, period_ns: int, *, margin_ns: int = DEFAULT_MARGIN_NS,
                  now_ns: Callable[[], int] = time.monotonic_ns, sleep_ns: Callable[[int], None] = _sleep_ns,
-                 skip_ahead: bool = True):
+                 skip_ahead: bool = True, serve_late: bool = False):
         self.now_ns = now_ns
         self.skip_ahead = skip_ahead
+        self.serve_late = serve_late
         self.sleep_ns = sleep_ns
         self.margin_ns = margin_ns
         self.period_ns = int(period_ns)
@@ -85,6 +88,7 @@ class Pacer:
         """
         deadline = self.deadline_ns
         early = deadline - self.margin_ns
+        served = False
         while not stop():
             before = early - self.now_ns()
             if before <= 0:
@@ -93,9 +97,13 @@ class Pacer:
                 self.sleep_ns(before)
                 break
             serve(before * 1e-9)
-        # The margin: what arrived meanwhile, then the rest of the way on the clock.
-        while not stop() and not answered() and self.now_ns() < deadline:
+            served = True
+        # The margin: what arrived meanwhile, then the rest of the way on the clock. With serve_late, what is ready
+        # is served once even when late: the fused loop's hand-over answers the sample at once, and a loop catching
+        # up must not publish its next sample before the command of this one (the drive would time it out).
+        while not stop() and not answered() and (self.now_ns() < deadline or (self.serve_late and not served)):
             serve(0.0)
+            served = True
         rest = deadline - self.now_ns()
         if rest > 0 and not stop():
             self.sleep_ns(rest)
