@@ -8,6 +8,7 @@ holds however slow the machine: the ages are measured on the loop's own sample c
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 RUNNER = 'import sys; from rukf_ros.runner.closed_loop import main; sys.exit(main())'
 
@@ -54,3 +55,29 @@ def test_a_stall_of_the_fused_loop_is_not_answered_with_zero_torque_or_a_brake(t
     assert summary['exit_codes'] == {'fused_loop': 0}, done.stdout + done.stderr
     assert behind['stale_estimates'] == 0
     assert behind['timed_out_samples'] == 0 and behind['command_timeouts'] == 0
+
+
+def _recorded(output: Path, *extra):
+    from rukf_ros.bag.reader import BagReader
+
+    done = subprocess.run([sys.executable, '-c', RUNNER, '--output', str(output), '--quiet', '--compose', 'fused',
+                           '--duration', '3', *extra], capture_output=True, text=True, timeout=600)
+    assert (output / 'summary.json').is_file(), done.stdout + done.stderr
+    series = BagReader(output / 'bag').joint_states(['/rukf/state_estimate', '/rukf/friction_parameters',
+                                                     '/motor/torque_command'])
+    return json.loads((output / 'summary.json').read_text()), series
+
+
+def test_live_on_the_wall_clock_the_fused_loop_controls_exactly_as_in_lock_step(tmp_path):
+    # The drive waits for each sample's command and the members judge ages on the loop's sample clock, so however
+    # late the loop runs (a loaded machine), it computes what lock-step computes: every estimate, friction estimate
+    # and command the same, bit for bit (the stamps differ: simulated time against wall time).
+    lock_step, expected = _recorded(tmp_path / 'lock_step')
+    live, got = _recorded(tmp_path / 'live', '--clock', 'wall', '--real-time-factor', '1')
+    print(json.dumps(live['pacing']), live['late_commands'])
+    assert lock_step['lost_total'] == live['lost_total'] == 0
+    for topic, series in expected.items():
+        other = got[topic]
+        assert len(series.stamp) == len(other.stamp) == 3000, topic
+        for field in ('position', 'velocity', 'effort'):
+            assert (getattr(series, field).tobytes() == getattr(other, field).tobytes()), (topic, field)
