@@ -22,7 +22,7 @@ PRIOR_COV = np.diag([1e-2, 1.0, 0.1, 0.1, 0.01, 2.75 ** 2])
 @pytest.mark.parametrize('innovation, variance', [(0.3, 0.04), (-2e-3, 1e-6), (5.0, 2.0)])
 def test_the_score_is_the_gaussian_log_density_of_the_innovation(innovation, variance):
     filt = SimpleNamespace(last_nis=innovation ** 2 / variance, last_innovation=np.array([innovation]))
-    expected = norm.logpdf(innovation, scale=math.sqrt(variance)) + 0.5 * math.log(2 * math.pi)
+    expected = norm.logpdf(innovation, scale=math.sqrt(variance))
     assert _log_likelihood(filt) == pytest.approx(expected, rel=1e-12)
 
 

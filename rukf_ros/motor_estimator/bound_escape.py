@@ -14,7 +14,7 @@ second estimator (the challenger) starts from the incumbent's angle and velocity
 log omega_s back at the prior's mean and variance (omega_s at the configured initial value, or at the geometric
 middle of the bounds when that value is itself within ``FAR_FROM_BOUND`` of the bound: a restart where the trap
 is would fall into it again). Both take every sample for ``trial`` seconds; over its second half (the first is the
-challenger's transient) each sums the log-likelihood of its one-step innovations, ``-(NIS + log S) / 2``. The
+challenger's transient) each sums the log-likelihood of its one-step innovations, ``-(NIS + log 2 pi S) / 2``. The
 challenger replaces the incumbent if its sum is larger. Otherwise it is dropped, and the next trial waits twice as
 long (up to ``MAX_BACKOFF`` dwells): where the truth is at a bound the trials become rare and never change the
 estimate. The published estimate is the incumbent's throughout; the trial costs a second filter step per sample.
@@ -22,6 +22,8 @@ estimate. The published estimate is the incumbent's throughout; the trial costs 
 import math
 
 import numpy as np
+
+from rukf_ros.motor_estimator.nis_monitor import innovation_log_likelihood
 
 #: "At a bound": omega_s_hat within this factor of omega_s_min or omega_s_max.
 AT_BOUND = 1.5
@@ -125,9 +127,9 @@ class BoundEscape:
 
 
 def _log_likelihood(filt) -> float:
-    """``-(NIS + log S) / 2`` of a filter's last scalar innovation (S = innovation^2 / NIS); 0 when undefined."""
+    """The log density of a filter's last scalar innovation (:func:`innovation_log_likelihood`); 0 when undefined."""
     nis = float(filt.last_nis)
     innovation = float(np.asarray(filt.last_innovation).reshape(-1)[0])
     if not (nis > 0.0 and math.isfinite(nis)) or innovation == 0.0:
         return 0.0
-    return -0.5 * (nis + math.log(innovation * innovation / nis))
+    return float(innovation_log_likelihood(innovation, nis))

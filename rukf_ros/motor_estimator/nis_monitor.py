@@ -1,13 +1,23 @@
 """Filter consistency from its NIS: a consistent filter's NIS (one measurement) is chi-square(1) distributed,
 mean 1. :class:`NisMonitor` keeps the mean of the last :data:`NIS_WINDOW` values and reports when it has
 stayed outside its chi-square band (:func:`nis_band`) for :data:`NIS_WINDOW` samples in a row (the
-reference run's longest excursion is 93 samples).
+reference run's longest excursion is 93 samples). :func:`innovation_log_likelihood`: the log density a
+scalar innovation and its NIS give (the noise fit's objective, the bound-escape trial's score).
 """
 import math
 from collections import deque
 
+import numpy as np
+
 #: Samples in the NIS mean (and the patience before it is reported).
 NIS_WINDOW = 1000
+
+
+def innovation_log_likelihood(innovation, nis):
+    """The Gaussian log density of scalar innovations ``e`` from their NIS ``e^2 / S``: ``-(log(2 pi S) + NIS) / 2``
+    with ``S = e^2 / NIS`` (floats or arrays of one shape; defined where ``NIS > 0`` and ``e != 0``)."""
+    S = np.square(innovation) / nis
+    return -0.5 * (np.log(2.0 * math.pi * S) + nis)
 
 
 def nis_band(samples: int = NIS_WINDOW, tail: float = 5e-4) -> tuple[float, float]:

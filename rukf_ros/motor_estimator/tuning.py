@@ -34,6 +34,7 @@ import numpy as np
 from rukf_ros.dynamics.motor_constants import MOTOR
 
 from .friction_estimator import FrictionEstimator, FrictionEstimatorConfig
+from .nis_monitor import innovation_log_likelihood
 
 #: Settings the fit can adjust, each through its logarithm. ``alpha_noise_scale`` multiplies the three alpha
 #: noise densities of the starting configuration.
@@ -211,8 +212,7 @@ def evaluate(config: FrictionEstimatorConfig, stream: SampleStream, skip: int = 
         nis[k] = filt.last_nis
     e, n = innovation[skip:], nis[skip:]
     usable = np.isfinite(n) & (n > 0) & np.isfinite(e)
-    S = e[usable] ** 2 / n[usable]
-    log_likelihood = float(-0.5 * np.sum(np.log(2.0 * math.pi * S) + n[usable]))
+    log_likelihood = float(np.sum(innovation_log_likelihood(e[usable], n[usable])))
     return Evaluation(log_likelihood, n[usable], int(usable.sum()), int(usable.size - usable.sum()))
 
 
