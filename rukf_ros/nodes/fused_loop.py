@@ -79,10 +79,10 @@ class InProcessLinks:
                 if pub.topic_name in self.fused_topics:
                     publish = pub.publish
                     if pub.topic_name == topics.ENCODER and loop_clocks:
-                        publish = self._stamp_tee(publish, loop_clocks)
+                        publish = self._time_tee(publish, loop_clocks, header_stamp)
                     pub.publish = self._tee(publish, self.fused_topics[pub.topic_name])
                 elif pub.topic_name == topics.CLOCK and sim_clocks:
-                    pub.publish = self._clock_tee(pub.publish, sim_clocks)
+                    pub.publish = self._time_tee(pub.publish, sim_clocks, decode_clock)
 
     def _tee(self, publish, callbacks: list[Callable]):
         queue = self.queue
@@ -94,24 +94,17 @@ class InProcessLinks:
         return publish_and_hand_over
 
     @staticmethod
-    def _clock_tee(publish, clocks):
+    def _time_tee(publish, clocks, stamp_of):
+        """``publish``, then ``clocks`` set to ``stamp_of(data)`` (ns; None: left as they are), as the time source's
+        ``/clock`` callback does."""
         def publish_and_set(data: bytes) -> None:
             publish(data)
-            now = Time(nanoseconds=decode_clock(data), clock_type=ClockType.ROS_TIME)
-            for clock in clocks:               # as the time source's /clock callback does
-                clock.set_ros_time_override(now)
-        return publish_and_set
-
-    @staticmethod
-    def _stamp_tee(publish, clocks):
-        def publish_and_keep_time(data: bytes) -> None:
-            publish(data)
-            stamp = header_stamp(data)
+            stamp = stamp_of(data)
             if stamp is not None:
                 now = Time(nanoseconds=stamp, clock_type=ClockType.ROS_TIME)
                 for clock in clocks:
                     clock.set_ros_time_override(now)
-        return publish_and_keep_time
+        return publish_and_set
 
     def deliver(self) -> bool:
         """Hand over everything queued; whether there was anything."""
