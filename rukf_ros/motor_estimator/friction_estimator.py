@@ -576,12 +576,10 @@ def batch_motor_inputs(us, m: int):
 
 def state_bounds(config: FrictionEstimatorConfig) -> Bounds | None:
     """The filter's bounds for ``config``: alpha0..2 >= 0 with ``constrain_alpha`` or ``estimate_omega_s``, and
-    log omega_s within ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None when neither applies."""
-    if not (config.constrain_alpha or config.estimate_omega_s):
+    log omega_s within ``[log omega_s_min, log omega_s_max]`` with ``estimate_omega_s``; None with neither."""
+    if not config.alphas_constrained:         # (estimate_omega_s constrains the alphas too)
         return None
-    lower, upper = {}, {}
-    if config.alphas_constrained:
-        lower.update({2: 0.0, 3: 0.0, 4: 0.0})
+    lower, upper = {2: 0.0, 3: 0.0, 4: 0.0}, {}
     if config.estimate_omega_s:
         lower[5] = math.log(config.omega_s_min)
         upper[5] = math.log(config.omega_s_max)
