@@ -129,9 +129,9 @@ def stream():
 @pytest.mark.parametrize('estimator', ['ukf', 'irukf'])
 def test_what_is_published_is_the_incumbents_until_a_challenger_wins(stream, estimator):
     angles, torques = stream
-    # Started at the upper bound with its variance pinned: the incumbent stays there, trials run every 0.5 s+.
+    # Started at the upper bound with its variance pinned: the incumbent stays there, trials run every 1 s+.
     config = FrictionEstimatorConfig(estimator=estimator, estimate_omega_s=True, omega_s=100.0,
-                                     log_omega_s_std=1e-3, log_omega_s_memory=0.0, omega_s_escape_trial=0.5)
+                                     log_omega_s_std=1e-3, log_omega_s_memory=0.0, omega_s_escape_trial=1.0)
     with_trials, without = FrictionEstimator(config), FrictionEstimator(config.replace(omega_s_escape_trial=0.0))
     first_win = None
     for k, (angle, torque) in enumerate(zip(angles, np.concatenate([[0.0], torques[:-1]]))):
@@ -204,3 +204,16 @@ def test_the_default_estimator_leaves_the_upper_bound_after_an_effort_glitch(sca
           f'{estimator.bound_escape.escapes}; alpha_hat at 45 s {alphas[:, -1].round(3).tolist()}')
     assert np.all((last > 2.4 / 1.5) & (last < 2.4 * 1.5))
     assert np.all(alphas[:, t >= 12.0] >= -1e-12)
+
+
+@pytest.mark.parametrize('value', [1e-9, 1e-3, 0.5, -1.0, math.nan])
+def test_a_trial_too_short_to_score_is_refused_naming_the_setting(value):
+    # A trial is scored over its second half: 1e-9 s started a trial every other sample at a bound (1000 trials in
+    # 2000 samples, each a new estimator) that could never be won (no samples scored). 0 (off) or at least 1 s.
+    with pytest.raises(ValueError, match='omega_s_escape_trial'):
+        FrictionEstimatorConfig(estimate_omega_s=True, omega_s_escape_trial=value)
+
+
+@pytest.mark.parametrize('value', [0.0, 1.0, 10.0])
+def test_off_or_a_trial_of_a_second_or_more_is_accepted(value):
+    assert FrictionEstimatorConfig(estimate_omega_s=True, omega_s_escape_trial=value).omega_s_escape_trial == value

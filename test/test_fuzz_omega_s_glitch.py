@@ -38,7 +38,7 @@ def stream():
        scale=st.one_of(st.sampled_from([-1.0, 3.0, 0.0, -3.0]), st.floats(-5.0, 5.0)),
        start=st.integers(0, SAMPLES - 1), length=st.integers(1, 2000),
        initial=st.sampled_from([0.01, 2.4, 1e-3, 100.0]), memory=st.sampled_from([0.05, 0.2, 0.5]),
-       constrain=st.booleans(), trial=st.sampled_from([0.0, 0.1, 0.4]))
+       constrain=st.booleans(), trial=st.sampled_from([0.0, 1.0, 1.4]))
 def test_effort_glitches_never_break_the_estimate(stream, estimator, scale, start, length, initial, memory,
                                                   constrain, trial):
     angles, torques = stream

@@ -33,6 +33,9 @@ from rukf_ros.settings import setting, validate_fields
 #: estimate of k - h: h interleaved recursions); 'irukf' the single-chain iterated window UKF (one
 #: recursion; the window relinearises, ``iterations`` passes; iterations = 1 is the UKF).
 ESTIMATORS = ('ukf', 'rukf', 'irukf')
+#: The shortest bound-escape trial (s): one is scored over its second half, which must hold samples to score.
+MIN_ESCAPE_TRIAL = 1.0
+
 #: Settings :meth:`FrictionEstimator.retune` may change at runtime (noise levels only).
 NOISE_SETTINGS = ('measurement_variance', 'angle_noise_density', 'velocity_noise_density', 'alpha_noise_density',
                   'log_omega_s_noise_density')
@@ -123,7 +126,8 @@ class FrictionEstimatorConfig:
     # A bound is a plateau of the likelihood that a filter does not leave on its own (bound_escape.py).
     omega_s_escape_trial: float = setting(10.0, 'when omega_s_hat has sat at a bound this long, a second estimator '
                                           'restarted off the bound runs beside it this long and takes over if its '
-                                          'innovations are more likely (with estimate_omega_s; 0 = off)',
+                                          'innovations are more likely (with estimate_omega_s; 0 = off, else '
+                                          f'>= {MIN_ESCAPE_TRIAL:g})',
                                           unit='s', minimum=0.0, maximum=1e4)
     # The estimate is kept within physical limits whenever it is estimated (as the alphas are with constrain_alpha):
     # a Stribeck velocity of 1 mrad/s .. 100 rad/s covers motors and joints; outside, the data say nothing about it.
@@ -175,6 +179,9 @@ class FrictionEstimatorConfig:
         # between fields.
         if self.measurement_variance is not None and self.measurement_variance <= 0:
             raise ValueError(f'measurement_variance must be > 0 (or None), got {self.measurement_variance!r}')
+        if 0.0 < self.omega_s_escape_trial < MIN_ESCAPE_TRIAL:   # scored over its second half: needs samples
+            raise ValueError(f'omega_s_escape_trial: must be 0 (off) or >= {MIN_ESCAPE_TRIAL:g} s '
+                             f'(got {self.omega_s_escape_trial!r})')
         if self.omega_s_min > self.omega_s_max:
             raise ValueError(f'omega_s_min ({self.omega_s_min!r}) must not exceed omega_s_max ({self.omega_s_max!r})')
         if self.estimate_omega_s and not self.omega_s_min <= self.omega_s <= self.omega_s_max:
